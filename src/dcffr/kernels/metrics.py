@@ -1,0 +1,151 @@
+"""Online (streaming) event metrics, updated sample by sample inside the compiled kernels.
+
+Computing the metrics while simulating keeps sweeps metrics-only (no trajectories in memory).
+Definitions follow the public metric table (README, ``docs/model.md``); the event window runs
+from the first event to the end of the run. ``tests/test_metrics.py`` checks these against
+straightforward numpy computations on recorded trajectories.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .datacenter import (O_ACTIVE, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_IT0, P_P0)
+
+RECOVERY_BAND_HZ = 0.02
+ROCOF_WINDOW_S = 0.1
+
+GRID_METRICS = ("nadir_hz", "nadir_time_s", "zenith_hz", "rocof_max_hz_per_s",
+                "recovery_time_s", "frequency_final_hz")
+DC_METRICS = ("dc_energy_mwh", "ups_energy_mwh", "ups_power_peak_mw", "ups_power_mean_mw",
+              "it_reduction_peak_mw", "task_delay_ratio", "soc_min", "response_latency_s")
+
+# grid accumulator slots (the rocof ring buffer follows)
+(G_NADIR, G_NADIR_T, G_ZENITH, G_ROCOF, G_LAST_OUT, G_FINAL, G_COUNT, G_T_EVENT,
+ G_T_LAST) = range(9)
+G_HEADER = 9
+# data-center accumulator slots
+(D_ENERGY, D_UPS_E, D_UPS_PEAK, D_UPS_ACT_SUM, D_ACT_N, D_IT_PEAK, D_DEFER, D_SOC_MIN,
+ D_LAT, D_T_CROSS, D_PREV_NET, D_PREV_UPS, D_PREV_DEF, D_PREV_IN, D_T_EVENT, D_T_LAST) = range(16)
+D_SIZE = 16
+
+
+def rocof_lag_steps(step_s: float) -> int:
+    """Samples spanning the RoCoF window (0.1 s)."""
+    return max(1, int(round(ROCOF_WINDOW_S / step_s)))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def grid_metrics_init(g, t_event_s):
+    g[:] = 0.0
+    g[G_NADIR] = np.inf
+    g[G_ZENITH] = -np.inf
+    g[G_NADIR_T] = np.nan
+    g[G_LAST_OUT] = -np.inf
+    g[G_T_EVENT] = t_event_s
+    g[G_T_LAST] = np.nan
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def grid_metrics_update(g, k, t_s, f_hz, f0_hz, lag, step_s):
+    """Feed sample k (time t_s, frequency f_hz) into the grid accumulator ``g``.
+
+    RoCoF is |f(t) - f(t - lag*step_s)| / (lag*step_s) over the whole run.
+    """
+    slot = G_HEADER + k % lag               # ring buffer of the last ``lag`` samples
+    if k >= lag:
+        r = abs(f_hz - g[slot]) / (lag * step_s)
+        if r > g[G_ROCOF]:
+            g[G_ROCOF] = r
+    g[slot] = f_hz
+    if t_s >= g[G_T_EVENT] - 1e-9:
+        if f_hz < g[G_NADIR]:
+            g[G_NADIR] = f_hz
+            g[G_NADIR_T] = t_s - g[G_T_EVENT]
+        if f_hz > g[G_ZENITH]:
+            g[G_ZENITH] = f_hz
+        if abs(f_hz - f0_hz) > RECOVERY_BAND_HZ:
+            g[G_LAST_OUT] = t_s
+        g[G_COUNT] += 1.0
+    g[G_FINAL] = f_hz
+    g[G_T_LAST] = t_s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def grid_metrics_finish(g, step_s, res):
+    """Write the GRID_METRICS values into ``res``."""
+    res[0] = g[G_NADIR]
+    res[1] = g[G_NADIR_T]
+    res[2] = g[G_ZENITH]
+    res[3] = g[G_ROCOF]
+    if g[G_LAST_OUT] == -np.inf:
+        res[4] = 0.0
+    elif g[G_LAST_OUT] >= g[G_T_LAST] - 1e-9:
+        res[4] = np.nan                       # out of band at the end: never recovered
+    else:
+        res[4] = g[G_LAST_OUT] + step_s - g[G_T_EVENT]
+    res[5] = g[G_FINAL]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def dc_metrics_init(m, d, t_event_s):
+    """Reset row d of the data-center accumulator array ``m[n_dc, D_SIZE]``."""
+    for j in range(D_SIZE):
+        m[d, j] = 0.0
+    m[d, D_SOC_MIN] = np.inf
+    m[d, D_LAT] = np.nan
+    m[d, D_T_CROSS] = np.nan
+    m[d, D_T_EVENT] = t_event_s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def dc_metrics_update(m, d, t_s, dt_s, out, p):
+    """Feed data center d's outputs (row d of ``out``) at sample time t_s into row d of ``m``."""
+    net = p[d, P_P0] - out[d, O_P_DC]               # net reduction of grid draw [MW]
+    ups = out[d, O_P_UPS]
+    defer = max(out[d, O_DEFER], 0.0)
+    in_win = t_s >= m[d, D_T_EVENT] - 1e-9
+    if out[d, O_SOC] < m[d, D_SOC_MIN]:
+        m[d, D_SOC_MIN] = out[d, O_SOC]
+    active = out[d, O_ACTIVE] > 0.5
+    if active and math.isnan(m[d, D_T_CROSS]):
+        m[d, D_T_CROSS] = t_s
+    if (not math.isnan(m[d, D_T_CROSS])) and math.isnan(m[d, D_LAT]) and active:
+        cmd = out[d, O_CMD]
+        if cmd != 0.0 and net * np.sign(cmd) >= 0.9 * abs(cmd):
+            m[d, D_LAT] = t_s - m[d, D_T_CROSS]
+    if in_win:
+        if m[d, D_PREV_IN] > 0.5:
+            m[d, D_ENERGY] += 0.5 * (net + m[d, D_PREV_NET]) * dt_s
+            m[d, D_UPS_E] += 0.5 * (max(ups, 0.0) + max(m[d, D_PREV_UPS], 0.0)) * dt_s
+            m[d, D_DEFER] += 0.5 * (defer + m[d, D_PREV_DEF]) * dt_s
+        if ups > m[d, D_UPS_PEAK]:
+            m[d, D_UPS_PEAK] = ups
+        if active:
+            m[d, D_UPS_ACT_SUM] += ups
+            m[d, D_ACT_N] += 1.0
+        red = p[d, P_IT0] - out[d, O_P_IT]
+        if red > m[d, D_IT_PEAK]:
+            m[d, D_IT_PEAK] = red
+        m[d, D_PREV_IN] = 1.0
+        m[d, D_T_LAST] = t_s
+    m[d, D_PREV_NET] = net
+    m[d, D_PREV_UPS] = ups
+    m[d, D_PREV_DEF] = defer
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def dc_metrics_finish(m, d, p, res):
+    """Write the DC_METRICS values into ``res`` (energies in MWh)."""
+    window_s = m[d, D_T_LAST] - m[d, D_T_EVENT]
+    res[0] = m[d, D_ENERGY] / 3600.0
+    res[1] = m[d, D_UPS_E] / 3600.0
+    res[2] = m[d, D_UPS_PEAK]
+    res[3] = m[d, D_UPS_ACT_SUM] / m[d, D_ACT_N] if m[d, D_ACT_N] > 0 else np.nan
+    res[4] = m[d, D_IT_PEAK]
+    res[5] = m[d, D_DEFER] / (p[d, P_IT0] * window_s) if window_s > 0 else 0.0
+    res[6] = m[d, D_SOC_MIN]
+    res[7] = m[d, D_LAT]

@@ -1,0 +1,734 @@
+"""Compiled batch kernel of the multi-machine network (classical machines, governors,
+constant-power/current/impedance loads, PV units, bus-frequency meters, data centers).
+
+Formulation (``docs/network.md`` has the full equations)
+    The network is Kron-reduced onto the retained buses ``N`` (loads, PV units, data
+    centers, metered buses) plus the machines' internal EMF nodes ``G``; ``Y`` is that
+    reduced matrix, ordered ``[N, G]``. Unknowns ``y = [theta_N, |V|_N]``; equations per
+    retained bus ``i``::
+
+        F_P,i = Re(V_i conj(I_i)) - (P_gen,i - P_load,i(|V_i|) - P_dc,i)
+        F_Q,i = Im(V_i conj(I_i)) - (Q_gen,i - Q_load,i(|V_i|))     (PQ bus)
+        F_Q,i = |V_i| - V_set,i                                      (PV bus)
+
+    with ``I = Y_NN V_N + Y_NG E`` and ``E_g = |E_g| exp(j delta_g)``. Machine air-gap power
+    ``P_e,g = Re(E_g conj(I_g))``, ``I_g = Y_GN V_N + Y_GG E``.
+
+Time stepping (fixed step ``h``)
+    At every step start the network equations are solved to ``tol`` by Newton's method with
+    a Jacobian that is kept while it converges fast (refreshed after events, when an
+    iteration count exceeds 3, and every ``refresh_every`` steps). The polar Jacobian only
+    depends on angle *differences*, so it stays valid while all angles drift with the
+    frequency. The same factorisation gives the sensitivities ``dy/d[delta, P_dc]`` and
+    ``dP_e/d[delta, P_dc]``; the four classical RK4 stages use this linearisation about the
+    step's converged solution (exact for a uniform angle shift), so one full network solve
+    per step suffices.
+
+Machines (ANDES GENCLS/GENBase form, machine base)::
+
+    d(delta)/dt = 2 pi f0 (omega - 1)
+    2H d(omega)/dt = P_m - P_e - D (omega - 1)     (power, not torque, as ANDES' tm/te with Flux0)
+
+State of one scenario (``omega`` stored as ``dw = omega - 1``)::
+
+    [delta (nm), dw (nm), governor (nm x 6), meter (n_mon x 2), data center (nd x N_STATES)]
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .datacenter import (N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp, dc_eval,
+                         dc_initial_state, measured_hz)
+
+# event kinds
+EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_BRANCH_TRIP = 1, 2, 3, 4, 5
+# load models
+LM_POWER, LM_CURRENT, LM_IMPEDANCE = 0, 1, 2
+# governor kinds / parameter slots (must match dcffr.models.network)
+GOV_NONE, GOV_TGOV1, GOV_IEEEG1 = 0, 1, 2
+TG_R, TG_T1, TG_VMAX, TG_VMIN, TG_T2, TG_T3, TG_DT = range(7)
+IG_K, IG_T1, IG_T2, IG_T3, IG_UO, IG_UC, IG_PMAX, IG_PMIN, IG_T4, IG_T5, IG_T6, IG_T7 = range(12)
+IG_KN = 12
+N_GOV_STATES = 6
+# status codes
+STATUS_OK, STATUS_DIVERGED, STATUS_NETWORK = 0, 1, 2
+MAX_DEVIATION_PU = 0.25
+# solver statistics columns
+ST_NEWTON, ST_REFRESH, ST_MAXIT = 0, 1, 2
+
+
+# ---------------------------------------------------------------------------------------
+# dense LU with partial pivoting (small systems; avoids LAPACK call overhead per step)
+# ---------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def lu_factor(a, piv):
+    """In-place LU factorisation with partial pivoting; returns False if singular."""
+    n = a.shape[0]
+    for k in range(n):
+        p = k
+        amax = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > amax:
+                amax = abs(a[i, k])
+                p = i
+        piv[k] = p
+        if amax == 0.0:
+            return False
+        if p != k:
+            for j in range(n):
+                tmp = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = tmp
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            a[i, k] *= inv
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    a[i, j] -= f * a[k, j]
+    return True
+
+
+@njit(cache=True)
+def lu_solve(lu, piv, b):
+    """Solve in place ``A x = b`` given :func:`lu_factor` output."""
+    n = lu.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            tmp = b[k]
+            b[k] = b[p]
+            b[p] = tmp
+    for i in range(n):
+        s = b[i]
+        for j in range(i):
+            s -= lu[i, j] * b[j]
+        b[i] = s
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, n):
+            s -= lu[i, j] * b[j]
+        b[i] = s / lu[i, i]
+
+
+# ---------------------------------------------------------------------------------------
+# network equations
+# ---------------------------------------------------------------------------------------
+
+@njit(cache=True, inline='always')
+def _voltages(y, nn, v):
+    for i in range(nn):
+        v[i] = y[nn + i] * complex(math.cos(y[i]), math.sin(y[i]))
+
+
+@njit(cache=True)
+def network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc, v, cur, f):
+    """Mismatch ``f`` (2 nn) at ``y``; also fills bus voltages ``v`` and injections ``cur``.
+
+    Returns max |f|.
+    """
+    nn = pv.shape[0]
+    nm = e.shape[0]
+    _voltages(y, nn, v)
+    err = 0.0
+    for i in range(nn):
+        acc = 0j
+        for j in range(nn):
+            acc += Y[i, j] * v[j]
+        for g in range(nm):
+            acc += Y[i, nn + g] * e[g]
+        cur[i] = acc
+        s = v[i] * acc.conjugate()
+        vm = y[nn + i]
+        pl = zip_[i, 0] + zip_[i, 1] * vm + zip_[i, 2] * vm * vm
+        fp = s.real - (pgen[i] - pl - pdc[i])
+        if pv[i] > 0:
+            fq = vm - vset[i]
+        else:
+            ql = zip_[i, 3] + zip_[i, 4] * vm + zip_[i, 5] * vm * vm
+            fq = s.imag - (qgen[i] - ql)
+        f[i] = fp
+        f[nn + i] = fq
+        err = max(err, abs(fp), abs(fq))
+    return err
+
+
+@njit(cache=True)
+def machine_power(Y, v, e, alive, pe):
+    """Air-gap power of each machine [pu system base]: Re(E conj(Y_GN V + Y_GG E))."""
+    nn = v.shape[0]
+    nm = e.shape[0]
+    for g in range(nm):
+        if alive[g] == 0:
+            pe[g] = 0.0
+            continue
+        acc = 0j
+        for j in range(nn):
+            acc += Y[nn + g, j] * v[j]
+        for h in range(nm):
+            acc += Y[nn + g, nn + h] * e[h]
+        pe[g] = (e[g] * acc.conjugate()).real
+
+
+@njit(cache=True)
+def network_jacobian(Y, y, e, zip_, pv, v, cur, jac, fu):
+    """Jacobian ``jac = dF/dy`` (2nn x 2nn) and ``fu = dF/d[delta, P_bus]`` (2nn x (nm+nn)).
+
+    Needs ``v``, ``cur`` from :func:`network_mismatch` at the same ``y``.
+    """
+    nn = pv.shape[0]
+    nm = e.shape[0]
+    jac[:, :] = 0.0
+    fu[:, :] = 0.0
+    for i in range(nn):
+        vi = v[i]
+        vm_i = y[nn + i]
+        si = vi * cur[i].conjugate()
+        for k in range(nn):
+            vk = v[k]
+            if k == i:
+                dsa = 1j * si - 1j * vm_i * vm_i * Y[i, i].conjugate()
+                dsm = si / vm_i + vm_i * Y[i, i].conjugate()
+            else:
+                dsa = -1j * vi * (Y[i, k] * vk).conjugate()
+                dsm = vi * (Y[i, k] * vk / y[nn + k]).conjugate()
+            jac[i, k] = dsa.real
+            jac[i, nn + k] = dsm.real
+            if pv[i] == 0:
+                jac[nn + i, k] = dsa.imag
+                jac[nn + i, nn + k] = dsm.imag
+        jac[i, nn + i] += zip_[i, 1] + 2.0 * zip_[i, 2] * vm_i
+        if pv[i] > 0:
+            jac[nn + i, nn + i] = 1.0
+        else:
+            jac[nn + i, nn + i] += zip_[i, 4] + 2.0 * zip_[i, 5] * vm_i
+        for g in range(nm):
+            dsd = -1j * vi * (Y[i, nn + g] * e[g]).conjugate()
+            fu[i, g] = dsd.real
+            if pv[i] == 0:
+                fu[nn + i, g] = dsd.imag
+        fu[i, nm + i] = 1.0     # dF_P,i / dP_draw,i  (extra load at bus i, pu)
+
+
+@njit(cache=True)
+def machine_power_partials(Y, v, y, e, alive, pey, ped):
+    """dPe/dy (nm x 2nn) and explicit dPe/ddelta (nm x nm)."""
+    nn = v.shape[0]
+    nm = e.shape[0]
+    pey[:, :] = 0.0
+    ped[:, :] = 0.0
+    for g in range(nm):
+        if alive[g] == 0:
+            continue
+        eg = e[g]
+        acc = 0j
+        for j in range(nn):
+            acc += Y[nn + g, j] * v[j]
+            pey[g, j] = (eg * (Y[nn + g, j] * 1j * v[j]).conjugate()).real
+            pey[g, nn + j] = (eg * (Y[nn + g, j] * v[j] / y[nn + j]).conjugate()).real
+        for h in range(nm):
+            acc += Y[nn + g, nn + h] * e[h]
+            ped[g, h] = (eg * (Y[nn + g, nn + h] * 1j * e[h]).conjugate()).real
+        ped[g, g] += (1j * eg * acc.conjugate()).real
+
+
+@njit(cache=True)
+def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu, pey, ped, sens,
+                          kpe, col, ucols):
+    """Factor the Jacobian at ``y`` and fill columns ``ucols`` of ``sens = dy/du`` and
+    ``kpe = dPe/du`` for ``u = [delta (nm), P_draw at each retained bus (nn)]``.
+
+    Returns False if the Jacobian is singular.
+    """
+    nn = pv.shape[0]
+    nm = e.shape[0]
+    nx = 2 * nn
+    network_jacobian(Y, y, e, zip_, pv, v, cur, jac, fu)
+    if not lu_factor(jac, piv):
+        return False
+    for ci in range(ucols.shape[0]):
+        c = ucols[ci]
+        for r in range(nx):
+            col[r] = -fu[r, c]
+        lu_solve(jac, piv, col)
+        for r in range(nx):
+            sens[r, c] = col[r]
+    machine_power_partials(Y, v, y, e, alive, pey, ped)
+    for g in range(nm):
+        for ci in range(ucols.shape[0]):
+            c = ucols[ci]
+            acc = ped[g, c] if c < nm else 0.0
+            for r in range(nx):
+                acc += pey[g, r] * sens[r, c]
+            kpe[g, c] = acc
+    return True
+
+
+# ---------------------------------------------------------------------------------------
+# machine, governor, meter and data-center derivatives
+# ---------------------------------------------------------------------------------------
+
+@njit(cache=True, inline='always')
+def _governor(kind, gp, g, x, dx, o, dw, pm0):
+    """Mechanical power [pu machine base] of machine ``g``; governor states at ``x[o:o+6]``,
+    derivatives written to ``dx[o:o+6]``. ``gp`` is the (nm, 24) parameter array."""
+    for j in range(N_GOV_STATES):
+        dx[o + j] = 0.0
+    if kind == GOV_TGOV1:
+        pd = pm0 - dw / gp[g, TG_R]
+        if gp[g, TG_T1] > 0.0:
+            x1 = x[o]
+            d1 = (pd - x1) / gp[g, TG_T1]
+            if (x1 >= gp[g, TG_VMAX] and d1 > 0.0) or (x1 <= gp[g, TG_VMIN] and d1 < 0.0):
+                d1 = 0.0
+            dx[o] = d1
+        else:
+            x1 = min(max(pd, gp[g, TG_VMIN]), gp[g, TG_VMAX])
+        x2 = x[o + 1]
+        dx[o + 1] = (x1 - x2) / gp[g, TG_T3]
+        return gp[g, TG_T2] / gp[g, TG_T3] * (x1 - x2) + x2 - gp[g, TG_DT] * dw
+    if kind == GOV_IEEEG1:
+        wd = -dw
+        if gp[g, IG_T1] > 0.0:
+            xl = x[o]
+            dx[o] = (wd - xl) / gp[g, IG_T1]
+            ll = gp[g, IG_K] * (gp[g, IG_T2] / gp[g, IG_T1] * (wd - xl) + xl)
+        else:
+            ll = gp[g, IG_K] * wd
+        pv_ = x[o + 1]
+        vs = (ll + pm0 - pv_) / gp[g, IG_T3]
+        vs = min(max(vs, gp[g, IG_UC]), gp[g, IG_UO])
+        if (pv_ >= gp[g, IG_PMAX] and vs > 0.0) or (pv_ <= gp[g, IG_PMIN] and vs < 0.0):
+            vs = 0.0
+        dx[o + 1] = vs
+        u = pv_
+        out = 0.0
+        for s in range(4):
+            t = gp[g, IG_T4 + s]
+            if t > 0.0:
+                ys = x[o + 2 + s]
+                dx[o + 2 + s] = (u - ys) / t
+            else:
+                ys = u
+            out += (gp[g, IG_KN + 2 * s] + gp[g, IG_KN + 2 * s + 1]) * ys
+            u = ys
+        return out
+    return pm0
+
+
+@njit(cache=True, inline='always')
+def _clamp_governor(kind, gp, g, x, o):
+    if kind == GOV_TGOV1 and gp[g, TG_T1] > 0.0:
+        x[o] = min(max(x[o], gp[g, TG_VMIN]), gp[g, TG_VMAX])
+    elif kind == GOV_IEEEG1:
+        x[o + 1] = min(max(x[o + 1], gp[g, IG_PMIN]), gp[g, IG_PMAX])
+
+
+@njit(cache=True, inline='always')
+def _meter_dev_pu(x, o, tw, f0):
+    """BusFreq output at state offset ``o``: deviation [pu] = (x_L - x_W) / (Tw 2 pi f0)."""
+    return (x[o] - x[o + 1]) / (tw * 2.0 * math.pi * f0)
+
+
+@njit(cache=True, inline='always')
+def _coi_dev_pu(x, nm, alive, hsn):
+    """Centre-of-inertia speed deviation [pu], weights H*S of the machines in service."""
+    hs = 0.0
+    acc = 0.0
+    for g in range(nm):
+        if alive[g] > 0:
+            hs += hsn[g]
+            acc += hsn[g] * x[nm + g]
+    return acc / hs if hs > 0.0 else 0.0
+
+
+@njit(cache=True, inline='always')
+def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
+    """Frequency deviation seen by data center ``d`` [Hz]: its meter, or the COI if -1."""
+    m = dc_mon[d]
+    if m >= 0:
+        return _meter_dev_pu(x, om + 2 * m, tw, f0) * f0
+    return _coi_dev_pu(x, nm, alive, hsn) * f0
+
+
+@njit(cache=True)
+def _rhs(x, dx, nm, n_mon, nd, alive, h_mach, sn_pu, hsn, damp, pm0, pm_step, gov_kind,
+         gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp, dc_bus, dc_mon, held,
+         delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc, dc_out):
+    """Derivatives of one scenario's states, the network linearised about the step start.
+
+    ``pdc``/``pdc_n`` are data-center draws [MW]; ``pe``/``pe_n`` air-gap powers [pu
+    system base]; ``pm`` mechanical powers [pu machine base].
+    """
+    og = 2 * nm
+    om = og + nm * N_GOV_STATES
+    od = om + 2 * n_mon
+    # data centers
+    for d in range(nd):
+        s0 = od + d * N_STATES
+        df_hz = _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0)
+        dc_eval(x, s0, dcp, d, df_hz, held[d], dx, dc_out)
+        pdc[d] = dc_out[d, O_P_DC]
+    # electrical power from the linearisation u = [delta, P_draw at retained buses]
+    for g in range(nm):
+        if alive[g] == 0:
+            pe[g] = 0.0
+            continue
+        acc = pe_n[g]
+        for h in range(nm):
+            acc += kpe[g, h] * (x[h] - delta_n[h])
+        for d in range(nd):
+            acc += kpe[g, nm + dc_bus[d]] * (pdc[d] - pdc_n[d]) / base_mva
+        pe[g] = acc
+    # machines and governors
+    for g in range(nm):
+        sg = og + g * N_GOV_STATES
+        if alive[g] == 0:
+            dx[g] = 0.0
+            dx[nm + g] = 0.0
+            for j in range(N_GOV_STATES):
+                dx[sg + j] = 0.0
+            pm[g] = 0.0
+            continue
+        dw = x[nm + g]
+        pm[g] = _governor(gov_kind[g], gov_par, g, x, dx, sg, dw, pm0[g]) - pm_step[g]
+        dx[g] = 2.0 * math.pi * f0 * dw
+        dx[nm + g] = (pm[g] - pe[g] / sn_pu[g] - damp[g] * dw) / (2.0 * h_mach[g])
+    # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
+    for m in range(n_mon):
+        r = mon_pos[m]
+        th = th_n[m]
+        for h in range(nm):
+            th += sens[r, h] * (x[h] - delta_n[h])
+        for d in range(nd):
+            th += sens[r, nm + dc_bus[d]] * (pdc[d] - pdc_n[d]) / base_mva
+        xl = x[om + 2 * m]
+        xw = x[om + 2 * m + 1]
+        dx[om + 2 * m] = ((th - theta0_mon[m]) - xl) / tf
+        dx[om + 2 * m + 1] = (xl - xw) / tw
+
+
+# ---------------------------------------------------------------------------------------
+# batch driver
+# ---------------------------------------------------------------------------------------
+
+@njit(parallel=True, cache=True)
+def simulate_network_batch(
+        Ycfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
+        emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
+        mon_pos, tf, tw, f0,
+        dcp, dc_bus, dc_mon, n_dc,
+        ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
+        step_s, n_steps, record_every, tol, max_iter, refresh_every,
+        rec_f, rec_m, record_machines, rec_dc, record_dc,
+        status, fail_time, stats):
+    """Simulate every scenario of a batch (``prange`` over scenarios).
+
+    Shapes: ``Ycfg (n_cfg, nn+nm, nn+nm)`` complex; ``y0 (2nn)``; ``zip0 (ns, nn, 6)``;
+    ``pgen0, qgen0, vset, v0 (nn)``; ``pv0 (nn)`` int (PV units per bus); machine arrays
+    ``(nm)`` except ``h_mach (ns, nm)``; ``gov_par (nm, 24)``; ``mon_pos (n_mon)``;
+    ``dcp (ns, nd, N_PARAMS)``, ``dc_bus, dc_mon (ns, nd)``, ``n_dc (ns)``; event arrays
+    ``(ns, n_ev_max)``, ``n_ev (ns)``. Records: ``rec_f (ns, n_rec, 1 + n_mon)`` [Hz] (COI,
+    then meters), ``rec_m (ns, n_rec, 2 nm)`` [MW] (P_e, P_m), ``rec_dc (ns, n_rec, nd, N_OUT)``.
+    """
+    ns = zip0.shape[0]
+    nn = pv0.shape[0]
+    nm = emf.shape[0]
+    n_mon = mon_pos.shape[0]
+    nd_max = dcp.shape[1]
+    nx = 2 * nn
+    nu = nm + nn
+    n_states = 2 * nm + nm * N_GOV_STATES + 2 * n_mon + nd_max * N_STATES
+    n_rec = rec_f.shape[1]
+    for si in prange(ns):
+        nd = n_dc[si]
+        # ---- per-scenario work arrays
+        x = np.zeros(n_states)
+        xs = np.zeros(n_states)
+        k1 = np.zeros(n_states)
+        k2 = np.zeros(n_states)
+        k3 = np.zeros(n_states)
+        k4 = np.zeros(n_states)
+        zip_ = zip0[si].copy()
+        pgen = pgen0.copy()
+        qgen = qgen0.copy()
+        pv = pv0.copy()
+        alive = np.ones(nm, dtype=np.int64)
+        pm_step = np.zeros(nm)
+        y = y0.copy()
+        v = np.zeros(nn, dtype=np.complex128)
+        cur = np.zeros(nn, dtype=np.complex128)
+        e = np.zeros(nm, dtype=np.complex128)
+        f = np.zeros(nx)
+        jac = np.zeros((nx, nx))
+        piv = np.zeros(nx, dtype=np.int64)
+        fu = np.zeros((nx, nu))
+        pey = np.zeros((nm, nx))
+        ped = np.zeros((nm, nm))
+        sens = np.zeros((nx, nu))
+        kpe = np.zeros((nm, nu))
+        col = np.zeros(nx)
+        pdc_bus = np.zeros(nn)
+        pe = np.zeros(nm)
+        pm = np.zeros(nm)
+        pe_n = np.zeros(nm)
+        delta_n = np.zeros(nm)
+        y_prev = y0.copy()
+        delta_prev = delta0.copy()
+        pdc = np.zeros(nd_max)
+        pdc_s = np.zeros(nd_max)
+        pdc_n = np.zeros(nd_max)
+        pdc_prev = np.zeros(nd_max)
+        th_n = np.zeros(n_mon)
+        theta0_mon = np.zeros(n_mon)
+        dc_out = np.zeros((nd_max, N_OUT))
+        dc_tmp = np.zeros((nd_max, N_OUT))
+        held = np.zeros(nd_max)
+        max_delay = 0
+        for d in range(nd):
+            max_delay = max(max_delay, int(dcp[si, d, P_DELAY_STEPS]))
+        ring = np.zeros((nd_max, max_delay + 1))
+        hsn = np.zeros(nm)
+        for g in range(nm):
+            hsn[g] = h_mach[si, g] * sn_pu[g]
+        h_i = h_mach[si]
+        dcp_i = dcp[si]
+        dcb = dc_bus[si]
+        dcm = dc_mon[si]
+        ucols = np.zeros(nm + nd, dtype=np.int64)
+        for g in range(nm):
+            ucols[g] = g
+        for d in range(nd):
+            ucols[nm + d] = nm + dcb[d]
+        y_err = np.zeros(nx)
+        y_pred = np.zeros(nx)
+        # ---- initial state
+        og = 2 * nm
+        om = og + nm * N_GOV_STATES
+        od = om + 2 * n_mon
+        for g in range(nm):
+            x[g] = delta0[g]
+            x[nm + g] = 0.0
+            sg = og + g * N_GOV_STATES
+            if gov_kind[g] == GOV_TGOV1:
+                x[sg] = pm0[g]
+                x[sg + 1] = pm0[g]
+            elif gov_kind[g] == GOV_IEEEG1:
+                x[sg] = 0.0
+                for j in range(1, N_GOV_STATES):
+                    x[sg + j] = pm0[g]
+        for m in range(n_mon):
+            theta0_mon[m] = y0[mon_pos[m]]
+        for d in range(nd):
+            dc_initial_state(x, od + d * N_STATES, dcp_i, d)
+        cfg = 0
+        need_refresh = True
+        since_refresh = 0
+        status[si] = STATUS_OK
+        fail_time[si] = np.nan
+        stats[si, 0] = 0.0
+        stats[si, 1] = 0.0
+        stats[si, 2] = 0.0
+        h = step_s
+        evp = 0
+        for k in range(n_steps + 1):
+            t = k * h
+            # ---- events due at this step
+            event_now = False
+            while evp < n_ev[si] and ev_step[si, evp] <= k:
+                event_now = True
+                kind = ev_kind[si, evp]
+                tg = ev_target[si, evp]
+                val = ev_value[si, evp]
+                if kind == EV_MACHINE_TRIP:
+                    alive[tg] = 0
+                    cfg = ev_cfg[si, evp]
+                    need_refresh = True
+                elif kind == EV_BRANCH_TRIP:
+                    cfg = ev_cfg[si, evp]
+                    need_refresh = True
+                elif kind == EV_STATIC_TRIP:
+                    pgen[tg] -= val
+                    qgen[tg] -= ev_value2[si, evp]
+                    if pv[tg] > 0:
+                        pv[tg] -= 1
+                    need_refresh = True
+                elif kind == EV_LOAD_STEP:
+                    if load_model == LM_POWER:
+                        zip_[tg, 0] += val
+                    elif load_model == LM_CURRENT:
+                        zip_[tg, 1] += val / v0[tg]
+                    else:
+                        zip_[tg, 2] += val / (v0[tg] * v0[tg])
+                    if load_model != LM_POWER:
+                        need_refresh = True
+                elif kind == EV_MECH_STEP:
+                    pm_step[tg] += val
+                evp += 1
+            Y = Ycfg[cfg]
+            # ---- delayed data-center inputs, held over the step
+            for d in range(nd):
+                dd = int(dcp_i[d, P_DELAY_STEPS])
+                if dd > 0:
+                    s0 = od + d * N_STATES
+                    raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
+                    ring[d, k % (dd + 1)] = measured_hz(x, s0, dcp_i, d, raw)
+                    held[d] = ring[d, (k + 1) % (dd + 1)] if k >= dd else 0.0
+            # ---- the network at x_k needs P_dc(x_k): evaluate the data centers first
+            for d in range(nd):
+                s0 = od + d * N_STATES
+                raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
+                dc_eval(x, s0, dcp_i, d, raw, held[d], k1, dc_out)
+                pdc[d] = dc_out[d, O_P_DC]
+            for i in range(nn):
+                pdc_bus[i] = 0.0
+            for d in range(nd):
+                pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) / base_mva
+            # ---- network solve at the step start (predictor from the linearisation)
+            for g in range(nm):
+                e[g] = emf[g] * complex(math.cos(x[g]), math.sin(x[g]))
+            # predictor: linearisation about the last solution plus the last step's
+            # prediction error (the second-order remainder changes slowly)
+            carry = k > 1 and not need_refresh and not event_now
+            if k > 0 and not need_refresh:
+                for r in range(nx):
+                    acc = y[r]
+                    for g in range(nm):
+                        acc += sens[r, g] * (x[g] - delta_prev[g])
+                    for d in range(nd):
+                        acc += sens[r, nm + dcb[d]] * (pdc[d] - pdc_prev[d]) / base_mva
+                    if carry:
+                        acc += y_err[r]
+                    y[r] = acc
+            for r in range(nx):
+                y_pred[r] = y[r]
+            if need_refresh:
+                network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
+                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
+                                             pey, ped, sens, kpe, col, ucols):
+                    status[si] = STATUS_NETWORK
+                    fail_time[si] = t
+                    break
+                stats[si, ST_REFRESH] += 1.0
+                need_refresh = False
+                since_refresh = 0
+            it = 0
+            refreshed = False
+            ok = True
+            while True:
+                err = network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
+                if err < tol:
+                    break
+                if not math.isfinite(err):
+                    ok = False
+                    break
+                if it >= max_iter:
+                    if refreshed:
+                        ok = False
+                        break
+                    if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv,
+                                                 fu, pey, ped, sens, kpe, col, ucols):
+                        ok = False
+                        break
+                    stats[si, ST_REFRESH] += 1.0
+                    refreshed = True
+                    since_refresh = 0
+                    it = 0
+                for r in range(nx):
+                    col[r] = f[r]
+                lu_solve(jac, piv, col)
+                for r in range(nx):
+                    y[r] -= col[r]
+                it += 1
+                stats[si, ST_NEWTON] += 1.0
+            if not ok:
+                status[si] = STATUS_NETWORK
+                fail_time[si] = t
+                break
+            stats[si, ST_MAXIT] = max(stats[si, ST_MAXIT], float(it))
+            for r in range(nx):
+                y_err[r] = y[r] - y_pred[r] + (y_err[r] if carry else 0.0)
+            since_refresh += 1
+            if it > 3 or since_refresh >= refresh_every:
+                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
+                                             pey, ped, sens, kpe, col, ucols):
+                    status[si] = STATUS_NETWORK
+                    fail_time[si] = t
+                    break
+                stats[si, ST_REFRESH] += 1.0
+                since_refresh = 0
+            machine_power(Y, v, e, alive, pe_n)
+            for g in range(nm):
+                delta_n[g] = x[g]
+                delta_prev[g] = x[g]
+            for d in range(nd):
+                pdc_n[d] = pdc[d]
+                pdc_prev[d] = pdc[d]
+            for m in range(n_mon):
+                th_n[m] = y[mon_pos[m]]
+            # ---- record sample k
+            if k % record_every == 0:
+                r = k // record_every
+                if r < n_rec:
+                    rec_f[si, r, 0] = f0 * (1.0 + _coi_dev_pu(x, nm, alive, hsn))
+                    for m in range(n_mon):
+                        rec_f[si, r, 1 + m] = f0 * (1.0 + _meter_dev_pu(x, om + 2 * m, tw, f0))
+                    if record_machines:
+                        for g in range(nm):
+                            sg = og + g * N_GOV_STATES
+                            rec_m[si, r, g] = pe_n[g] * base_mva
+                            if alive[g] > 0:
+                                pmg = _governor(gov_kind[g], gov_par, g, x, k2, sg, x[nm + g],
+                                                pm0[g])
+                                rec_m[si, r, nm + g] = (pmg - pm_step[g]) * sn_pu[g] * base_mva
+                            else:
+                                rec_m[si, r, nm + g] = 0.0
+                    if record_dc:
+                        for d in range(nd):
+                            for j in range(N_OUT):
+                                rec_dc[si, r, d, j] = dc_out[d, j]
+            if k == n_steps:
+                break
+            # ---- RK4 on the linearised network about the step start
+            _rhs(x, k1, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step, gov_kind,
+                 gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm, held,
+                 delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
+            for j in range(n_states):
+                xs[j] = x[j] + 0.5 * h * k1[j]
+            _rhs(xs, k2, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step,
+                 gov_kind, gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm,
+                 held, delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
+            for j in range(n_states):
+                xs[j] = x[j] + 0.5 * h * k2[j]
+            _rhs(xs, k3, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step,
+                 gov_kind, gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm,
+                 held, delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
+            for j in range(n_states):
+                xs[j] = x[j] + h * k3[j]
+            _rhs(xs, k4, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step,
+                 gov_kind, gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm,
+                 held, delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
+            for j in range(n_states):
+                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            # ---- limits
+            for g in range(nm):
+                sg = og + g * N_GOV_STATES
+                _clamp_governor(gov_kind[g], gov_par, g, x, sg)
+            for d in range(nd):
+                dc_clamp(x, od + d * N_STATES, dcp_i, d)
+            bad = False
+            for g in range(nm):
+                if alive[g] > 0 and abs(x[nm + g]) > MAX_DEVIATION_PU:
+                    bad = True
+            for j in range(n_states):
+                if not math.isfinite(x[j]):
+                    bad = True
+            if bad:
+                status[si] = STATUS_DIVERGED
+                fail_time[si] = t + h
+                break

@@ -1,0 +1,139 @@
+"""Parameter metadata and strict validation for frozen parameter dataclasses.
+
+Every public parameter is declared with :func:`meta` (unit, description, valid range,
+source), as ANDES ``NumParam`` and PyPSA's attribute tables do. The same metadata drives
+input validation (:func:`build`) and the parameter tables in ``docs/model.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from typing import Any, Mapping
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario or sweep input: names the field, the value and the valid range."""
+
+
+def meta(unit: str, description: str, low: float | None = None, high: float | None = None,
+         *, low_open: bool = False, high_open: bool = False, choices: tuple | None = None,
+         source: str = "") -> dict:
+    """Field metadata: ``unit`` ("1" for dimensionless), description, valid range, source."""
+    return {"unit": unit, "description": description, "low": low, "high": high,
+            "low_open": low_open, "high_open": high_open, "choices": choices, "source": source}
+
+
+def range_text(m: Mapping[str, Any]) -> str:
+    """Human-readable valid range of a field, e.g. ``(0, 1]``."""
+    if m.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in m["choices"])
+    lo, hi = m.get("low"), m.get("high")
+    left = "(" if (lo is None or m.get("low_open")) else "["
+    right = ")" if (hi is None or m.get("high_open")) else "]"
+    return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+
+
+def check_value(path: str, value: Any, m: Mapping[str, Any]) -> None:
+    """Raise :class:`ScenarioError` if ``value`` is outside the declared range/choices."""
+    if m.get("choices") is not None:
+        if value not in m["choices"]:
+            raise ScenarioError(f"{path} = {value!r}: must be {range_text(m)}")
+        return
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise ScenarioError(f"{path} = {value!r}: must be a finite number in {range_text(m)}")
+        lo, hi = m.get("low"), m.get("high")
+        bad = (lo is not None and (value < lo or (m.get("low_open") and value == lo))) or \
+              (hi is not None and (value > hi or (m.get("high_open") and value == hi)))
+        if bad:
+            raise ScenarioError(f"{path} = {value!r}: must be in {range_text(m)} [{m.get('unit')}]")
+
+
+def _coerce(path: str, value: Any, annotation: Any) -> Any:
+    """Check ``value`` against a simple type annotation; ints are accepted for floats."""
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(annotation)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(path, value, arg)
+            except ScenarioError as exc:
+                errors.append(str(exc))
+        raise ScenarioError(errors[0] if errors else f"{path}: invalid value {value!r}")
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{path} = {value!r}: must be a list")
+        (item,) = typing.get_args(annotation)[:1]
+        return tuple(_coerce(f"{path}[{i}]", v, item) for i, v in enumerate(value))
+    if annotation is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{path} = {value!r}: must be a number")
+        return float(value)
+    if annotation is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{path} = {value!r}: must be an integer")
+        return value
+    if annotation is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{path} = {value!r}: must be true or false")
+        return value
+    if annotation is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{path} = {value!r}: must be a string")
+        return value
+    return value
+
+
+def build(cls: type, data: Mapping[str, Any] | None, path: str,
+          nested: Mapping[str, Any] | None = None) -> Any:
+    """Build frozen dataclass ``cls`` from a TOML table, strictly.
+
+    Unknown keys, wrong types and out-of-range values raise :class:`ScenarioError` naming
+    ``path.key``. ``nested`` maps field names to already-built sub-objects (sub-tables).
+    """
+    data = dict(data or {})
+    nested = dict(nested or {})
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"{path}: must be a table")
+    # fields without metadata are internal (filled by the loader), not user-settable
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.metadata or f.name in nested}
+    hints = typing.get_type_hints(cls)
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ScenarioError(f"{path}.{unknown[0]}: unknown key (valid keys: {', '.join(sorted(fields))})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name in nested:
+            kwargs[name] = nested[name]
+            continue
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ScenarioError(f"{path}.{name}: missing required key "
+                                    f"({f.metadata.get('description', '')}, valid range {range_text(f.metadata)})")
+            continue
+        value = _coerce(f"{path}.{name}", data[name], hints[name])
+        if value is not None and f.metadata:
+            check_value(f"{path}.{name}", value, f.metadata)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def parameter_table(cls: type) -> list[dict]:
+    """Rows (name, unit, default, range, description, source) for the docs."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        if not f.metadata:
+            continue
+        default = "required" if f.default is dataclasses.MISSING else f.default
+        rows.append({"name": f.name, "unit": f.metadata["unit"], "default": default,
+                     "range": range_text(f.metadata), "description": f.metadata["description"],
+                     "source": f.metadata.get("source", "")})
+    return rows
