@@ -188,7 +188,8 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
                      buses: Sequence[int] = (), meter_tf_s: float = 0.02,
                      meter_tw_s: float = 0.02, record_every: int = 1,
                      record_machines: bool = False, record_datacenters: bool = True,
-                     tol_pu: float = 1e-9, max_iter: int = 8, refresh_every: int = 100
+                     method: str = "rk4", tol_pu: float = 1e-9, max_iter: int = 8,
+                     refresh_every: int = 100
                      ) -> NetworkResult:
     """Simulate a batch of scenarios on ``case`` with fixed step ``step_s`` [s].
 
@@ -196,7 +197,8 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     are always metered). ``load_model``: one of :data:`LOAD_MODELS`. ``static_gen_mode``:
     generators without a dynamic record keep P and |V| ("pv", as ANDES) or inject their
     power-flow P and Q ("constant_pq"). Meter constants ``meter_tf_s``, ``meter_tw_s`` as
-    ANDES BusFreq ``Tf``, ``Tw``.
+    ANDES BusFreq ``Tf``, ``Tw``. ``method``: "rk4" (classical Runge–Kutta, default) or
+    "trapezoid" (implicit trapezoidal rule, ANDES' integrator, for like-for-like checks).
     """
     if isinstance(scenarios, NetworkScenario):
         scenarios = [scenarios]
@@ -218,6 +220,9 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) \
                 or not (lo <= val <= hi) or (name == "duration_s" and val <= 0):
             raise ValueError(f"{name} = {val!r}: must be a number in [{lo}, {hi}]")
+    if method not in ("rk4", "trapezoid"):
+        raise ValueError(f"method = {method!r}: must be 'rk4' or 'trapezoid'")
+    meth = kn.METHOD_RK4 if method == "rk4" else kn.METHOD_TRAPEZOID
     if not isinstance(record_every, int) or record_every < 1:
         raise ValueError(f"record_every = {record_every!r}: must be an integer >= 1")
     n_steps = int(round(duration_s / step_s))
@@ -253,8 +258,13 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     for i, sc in enumerate(scenarios):
         rows = []
         for j, dc in enumerate(sc.datacenters):
+            if not isinstance(dc, NetworkDataCenter) and hasattr(dc, "measurement") \
+                    and hasattr(dc, "bus"):
+                # a dcffr.models.datacenter.DataCenter carries its bus and signal source
+                dc = NetworkDataCenter(bus=dc.bus, model=dc, signal=dc.measurement.source)
             if not isinstance(dc, NetworkDataCenter):
-                raise ValueError(f"scenarios[{i}].datacenters[{j}]: must be a NetworkDataCenter")
+                raise ValueError(f"scenarios[{i}].datacenters[{j}]: must be a NetworkDataCenter "
+                                 "or a dcffr.models.datacenter.DataCenter")
             bi = case.bus_index(_as_int_bus(f"scenarios[{i}].datacenters[{j}].bus", dc.bus))
             rows.append((bi, dc.packed(step_s), dc.signal))
             if dc.signal == "bus" and bi not in metered:
@@ -393,7 +403,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         float(meter_tw_s), float(case.f0_hz),
         dcp, dc_bus, dc_mon, n_dc,
         ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, lm,
-        float(step_s), n_steps, record_every, float(tol_pu), int(max_iter), int(refresh_every),
+        float(step_s), n_steps, meth, record_every, float(tol_pu), int(max_iter), int(refresh_every),
         rec_f, rec_m, bool(record_machines), rec_dc, bool(record_datacenters),
         status, fail, stats)
     time_s = np.arange(n_rec) * step_s * record_every

@@ -56,6 +56,7 @@ IG_KN = 12
 N_GOV_STATES = 6
 # status codes
 STATUS_OK, STATUS_DIVERGED, STATUS_NETWORK = 0, 1, 2
+METHOD_RK4, METHOD_TRAPEZOID = 0, 1
 MAX_DEVIATION_PU = 0.25
 # solver statistics columns
 ST_NEWTON, ST_REFRESH, ST_MAXIT = 0, 1, 2
@@ -65,7 +66,7 @@ ST_NEWTON, ST_REFRESH, ST_MAXIT = 0, 1, 2
 # dense LU with partial pivoting (small systems; avoids LAPACK call overhead per step)
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def lu_factor(a, piv):
     """In-place LU factorisation with partial pivoting; returns False if singular."""
     n = a.shape[0]
@@ -94,7 +95,7 @@ def lu_factor(a, piv):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy', fastmath=True)
 def lu_solve(lu, piv, b):
     """Solve in place ``A x = b`` given :func:`lu_factor` output."""
     n = lu.shape[0]
@@ -120,13 +121,13 @@ def lu_solve(lu, piv, b):
 # network equations
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _voltages(y, nn, v):
     for i in range(nn):
         v[i] = y[nn + i] * complex(math.cos(y[i]), math.sin(y[i]))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy', fastmath=True)
 def network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc, v, cur, f):
     """Mismatch ``f`` (2 nn) at ``y``; also fills bus voltages ``v`` and injections ``cur``.
 
@@ -158,7 +159,7 @@ def network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc, v, cur, f):
     return err
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy', fastmath=True)
 def machine_power(Y, v, e, alive, pe):
     """Air-gap power of each machine [pu system base]: Re(E conj(Y_GN V + Y_GG E))."""
     nn = v.shape[0]
@@ -175,7 +176,7 @@ def machine_power(Y, v, e, alive, pe):
         pe[g] = (e[g] * acc.conjugate()).real
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def network_jacobian(Y, y, e, zip_, pv, v, cur, jac, fu):
     """Jacobian ``jac = dF/dy`` (2nn x 2nn) and ``fu = dF/d[delta, P_bus]`` (2nn x (nm+nn)).
 
@@ -215,7 +216,7 @@ def network_jacobian(Y, y, e, zip_, pv, v, cur, jac, fu):
         fu[i, nm + i] = 1.0     # dF_P,i / dP_draw,i  (extra load at bus i, pu)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def machine_power_partials(Y, v, y, e, alive, pey, ped):
     """dPe/dy (nm x 2nn) and explicit dPe/ddelta (nm x nm)."""
     nn = v.shape[0]
@@ -237,7 +238,7 @@ def machine_power_partials(Y, v, y, e, alive, pey, ped):
         ped[g, g] += (1j * eg * acc.conjugate()).real
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu, pey, ped, sens,
                           kpe, col, ucols):
     """Factor the Jacobian at ``y`` and fill columns ``ucols`` of ``sens = dy/du`` and
@@ -273,7 +274,7 @@ def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu, pey, p
 # machine, governor, meter and data-center derivatives
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _governor(kind, gp, g, x, dx, o, dw, pm0):
     """Mechanical power [pu machine base] of machine ``g``; governor states at ``x[o:o+6]``,
     derivatives written to ``dx[o:o+6]``. ``gp`` is the (nm, 24) parameter array."""
@@ -321,7 +322,7 @@ def _governor(kind, gp, g, x, dx, o, dw, pm0):
     return pm0
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _clamp_governor(kind, gp, g, x, o):
     if kind == GOV_TGOV1 and gp[g, TG_T1] > 0.0:
         x[o] = min(max(x[o], gp[g, TG_VMIN]), gp[g, TG_VMAX])
@@ -329,13 +330,13 @@ def _clamp_governor(kind, gp, g, x, o):
         x[o + 1] = min(max(x[o + 1], gp[g, IG_PMIN]), gp[g, IG_PMAX])
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _meter_dev_pu(x, o, tw, f0):
     """BusFreq output at state offset ``o``: deviation [pu] = (x_L - x_W) / (Tw 2 pi f0)."""
     return (x[o] - x[o + 1]) / (tw * 2.0 * math.pi * f0)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _coi_dev_pu(x, nm, alive, hsn):
     """Centre-of-inertia speed deviation [pu], weights H*S of the machines in service."""
     hs = 0.0
@@ -347,7 +348,7 @@ def _coi_dev_pu(x, nm, alive, hsn):
     return acc / hs if hs > 0.0 else 0.0
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
     """Frequency deviation seen by data center ``d`` [Hz]: its meter, or the COI if -1."""
     m = dc_mon[d]
@@ -356,7 +357,7 @@ def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
     return _coi_dev_pu(x, nm, alive, hsn) * f0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _rhs(x, dx, nm, n_mon, nd, alive, h_mach, sn_pu, hsn, damp, pm0, pm_step, gov_kind,
          gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp, dc_bus, dc_mon, held,
          delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc, dc_out):
@@ -417,14 +418,14 @@ def _rhs(x, dx, nm, n_mon, nd, alive, h_mach, sn_pu, hsn, damp, pm0, pm_step, go
 # batch driver
 # ---------------------------------------------------------------------------------------
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model='numpy')
 def simulate_network_batch(
         Ycfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
         emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
         mon_pos, tf, tw, f0,
         dcp, dc_bus, dc_mon, n_dc,
         ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
-        step_s, n_steps, record_every, tol, max_iter, refresh_every,
+        step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
         rec_f, rec_m, record_machines, rec_dc, record_dc,
         status, fail_time, stats):
     """Simulate every scenario of a batch (``prange`` over scenarios).
@@ -452,8 +453,9 @@ def simulate_network_batch(
         xs = np.zeros(n_states)
         k1 = np.zeros(n_states)
         k2 = np.zeros(n_states)
-        k3 = np.zeros(n_states)
-        k4 = np.zeros(n_states)
+        kc = np.zeros(n_states)
+        ksum = np.zeros(n_states)
+        wn = 2.0 * math.pi * f0
         zip_ = zip0[si].copy()
         pgen = pgen0.copy()
         qgen = qgen0.copy()
@@ -642,10 +644,17 @@ def simulate_network_batch(
                 for r in range(nx):
                     col[r] = f[r]
                 lu_solve(jac, piv, col)
+                dmax = 0.0
                 for r in range(nx):
                     y[r] -= col[r]
+                    dmax = max(dmax, abs(col[r]))
                 it += 1
                 stats[si, ST_NEWTON] += 1.0
+                if dmax < tol:
+                    # converged on the increment (the residual is ~ contraction * increment);
+                    # bring the voltages up to date without another mismatch evaluation
+                    _voltages(y, nn, v)
+                    break
             if not ok:
                 status[si] = STATUS_NETWORK
                 fail_time[si] = t
@@ -694,27 +703,76 @@ def simulate_network_batch(
                                 rec_dc[si, r, d, j] = dc_out[d, j]
             if k == n_steps:
                 break
-            # ---- RK4 on the linearised network about the step start
-            _rhs(x, k1, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step, gov_kind,
-                 gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm, held,
-                 delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
+            # ---- RK4 on the linearised network about the step start (stage code inline:
+            # a call with this many array arguments costs more than the stage itself)
             for j in range(n_states):
-                xs[j] = x[j] + 0.5 * h * k1[j]
-            _rhs(xs, k2, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step,
-                 gov_kind, gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm,
-                 held, delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
-            for j in range(n_states):
-                xs[j] = x[j] + 0.5 * h * k2[j]
-            _rhs(xs, k3, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step,
-                 gov_kind, gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm,
-                 held, delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
-            for j in range(n_states):
-                xs[j] = x[j] + h * k3[j]
-            _rhs(xs, k4, nm, n_mon, nd, alive, h_i, sn_pu, hsn, damp, pm0, pm_step,
-                 gov_kind, gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp_i, dcb, dcm,
-                 held, delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc_s, dc_tmp)
-            for j in range(n_states):
-                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                xs[j] = x[j]
+                ksum[j] = 0.0
+            stage = 0
+            while True:
+                # data centers
+                for d in range(nd):
+                    s0 = od + d * N_STATES
+                    df_hz = _dc_signal_hz(xs, d, dcm, nm, om, alive, hsn, tw, f0)
+                    dc_eval(xs, s0, dcp_i, d, df_hz, held[d], kc, dc_tmp)
+                    pdc_s[d] = dc_tmp[d, O_P_DC]
+                for g in range(nm):
+                    sg = og + g * N_GOV_STATES
+                    if alive[g] == 0:
+                        kc[g] = 0.0
+                        kc[nm + g] = 0.0
+                        for j in range(N_GOV_STATES):
+                            kc[sg + j] = 0.0
+                        continue
+                    # electrical power from u = [delta, P_draw at retained buses]
+                    pe_g = pe_n[g]
+                    for hh in range(nm):
+                        pe_g += kpe[g, hh] * (xs[hh] - delta_n[hh])
+                    for d in range(nd):
+                        pe_g += kpe[g, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
+                    dw = xs[nm + g]
+                    pm_g = _governor(gov_kind[g], gov_par, g, xs, kc, sg, dw, pm0[g]) - pm_step[g]
+                    kc[g] = wn * dw
+                    kc[nm + g] = (pm_g - pe_g / sn_pu[g] - damp[g] * dw) / (2.0 * h_i[g])
+                # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
+                for m in range(n_mon):
+                    rr = mon_pos[m]
+                    th = th_n[m]
+                    for hh in range(nm):
+                        th += sens[rr, hh] * (xs[hh] - delta_n[hh])
+                    for d in range(nd):
+                        th += sens[rr, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
+                    o = om + 2 * m
+                    kc[o] = ((th - theta0_mon[m]) - xs[o]) / tf
+                    kc[o + 1] = (xs[o] - xs[o + 1]) / tw
+                if method == METHOD_RK4:
+                    wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
+                    cnext = 0.5 * h if stage < 2 else h
+                    for j in range(n_states):
+                        ksum[j] += wgt * kc[j]
+                        xs[j] = x[j] + cnext * kc[j]
+                    stage += 1
+                    if stage == 4:
+                        for j in range(n_states):
+                            x[j] += h / 6.0 * ksum[j]
+                        break
+                else:
+                    # implicit trapezoidal rule (as ANDES), fixed-point iteration
+                    if stage == 0:
+                        for j in range(n_states):
+                            ksum[j] = kc[j]
+                            xs[j] = x[j] + h * kc[j]
+                    else:
+                        change = 0.0
+                        for j in range(n_states):
+                            vj = x[j] + 0.5 * h * (ksum[j] + kc[j])
+                            change = max(change, abs(vj - xs[j]) / (1.0 + abs(vj)))
+                            xs[j] = vj
+                        if change < 1e-13 or stage >= 60:
+                            for j in range(n_states):
+                                x[j] = xs[j]
+                            break
+                    stage += 1
             # ---- limits
             for g in range(nm):
                 sg = og + g * N_GOV_STATES
