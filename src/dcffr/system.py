@@ -70,8 +70,9 @@ def pack(scenarios: list[Scenario]) -> PackedBatch:
 
     grid = np.zeros((n, K.N_GRID))
     gov = np.zeros((n, n_gov, K.N_GOV))
-    gov[:, :, K.GV_R] = 1.0
+    gov[:, :, K.GV_R] = 1.0          # padding rows (unused groups) stay well defined
     gov[:, :, K.GV_T3] = 1.0
+    gov[:, :, K.GV_INV_T3] = 1.0
     dc = np.zeros((n, n_dc_max, N_PARAMS))
     n_dc = np.zeros(n, dtype=np.int64)
     step_t = np.full((n, n_step), np.inf)
@@ -89,6 +90,9 @@ def pack(scenarios: list[Scenario]) -> PackedBatch:
         grid[i, K.GR_SUM_SHARE] = sum(x.share for x in g.governor)
         grid[i, K.GR_N_GOV] = len(g.governor)
         grid[i, K.GR_T_EVENT] = s.first_event_time_s()
+        grid[i, K.GR_INV_2H] = 1.0 / (2.0 * g.inertia_h_s)
+        grid[i, K.GR_INV_BASE] = 1.0 / base
+        grid[i, K.GR_INV_SUM_SHARE] = 1.0 / grid[i, K.GR_SUM_SHARE]
         if g.agc is not None:
             grid[i, K.GR_AGC_ON] = 1.0
             grid[i, K.GR_AGC_KI] = g.agc.ki_per_s
@@ -97,8 +101,10 @@ def pack(scenarios: list[Scenario]) -> PackedBatch:
             grid[i, K.GR_AGC_MAX] = g.agc.p_max_mw / base
         for j, x in enumerate(g.governor):
             t2, t3 = x.lead_lag_s()
-            gov[i, j] = [x.share, x.loading_pu, x.droop_pu, x.governor_lag_s(), t2, t3,
-                         x.vmax_pu, x.vmin_pu, x.dt_pu, x.km]
+            t1 = x.governor_lag_s()
+            gov[i, j] = [x.share, x.loading_pu, x.droop_pu, t1, t2, t3, x.vmax_pu, x.vmin_pu,
+                         x.dt_pu, x.km, x.km / x.droop_pu, 1.0 / t1 if t1 > 0 else 0.0, 1.0 / t3,
+                         t2 / t3]
         n_dc[i] = len(s.datacenters)
         for d, center in enumerate(s.datacenters):
             dc[i, d] = pack_datacenter(center, s.simulation.step_s)

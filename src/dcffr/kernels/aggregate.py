@@ -23,10 +23,11 @@ from .metrics import (D_SIZE, DC_METRICS, G_HEADER, GRID_METRICS, dc_metrics_fin
                       grid_metrics_update)
 
 (GR_F0, GR_BASE, GR_H, GR_D, GR_AGC_ON, GR_AGC_KI, GR_AGC_BETA, GR_AGC_MIN, GR_AGC_MAX,
- GR_SUM_SHARE, GR_N_GOV, GR_T_EVENT) = range(12)
-N_GRID = 12
-(GV_SHARE, GV_PREF, GV_R, GV_T1, GV_T2, GV_T3, GV_VMAX, GV_VMIN, GV_DT, GV_KM) = range(10)
-N_GOV = 10
+ GR_SUM_SHARE, GR_N_GOV, GR_T_EVENT, GR_INV_2H, GR_INV_BASE, GR_INV_SUM_SHARE) = range(15)
+N_GRID = 15
+(GV_SHARE, GV_PREF, GV_R, GV_T1, GV_T2, GV_T3, GV_VMAX, GV_VMIN, GV_DT, GV_KM,
+ GV_KM_OVER_R, GV_INV_T1, GV_INV_T3, GV_T2_OVER_T3) = range(14)
+N_GOV = 14
 
 GRID_SIGNALS = ("frequency_hz", "p_mech_mw", "p_disturbance_mw", "p_agc_mw")
 N_GRID_SIG = 4
@@ -71,14 +72,14 @@ def _rhs(t, t_step, x, grid, gov, dcp, n_dc, held, step_t, step_mw, prof_t, prof
     if (p_agc >= grid[GR_AGC_MAX] and d_agc > 0.0) or (p_agc <= grid[GR_AGC_MIN] and d_agc < 0.0):
         d_agc = 0.0
     dx[1] = d_agc
-    agc_group = p_agc / grid[GR_SUM_SHARE]
+    agc_group = p_agc * grid[GR_INV_SUM_SHARE]
     p_mech = 0.0
     for g in range(n_gov):
-        u = gov[g, GV_PREF] + agc_group - gov[g, GV_KM] * omega / gov[g, GV_R]
+        u = gov[g, GV_PREF] + agc_group - gov[g, GV_KM_OVER_R] * omega
         iv = 2 + 2 * g
         if gov[g, GV_T1] > 0.0:
             v = x[iv]
-            dv = (u - v) / gov[g, GV_T1]
+            dv = (u - v) * gov[g, GV_INV_T1]
             if (v >= gov[g, GV_VMAX] and dv > 0.0) or (v <= gov[g, GV_VMIN] and dv < 0.0):
                 dv = 0.0
             dx[iv] = dv
@@ -86,8 +87,8 @@ def _rhs(t, t_step, x, grid, gov, dcp, n_dc, held, step_t, step_mw, prof_t, prof
             v = min(max(u, gov[g, GV_VMIN]), gov[g, GV_VMAX])
             dx[iv] = 0.0
         z = x[iv + 1]
-        dx[iv + 1] = (v - z) / gov[g, GV_T3]
-        pm = z + gov[g, GV_T2] / gov[g, GV_T3] * (v - z) - gov[g, GV_DT] * omega
+        dx[iv + 1] = (v - z) * gov[g, GV_INV_T3]
+        pm = z + gov[g, GV_T2_OVER_T3] * (v - z) - gov[g, GV_DT] * omega
         p_mech += gov[g, GV_SHARE] * (pm - gov[g, GV_PREF])
     # data centers, all seeing the system frequency
     df_hz = omega * f0
@@ -97,7 +98,7 @@ def _rhs(t, t_step, x, grid, gov, dcp, n_dc, held, step_t, step_mw, prof_t, prof
         dc_eval(x, off + d * N_STATES, dcp, d, df_hz, held[d], dx, dc_out)
         dp_dc += dc_out[d, O_P_DC] - dcp[d, 0]
     p_dist = _disturbance_mw(t, t_step, step_t, step_mw, prof_t, prof_mw, n_prof)
-    dx[0] = (p_mech - (p_dist + dp_dc) / base - grid[GR_D] * omega) / (2.0 * grid[GR_H])
+    dx[0] = (p_mech - (p_dist + dp_dc) * grid[GR_INV_BASE] - grid[GR_D] * omega) * grid[GR_INV_2H]
     sig[0] = f0 * (1.0 + omega)
     sig[1] = p_mech * base
     sig[2] = p_dist

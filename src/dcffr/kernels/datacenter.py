@@ -32,8 +32,11 @@ from ..models.datacenter import DataCenter
  P_TAU_RESTORE, P_TAU_SCHED, P_CATCHUP, P_SCHED_ON, P_BACKLOG_TAPER, P_K_UPS, P_TAU_UPS,
  P_E_UPS, P_UPS_MAX, P_UPS_CH_MAX, P_SOC_FLOOR, P_SOC_MAX, P_ETA_DIS, P_ETA_CH,
  P_EXPORT, P_RECHARGE_TARGET, P_RECHARGE_MW, P_SOC_TAPER, P_TAU_COOL, P_TAU_MEAS,
- P_DELAY_STEPS, P_DEADBAND, P_DB_CONT, P_STRATEGY, P_SOC0) = range(34)
-N_PARAMS = 34
+ P_DELAY_STEPS, P_DEADBAND, P_DB_CONT, P_STRATEGY, P_SOC0,
+ # reciprocals, precomputed so that the hot loop multiplies instead of dividing
+ P_INV_TAU_IT, P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS, P_INV_TAU_COOL,
+ P_INV_TAU_MEAS, P_INV_TAPER, P_INV_E, P_INV_BACKLOG_TAPER, P_INV_ETA_DIS) = range(44)
+N_PARAMS = 44
 STRATEGIES = {"none": 0, "ups_only": 1, "coordinated": 2}
 
 # --- state row -------------------------------------------------------------------------
@@ -88,6 +91,16 @@ def pack_datacenter(dc: DataCenter, step_s: float) -> np.ndarray:
     p[P_DB_CONT] = 1.0 if dc.control.deadband_kind == "continuous" else 0.0
     p[P_STRATEGY] = float(STRATEGIES[dc.control.strategy])
     p[P_SOC0] = u.soc_initial
+    p[P_INV_TAU_IT] = 1.0 / dc.it.tau_s
+    p[P_INV_TAU_RESTORE] = 1.0 / dc.it.restore_tau_s
+    p[P_INV_TAU_SCHED] = 1.0 / dc.it.scheduler_tau_s
+    p[P_INV_TAU_UPS] = 1.0 / u.tau_s
+    p[P_INV_TAU_COOL] = 1.0 / dc.cooling.tau_s if dc.cooling.tau_s > 0 else 0.0
+    p[P_INV_TAU_MEAS] = 1.0 / dc.measurement.filter_tau_s if dc.measurement.filter_tau_s > 0 else 0.0
+    p[P_INV_TAPER] = 1.0 / u.soc_taper
+    p[P_INV_E] = 1.0 / u.energy_mwh
+    p[P_INV_BACKLOG_TAPER] = 1.0 / dc.it.backlog_taper_mwh
+    p[P_INV_ETA_DIS] = 1.0 / u.eta_discharge
     return p
 
 
@@ -116,9 +129,9 @@ def measured_hz(x, xo, p, d, df_raw_hz):
 @njit(cache=True, inline="always", error_model="numpy")
 def _ups_limits(soc, p, d, facility_load_mw):
     """(lower, upper) UPS power limits [MW]: inverter rating, BMS taper at the SOC limits, no-export."""
-    taper = p[d, P_SOC_TAPER]
-    hi = p[d, P_UPS_MAX] * _clip((soc - p[d, P_SOC_FLOOR]) / taper, 0.0, 1.0)
-    lo = -p[d, P_UPS_CH_MAX] * _clip((p[d, P_SOC_MAX] - soc) / taper, 0.0, 1.0)
+    inv_taper = p[d, P_INV_TAPER]
+    hi = p[d, P_UPS_MAX] * _clip((soc - p[d, P_SOC_FLOOR]) * inv_taper, 0.0, 1.0)
+    lo = -p[d, P_UPS_CH_MAX] * _clip((p[d, P_SOC_MAX] - soc) * inv_taper, 0.0, 1.0)
     if p[d, P_EXPORT] == 0.0:
         hi = min(hi, max(facility_load_mw, 0.0))
     return lo, hi
@@ -128,7 +141,7 @@ def _ups_limits(soc, p, d, facility_load_mw):
 def _resume_available_mw(backlog_mwh, p, d):
     """Power above nominal IT load available to catch up deferred work [MW]."""
     headroom = min(p[d, P_IT_PEAK] - p[d, P_IT0], p[d, P_CATCHUP])
-    return headroom * _clip(backlog_mwh / p[d, P_BACKLOG_TAPER], 0.0, 1.0)
+    return headroom * _clip(backlog_mwh * p[d, P_INV_BACKLOG_TAPER], 0.0, 1.0)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -141,7 +154,7 @@ def dc_eval(x, xo, p, d, df_raw_hz, df_held_hz, dx, out):
     strategy = p[d, P_STRATEGY]
     # measurement
     if p[d, P_TAU_MEAS] > 0.0:
-        dx[xo + S_FMEAS] = (df_raw_hz - x[xo + S_FMEAS]) / p[d, P_TAU_MEAS]
+        dx[xo + S_FMEAS] = (df_raw_hz - x[xo + S_FMEAS]) * p[d, P_INV_TAU_MEAS]
     else:
         dx[xo + S_FMEAS] = 0.0
     df = df_held_hz if p[d, P_DELAY_STEPS] > 0.0 else measured_hz(x, xo, p, d, df_raw_hz)
@@ -163,11 +176,11 @@ def dc_eval(x, xo, p, d, df_raw_hz, df_held_hz, dx, out):
     # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
     if coordinated and active:
         c_fast = _clip(s_it, -resume, p[d, P_CURTAIL])
-        tau_fast = p[d, P_TAU_IT]
+        inv_tau_fast = p[d, P_INV_TAU_IT]
     else:
         c_fast = 0.0
-        tau_fast = p[d, P_TAU_RESTORE]
-    dx[xo + S_R_FAST] = (c_fast - r_fast) / tau_fast
+        inv_tau_fast = p[d, P_INV_TAU_RESTORE]
+    dx[xo + S_R_FAST] = (c_fast - r_fast) * inv_tau_fast
 
     # slow scheduler: takes over the UPS share by deferring work; catches up when in band
     c_sched = 0.0
@@ -178,42 +191,42 @@ def dc_eval(x, xo, p, d, df_raw_hz, df_held_hz, dx, out):
             c_sched = _clip(s_ups, min(lo, 0.0), max(hi, 0.0))
         else:
             c_sched = -resume
-    dx[xo + S_R_SCHED] = (c_sched - r_sched) / p[d, P_TAU_SCHED]
+    dx[xo + S_R_SCHED] = (c_sched - r_sched) * p[d, P_INV_TAU_SCHED]
 
     # IT and cooling power
     r_it = r_fast + r_sched
     p_it = p[d, P_IT0] - r_it
     if p[d, P_TAU_COOL] > 0.0:
         p_cool = x[xo + S_P_COOL]
-        dx[xo + S_P_COOL] = ((p[d, P_PUE] - 1.0) * p_it - p_cool) / p[d, P_TAU_COOL]
+        dx[xo + S_P_COOL] = ((p[d, P_PUE] - 1.0) * p_it - p_cool) * p[d, P_INV_TAU_COOL]
     else:
         p_cool = (p[d, P_PUE] - 1.0) * p_it
         dx[xo + S_P_COOL] = 0.0
 
     # UPS: droop minus what the scheduler has taken over; recharge only inside the band
-    soc = x[xo + S_E_BATT] / p[d, P_E_UPS]
+    soc = x[xo + S_E_BATT] * p[d, P_INV_E]
     if strategy == 0.0:
         c_ups = 0.0
     elif active:
         c_ups = s_ups - r_sched if coordinated else s_ups
     else:
-        c_ups = -p[d, P_RECHARGE_MW] * _clip((p[d, P_RECHARGE_TARGET] - soc) / p[d, P_SOC_TAPER], 0.0, 1.0)
+        c_ups = -p[d, P_RECHARGE_MW] * _clip((p[d, P_RECHARGE_TARGET] - soc) * p[d, P_INV_TAPER], 0.0, 1.0)
     lo_u, hi_u = _ups_limits(soc, p, d, p_it + p_cool)
     c_ups = _clip(c_ups, lo_u, hi_u)
     p_ups = _clip(x[xo + S_P_UPS], lo_u, hi_u)
-    d_ups = (c_ups - x[xo + S_P_UPS]) / p[d, P_TAU_UPS]
+    d_ups = (c_ups - x[xo + S_P_UPS]) * p[d, P_INV_TAU_UPS]
     if (x[xo + S_P_UPS] >= hi_u and d_ups > 0.0) or (x[xo + S_P_UPS] <= lo_u and d_ups < 0.0):
         d_ups = 0.0                           # non-windup limiter
     dx[xo + S_P_UPS] = d_ups
 
     # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
     if p_ups > 0.0:
-        dx[xo + S_E_BATT] = -p_ups / p[d, P_ETA_DIS] / 3600.0
+        dx[xo + S_E_BATT] = -p_ups * p[d, P_INV_ETA_DIS] * (1.0 / 3600.0)
     else:
-        dx[xo + S_E_BATT] = -p_ups * p[d, P_ETA_CH] / 3600.0
+        dx[xo + S_E_BATT] = -p_ups * p[d, P_ETA_CH] * (1.0 / 3600.0)
 
     # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up
-    d_backlog = r_it / 3600.0
+    d_backlog = r_it * (1.0 / 3600.0)
     if x[xo + S_BACKLOG] <= 0.0 and d_backlog < 0.0:
         d_backlog = 0.0
     dx[xo + S_BACKLOG] = d_backlog
@@ -249,7 +262,7 @@ def dc_clamp(x, xo, p, d):
         x[xo + S_R_SCHED] += lo_r - r_total
     p_it = p[d, P_IT0] - (x[xo + S_R_FAST] + x[xo + S_R_SCHED])
     p_cool = x[xo + S_P_COOL] if p[d, P_TAU_COOL] > 0.0 else (p[d, P_PUE] - 1.0) * p_it
-    soc = x[xo + S_E_BATT] / p[d, P_E_UPS]
+    soc = x[xo + S_E_BATT] * p[d, P_INV_E]
     lo_u, hi_u = _ups_limits(soc, p, d, p_it + p_cool)
     x[xo + S_P_UPS] = _clip(x[xo + S_P_UPS], lo_u, hi_u)
     for i in range(N_STATES):
