@@ -195,6 +195,12 @@ def _check_steps(sim: Simulation, grid, dcs: tuple[DataCenter, ...]) -> None:
             raise ScenarioError(f"{pre}.ups.soc_taper = {dc.ups.soc_taper}: the SOC taper band lasts "
                                 f"{band_s:.3g} s at full power, must be >= 2 steps ({2 * sim.step_s:g} s): "
                                 "raise soc_taper or energy_mwh, or lower step_s")
+        if dc.it.catchup_mw > 0:
+            queue_s = dc.it.backlog_taper_mwh * 3600.0 / dc.it.catchup_mw
+            if queue_s < 2.0 * sim.step_s:
+                raise ScenarioError(f"{pre}.it.catchup_mw = {dc.it.catchup_mw}: the queue taper "
+                                    f"({dc.it.backlog_taper_mwh} MWh) lasts {queue_s:.3g} s at that rate, "
+                                    f"must be >= 2 steps ({2 * sim.step_s:g} s): raise backlog_taper_mwh")
     for name, tau in taus:
         if tau > 0 and sim.step_s > 0.5 * tau:
             raise ScenarioError(f"simulation.step_s = {sim.step_s}: too large for {name} = {tau} s "

@@ -193,8 +193,9 @@ def dc_eval(x, xo, p, d, df_raw_hz, df_held_hz, dx, out):
             c_sched = -resume
     dx[xo + S_R_SCHED] = (c_sched - r_sched) * p[d, P_INV_TAU_SCHED]
 
-    # IT and cooling power
-    r_it = r_fast + r_sched
+    # IT and cooling power; catch-up (r < 0) never exceeds what the queue holds, so the work
+    # done later equals the work deferred (the lag states may still be restoring)
+    r_it = max(r_fast + r_sched, -resume)
     p_it = p[d, P_IT0] - r_it
     if p[d, P_TAU_COOL] > 0.0:
         p_cool = x[xo + S_P_COOL]
