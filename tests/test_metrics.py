@@ -63,7 +63,7 @@ def test_scaling_all_mw_and_base_leaves_frequency_unchanged(paper_dc):
     """Scaling every MW quantity and the base together leaves pu trajectories unchanged."""
     a = simulate(make_scenario(datacenter=paper_dc))
     big = dict(paper_dc, power_mw=200.0)
-    big["it"] = dict(paper_dc["it"], k_mw_per_hz=100.0, catchup_mw=20.0)
+    big["it"] = dict(paper_dc["it"], k_mw_per_hz=100.0, catchup_mw=20.0, backlog_taper_mwh=1e-3)
     big["ups"] = dict(paper_dc["ups"], k_mw_per_hz=150.0, energy_mwh=50.0, recharge_power_mw=5.0)
     b = simulate(make_scenario(grid={"base_mw": 61000.0}, datacenter=big,
                                events=[{"kind": "generation_loss", "time_s": 5.0, "size_mw": 2000.0}]))
