@@ -1,0 +1,194 @@
+"""Figures of the reproduction report. The only module of dcffr that imports matplotlib.
+
+Every function takes plain tables (``pandas.DataFrame``, the same tables the report writes as
+CSV next to each PNG) and returns a :class:`matplotlib.figure.Figure`; :func:`save_png` writes
+it. So a reader can re-plot any figure from its CSV without re-simulating::
+
+    import pandas as pd
+    from dcffr import plotting
+    fig = plotting.frequency_trajectories(pd.read_csv("out/reproduce/fig7_frequency.csv"))
+
+Column conventions: ``time_s`` [s] and one column per curve whose name carries the unit.
+The Agg backend is used (no display needed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+CASE_LABELS = {1: "Case 1: baseline (no data center FFR)", 2: "Case 2: UPS only",
+               3: "Case 3: coordinated FFR (IT + UPS)"}
+CASE_COLORS = {1: "#444444", 2: "#1f77b4", 3: "#d62728"}
+DPI = 110
+
+plt.rcParams.update({"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10,
+                     "legend.fontsize": 8.5, "axes.grid": True, "grid.alpha": 0.3})
+
+
+def save_png(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as PNG and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def disturbance_profiles(df: pd.DataFrame) -> Figure:
+    """Fig. 6. Columns: time_s, scenario_a_mw, scenario_b_mw (disturbance, > 0 worse for the grid)."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), sharey=True)
+    specs = (("scenario_a_mw", "(a) Scenario A: generation trip", "lost generation [MW]"),
+             ("scenario_b_mw", "(b) Scenario B: load step increase", "added load [MW]"))
+    for ax, (col, title, ylabel) in zip(axes, specs):
+        ax.step(df["time_s"], df[col], where="post", color="#d62728", lw=2)
+        ax.set_title(title)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(f"disturbance power, {ylabel}")
+        ax.set_xlim(0, min(20.0, float(df["time_s"].max())))
+        ax.set_ylim(-10, max(float(df[col].max()) * 1.15, 10))
+    fig.suptitle("Disturbance profiles (both events at t = 5 s)")
+    fig.tight_layout()
+    return fig
+
+
+def frequency_trajectories(df: pd.DataFrame, band_hz: float = 0.02, f0_hz: float = 60.0,
+                           panels: Sequence[tuple[str, str]] = (("", "(a) as in the paper: no AGC"),
+                                                                ("_agc", "(b) AGC variant"))) -> Figure:
+    """Fig. 7. Columns: time_s, case{1,2,3}_hz and case{1,2,3}_agc_hz [Hz].
+
+    Marks each nadir (dot + value) and the ±band_hz recovery band around f0.
+    """
+    panels = [p for p in panels if f"case1{p[0]}_hz" in df.columns]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.3 * len(panels), 4.0), sharey=True,
+                             squeeze=False)
+    t = df["time_s"].to_numpy()
+    for ax, (suffix, title) in zip(axes[0], panels):
+        ax.axhspan(f0_hz - band_hz, f0_hz + band_hz, color="#2ca02c", alpha=0.15,
+                   label=f"recovery band ±{band_hz:g} Hz")
+        for c in (1, 2, 3):
+            col = f"case{c}{suffix}_hz"
+            if col not in df.columns:
+                continue
+            f = df[col].to_numpy()
+            ax.plot(t, f, color=CASE_COLORS[c], lw=1.6, label=CASE_LABELS[c])
+            k = int(np.nanargmin(f))
+            ax.plot(t[k], f[k], "o", color=CASE_COLORS[c], ms=5)
+            ax.annotate(f"nadir {f[k]:.3f} Hz", (t[k], f[k]), xytext=(8, -12 - 11 * (c - 1)),
+                        textcoords="offset points", fontsize=8, color=CASE_COLORS[c])
+        ax.set_title(title)
+        ax.set_xlabel("time [s] (event at 5 s)")
+        ax.set_xlim(0, float(t.max()))
+    axes[0][0].set_ylabel("frequency [Hz]")
+    axes[0][0].legend(loc="lower right")
+    fig.suptitle("System frequency, Scenario A (200 MW generation trip), H = 2 s")
+    fig.tight_layout()
+    return fig
+
+
+def power_decomposition(df: pd.DataFrame, panels: Sequence[tuple[str, str]] = (
+        ("", "(a) as in the paper: no AGC"), ("_agc", "(b) AGC variant"))) -> Figure:
+    """Fig. 8. Columns: time_s, p_it_mw, p_cool_mw, p_ups_mw, p_dc_mw (+ the same with _agc) [MW]."""
+    panels = [p for p in panels if f"p_dc{p[0]}_mw" in df.columns]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.3 * len(panels), 4.0), sharey=True,
+                             squeeze=False)
+    t = df["time_s"]
+    curves = (("p_it", "IT (servers)", "#1f77b4"), ("p_cool", "cooling", "#2ca02c"),
+              ("p_ups", "UPS discharge (> 0)", "#ff7f0e"), ("p_dc", "total grid draw", "#000000"))
+    for ax, (suffix, title) in zip(axes[0], panels):
+        for key, label, color in curves:
+            ax.plot(t, df[f"{key}{suffix}_mw"], color=color, lw=1.6, label=label)
+        ax.set_title(title)
+        ax.set_xlabel("time [s] (event at 5 s)")
+        ax.set_xlim(0, float(t.max()))
+    axes[0][0].set_ylabel("power [MW]")
+    axes[0][0].legend(loc="center right")
+    fig.suptitle("Data-center power, Scenario A, Case 3 (coordinated), H = 2 s")
+    fig.tight_layout()
+    return fig
+
+
+def ups_soc(df: pd.DataFrame, soc_window: tuple[float, float] = (0.2, 0.8)) -> Figure:
+    """Fig. 9. Columns: time_s and soc_* columns (fraction) named case{2,3}[_agc]_soc."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.0))
+    styles = {"case2_soc": ("Case 2 (UPS only), no AGC", CASE_COLORS[2], "-"),
+              "case3_soc": ("Case 3 (coordinated), no AGC", CASE_COLORS[3], "-"),
+              "case2_agc_soc": ("Case 2, AGC variant", CASE_COLORS[2], "--"),
+              "case3_agc_soc": ("Case 3, AGC variant", CASE_COLORS[3], "--")}
+    for col, (label, color, ls) in styles.items():
+        if col in df.columns:
+            ax.plot(df["time_s"], 100.0 * df[col], color=color, ls=ls, lw=1.6, label=label)
+    ax.set_xlabel("time [s] (event at 5 s)")
+    ax.set_ylabel("UPS state of charge [%]")
+    ax.set_title(f"UPS state of charge, Scenario A, H = 2 s (operating window "
+                 f"{100 * soc_window[0]:.0f}–{100 * soc_window[1]:.0f} %)")
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def nadir_sensitivity(df: pd.DataFrame) -> Figure:
+    """Fig. 10. Tidy columns: inertia_h_s, k_dc_mw_per_hz, nadir_improvement_hz."""
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    for h, grp in df.groupby("inertia_h_s"):
+        grp = grp.sort_values("k_dc_mw_per_hz")
+        ax.plot(grp["k_dc_mw_per_hz"], 1000.0 * grp["nadir_improvement_hz"], "o-", ms=3,
+                label=f"H = {h:g} s")
+    ax.set_xlabel("aggregate data-center gain K_dc [MW/Hz] (K_srv : K_UPS = 0.4 : 0.6)")
+    ax.set_ylabel("nadir improvement vs. no FFR [mHz]")
+    ax.set_title("Sensitivity of the nadir improvement, Scenario A, Case 3")
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def bus_vs_coi(df: pd.DataFrame, bus: int = 18) -> Figure:
+    """Network model: bus frequency vs centre-of-inertia frequency.
+
+    Columns: time_s and pairs case{c}_coi_hz, case{c}_bus_hz [Hz].
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 4.0))
+    for c in (1, 2, 3):
+        if f"case{c}_coi_hz" not in df.columns:
+            continue
+        ax.plot(df["time_s"], df[f"case{c}_coi_hz"], color=CASE_COLORS[c], lw=1.6,
+                label=f"{CASE_LABELS[c]}: COI")
+        ax.plot(df["time_s"], df[f"case{c}_bus_hz"], color=CASE_COLORS[c], lw=1.0, ls="--",
+                label=f"{CASE_LABELS[c]}: bus {bus}")
+    ax.set_xlabel("time [s] (event at 5 s)")
+    ax.set_ylabel("frequency [Hz]")
+    ax.set_title(f"Network model: bus {bus} vs centre-of-inertia frequency, Scenario A, H = 2 s")
+    ax.legend(fontsize=7.5)
+    fig.tight_layout()
+    return fig
+
+
+def requirement_curves(df: pd.DataFrame, targets: dict[str, float]) -> Figure:
+    """'What it would take': nadir vs fleet size / gain. Tidy columns: method, case, x, nadir_hz."""
+    methods = list(dict.fromkeys(df["method"]))
+    fig, axes = plt.subplots(1, len(methods), figsize=(4.6 * len(methods), 3.8), squeeze=False)
+    for ax, m in zip(axes[0], methods):
+        sub = df[df["method"] == m]
+        for c, grp in sub.groupby("case"):
+            grp = grp.sort_values("x")
+            ax.semilogx(grp["x"], grp["nadir_hz"], "-", color=CASE_COLORS.get(int(c), "k"),
+                        label=f"case {int(c)}")
+        for label, value in targets.items():
+            ax.axhline(value, color="#888888", lw=0.8, ls=":")
+            ax.annotate(label, (ax.get_xlim()[0], value), fontsize=7, color="#555555",
+                        xytext=(2, 2), textcoords="offset points")
+        ax.set_xlabel(str(sub["x_label"].iloc[0]))
+        ax.set_ylabel("frequency nadir [Hz]")
+        ax.set_title(str(sub["method_label"].iloc[0]), fontsize=9)
+        ax.legend(loc="lower right")
+    fig.tight_layout()
+    return fig
