@@ -188,7 +188,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
                      buses: Sequence[int] = (), meter_tf_s: float = 0.02,
                      meter_tw_s: float = 0.02, record_every: int = 1,
                      record_machines: bool = False, record_datacenters: bool = True,
-                     method: str = "rk4", tol_pu: float = 1e-9, max_iter: int = 8,
+                     method: str = "rk4", tol_pu: float = 1e-6, max_iter: int = 8,
                      refresh_every: int = 100
                      ) -> NetworkResult:
     """Simulate a batch of scenarios on ``case`` with fixed step ``step_s`` [s].
