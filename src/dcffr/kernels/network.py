@@ -57,6 +57,7 @@ N_GOV_STATES = 6
 # status codes
 STATUS_OK, STATUS_DIVERGED, STATUS_NETWORK = 0, 1, 2
 METHOD_RK4, METHOD_TRAPEZOID = 0, 1
+INCREMENT_FACTOR = 100.0
 MAX_DEVIATION_PU = 0.25
 # solver statistics columns
 ST_NEWTON, ST_REFRESH, ST_MAXIT = 0, 1, 2
@@ -121,7 +122,7 @@ def lu_solve(lu, piv, b):
 # network equations
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True, inline='always', error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _voltages(y, nn, v):
     for i in range(nn):
         v[i] = y[nn + i] * complex(math.cos(y[i]), math.sin(y[i]))
@@ -274,7 +275,7 @@ def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu, pey, p
 # machine, governor, meter and data-center derivatives
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True, inline='always', error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _governor(kind, gp, g, x, dx, o, dw, pm0):
     """Mechanical power [pu machine base] of machine ``g``; governor states at ``x[o:o+6]``,
     derivatives written to ``dx[o:o+6]``. ``gp`` is the (nm, 24) parameter array."""
@@ -322,7 +323,7 @@ def _governor(kind, gp, g, x, dx, o, dw, pm0):
     return pm0
 
 
-@njit(cache=True, inline='always', error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _clamp_governor(kind, gp, g, x, o):
     if kind == GOV_TGOV1 and gp[g, TG_T1] > 0.0:
         x[o] = min(max(x[o], gp[g, TG_VMIN]), gp[g, TG_VMAX])
@@ -330,13 +331,13 @@ def _clamp_governor(kind, gp, g, x, o):
         x[o + 1] = min(max(x[o + 1], gp[g, IG_PMIN]), gp[g, IG_PMAX])
 
 
-@njit(cache=True, inline='always', error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _meter_dev_pu(x, o, tw, f0):
     """BusFreq output at state offset ``o``: deviation [pu] = (x_L - x_W) / (Tw 2 pi f0)."""
     return (x[o] - x[o + 1]) / (tw * 2.0 * math.pi * f0)
 
 
-@njit(cache=True, inline='always', error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _coi_dev_pu(x, nm, alive, hsn):
     """Centre-of-inertia speed deviation [pu], weights H*S of the machines in service."""
     hs = 0.0
@@ -348,7 +349,7 @@ def _coi_dev_pu(x, nm, alive, hsn):
     return acc / hs if hs > 0.0 else 0.0
 
 
-@njit(cache=True, inline='always', error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
     """Frequency deviation seen by data center ``d`` [Hz]: its meter, or the COI if -1."""
     m = dc_mon[d]
@@ -357,66 +358,375 @@ def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
     return _coi_dev_pu(x, nm, alive, hsn) * f0
 
 
-@njit(cache=True, error_model='numpy')
-def _rhs(x, dx, nm, n_mon, nd, alive, h_mach, sn_pu, hsn, damp, pm0, pm_step, gov_kind,
-         gov_par, mon_pos, theta0_mon, tf, tw, f0, base_mva, dcp, dc_bus, dc_mon, held,
-         delta_n, pdc_n, pe_n, th_n, kpe, sens, pe, pm, pdc, dc_out):
-    """Derivatives of one scenario's states, the network linearised about the step start.
-
-    ``pdc``/``pdc_n`` are data-center draws [MW]; ``pe``/``pe_n`` air-gap powers [pu
-    system base]; ``pm`` mechanical powers [pu machine base].
-    """
-    og = 2 * nm
-    om = og + nm * N_GOV_STATES
-    od = om + 2 * n_mon
-    # data centers
-    for d in range(nd):
-        s0 = od + d * N_STATES
-        df_hz = _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0)
-        dc_eval(x, s0, dcp, d, df_hz, held[d], dx, dc_out)
-        pdc[d] = dc_out[d, O_P_DC]
-    # electrical power from the linearisation u = [delta, P_draw at retained buses]
-    for g in range(nm):
-        if alive[g] == 0:
-            pe[g] = 0.0
-            continue
-        acc = pe_n[g]
-        for h in range(nm):
-            acc += kpe[g, h] * (x[h] - delta_n[h])
-        for d in range(nd):
-            acc += kpe[g, nm + dc_bus[d]] * (pdc[d] - pdc_n[d]) / base_mva
-        pe[g] = acc
-    # machines and governors
-    for g in range(nm):
-        sg = og + g * N_GOV_STATES
-        if alive[g] == 0:
-            dx[g] = 0.0
-            dx[nm + g] = 0.0
-            for j in range(N_GOV_STATES):
-                dx[sg + j] = 0.0
-            pm[g] = 0.0
-            continue
-        dw = x[nm + g]
-        pm[g] = _governor(gov_kind[g], gov_par, g, x, dx, sg, dw, pm0[g]) - pm_step[g]
-        dx[g] = 2.0 * math.pi * f0 * dw
-        dx[nm + g] = (pm[g] - pe[g] / sn_pu[g] - damp[g] * dw) / (2.0 * h_mach[g])
-    # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
-    for m in range(n_mon):
-        r = mon_pos[m]
-        th = th_n[m]
-        for h in range(nm):
-            th += sens[r, h] * (x[h] - delta_n[h])
-        for d in range(nd):
-            th += sens[r, nm + dc_bus[d]] * (pdc[d] - pdc_n[d]) / base_mva
-        xl = x[om + 2 * m]
-        xw = x[om + 2 * m + 1]
-        dx[om + 2 * m] = ((th - theta0_mon[m]) - xl) / tf
-        dx[om + 2 * m + 1] = (xl - xw) / tw
-
-
 # ---------------------------------------------------------------------------------------
 # batch driver
 # ---------------------------------------------------------------------------------------
+
+@njit(cache=True, error_model='numpy')
+def _simulate_one(
+        si, Ycfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
+        emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
+        mon_pos, tf, tw, f0,
+        dcp, dc_bus, dc_mon, n_dc,
+        ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
+        step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
+        rec_f, rec_m, record_machines, rec_dc, record_dc,
+        status, fail_time, stats):
+    """One scenario of :func:`simulate_network_batch` (serial; compiled once)."""
+    ns = zip0.shape[0]
+    nn = pv0.shape[0]
+    nm = emf.shape[0]
+    n_mon = mon_pos.shape[0]
+    nd_max = dcp.shape[1]
+    nx = 2 * nn
+    nu = nm + nn
+    n_states = 2 * nm + nm * N_GOV_STATES + 2 * n_mon + nd_max * N_STATES
+    n_rec = rec_f.shape[1]
+    nd = n_dc[si]
+    # ---- per-scenario work arrays
+    x = np.zeros(n_states)
+    xs = np.zeros(n_states)
+    k1 = np.zeros(n_states)
+    k2 = np.zeros(n_states)
+    kc = np.zeros(n_states)
+    ksum = np.zeros(n_states)
+    wn = 2.0 * math.pi * f0
+    zip_ = zip0[si].copy()
+    pgen = pgen0.copy()
+    qgen = qgen0.copy()
+    pv = pv0.copy()
+    alive = np.ones(nm, dtype=np.int64)
+    pm_step = np.zeros(nm)
+    y = y0.copy()
+    v = np.zeros(nn, dtype=np.complex128)
+    cur = np.zeros(nn, dtype=np.complex128)
+    e = np.zeros(nm, dtype=np.complex128)
+    f = np.zeros(nx)
+    jac = np.zeros((nx, nx))
+    piv = np.zeros(nx, dtype=np.int64)
+    fu = np.zeros((nx, nu))
+    pey = np.zeros((nm, nx))
+    ped = np.zeros((nm, nm))
+    sens = np.zeros((nx, nu))
+    kpe = np.zeros((nm, nu))
+    col = np.zeros(nx)
+    pdc_bus = np.zeros(nn)
+    pe = np.zeros(nm)
+    pm = np.zeros(nm)
+    pe_n = np.zeros(nm)
+    delta_n = np.zeros(nm)
+    y_prev = y0.copy()
+    delta_prev = delta0.copy()
+    pdc = np.zeros(nd_max)
+    pdc_s = np.zeros(nd_max)
+    pdc_n = np.zeros(nd_max)
+    pdc_prev = np.zeros(nd_max)
+    th_n = np.zeros(n_mon)
+    theta0_mon = np.zeros(n_mon)
+    dc_out = np.zeros((nd_max, N_OUT))
+    dc_tmp = np.zeros((nd_max, N_OUT))
+    held = np.zeros(nd_max)
+    max_delay = 0
+    for d in range(nd):
+        max_delay = max(max_delay, int(dcp[si, d, P_DELAY_STEPS]))
+    ring = np.zeros((nd_max, max_delay + 1))
+    hsn = np.zeros(nm)
+    for g in range(nm):
+        hsn[g] = h_mach[si, g] * sn_pu[g]
+    h_i = h_mach[si]
+    dcp_i = dcp[si]
+    dcb = dc_bus[si]
+    dcm = dc_mon[si]
+    ucols = np.zeros(nm + nd, dtype=np.int64)
+    for g in range(nm):
+        ucols[g] = g
+    for d in range(nd):
+        ucols[nm + d] = nm + dcb[d]
+    y_err = np.zeros(nx)
+    y_pred = np.zeros(nx)
+    # ---- initial state
+    og = 2 * nm
+    om = og + nm * N_GOV_STATES
+    od = om + 2 * n_mon
+    for g in range(nm):
+        x[g] = delta0[g]
+        x[nm + g] = 0.0
+        sg = og + g * N_GOV_STATES
+        if gov_kind[g] == GOV_TGOV1:
+            x[sg] = pm0[g]
+            x[sg + 1] = pm0[g]
+        elif gov_kind[g] == GOV_IEEEG1:
+            x[sg] = 0.0
+            for j in range(1, N_GOV_STATES):
+                x[sg + j] = pm0[g]
+    for m in range(n_mon):
+        theta0_mon[m] = y0[mon_pos[m]]
+    for d in range(nd):
+        dc_initial_state(x, od + d * N_STATES, dcp_i, d)
+    cfg = 0
+    need_refresh = True
+    since_refresh = 0
+    status[si] = STATUS_OK
+    fail_time[si] = np.nan
+    stats[si, 0] = 0.0
+    stats[si, 1] = 0.0
+    stats[si, 2] = 0.0
+    h = step_s
+    evp = 0
+    for k in range(n_steps + 1):
+        t = k * h
+        # ---- events due at this step
+        event_now = False
+        while evp < n_ev[si] and ev_step[si, evp] <= k:
+            event_now = True
+            kind = ev_kind[si, evp]
+            tg = ev_target[si, evp]
+            val = ev_value[si, evp]
+            if kind == EV_MACHINE_TRIP:
+                alive[tg] = 0
+                cfg = ev_cfg[si, evp]
+                need_refresh = True
+            elif kind == EV_BRANCH_TRIP:
+                cfg = ev_cfg[si, evp]
+                need_refresh = True
+            elif kind == EV_STATIC_TRIP:
+                pgen[tg] -= val
+                qgen[tg] -= ev_value2[si, evp]
+                if pv[tg] > 0:
+                    pv[tg] -= 1
+                need_refresh = True
+            elif kind == EV_LOAD_STEP:
+                if load_model == LM_POWER:
+                    zip_[tg, 0] += val
+                elif load_model == LM_CURRENT:
+                    zip_[tg, 1] += val / v0[tg]
+                else:
+                    zip_[tg, 2] += val / (v0[tg] * v0[tg])
+                if load_model != LM_POWER:
+                    need_refresh = True
+            elif kind == EV_MECH_STEP:
+                pm_step[tg] += val
+            evp += 1
+        Y = Ycfg[cfg]
+        # ---- delayed data-center inputs, held over the step
+        for d in range(nd):
+            dd = int(dcp_i[d, P_DELAY_STEPS])
+            if dd > 0:
+                s0 = od + d * N_STATES
+                raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
+                ring[d, k % (dd + 1)] = measured_hz(x, s0, dcp_i, d, raw)
+                held[d] = ring[d, (k + 1) % (dd + 1)] if k >= dd else 0.0
+        # ---- the network at x_k needs P_dc(x_k): evaluate the data centers first
+        for d in range(nd):
+            s0 = od + d * N_STATES
+            raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
+            dc_eval(x, s0, dcp_i, d, raw, held[d], k1, dc_out)
+            pdc[d] = dc_out[d, O_P_DC]
+        for i in range(nn):
+            pdc_bus[i] = 0.0
+        for d in range(nd):
+            pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) / base_mva
+        # ---- network solve at the step start (predictor from the linearisation)
+        for g in range(nm):
+            e[g] = emf[g] * complex(math.cos(x[g]), math.sin(x[g]))
+        # predictor: linearisation about the last solution plus the last step's
+        # prediction error (the second-order remainder changes slowly)
+        carry = k > 1 and not need_refresh and not event_now
+        if k > 0 and not need_refresh:
+            for r in range(nx):
+                acc = y[r]
+                for g in range(nm):
+                    acc += sens[r, g] * (x[g] - delta_prev[g])
+                for d in range(nd):
+                    acc += sens[r, nm + dcb[d]] * (pdc[d] - pdc_prev[d]) / base_mva
+                if carry:
+                    acc += y_err[r]
+                y[r] = acc
+        for r in range(nx):
+            y_pred[r] = y[r]
+        if need_refresh:
+            network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
+            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
+                                         pey, ped, sens, kpe, col, ucols):
+                status[si] = STATUS_NETWORK
+                fail_time[si] = t
+                break
+            stats[si, ST_REFRESH] += 1.0
+            need_refresh = False
+            since_refresh = 0
+        it = 0
+        refreshed = False
+        ok = True
+        while True:
+            err = network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
+            if err < tol:
+                break
+            if not math.isfinite(err):
+                ok = False
+                break
+            if it >= max_iter:
+                if refreshed:
+                    ok = False
+                    break
+                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv,
+                                             fu, pey, ped, sens, kpe, col, ucols):
+                    ok = False
+                    break
+                stats[si, ST_REFRESH] += 1.0
+                refreshed = True
+                since_refresh = 0
+                it = 0
+            for r in range(nx):
+                col[r] = f[r]
+            lu_solve(jac, piv, col)
+            dmax = 0.0
+            for r in range(nx):
+                y[r] -= col[r]
+                dmax = max(dmax, abs(col[r]))
+            it += 1
+            stats[si, ST_NEWTON] += 1.0
+            if dmax < INCREMENT_FACTOR * tol:
+                # converged on the increment: with a Jacobian this close the residual
+                # after the update is ~ (contraction < 1e-2) * increment < tol; bring the
+                # voltages up to date without another mismatch evaluation
+                _voltages(y, nn, v)
+                break
+        if not ok:
+            status[si] = STATUS_NETWORK
+            fail_time[si] = t
+            break
+        stats[si, ST_MAXIT] = max(stats[si, ST_MAXIT], float(it))
+        for r in range(nx):
+            y_err[r] = y[r] - y_pred[r] + (y_err[r] if carry else 0.0)
+        since_refresh += 1
+        if it > 3 or since_refresh >= refresh_every:
+            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
+                                         pey, ped, sens, kpe, col, ucols):
+                status[si] = STATUS_NETWORK
+                fail_time[si] = t
+                break
+            stats[si, ST_REFRESH] += 1.0
+            since_refresh = 0
+        machine_power(Y, v, e, alive, pe_n)
+        for g in range(nm):
+            delta_n[g] = x[g]
+            delta_prev[g] = x[g]
+        for d in range(nd):
+            pdc_n[d] = pdc[d]
+            pdc_prev[d] = pdc[d]
+        for m in range(n_mon):
+            th_n[m] = y[mon_pos[m]]
+        # ---- record sample k
+        if k % record_every == 0:
+            r = k // record_every
+            if r < n_rec:
+                rec_f[si, r, 0] = f0 * (1.0 + _coi_dev_pu(x, nm, alive, hsn))
+                for m in range(n_mon):
+                    rec_f[si, r, 1 + m] = f0 * (1.0 + _meter_dev_pu(x, om + 2 * m, tw, f0))
+                if record_machines:
+                    for g in range(nm):
+                        sg = og + g * N_GOV_STATES
+                        rec_m[si, r, g] = pe_n[g] * base_mva
+                        if alive[g] > 0:
+                            pmg = _governor(gov_kind[g], gov_par, g, x, k2, sg, x[nm + g],
+                                            pm0[g])
+                            rec_m[si, r, nm + g] = (pmg - pm_step[g]) * sn_pu[g] * base_mva
+                        else:
+                            rec_m[si, r, nm + g] = 0.0
+                if record_dc:
+                    for d in range(nd):
+                        for j in range(N_OUT):
+                            rec_dc[si, r, d, j] = dc_out[d, j]
+        if k == n_steps:
+            break
+        # ---- RK4 on the linearised network about the step start (stage code inline:
+        # a call with this many array arguments costs more than the stage itself)
+        for j in range(n_states):
+            xs[j] = x[j]
+            ksum[j] = 0.0
+        stage = 0
+        while True:
+            # data centers
+            for d in range(nd):
+                s0 = od + d * N_STATES
+                df_hz = _dc_signal_hz(xs, d, dcm, nm, om, alive, hsn, tw, f0)
+                dc_eval(xs, s0, dcp_i, d, df_hz, held[d], kc, dc_tmp)
+                pdc_s[d] = dc_tmp[d, O_P_DC]
+            for g in range(nm):
+                sg = og + g * N_GOV_STATES
+                if alive[g] == 0:
+                    kc[g] = 0.0
+                    kc[nm + g] = 0.0
+                    for j in range(N_GOV_STATES):
+                        kc[sg + j] = 0.0
+                    continue
+                # electrical power from u = [delta, P_draw at retained buses]
+                pe_g = pe_n[g]
+                for hh in range(nm):
+                    pe_g += kpe[g, hh] * (xs[hh] - delta_n[hh])
+                for d in range(nd):
+                    pe_g += kpe[g, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
+                dw = xs[nm + g]
+                pm_g = _governor(gov_kind[g], gov_par, g, xs, kc, sg, dw, pm0[g]) - pm_step[g]
+                kc[g] = wn * dw
+                kc[nm + g] = (pm_g - pe_g / sn_pu[g] - damp[g] * dw) / (2.0 * h_i[g])
+            # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
+            for m in range(n_mon):
+                rr = mon_pos[m]
+                th = th_n[m]
+                for hh in range(nm):
+                    th += sens[rr, hh] * (xs[hh] - delta_n[hh])
+                for d in range(nd):
+                    th += sens[rr, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
+                o = om + 2 * m
+                kc[o] = ((th - theta0_mon[m]) - xs[o]) / tf
+                kc[o + 1] = (xs[o] - xs[o + 1]) / tw
+            if method == METHOD_RK4:
+                wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
+                cnext = 0.5 * h if stage < 2 else h
+                for j in range(n_states):
+                    ksum[j] += wgt * kc[j]
+                    xs[j] = x[j] + cnext * kc[j]
+                stage += 1
+                if stage == 4:
+                    for j in range(n_states):
+                        x[j] += h / 6.0 * ksum[j]
+                    break
+            else:
+                # implicit trapezoidal rule (as ANDES), fixed-point iteration
+                if stage == 0:
+                    for j in range(n_states):
+                        ksum[j] = kc[j]
+                        xs[j] = x[j] + h * kc[j]
+                else:
+                    change = 0.0
+                    for j in range(n_states):
+                        vj = x[j] + 0.5 * h * (ksum[j] + kc[j])
+                        change = max(change, abs(vj - xs[j]) / (1.0 + abs(vj)))
+                        xs[j] = vj
+                    if change < 1e-13 or stage >= 60:
+                        for j in range(n_states):
+                            x[j] = xs[j]
+                        break
+                stage += 1
+        # ---- limits
+        for g in range(nm):
+            sg = og + g * N_GOV_STATES
+            _clamp_governor(gov_kind[g], gov_par, g, x, sg)
+        for d in range(nd):
+            dc_clamp(x, od + d * N_STATES, dcp_i, d)
+        bad = False
+        for g in range(nm):
+            if alive[g] > 0 and abs(x[nm + g]) > MAX_DEVIATION_PU:
+                bad = True
+        for j in range(n_states):
+            if not math.isfinite(x[j]):
+                bad = True
+        if bad:
+            status[si] = STATUS_DIVERGED
+            fail_time[si] = t + h
+            break
+
 
 @njit(parallel=True, cache=True, error_model='numpy')
 def simulate_network_batch(
@@ -437,356 +747,11 @@ def simulate_network_batch(
     ``(ns, n_ev_max)``, ``n_ev (ns)``. Records: ``rec_f (ns, n_rec, 1 + n_mon)`` [Hz] (COI,
     then meters), ``rec_m (ns, n_rec, 2 nm)`` [MW] (P_e, P_m), ``rec_dc (ns, n_rec, nd, N_OUT)``.
     """
-    ns = zip0.shape[0]
-    nn = pv0.shape[0]
-    nm = emf.shape[0]
-    n_mon = mon_pos.shape[0]
-    nd_max = dcp.shape[1]
-    nx = 2 * nn
-    nu = nm + nn
-    n_states = 2 * nm + nm * N_GOV_STATES + 2 * n_mon + nd_max * N_STATES
-    n_rec = rec_f.shape[1]
-    for si in prange(ns):
-        nd = n_dc[si]
-        # ---- per-scenario work arrays
-        x = np.zeros(n_states)
-        xs = np.zeros(n_states)
-        k1 = np.zeros(n_states)
-        k2 = np.zeros(n_states)
-        kc = np.zeros(n_states)
-        ksum = np.zeros(n_states)
-        wn = 2.0 * math.pi * f0
-        zip_ = zip0[si].copy()
-        pgen = pgen0.copy()
-        qgen = qgen0.copy()
-        pv = pv0.copy()
-        alive = np.ones(nm, dtype=np.int64)
-        pm_step = np.zeros(nm)
-        y = y0.copy()
-        v = np.zeros(nn, dtype=np.complex128)
-        cur = np.zeros(nn, dtype=np.complex128)
-        e = np.zeros(nm, dtype=np.complex128)
-        f = np.zeros(nx)
-        jac = np.zeros((nx, nx))
-        piv = np.zeros(nx, dtype=np.int64)
-        fu = np.zeros((nx, nu))
-        pey = np.zeros((nm, nx))
-        ped = np.zeros((nm, nm))
-        sens = np.zeros((nx, nu))
-        kpe = np.zeros((nm, nu))
-        col = np.zeros(nx)
-        pdc_bus = np.zeros(nn)
-        pe = np.zeros(nm)
-        pm = np.zeros(nm)
-        pe_n = np.zeros(nm)
-        delta_n = np.zeros(nm)
-        y_prev = y0.copy()
-        delta_prev = delta0.copy()
-        pdc = np.zeros(nd_max)
-        pdc_s = np.zeros(nd_max)
-        pdc_n = np.zeros(nd_max)
-        pdc_prev = np.zeros(nd_max)
-        th_n = np.zeros(n_mon)
-        theta0_mon = np.zeros(n_mon)
-        dc_out = np.zeros((nd_max, N_OUT))
-        dc_tmp = np.zeros((nd_max, N_OUT))
-        held = np.zeros(nd_max)
-        max_delay = 0
-        for d in range(nd):
-            max_delay = max(max_delay, int(dcp[si, d, P_DELAY_STEPS]))
-        ring = np.zeros((nd_max, max_delay + 1))
-        hsn = np.zeros(nm)
-        for g in range(nm):
-            hsn[g] = h_mach[si, g] * sn_pu[g]
-        h_i = h_mach[si]
-        dcp_i = dcp[si]
-        dcb = dc_bus[si]
-        dcm = dc_mon[si]
-        ucols = np.zeros(nm + nd, dtype=np.int64)
-        for g in range(nm):
-            ucols[g] = g
-        for d in range(nd):
-            ucols[nm + d] = nm + dcb[d]
-        y_err = np.zeros(nx)
-        y_pred = np.zeros(nx)
-        # ---- initial state
-        og = 2 * nm
-        om = og + nm * N_GOV_STATES
-        od = om + 2 * n_mon
-        for g in range(nm):
-            x[g] = delta0[g]
-            x[nm + g] = 0.0
-            sg = og + g * N_GOV_STATES
-            if gov_kind[g] == GOV_TGOV1:
-                x[sg] = pm0[g]
-                x[sg + 1] = pm0[g]
-            elif gov_kind[g] == GOV_IEEEG1:
-                x[sg] = 0.0
-                for j in range(1, N_GOV_STATES):
-                    x[sg + j] = pm0[g]
-        for m in range(n_mon):
-            theta0_mon[m] = y0[mon_pos[m]]
-        for d in range(nd):
-            dc_initial_state(x, od + d * N_STATES, dcp_i, d)
-        cfg = 0
-        need_refresh = True
-        since_refresh = 0
-        status[si] = STATUS_OK
-        fail_time[si] = np.nan
-        stats[si, 0] = 0.0
-        stats[si, 1] = 0.0
-        stats[si, 2] = 0.0
-        h = step_s
-        evp = 0
-        for k in range(n_steps + 1):
-            t = k * h
-            # ---- events due at this step
-            event_now = False
-            while evp < n_ev[si] and ev_step[si, evp] <= k:
-                event_now = True
-                kind = ev_kind[si, evp]
-                tg = ev_target[si, evp]
-                val = ev_value[si, evp]
-                if kind == EV_MACHINE_TRIP:
-                    alive[tg] = 0
-                    cfg = ev_cfg[si, evp]
-                    need_refresh = True
-                elif kind == EV_BRANCH_TRIP:
-                    cfg = ev_cfg[si, evp]
-                    need_refresh = True
-                elif kind == EV_STATIC_TRIP:
-                    pgen[tg] -= val
-                    qgen[tg] -= ev_value2[si, evp]
-                    if pv[tg] > 0:
-                        pv[tg] -= 1
-                    need_refresh = True
-                elif kind == EV_LOAD_STEP:
-                    if load_model == LM_POWER:
-                        zip_[tg, 0] += val
-                    elif load_model == LM_CURRENT:
-                        zip_[tg, 1] += val / v0[tg]
-                    else:
-                        zip_[tg, 2] += val / (v0[tg] * v0[tg])
-                    if load_model != LM_POWER:
-                        need_refresh = True
-                elif kind == EV_MECH_STEP:
-                    pm_step[tg] += val
-                evp += 1
-            Y = Ycfg[cfg]
-            # ---- delayed data-center inputs, held over the step
-            for d in range(nd):
-                dd = int(dcp_i[d, P_DELAY_STEPS])
-                if dd > 0:
-                    s0 = od + d * N_STATES
-                    raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
-                    ring[d, k % (dd + 1)] = measured_hz(x, s0, dcp_i, d, raw)
-                    held[d] = ring[d, (k + 1) % (dd + 1)] if k >= dd else 0.0
-            # ---- the network at x_k needs P_dc(x_k): evaluate the data centers first
-            for d in range(nd):
-                s0 = od + d * N_STATES
-                raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
-                dc_eval(x, s0, dcp_i, d, raw, held[d], k1, dc_out)
-                pdc[d] = dc_out[d, O_P_DC]
-            for i in range(nn):
-                pdc_bus[i] = 0.0
-            for d in range(nd):
-                pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) / base_mva
-            # ---- network solve at the step start (predictor from the linearisation)
-            for g in range(nm):
-                e[g] = emf[g] * complex(math.cos(x[g]), math.sin(x[g]))
-            # predictor: linearisation about the last solution plus the last step's
-            # prediction error (the second-order remainder changes slowly)
-            carry = k > 1 and not need_refresh and not event_now
-            if k > 0 and not need_refresh:
-                for r in range(nx):
-                    acc = y[r]
-                    for g in range(nm):
-                        acc += sens[r, g] * (x[g] - delta_prev[g])
-                    for d in range(nd):
-                        acc += sens[r, nm + dcb[d]] * (pdc[d] - pdc_prev[d]) / base_mva
-                    if carry:
-                        acc += y_err[r]
-                    y[r] = acc
-            for r in range(nx):
-                y_pred[r] = y[r]
-            if need_refresh:
-                network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
-                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
-                                             pey, ped, sens, kpe, col, ucols):
-                    status[si] = STATUS_NETWORK
-                    fail_time[si] = t
-                    break
-                stats[si, ST_REFRESH] += 1.0
-                need_refresh = False
-                since_refresh = 0
-            it = 0
-            refreshed = False
-            ok = True
-            while True:
-                err = network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
-                if err < tol:
-                    break
-                if not math.isfinite(err):
-                    ok = False
-                    break
-                if it >= max_iter:
-                    if refreshed:
-                        ok = False
-                        break
-                    if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv,
-                                                 fu, pey, ped, sens, kpe, col, ucols):
-                        ok = False
-                        break
-                    stats[si, ST_REFRESH] += 1.0
-                    refreshed = True
-                    since_refresh = 0
-                    it = 0
-                for r in range(nx):
-                    col[r] = f[r]
-                lu_solve(jac, piv, col)
-                dmax = 0.0
-                for r in range(nx):
-                    y[r] -= col[r]
-                    dmax = max(dmax, abs(col[r]))
-                it += 1
-                stats[si, ST_NEWTON] += 1.0
-                if dmax < tol:
-                    # converged on the increment (the residual is ~ contraction * increment);
-                    # bring the voltages up to date without another mismatch evaluation
-                    _voltages(y, nn, v)
-                    break
-            if not ok:
-                status[si] = STATUS_NETWORK
-                fail_time[si] = t
-                break
-            stats[si, ST_MAXIT] = max(stats[si, ST_MAXIT], float(it))
-            for r in range(nx):
-                y_err[r] = y[r] - y_pred[r] + (y_err[r] if carry else 0.0)
-            since_refresh += 1
-            if it > 3 or since_refresh >= refresh_every:
-                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
-                                             pey, ped, sens, kpe, col, ucols):
-                    status[si] = STATUS_NETWORK
-                    fail_time[si] = t
-                    break
-                stats[si, ST_REFRESH] += 1.0
-                since_refresh = 0
-            machine_power(Y, v, e, alive, pe_n)
-            for g in range(nm):
-                delta_n[g] = x[g]
-                delta_prev[g] = x[g]
-            for d in range(nd):
-                pdc_n[d] = pdc[d]
-                pdc_prev[d] = pdc[d]
-            for m in range(n_mon):
-                th_n[m] = y[mon_pos[m]]
-            # ---- record sample k
-            if k % record_every == 0:
-                r = k // record_every
-                if r < n_rec:
-                    rec_f[si, r, 0] = f0 * (1.0 + _coi_dev_pu(x, nm, alive, hsn))
-                    for m in range(n_mon):
-                        rec_f[si, r, 1 + m] = f0 * (1.0 + _meter_dev_pu(x, om + 2 * m, tw, f0))
-                    if record_machines:
-                        for g in range(nm):
-                            sg = og + g * N_GOV_STATES
-                            rec_m[si, r, g] = pe_n[g] * base_mva
-                            if alive[g] > 0:
-                                pmg = _governor(gov_kind[g], gov_par, g, x, k2, sg, x[nm + g],
-                                                pm0[g])
-                                rec_m[si, r, nm + g] = (pmg - pm_step[g]) * sn_pu[g] * base_mva
-                            else:
-                                rec_m[si, r, nm + g] = 0.0
-                    if record_dc:
-                        for d in range(nd):
-                            for j in range(N_OUT):
-                                rec_dc[si, r, d, j] = dc_out[d, j]
-            if k == n_steps:
-                break
-            # ---- RK4 on the linearised network about the step start (stage code inline:
-            # a call with this many array arguments costs more than the stage itself)
-            for j in range(n_states):
-                xs[j] = x[j]
-                ksum[j] = 0.0
-            stage = 0
-            while True:
-                # data centers
-                for d in range(nd):
-                    s0 = od + d * N_STATES
-                    df_hz = _dc_signal_hz(xs, d, dcm, nm, om, alive, hsn, tw, f0)
-                    dc_eval(xs, s0, dcp_i, d, df_hz, held[d], kc, dc_tmp)
-                    pdc_s[d] = dc_tmp[d, O_P_DC]
-                for g in range(nm):
-                    sg = og + g * N_GOV_STATES
-                    if alive[g] == 0:
-                        kc[g] = 0.0
-                        kc[nm + g] = 0.0
-                        for j in range(N_GOV_STATES):
-                            kc[sg + j] = 0.0
-                        continue
-                    # electrical power from u = [delta, P_draw at retained buses]
-                    pe_g = pe_n[g]
-                    for hh in range(nm):
-                        pe_g += kpe[g, hh] * (xs[hh] - delta_n[hh])
-                    for d in range(nd):
-                        pe_g += kpe[g, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
-                    dw = xs[nm + g]
-                    pm_g = _governor(gov_kind[g], gov_par, g, xs, kc, sg, dw, pm0[g]) - pm_step[g]
-                    kc[g] = wn * dw
-                    kc[nm + g] = (pm_g - pe_g / sn_pu[g] - damp[g] * dw) / (2.0 * h_i[g])
-                # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
-                for m in range(n_mon):
-                    rr = mon_pos[m]
-                    th = th_n[m]
-                    for hh in range(nm):
-                        th += sens[rr, hh] * (xs[hh] - delta_n[hh])
-                    for d in range(nd):
-                        th += sens[rr, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
-                    o = om + 2 * m
-                    kc[o] = ((th - theta0_mon[m]) - xs[o]) / tf
-                    kc[o + 1] = (xs[o] - xs[o + 1]) / tw
-                if method == METHOD_RK4:
-                    wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
-                    cnext = 0.5 * h if stage < 2 else h
-                    for j in range(n_states):
-                        ksum[j] += wgt * kc[j]
-                        xs[j] = x[j] + cnext * kc[j]
-                    stage += 1
-                    if stage == 4:
-                        for j in range(n_states):
-                            x[j] += h / 6.0 * ksum[j]
-                        break
-                else:
-                    # implicit trapezoidal rule (as ANDES), fixed-point iteration
-                    if stage == 0:
-                        for j in range(n_states):
-                            ksum[j] = kc[j]
-                            xs[j] = x[j] + h * kc[j]
-                    else:
-                        change = 0.0
-                        for j in range(n_states):
-                            vj = x[j] + 0.5 * h * (ksum[j] + kc[j])
-                            change = max(change, abs(vj - xs[j]) / (1.0 + abs(vj)))
-                            xs[j] = vj
-                        if change < 1e-13 or stage >= 60:
-                            for j in range(n_states):
-                                x[j] = xs[j]
-                            break
-                    stage += 1
-            # ---- limits
-            for g in range(nm):
-                sg = og + g * N_GOV_STATES
-                _clamp_governor(gov_kind[g], gov_par, g, x, sg)
-            for d in range(nd):
-                dc_clamp(x, od + d * N_STATES, dcp_i, d)
-            bad = False
-            for g in range(nm):
-                if alive[g] > 0 and abs(x[nm + g]) > MAX_DEVIATION_PU:
-                    bad = True
-            for j in range(n_states):
-                if not math.isfinite(x[j]):
-                    bad = True
-            if bad:
-                status[si] = STATUS_DIVERGED
-                fail_time[si] = t + h
-                break
+    for si in prange(zip0.shape[0]):
+        _simulate_one(si, Ycfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
+                      emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
+                      mon_pos, tf, tw, f0, dcp, dc_bus, dc_mon, n_dc,
+                      ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
+                      step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
+                      rec_f, rec_m, record_machines, rec_dc, record_dc,
+                      status, fail_time, stats)
