@@ -69,29 +69,41 @@ def frequency_trajectories(df: pd.DataFrame, band_hz: float = 0.02, f0_hz: float
     Marks each nadir (dot + value) and the ±band_hz recovery band around f0.
     """
     panels = [p for p in panels if f"case1{p[0]}_hz" in df.columns]
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.3 * len(panels), 4.0), sharey=True,
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 4.6), sharey=True,
                              squeeze=False)
     t = df["time_s"].to_numpy()
     for ax, (suffix, title) in zip(axes[0], panels):
         ax.axhspan(f0_hz - band_hz, f0_hz + band_hz, color="#2ca02c", alpha=0.15,
                    label=f"recovery band ±{band_hz:g} Hz")
+        zoom = ax.inset_axes([0.42, 0.36, 0.55, 0.36])
+        lines, lows = [], []
         for c in (1, 2, 3):
             col = f"case{c}{suffix}_hz"
             if col not in df.columns:
                 continue
             f = df[col].to_numpy()
-            ax.plot(t, f, color=CASE_COLORS[c], lw=1.6, label=CASE_LABELS[c])
             k = int(np.nanargmin(f))
-            ax.plot(t[k], f[k], "o", color=CASE_COLORS[c], ms=5)
-            ax.annotate(f"nadir {f[k]:.3f} Hz", (t[k], f[k]), xytext=(8, -12 - 11 * (c - 1)),
-                        textcoords="offset points", fontsize=8, color=CASE_COLORS[c])
+            for a in (ax, zoom):
+                a.plot(t, f, color=CASE_COLORS[c], lw=1.6, label=CASE_LABELS[c] if a is ax else None)
+                a.plot(t[k], f[k], "o", color=CASE_COLORS[c], ms=4)
+            lines.append(f"C{c}: {f[k]:.3f} Hz at t = {t[k]:.2f} s")
+            lows.append((t[k], f[k]))
+        tk = min(x for x, _ in lows)
+        fk = min(y for _, y in lows)
+        zoom.set_xlim(tk - 0.6, tk + 0.9)
+        zoom.set_ylim(fk - 0.004, fk + 0.016)
+        zoom.set_title("zoom on the nadirs", fontsize=8)
+        zoom.tick_params(labelsize=7)
+        ax.text(0.42, 0.95, "nadir  " + "\n           ".join(lines), transform=ax.transAxes,
+                va="top", fontsize=7.5, family="monospace")
         ax.set_title(title)
         ax.set_xlabel("time [s] (event at 5 s)")
+        ax.set_ylabel("frequency [Hz]")
         ax.set_xlim(0, float(t.max()))
-    axes[0][0].set_ylabel("frequency [Hz]")
-    axes[0][0].legend(loc="lower right")
+    handles, labels = axes[0][0].get_legend_handles_labels()
     fig.suptitle("System frequency, Scenario A (200 MW generation trip), H = 2 s")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8)
     return fig
 
 
@@ -109,8 +121,8 @@ def power_decomposition(df: pd.DataFrame, panels: Sequence[tuple[str, str]] = (
             ax.plot(t, df[f"{key}{suffix}_mw"], color=color, lw=1.6, label=label)
         ax.set_title(title)
         ax.set_xlabel("time [s] (event at 5 s)")
+        ax.set_ylabel("power [MW]")
         ax.set_xlim(0, float(t.max()))
-    axes[0][0].set_ylabel("power [MW]")
     axes[0][0].legend(loc="center right")
     fig.suptitle("Data-center power, Scenario A, Case 3 (coordinated), H = 2 s")
     fig.tight_layout()

@@ -139,7 +139,8 @@ def fleet_changes(base_data: dict, n: float) -> dict[str, Any]:
             "datacenter.it.k_mw_per_hz": dc["it"]["k_mw_per_hz"] * n,
             "datacenter.ups.k_mw_per_hz": dc["ups"]["k_mw_per_hz"] * n,
             "datacenter.ups.energy_mwh": dc["ups"]["energy_mwh"] * n,
-            "datacenter.it.catchup_mw": 2.0 * n}
+            "datacenter.it.catchup_mw": dc["it"].get("catchup_mw", 2.0) * n,
+            "datacenter.it.backlog_taper_mwh": dc["it"].get("backlog_taper_mwh", 1e-4) * n}
 
 
 # =========================================================================================
@@ -391,14 +392,50 @@ FIG10_K = tuple(float(k) for k in range(10, 31, 2))
 IT_SHARE = 0.4
 
 
-def fig10_table() -> pd.DataFrame:
+def fig10_sweep_specs() -> dict[str, dict]:
+    """The Fig. 10 sweeps as ``dcffr sweep`` mappings: Case 3 over H × K_dc, Case 1 over H."""
+    h_axis = {"path": "grid.inertia_h_s", "values": list(FIG10_H)}
+    return {
+        "case3": {"base": str(PAPER_DIR / "scenario_a_case3_h2.toml"),
+                  "axis": [h_axis, {"paths": ["datacenter.it.k_mw_per_hz", "datacenter.ups.k_mw_per_hz"],
+                                    "name": "k_dc_mw_per_hz", "weights": [IT_SHARE, 1 - IT_SHARE],
+                                    "values": list(FIG10_K)}],
+                  "output": {"plot": False}},
+        "case1": {"base": str(PAPER_DIR / "scenario_a_case1_h2.toml"), "axis": [h_axis],
+                  "output": {"plot": False}},
+    }
+
+
+def fig10_table() -> tuple[pd.DataFrame, str]:
     """Nadir improvement vs K_dc (IT:UPS = 0.4:0.6) for H = 2–5 s, Scenario A, Case 3.
 
-    One batched simulate call (the ``dcffr.sweep`` path is used when it offers ``sweep_table``).
+    Runs through :mod:`dcffr.sweep` (in process, one batched call per sweep) when it is
+    available, else through one batched simulate call. Returns (table, code path used).
     """
-    sweep = _optional_sweep_api()
-    if sweep is not None:  # pragma: no cover - depends on the sweep engineer's API
-        return sweep(FIG10_H, FIG10_K)
+    try:
+        from .sweep import build_plan, compute_chunk, parse_sweep
+    except ImportError:
+        return _fig10_batched(), "batched simulate (dcffr.sweep not available)"
+    tables = {}
+    for key, spec_data in fig10_sweep_specs().items():
+        plan = build_plan(parse_sweep(spec_data, PAPER_DIR / f"fig10_{key}.toml"))
+        tables[key] = compute_chunk(plan, 0, plan.n)[0]
+    base = tables["case1"].set_index("grid.inertia_h_s")["nadir_hz"]
+    t = tables["case3"]
+    df = pd.DataFrame({"inertia_h_s": t["grid.inertia_h_s"].astype(float),
+                       "k_dc_mw_per_hz": t["k_dc_mw_per_hz"].astype(float)})
+    df["k_srv_mw_per_hz"] = IT_SHARE * df.k_dc_mw_per_hz
+    df["k_ups_mw_per_hz"] = (1 - IT_SHARE) * df.k_dc_mw_per_hz
+    df["nadir_hz"] = t["nadir_hz"].to_numpy(float)
+    df["baseline_nadir_hz"] = base.reindex(df.inertia_h_s).to_numpy(float)
+    df["nadir_improvement_hz"] = df.nadir_hz - df.baseline_nadir_hz
+    df["ups_power_peak_mw"] = t["ups_power_peak_mw"].to_numpy(float)
+    df["it_reduction_peak_mw"] = t["it_reduction_peak_mw"].to_numpy(float)
+    df["task_delay_pct"] = 100 * t["task_delay_ratio"].to_numpy(float)
+    return df, "dcffr.sweep (build_plan + compute_chunk)"
+
+
+def _fig10_batched() -> pd.DataFrame:
     scen = []
     for h in FIG10_H:
         scen.append(variant_from("scenario_a_case1_h2", {"grid.inertia_h_s": h}, f"base_h{h:g}"))
@@ -420,15 +457,6 @@ def fig10_table() -> pd.DataFrame:
                          "it_reduction_peak_mw": _num(mm["it_reduction_peak_mw"]),
                          "task_delay_pct": 100 * _num(mm["task_delay_ratio"])})
     return pd.DataFrame(rows)
-
-
-def _optional_sweep_api() -> Callable | None:
-    """``dcffr.sweep.sweep_table(h_values, k_values)`` if the sweep module provides it."""
-    try:
-        mod = importlib.import_module("dcffr.sweep")
-    except ImportError:
-        return None
-    return getattr(mod, "fig10_table", None)
 
 
 # -- sensitivity to the interpretation -----------------------------------------------------
@@ -1043,7 +1071,10 @@ def reproduce(out_dir: Path | str, model: str = "both", quick: bool = False) -> 
 
     # 3. Fig. 10 sweep --------------------------------------------------------------------------
     prog.stage("Fig. 10 sweep")
-    fig10 = fig10_table()
+    fig10, fig10_path = fig10_table()
+    for key, spec_data in fig10_sweep_specs().items():
+        atomic_write_text(out / f"fig10_sweep_{key}.json", json.dumps(spec_data, indent=2) + "\n")
+        written.append(f"fig10_sweep_{key}.json")
     timed("fig10 sweep")
 
     # 4. sensitivity to the interpretation ------------------------------------------------------
@@ -1117,7 +1148,7 @@ def reproduce(out_dir: Path | str, model: str = "both", quick: bool = False) -> 
            "Fig. 9 — UPS state of charge, Cases 2 and 3, without and with AGC.")
     figure("fig10_sensitivity", fig10, plotting.nadir_sensitivity,
            "Fig. 10 — nadir improvement vs K_dc (10–30 MW/Hz, K_srv : K_UPS = 0.4 : 0.6) for H = 2–5 s, "
-           "Scenario A, Case 3, no AGC.")
+           "Scenario A, Case 3, no AGC. Computed with " + fig10_path + "; sweep specs: fig10_sweep_*.json.")
     targets = {"59.78": 59.78, "59.85": 59.85}
     figure("what_it_takes_curves", req_curves,
            lambda df: plotting.requirement_curves(df, targets),
@@ -1146,7 +1177,7 @@ def reproduce(out_dir: Path | str, model: str = "both", quick: bool = False) -> 
     written += ["report.md", "report.html"]
     manifest = {"dcffr_version": __version__, "model": model, "quick": quick,
                 "runtime_s": round(time.perf_counter() - t_start, 2), "stage_runtime_s": timings,
-                "network_note": net_note, "errata_source": errata_src,
+                "network_note": net_note, "fig10_code_path": fig10_path, "errata_source": errata_src,
                 "files": sorted(set(written)) + ["manifest.json"],
                 "scenario_hashes": {n: s.hash() for n, s in scen.items()}}
     atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2) + "\n")
