@@ -397,7 +397,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     lm = {"constant_power": kn.LM_POWER, "constant_current": kn.LM_CURRENT,
           "constant_impedance": kn.LM_IMPEDANCE}[load_model]
     kn.simulate_network_batch(
-        ycfg, y0, zip0, pgen, qgen, pv, vset, v0, float(sb),
+        ycfg, np.ascontiguousarray(ycfg.real), np.ascontiguousarray(ycfg.imag), y0, zip0, pgen, qgen, pv, vset, v0, float(sb),
         mi.emf_pu.copy(), mi.delta0_rad.copy(), h_mach, sn_pu, damp, mi.pm0_pu_mach.copy(),
         gov_kind, gov_par, np.array(mon_pos_list, dtype=np.int64), float(meter_tf_s),
         float(meter_tw_s), float(case.f0_hz),

@@ -118,6 +118,53 @@ def lu_solve(lu, piv, b):
         b[i] = s / lu[i, i]
 
 
+@njit(cache=True, error_model='numpy', fastmath=True)
+def lu_inverse(lu, piv, inv):
+    """``inv = A^-1`` from :func:`lu_factor` output (row operations, vectorised over columns).
+
+    The Newton corrections then cost one dense mat-vec, which vectorises far better than
+    two triangular solves.
+    """
+    n = lu.shape[0]
+    for i in range(n):
+        for j in range(n):
+            inv[i, j] = 1.0 if i == j else 0.0
+    for k in range(n):                    # apply the row interchanges to the identity
+        p = piv[k]
+        if p != k:
+            for j in range(n):
+                tmp = inv[k, j]
+                inv[k, j] = inv[p, j]
+                inv[p, j] = tmp
+    for i in range(n):                    # L y = P I  (unit lower)
+        for k in range(i):
+            f = lu[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    inv[i, j] -= f * inv[k, j]
+    for i in range(n - 1, -1, -1):        # U x = y
+        for k in range(i + 1, n):
+            f = lu[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    inv[i, j] -= f * inv[k, j]
+        d = 1.0 / lu[i, i]
+        for j in range(n):
+            inv[i, j] *= d
+
+
+@njit(cache=True, error_model='numpy', fastmath=True)
+def matvec(a, x, out):
+    """``out = a @ x`` (dense)."""
+    n = a.shape[0]
+    m = a.shape[1]
+    for i in range(n):
+        acc = 0.0
+        for j in range(m):
+            acc += a[i, j] * x[j]
+        out[i] = acc
+
+
 # ---------------------------------------------------------------------------------------
 # network equations
 # ---------------------------------------------------------------------------------------
@@ -175,6 +222,67 @@ def machine_power(Y, v, e, alive, pe):
         for h in range(nm):
             acc += Y[nn + g, nn + h] * e[h]
         pe[g] = (e[g] * acc.conjugate()).real
+
+
+@njit(cache=True, error_model='numpy', fastmath=True)
+def _voltages_re(y, nn, vr, vi):
+    for i in range(nn):
+        vm = y[nn + i]
+        vr[i] = vm * math.cos(y[i])
+        vi[i] = vm * math.sin(y[i])
+
+
+@njit(cache=True, error_model='numpy', fastmath=True)
+def network_mismatch_re(G, B, y, zip_, pgen, qgen, pv, vset, pdc, vr, vi, f):
+    """:func:`network_mismatch` in real arithmetic (the hot path; vectorises).
+
+    ``vr, vi`` (nn + nm): node voltages; the machine part (EMFs) is set by the caller, the
+    bus part is filled here from ``y``. ``G, B``: real and imaginary parts of ``Y``.
+    """
+    nn = pv.shape[0]
+    nk = vr.shape[0]
+    _voltages_re(y, nn, vr, vi)
+    err = 0.0
+    for i in range(nn):
+        ir = 0.0
+        ii = 0.0
+        for j in range(nk):
+            g = G[i, j]
+            b = B[i, j]
+            ir += g * vr[j] - b * vi[j]
+            ii += g * vi[j] + b * vr[j]
+        p = vr[i] * ir + vi[i] * ii
+        q = vi[i] * ir - vr[i] * ii
+        vm = y[nn + i]
+        pl = zip_[i, 0] + zip_[i, 1] * vm + zip_[i, 2] * vm * vm
+        fp = p - (pgen[i] - pl - pdc[i])
+        if pv[i] > 0:
+            fq = vm - vset[i]
+        else:
+            ql = zip_[i, 3] + zip_[i, 4] * vm + zip_[i, 5] * vm * vm
+            fq = q - (qgen[i] - ql)
+        f[i] = fp
+        f[nn + i] = fq
+        err = max(err, abs(fp), abs(fq))
+    return err
+
+
+@njit(cache=True, error_model='numpy', fastmath=True)
+def machine_power_re(G, B, vr, vi, alive, nn, pe):
+    """Air-gap power of each machine [pu system base], real arithmetic."""
+    nk = vr.shape[0]
+    nm = nk - nn
+    for g in range(nm):
+        if alive[g] == 0:
+            pe[g] = 0.0
+            continue
+        r = nn + g
+        ir = 0.0
+        ii = 0.0
+        for j in range(nk):
+            ir += G[r, j] * vr[j] - B[r, j] * vi[j]
+            ii += G[r, j] * vi[j] + B[r, j] * vr[j]
+        pe[g] = vr[r] * ir + vi[r] * ii
 
 
 @njit(cache=True, error_model='numpy')
@@ -240,9 +348,9 @@ def machine_power_partials(Y, v, y, e, alive, pey, ped):
 
 
 @njit(cache=True, error_model='numpy')
-def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu, pey, ped, sens,
-                          kpe, col, ucols):
-    """Factor the Jacobian at ``y`` and fill columns ``ucols`` of ``sens = dy/du`` and
+def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu, pey, ped,
+                          sens, kpe, col, ucols):
+    """Factor the Jacobian at ``y`` (fills ``v``, ``cur`` there) and fill columns ``ucols`` of ``sens = dy/du`` and
     ``kpe = dPe/du`` for ``u = [delta (nm), P_draw at each retained bus (nn)]``.
 
     Returns False if the Jacobian is singular.
@@ -250,16 +358,25 @@ def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu, pey, p
     nn = pv.shape[0]
     nm = e.shape[0]
     nx = 2 * nn
+    _voltages(y, nn, v)
+    for i in range(nn):
+        acc = 0j
+        for j in range(nn):
+            acc += Y[i, j] * v[j]
+        for g in range(nm):
+            acc += Y[i, nn + g] * e[g]
+        cur[i] = acc
     network_jacobian(Y, y, e, zip_, pv, v, cur, jac, fu)
     if not lu_factor(jac, piv):
         return False
+    lu_inverse(jac, piv, jinv)
     for ci in range(ucols.shape[0]):
         c = ucols[ci]
         for r in range(nx):
-            col[r] = -fu[r, c]
-        lu_solve(jac, piv, col)
-        for r in range(nx):
-            sens[r, c] = col[r]
+            acc = 0.0
+            for q in range(nx):
+                acc -= jinv[r, q] * fu[q, c]
+            sens[r, c] = acc
     machine_power_partials(Y, v, y, e, alive, pey, ped)
     for g in range(nm):
         for ci in range(ucols.shape[0]):
@@ -364,7 +481,7 @@ def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
 
 @njit(cache=True, error_model='numpy')
 def _simulate_one(
-        si, Ycfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
+        si, Ycfg, Gcfg, Bcfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
         emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
         mon_pos, tf, tw, f0,
         dcp, dc_bus, dc_mon, n_dc,
@@ -401,9 +518,12 @@ def _simulate_one(
     v = np.zeros(nn, dtype=np.complex128)
     cur = np.zeros(nn, dtype=np.complex128)
     e = np.zeros(nm, dtype=np.complex128)
+    vr = np.zeros(nn + nm)
+    vi = np.zeros(nn + nm)
     f = np.zeros(nx)
     jac = np.zeros((nx, nx))
     piv = np.zeros(nx, dtype=np.int64)
+    jinv = np.zeros((nx, nx))
     fu = np.zeros((nx, nu))
     pey = np.zeros((nm, nx))
     ped = np.zeros((nm, nm))
@@ -508,6 +628,8 @@ def _simulate_one(
                 pm_step[tg] += val
             evp += 1
         Y = Ycfg[cfg]
+        Gm = Gcfg[cfg]
+        Bm = Bcfg[cfg]
         # ---- delayed data-center inputs, held over the step
         for d in range(nd):
             dd = int(dcp_i[d, P_DELAY_STEPS])
@@ -528,7 +650,11 @@ def _simulate_one(
             pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) / base_mva
         # ---- network solve at the step start (predictor from the linearisation)
         for g in range(nm):
-            e[g] = emf[g] * complex(math.cos(x[g]), math.sin(x[g]))
+            cg = emf[g] * math.cos(x[g])
+            sg_ = emf[g] * math.sin(x[g])
+            e[g] = complex(cg, sg_)
+            vr[nn + g] = cg
+            vi[nn + g] = sg_
         # predictor: linearisation about the last solution plus the last step's
         # prediction error (the second-order remainder changes slowly)
         carry = k > 1 and not need_refresh and not event_now
@@ -545,8 +671,7 @@ def _simulate_one(
         for r in range(nx):
             y_pred[r] = y[r]
         if need_refresh:
-            network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
-            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
+            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
                                          pey, ped, sens, kpe, col, ucols):
                 status[si] = STATUS_NETWORK
                 fail_time[si] = t
@@ -558,7 +683,7 @@ def _simulate_one(
         refreshed = False
         ok = True
         while True:
-            err = network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc_bus, v, cur, f)
+            err = network_mismatch_re(Gm, Bm, y, zip_, pgen, qgen, pv, vset, pdc_bus, vr, vi, f)
             if err < tol:
                 break
             if not math.isfinite(err):
@@ -568,7 +693,7 @@ def _simulate_one(
                 if refreshed:
                     ok = False
                     break
-                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv,
+                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv,
                                              fu, pey, ped, sens, kpe, col, ucols):
                     ok = False
                     break
@@ -576,9 +701,7 @@ def _simulate_one(
                 refreshed = True
                 since_refresh = 0
                 it = 0
-            for r in range(nx):
-                col[r] = f[r]
-            lu_solve(jac, piv, col)
+            matvec(jinv, f, col)
             dmax = 0.0
             for r in range(nx):
                 y[r] -= col[r]
@@ -600,14 +723,14 @@ def _simulate_one(
             y_err[r] = y[r] - y_pred[r] + (y_err[r] if carry else 0.0)
         since_refresh += 1
         if it > 3 or since_refresh >= refresh_every:
-            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, fu,
+            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
                                          pey, ped, sens, kpe, col, ucols):
                 status[si] = STATUS_NETWORK
                 fail_time[si] = t
                 break
             stats[si, ST_REFRESH] += 1.0
             since_refresh = 0
-        machine_power(Y, v, e, alive, pe_n)
+        machine_power_re(Gm, Bm, vr, vi, alive, nn, pe_n)
         for g in range(nm):
             delta_n[g] = x[g]
             delta_prev[g] = x[g]
@@ -730,7 +853,7 @@ def _simulate_one(
 
 @njit(parallel=True, cache=True, error_model='numpy')
 def simulate_network_batch(
-        Ycfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
+        Ycfg, Gcfg, Bcfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
         emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
         mon_pos, tf, tw, f0,
         dcp, dc_bus, dc_mon, n_dc,
@@ -748,7 +871,7 @@ def simulate_network_batch(
     then meters), ``rec_m (ns, n_rec, 2 nm)`` [MW] (P_e, P_m), ``rec_dc (ns, n_rec, nd, N_OUT)``.
     """
     for si in prange(zip0.shape[0]):
-        _simulate_one(si, Ycfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
+        _simulate_one(si, Ycfg, Gcfg, Bcfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
                       emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
                       mon_pos, tf, tw, f0, dcp, dc_bus, dc_mon, n_dc,
                       ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
