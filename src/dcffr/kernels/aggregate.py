@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .datacenter import (N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, dc_clamp, dc_eval,
+from .datacenter import (FASTMATH, N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, dc_clamp, dc_eval,
                          dc_initial_state, measured_hz)
 from .metrics import (D_SIZE, DC_METRICS, G_HEADER, GRID_METRICS, dc_metrics_finish,
                       dc_metrics_init, dc_metrics_update, grid_metrics_finish, grid_metrics_init,
@@ -35,7 +35,7 @@ MAX_DEVIATION_PU = 0.25      # |omega| beyond this (15 Hz at 60 Hz) is reported 
 STATUS_OK, STATUS_DIVERGED = 0, 1
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _disturbance_mw(t, t_step, step_t, step_mw, prof_t, prof_mw, n_prof):
     """Extra load at stage time t [MW]: steps plus a linearly interpolated profile.
 
@@ -58,7 +58,7 @@ def _disturbance_mw(t, t_step, step_t, step_mw, prof_t, prof_mw, n_prof):
     return total
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _rhs(t, t_step, x, grid, gov, dcp, n_dc, held, step_t, step_mw, prof_t, prof_mw, n_prof,
          dx, dc_out, sig):
     """State derivatives of one scenario; fills ``dc_out[d]`` and grid signals ``sig``."""
@@ -105,7 +105,7 @@ def _rhs(t, t_step, x, grid, gov, dcp, n_dc, held, step_t, step_mw, prof_t, prof
     sig[3] = p_agc * base
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _initial_state(x, grid, gov, dcp, n_dc):
     x[:] = 0.0
     for g in range(int(grid[GR_N_GOV])):
@@ -116,7 +116,7 @@ def _initial_state(x, grid, gov, dcp, n_dc):
         dc_initial_state(x, off + d * N_STATES, dcp, d)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _clamp(x, grid, gov, dcp, n_dc):
     x[1] = min(max(x[1], grid[GR_AGC_MIN]), grid[GR_AGC_MAX])
     for g in range(int(grid[GR_N_GOV])):
@@ -129,7 +129,7 @@ def _clamp(x, grid, gov, dcp, n_dc):
         x[0] = 0.0
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FASTMATH)
 def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
                    step_s, n_steps, method, record_every, record, rocof_lag,
                    rec, metrics_grid, metrics_dc, status, fail_time):

@@ -25,6 +25,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+FASTMATH = {"contract", "arcp", "nsz", "reassoc", "afn"}   # not nnan/ninf: NaN checks stay valid
+
 from ..models.datacenter import DataCenter
 
 # --- packed parameter row -------------------------------------------------------------
@@ -104,12 +106,12 @@ def pack_datacenter(dc: DataCenter, step_s: float) -> np.ndarray:
     return p
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _clip(v, lo, hi):
     return min(max(v, lo), hi)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def dc_initial_state(x, xo, p, d):
     """Steady pre-event state: no reduction, UPS idle, SOC at soc_initial, empty queue."""
     for j in range(N_STATES):
@@ -118,7 +120,7 @@ def dc_initial_state(x, xo, p, d):
     x[xo + S_E_BATT] = p[d, P_SOC0] * p[d, P_E_UPS]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def measured_hz(x, xo, p, d, df_raw_hz):
     """Frequency deviation after the measurement filter (before any pure delay) [Hz]."""
     if p[d, P_TAU_MEAS] > 0.0:
@@ -126,7 +128,7 @@ def measured_hz(x, xo, p, d, df_raw_hz):
     return df_raw_hz
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _ups_limits(soc, p, d, facility_load_mw):
     """(lower, upper) UPS power limits [MW]: inverter rating, BMS taper at the SOC limits, no-export."""
     inv_taper = p[d, P_INV_TAPER]
@@ -137,14 +139,14 @@ def _ups_limits(soc, p, d, facility_load_mw):
     return lo, hi
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _resume_available_mw(backlog_mwh, p, d):
     """Power above nominal IT load available to catch up deferred work [MW]."""
     headroom = min(p[d, P_IT_PEAK] - p[d, P_IT0], p[d, P_CATCHUP])
     return headroom * _clip(backlog_mwh * p[d, P_INV_BACKLOG_TAPER], 0.0, 1.0)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def dc_eval(x, xo, p, d, df_raw_hz, df_held_hz, dx, out):
     """Derivatives ``dx`` [state units/s] and outputs ``out`` of one data center.
 
@@ -244,7 +246,7 @@ def dc_eval(x, xo, p, d, df_raw_hz, df_held_hz, dx, out):
     out[d, O_DEFER] = r_it
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def dc_clamp(x, xo, p, d):
     """After a step: enforce the limits exactly and flush tiny values (avoid subnormals)."""
     e_lo = p[d, P_SOC_FLOOR] * p[d, P_E_UPS]

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .datacenter import (O_ACTIVE, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_IT0, P_P0)
+from .datacenter import (FASTMATH, O_ACTIVE, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_IT0, P_P0)
 
 RECOVERY_BAND_HZ = 0.02
 ROCOF_WINDOW_S = 0.1
@@ -38,7 +38,7 @@ def rocof_lag_steps(step_s: float) -> int:
     return max(1, int(round(ROCOF_WINDOW_S / step_s)))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def grid_metrics_init(g, t_event_s):
     g[:] = 0.0
     g[G_NADIR] = np.inf
@@ -49,7 +49,7 @@ def grid_metrics_init(g, t_event_s):
     g[G_T_LAST] = np.nan
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def grid_metrics_update(g, k, t_s, f_hz, f0_hz, lag, step_s):
     """Feed sample k (time t_s, frequency f_hz) into the grid accumulator ``g``.
 
@@ -74,7 +74,7 @@ def grid_metrics_update(g, k, t_s, f_hz, f0_hz, lag, step_s):
     g[G_T_LAST] = t_s
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def grid_metrics_finish(g, step_s, res):
     """Write the GRID_METRICS values into ``res``."""
     res[0] = g[G_NADIR]
@@ -90,7 +90,7 @@ def grid_metrics_finish(g, step_s, res):
     res[5] = g[G_FINAL]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def dc_metrics_init(m, d, t_event_s):
     """Reset row d of the data-center accumulator array ``m[n_dc, D_SIZE]``."""
     for j in range(D_SIZE):
@@ -101,7 +101,7 @@ def dc_metrics_init(m, d, t_event_s):
     m[d, D_T_EVENT] = t_event_s
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def dc_metrics_update(m, d, t_s, dt_s, out, p):
     """Feed data center d's outputs (row d of ``out``) at sample time t_s into row d of ``m``."""
     net = p[d, P_P0] - out[d, O_P_DC]               # net reduction of grid draw [MW]
@@ -137,7 +137,7 @@ def dc_metrics_update(m, d, t_s, dt_s, out, p):
     m[d, D_PREV_DEF] = defer
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def dc_metrics_finish(m, d, p, res):
     """Write the DC_METRICS values into ``res`` (energies in MWh)."""
     window_s = m[d, D_T_LAST] - m[d, D_T_EVENT]
