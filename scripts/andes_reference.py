@@ -43,11 +43,11 @@ EVENT_T_S = 5.0
 FINE_STEP_S = 0.0025
 
 
-def build(event: str | None):
+def build(event: str | None, dyr: Path = DYR):
     """A set-up ANDES system with the reference settings and the requested event."""
     import andes
     andes.config_logger(stream_level=40)
-    ss = andes.load(str(RAW), addfile=str(DYR), setup=False, no_output=True,
+    ss = andes.load(str(RAW), addfile=str(dyr), setup=False, no_output=True,
                     default_config=True)
     ss.add("BusFreq", dict(bus=18, Tf=0.02, Tw=0.02))
     if event == "gen_trip":
@@ -67,27 +67,24 @@ def build(event: str | None):
     return ss
 
 
-def add_load_step(ss):
-    """+150 MW at bus 18 from t = 5 s: alter the constant-power part after initialisation."""
-    pq18 = [i for i, b in zip(ss.PQ.idx.v, ss.PQ.bus.v) if b == 18][0]
-    return pq18
-
-
-def run(event: str, step_s: float = STEP_S):
-    ss = build(event)
+def run(event: str, step_s: float = STEP_S, dyr: Path = DYR, duration_s: float | None = None,
+        load_bus: int = 18):
+    duration = DURATION_S if duration_s is None else duration_s
+    ss = build(event, dyr)
     ss.TDS.config.tstep = step_s
     ss.PFlow.run()
     if event == "load_step":
-        pq18 = add_load_step(ss)
-        k = ss.PQ.idx.v.index(pq18)
+        pq = [i for i, b in zip(ss.PQ.idx.v, ss.PQ.bus.v) if b == load_bus][0]
+        k = ss.PQ.idx.v.index(pq)
         ss.TDS.config.tf = EVENT_T_S
         t0 = time.perf_counter()
         ss.TDS.run()
         ss.PQ.Ppf.v[k] += 150.0 / ss.config.mva
-        ss.TDS.config.tf = DURATION_S
+        ss.TDS.config.tf = duration
         ss.TDS.run()
         elapsed = time.perf_counter() - t0
     else:
+        ss.TDS.config.tf = duration
         t0 = time.perf_counter()
         ss.TDS.run()
         elapsed = time.perf_counter() - t0
@@ -124,7 +121,7 @@ def main() -> int:
     bus, vm, va = power_flow_table()
     pd.DataFrame({"bus": bus, "vm_pu": vm, "va_rad": va}).to_csv(OUT / "power_flow.csv",
                                                                  index=False, float_format="%.10g")
-    for event in ("load_step", "gen_trip"):
+    for event in (() if "--ieeeg1-only" in sys.argv else ("load_step", "gen_trip")):
         t, coi, f18, elapsed = run(event)
         pd.DataFrame({"time_s": np.round(t, 6), "frequency_hz": coi,
                       "bus_18_frequency_hz": f18}).to_csv(OUT / f"{event}.csv", index=False,
@@ -138,6 +135,14 @@ def main() -> int:
                       "bus_18_frequency_hz": np.interp(grid, t, f18)}).to_csv(
             OUT / f"{event}_fine.csv", index=False, float_format="%.9f")
         print(f"{event} at {FINE_STEP_S * 1e3:g} ms: TDS {elapsed:.2f} s")
+    # IEEEG1 check: every TGOV1 replaced by an IEEEG1 (ANDES defaults, rate limits wide open
+    # because ANDES keeps UO/UC on the system base), +150 MW at bus 16, 30 s
+    t, coi, f18, elapsed = run("load_step", dyr=OUT / "ieee39_ieeeg1.dyr", duration_s=30.0,
+                               load_bus=16)
+    pd.DataFrame({"time_s": np.round(t, 6), "frequency_hz": coi,
+                  "bus_18_frequency_hz": f18}).to_csv(OUT / "ieeeg1_load_step.csv", index=False,
+                                                      float_format="%.9f")
+    print(f"ieeeg1_load_step: TDS {elapsed:.2f} s")
     print(f"andes {andes.__version__}; written to {OUT}")
     return 0
 

@@ -96,3 +96,19 @@ def test_live_andes_short_run():
                          buses=(18,), duration_s=10.0, method="trapezoid")
     d_coi, d_bus = _deviation(r, ref, t_event=2.0)
     assert d_coi < COI_TOL_HZ and d_bus < BUS_TOL_HZ
+
+
+def test_ieeeg1_against_andes():
+    """IEEEG1 on every unit (ANDES defaults, wide rate limits), +150 MW at bus 16, 30 s."""
+    from dcffr.models.network import ieee39_paths, load_case
+    raw, _ = ieee39_paths()
+    case = load_case(raw, DATA / "ieee39_ieeeg1.dyr")
+    ref = _reference("ieeeg1_load_step")
+    out = {}
+    for method in ("trapezoid", "rk4"):
+        r = simulate_network(case, NetworkScenario(events=(LoadStep(5.0, 16, 150.0),)),
+                             buses=(18,), duration_s=30.0, method=method)
+        out[method] = _deviation(r, ref)
+    d_coi, d_bus = out["trapezoid"]
+    assert d_coi < COI_TOL_HZ and d_bus < BUS_TOL_HZ, out
+    assert out["rk4"][0] < COI_TOL_HZ, out
