@@ -103,9 +103,8 @@ def main(argv=None) -> int:
         print(f"project ({method}, 60 s at 10 ms, warm): best {best * 1e3:.1f} ms, "
               f"median {med * 1e3:.1f} ms")
     if not args.no_andes:
-        try:
-            import andes  # noqa: F401
-        except ImportError:
+        import importlib.util
+        if importlib.util.find_spec("andes") is None:
             print("ANDES not installed: skipping the peer timing")
         else:
             best, med = bench_andes(args.andes_repeat)

@@ -22,8 +22,7 @@ from .kernels import network as kn
 from .kernels.datacenter import N_OUT, N_PARAMS, OUTPUT_NAMES, P_P0
 from .models.network import (LOAD_MODELS, STATIC_GEN_MODES, CaseDataError, NetworkCase,
                              bus_load_zip, governor_arrays, init_machines, kron_reduce,
-                             machine_norton_ybus, scale_inertia, solve_power_flow,
-                             system_inertia_h_s)
+                             machine_norton_ybus, scale_inertia, solve_power_flow)
 
 __all__ = ["GeneratorTrip", "LoadStep", "MechanicalPowerStep", "BranchTrip",
            "NetworkDataCenter", "NetworkScenario", "NetworkResult", "simulate_network",

@@ -188,15 +188,14 @@ def _strip_comment(text: str) -> str:
 
 def _split_fields(text: str, path, lineno) -> list[str]:
     """Comma-separated fields; quoted strings keep commas, blanks stay as ``''``."""
-    fields, cur, in_quote, quoted = [], [], False, False
+    fields, cur, in_quote = [], [], False
     for ch in text:
         if ch == "'":
             in_quote = not in_quote
-            quoted = True
             cur.append(ch)
         elif ch == "," and not in_quote:
             fields.append("".join(cur).strip())
-            cur, quoted = [], False
+            cur = []
         else:
             cur.append(ch)
     if in_quote:

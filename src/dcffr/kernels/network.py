@@ -490,7 +490,6 @@ def _simulate_one(
         rec_f, rec_m, record_machines, rec_dc, record_dc,
         status, fail_time, stats):
     """One scenario of :func:`simulate_network_batch` (serial; compiled once)."""
-    ns = zip0.shape[0]
     nn = pv0.shape[0]
     nm = emf.shape[0]
     n_mon = mon_pos.shape[0]
@@ -531,11 +530,8 @@ def _simulate_one(
     kpe = np.zeros((nm, nu))
     col = np.zeros(nx)
     pdc_bus = np.zeros(nn)
-    pe = np.zeros(nm)
-    pm = np.zeros(nm)
     pe_n = np.zeros(nm)
     delta_n = np.zeros(nm)
-    y_prev = y0.copy()
     delta_prev = delta0.copy()
     pdc = np.zeros(nd_max)
     pdc_s = np.zeros(nd_max)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Iterable
@@ -433,7 +433,7 @@ def solve_power_flow(case: NetworkCase, *, tol_pu: float = 1e-12, max_iter: int 
     va[slack] = case.bus_va_raw_rad[slack]
     pvq = [i for i in range(n) if i != slack]          # angle unknowns
     pq = [i for i in range(n) if i != slack and not is_pv[i]]  # magnitude unknowns
-    npv, npq = len(pvq), len(pq)
+    npv = len(pvq)
 
     def mismatch(vm, va):
         v = vm * np.exp(1j * va)
