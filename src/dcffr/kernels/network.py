@@ -232,16 +232,37 @@ def _voltages_re(y, nn, vr, vi):
         vi[i] = vm * math.sin(y[i])
 
 
+@njit(cache=True, error_model='numpy')
+def _rotate(c, s, d):
+    """(cos, sin) of (a + d) from (cos a, sin a): a Taylor rotation for |d| < 0.02 rad (exact
+    to round-off, no transcendental call), else the library functions."""
+    if abs(d) < 0.02:
+        d2 = d * d
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+    else:
+        cd = math.cos(d)
+        sd = math.sin(d)
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@njit(cache=True, error_model='numpy')
+def _bus_voltages(y, nn, bc, bs, vr, vi):
+    """Rectangular bus voltages from |V| = y[nn:] and the kept (cos, sin) of the angles."""
+    for i in range(nn):
+        vr[i] = y[nn + i] * bc[i]
+        vi[i] = y[nn + i] * bs[i]
+
+
 @njit(cache=True, error_model='numpy', fastmath=True)
 def network_mismatch_re(G, B, y, zip_, pgen, qgen, pv, vset, pdc, vr, vi, f):
     """:func:`network_mismatch` in real arithmetic (the hot path; vectorises).
 
-    ``vr, vi`` (nn + nm): node voltages; the machine part (EMFs) is set by the caller, the
-    bus part is filled here from ``y``. ``G, B``: real and imaginary parts of ``Y``.
+    ``vr, vi`` (nn + nm): node voltages (buses, then the machine EMFs) consistent with ``y``,
+    set by the caller. ``G, B``: real and imaginary parts of ``Y``.
     """
     nn = pv.shape[0]
     nk = vr.shape[0]
-    _voltages_re(y, nn, vr, vi)
     err = 0.0
     for i in range(nn):
         ir = 0.0
@@ -519,6 +540,11 @@ def _simulate_one(
     e = np.zeros(nm, dtype=np.complex128)
     vr = np.zeros(nn + nm)
     vi = np.zeros(nn + nm)
+    bc = np.zeros(nn)          # cos / sin of the bus angles, kept by small rotations
+    bs = np.zeros(nn)
+    mc = np.zeros(nm)          # cos / sin of the rotor angles
+    ms = np.zeros(nm)
+    d_trig = np.zeros(nm)      # rotor angles at which mc, ms are valid
     f = np.zeros(nx)
     jac = np.zeros((nx, nx))
     piv = np.zeros(nx, dtype=np.int64)
@@ -579,6 +605,13 @@ def _simulate_one(
         theta0_mon[m] = y0[mon_pos[m]]
     for d in range(nd):
         dc_initial_state(x, od + d * N_STATES, dcp_i, d)
+    for i in range(nn):
+        bc[i] = math.cos(y[i])
+        bs[i] = math.sin(y[i])
+    for g in range(nm):
+        mc[g] = math.cos(x[g])
+        ms[g] = math.sin(x[g])
+        d_trig[g] = x[g]
     cfg = 0
     need_refresh = True
     since_refresh = 0
@@ -646,8 +679,10 @@ def _simulate_one(
             pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) / base_mva
         # ---- network solve at the step start (predictor from the linearisation)
         for g in range(nm):
-            cg = emf[g] * math.cos(x[g])
-            sg_ = emf[g] * math.sin(x[g])
+            mc[g], ms[g] = _rotate(mc[g], ms[g], x[g] - d_trig[g])
+            d_trig[g] = x[g]
+            cg = emf[g] * mc[g]
+            sg_ = emf[g] * ms[g]
             e[g] = complex(cg, sg_)
             vr[nn + g] = cg
             vi[nn + g] = sg_
@@ -663,9 +698,12 @@ def _simulate_one(
                     acc += sens[r, nm + dcb[d]] * (pdc[d] - pdc_prev[d]) / base_mva
                 if carry:
                     acc += y_err[r]
+                if r < nn:
+                    bc[r], bs[r] = _rotate(bc[r], bs[r], acc - y[r])
                 y[r] = acc
         for r in range(nx):
             y_pred[r] = y[r]
+        _bus_voltages(y, nn, bc, bs, vr, vi)
         if need_refresh:
             if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
                                          pey, ped, sens, kpe, col, ucols):
@@ -702,13 +740,14 @@ def _simulate_one(
             for r in range(nx):
                 y[r] -= col[r]
                 dmax = max(dmax, abs(col[r]))
+                if r < nn:
+                    bc[r], bs[r] = _rotate(bc[r], bs[r], -col[r])
+            _bus_voltages(y, nn, bc, bs, vr, vi)
             it += 1
             stats[si, ST_NEWTON] += 1.0
             if dmax < INCREMENT_FACTOR * tol:
                 # converged on the increment: with a Jacobian this close the residual
-                # after the update is ~ (contraction < 1e-2) * increment < tol; bring the
-                # voltages up to date without another mismatch evaluation
-                _voltages(y, nn, v)
+                # after the update is ~ (contraction < 1e-2) * increment < tol
                 break
         if not ok:
             status[si] = STATUS_NETWORK
@@ -719,6 +758,11 @@ def _simulate_one(
             y_err[r] = y[r] - y_pred[r] + (y_err[r] if carry else 0.0)
         since_refresh += 1
         if it > 3 or since_refresh >= refresh_every:
+            # re-synchronise the kept cos/sin exactly (bounds round-off drift)
+            for i in range(nn):
+                bc[i] = math.cos(y[i])
+                bs[i] = math.sin(y[i])
+            _bus_voltages(y, nn, bc, bs, vr, vi)
             if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
                                          pey, ped, sens, kpe, col, ucols):
                 status[si] = STATUS_NETWORK
