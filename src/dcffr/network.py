@@ -157,6 +157,7 @@ class NetworkResult:
     datacenter: np.ndarray | None         #: (n_scen, n_t, n_dc_max, N_OUT), names below
     datacenter_outputs: tuple = OUTPUT_NAMES
     status: np.ndarray = field(default=None)        #: 0 ok, 1 diverged, 2 network failure
+    #: time of a failure [s] (NaN if none); samples from then on are NaN
     fail_time_s: np.ndarray = field(default=None)
     solver_stats: np.ndarray = field(default=None)  #: (n_scen, 3) Newton its, refreshes, max its
     notes: tuple = ()
@@ -406,6 +407,13 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         rec_f, rec_m, bool(record_machines), rec_dc, bool(record_datacenters),
         status, fail, stats)
     time_s = np.arange(n_rec) * step_s * record_every
+    for i in np.nonzero(status != kn.STATUS_OK)[0]:      # no data after a failure
+        after = time_s > fail[i] - 1e-12
+        rec_f[i, after] = np.nan
+        if record_machines:
+            rec_m[i, after] = np.nan
+        if record_datacenters:
+            rec_dc[i, after] = np.nan
     bus_f = {int(case.bus_numbers[b]): rec_f[:, :, 1 + k] for k, b in enumerate(metered)}
     nm_ = rec_m if record_machines else None
     return NetworkResult(

@@ -197,3 +197,14 @@ def test_trip_twice_rejected(case):
     with pytest.raises(ValueError, match="tripped twice"):
         simulate_network(case, NetworkScenario(events=(GeneratorTrip(0.1, 30), GeneratorTrip(0.2, 30))),
                          duration_s=1.0)
+
+
+def test_unstable_run_reports_failure(case):
+    """Losing most of the generation: the network has no solution (status 2) or the speed
+    runs past the divergence limit (status 1);
+    failure time set, NaN afterwards (no exception from inside the kernel)."""
+    evs = tuple(GeneratorTrip(1.0, b) for b in (31, 32, 33, 34, 35, 36, 37, 38))
+    r = simulate_network(case, NetworkScenario(events=evs), duration_s=20.0)
+    assert r.status[0] in (1, 2)
+    assert 1.0 <= r.fail_time_s[0] < 20.0
+    assert np.isnan(r.frequency_hz[0, -1]) and np.isfinite(r.frequency_hz[0, 0])
