@@ -20,6 +20,7 @@ import numpy as np
 
 from .kernels import network as kn
 from .kernels.datacenter import N_OUT, N_PARAMS, OUTPUT_NAMES, P_P0
+from .kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
 from .models.network import (LOAD_MODELS, STATIC_GEN_MODES, CaseDataError, NetworkCase,
                              bus_load_zip, governor_arrays, init_machines, kron_reduce,
                              machine_norton_ybus, scale_inertia, solve_power_flow)
@@ -161,6 +162,10 @@ class NetworkResult:
     fail_time_s: np.ndarray = field(default=None)
     solver_stats: np.ndarray = field(default=None)  #: (n_scen, 3) Newton its, refreshes, max its
     notes: tuple = ()
+    #: event metrics per scenario (name -> (n_scen,)), on the COI or the ``metrics_bus`` meter
+    metrics: dict = field(default_factory=dict)
+    datacenter_metrics: np.ndarray | None = None    #: (n_scen, n_dc_max, len(DC_METRICS))
+    datacenter_metric_names: tuple = ()
 
     def to_frame(self, scenario: int = 0):
         """One scenario as a ``pandas.DataFrame``: ``time_s``, ``frequency_hz`` (COI) and
@@ -188,6 +193,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
                      buses: Sequence[int] = (), meter_tf_s: float = 0.02,
                      meter_tw_s: float = 0.02, record_every: int = 1,
                      record_machines: bool = False, record_datacenters: bool = True,
+                     record: bool = True, metrics_bus: int | None = None,
                      method: str = "rk4", tol_pu: float = 1e-6, max_iter: int = 8,
                      refresh_every: int = 100
                      ) -> NetworkResult:
@@ -199,6 +205,9 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     power-flow P and Q ("constant_pq"). Meter constants ``meter_tf_s``, ``meter_tw_s`` as
     ANDES BusFreq ``Tf``, ``Tw``. ``method``: "rk4" (classical Runge–Kutta, default) or
     "trapezoid" (implicit trapezoidal rule, ANDES' integrator, for like-for-like checks).
+    ``record=False`` returns metrics only (no trajectories; for large sweeps). Event metrics
+    (:data:`dcffr.kernels.metrics.GRID_METRICS`, from the first event on) are computed on the
+    COI frequency, or on the meter of ``metrics_bus``.
     """
     if isinstance(scenarios, NetworkScenario):
         scenarios = [scenarios]
@@ -254,6 +263,10 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         bi = case.bus_index(_as_int_bus("buses[...]", b))
         if bi not in metered:
             metered.append(bi)
+    if metrics_bus is not None:
+        mb = case.bus_index(_as_int_bus("metrics_bus", metrics_bus))
+        if mb not in metered:
+            metered.append(mb)
     dc_rows = []
     for i, sc in enumerate(scenarios):
         rows = []
@@ -385,12 +398,19 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     if err > 1e-6:
         raise CaseDataError(f"initialisation is inconsistent: network mismatch {err:.3g} pu at t = 0")
 
-    n_rec = n_steps // record_every + 1
+    record_machines = bool(record_machines and record)
+    record_datacenters = bool(record_datacenters and record)
+    n_rec = n_steps // record_every + 1 if record else 1
     n_mon = len(mon_pos_list)
     rec_f = np.zeros((ns, n_rec, 1 + n_mon))
     rec_m = np.zeros((ns, n_rec, 2 * nm)) if record_machines else np.zeros((ns, 1, 2 * nm))
     rec_dc = (np.zeros((ns, n_rec, nd_max, N_OUT)) if record_datacenters
               else np.zeros((ns, 1, nd_max, N_OUT)))
+    t_event = np.array([min((ev.time_s for ev in sc.events), default=0.0) for sc in scenarios])
+    metrics_mon = -1 if metrics_bus is None else metered.index(case.bus_index(metrics_bus))
+    rocof_lag = rocof_lag_steps(step_s)
+    metrics_grid = np.zeros((ns, len(GRID_METRICS)))
+    metrics_dc = np.full((ns, nd_max, len(DC_METRICS)), np.nan)
     status = np.zeros(ns, dtype=np.int64)
     fail = np.zeros(ns)
     stats = np.zeros((ns, 3))
@@ -404,20 +424,31 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         dcp, dc_bus, dc_mon, n_dc,
         ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, lm,
         float(step_s), n_steps, meth, record_every, float(tol_pu), int(max_iter), int(refresh_every),
-        rec_f, rec_m, bool(record_machines), rec_dc, bool(record_datacenters),
+        rec_f, rec_m, record_machines, rec_dc, record_datacenters, bool(record),
+        t_event, int(metrics_mon), int(rocof_lag), metrics_grid, metrics_dc,
         status, fail, stats)
-    time_s = np.arange(n_rec) * step_s * record_every
+    time_s = np.arange(n_rec) * step_s * record_every if record else np.zeros(0)
     for i in np.nonzero(status != kn.STATUS_OK)[0]:      # no data after a failure
+        if not record:
+            break
         after = time_s > fail[i] - 1e-12
         rec_f[i, after] = np.nan
         if record_machines:
             rec_m[i, after] = np.nan
         if record_datacenters:
             rec_dc[i, after] = np.nan
-    bus_f = {int(case.bus_numbers[b]): rec_f[:, :, 1 + k] for k, b in enumerate(metered)}
+    if record:
+        bus_f = {int(case.bus_numbers[b]): rec_f[:, :, 1 + k] for k, b in enumerate(metered)}
+        freq = rec_f[:, :, 0]
+    else:
+        bus_f, freq = {}, None
     nm_ = rec_m if record_machines else None
+    for i in range(ns):
+        metrics_dc[i, n_dc[i]:] = np.nan
     return NetworkResult(
-        time_s=time_s, frequency_hz=rec_f[:, :, 0], bus_frequency_hz=bus_f,
+        metrics={name: metrics_grid[:, j] for j, name in enumerate(GRID_METRICS)},
+        datacenter_metrics=metrics_dc, datacenter_metric_names=DC_METRICS,
+        time_s=time_s, frequency_hz=freq, bus_frequency_hz=bus_f,
         machine_buses=tuple(int(case.bus_numbers[case.gen_bus[m.gen]]) for m in case.machines),
         machine_pe_mw=None if nm_ is None else nm_[:, :, :nm],
         machine_pm_mw=None if nm_ is None else nm_[:, :, nm:],

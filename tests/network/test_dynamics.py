@@ -208,3 +208,20 @@ def test_unstable_run_reports_failure(case):
     assert r.status[0] in (1, 2)
     assert 1.0 <= r.fail_time_s[0] < 20.0
     assert np.isnan(r.frequency_hz[0, -1]) and np.isfinite(r.frequency_hz[0, 0])
+
+
+def test_metrics_match_trajectories_and_metrics_only_mode(case):
+    scs = [NetworkScenario(events=(MechanicalPowerStep(5.0),), inertia_h_s=2.0,
+                           datacenters=(NetworkDataCenter(18, DataCenter()),)),
+           NetworkScenario(events=(LoadStep(3.0, 18, 150.0),))]
+    r = simulate_network(case, scs, duration_s=30.0, buses=(18,))
+    for i in range(2):
+        assert r.metrics["nadir_hz"][i] == pytest.approx(r.frequency_hz[i].min(), abs=1e-12)
+    assert r.datacenter_metrics.shape[:2] == (2, 1)
+    assert np.isnan(r.datacenter_metrics[1]).all()            # no data center there
+    m_only = simulate_network(case, scs, duration_s=30.0, buses=(18,), record=False)
+    assert m_only.frequency_hz is None and m_only.time_s.size == 0
+    for k, v in r.metrics.items():
+        assert np.allclose(m_only.metrics[k], v, equal_nan=True), k
+    on_bus = simulate_network(case, scs[1], duration_s=30.0, metrics_bus=18)
+    assert on_bus.metrics["nadir_hz"][0] == pytest.approx(on_bus.bus_frequency_hz[18][0].min())

@@ -43,6 +43,9 @@ from numba import njit, prange
 
 from .datacenter import (N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp, dc_eval,
                          dc_initial_state, measured_hz)
+from .metrics import (D_SIZE, DC_METRICS, G_HEADER, GRID_METRICS, dc_metrics_finish,
+                      dc_metrics_init, dc_metrics_update, grid_metrics_finish, grid_metrics_init,
+                      grid_metrics_update)
 
 # event kinds
 EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_BRANCH_TRIP = 1, 2, 3, 4, 5
@@ -508,7 +511,8 @@ def _simulate_one(
         dcp, dc_bus, dc_mon, n_dc,
         ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
         step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
-        rec_f, rec_m, record_machines, rec_dc, record_dc,
+        rec_f, rec_m, record_machines, rec_dc, record_dc, record,
+        t_event, metrics_mon, rocof_lag, metrics_grid, metrics_dc,
         status, fail_time, stats):
     """One scenario of :func:`simulate_network_batch` (serial; compiled once)."""
     nn = pv0.shape[0]
@@ -612,6 +616,11 @@ def _simulate_one(
         mc[g] = math.cos(x[g])
         ms[g] = math.sin(x[g])
         d_trig[g] = x[g]
+    gm = np.zeros(G_HEADER + rocof_lag)
+    dm = np.zeros((nd_max, D_SIZE))
+    grid_metrics_init(gm, t_event[si])
+    for d in range(nd):
+        dc_metrics_init(dm, d, t_event[si])
     cfg = 0
     need_refresh = True
     since_refresh = 0
@@ -779,11 +788,20 @@ def _simulate_one(
             pdc_prev[d] = pdc[d]
         for m in range(n_mon):
             th_n[m] = y[mon_pos[m]]
+        # ---- sample k: metrics (on the COI or one meter) and recording
+        f_coi = f0 * (1.0 + _coi_dev_pu(x, nm, alive, hsn))
+        if metrics_mon >= 0:
+            f_met = f0 * (1.0 + _meter_dev_pu(x, om + 2 * metrics_mon, tw, f0))
+        else:
+            f_met = f_coi
+        grid_metrics_update(gm, k, t, f_met, f0, rocof_lag, h)
+        for d in range(nd):
+            dc_metrics_update(dm, d, t, h, dc_out, dcp_i)
         # ---- record sample k
-        if k % record_every == 0:
+        if record and k % record_every == 0:
             r = k // record_every
             if r < n_rec:
-                rec_f[si, r, 0] = f0 * (1.0 + _coi_dev_pu(x, nm, alive, hsn))
+                rec_f[si, r, 0] = f_coi
                 for m in range(n_mon):
                     rec_f[si, r, 1 + m] = f0 * (1.0 + _meter_dev_pu(x, om + 2 * m, tw, f0))
                 if record_machines:
@@ -890,6 +908,16 @@ def _simulate_one(
             fail_time[si] = t + h
             break
 
+    res = np.zeros(len(GRID_METRICS))
+    grid_metrics_finish(gm, h, res)
+    for j in range(len(GRID_METRICS)):
+        metrics_grid[si, j] = res[j] if status[si] == STATUS_OK else np.nan
+    resd = np.zeros(len(DC_METRICS))
+    for d in range(nd):
+        dc_metrics_finish(dm, d, dcp_i, resd)
+        for j in range(len(DC_METRICS)):
+            metrics_dc[si, d, j] = resd[j] if status[si] == STATUS_OK else np.nan
+
 
 @njit(parallel=True, cache=True, error_model='numpy')
 def simulate_network_batch(
@@ -899,7 +927,8 @@ def simulate_network_batch(
         dcp, dc_bus, dc_mon, n_dc,
         ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
         step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
-        rec_f, rec_m, record_machines, rec_dc, record_dc,
+        rec_f, rec_m, record_machines, rec_dc, record_dc, record,
+        t_event, metrics_mon, rocof_lag, metrics_grid, metrics_dc,
         status, fail_time, stats):
     """Simulate every scenario of a batch (``prange`` over scenarios).
 
@@ -916,5 +945,6 @@ def simulate_network_batch(
                       mon_pos, tf, tw, f0, dcp, dc_bus, dc_mon, n_dc,
                       ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
                       step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
-                      rec_f, rec_m, record_machines, rec_dc, record_dc,
+                      rec_f, rec_m, record_machines, rec_dc, record_dc, record,
+                      t_event, metrics_mon, rocof_lag, metrics_grid, metrics_dc,
                       status, fail_time, stats)
