@@ -300,3 +300,42 @@ def test_kill_9_mid_run_then_resume_gives_identical_table(tmp_path):
     pd.testing.assert_frame_equal(a, b, check_exact=True)
     assert (ref_dir / "metrics.csv").read_bytes() == (out / "metrics.csv").read_bytes()
     assert not list(out.rglob(".*.tmp"))
+
+
+# --- network model ------------------------------------------------------------------------------
+
+NETWORK_BASE = """
+name = "net"
+[simulation]
+duration_s = 20.0
+step_s = 0.01
+[grid]
+model = "network"
+inertia_h_s = 3.0
+[[event]]
+kind = "generator_trip"
+time_s = 1.0
+bus = 32
+[datacenter]
+name = "dc18"
+bus = 18
+[datacenter.control]
+strategy = "coordinated"
+"""
+
+
+def test_network_sweep_equals_single_runs(tmp_path):
+    pytest.importorskip("dcffr.network_solver", reason="network solver not available yet")
+    base = tmp_path / "net.toml"
+    base.write_text(NETWORK_BASE)
+    body = ('[[axis]]\npath = "grid.inertia_h_s"\nvalues = [2.0, 4.0]\n'
+            '[[axis]]\npath = "datacenter.ups.k_mw_per_hz"\nvalues = [5.0, 30.0]\n')
+    spec = load_sweep(write_sweep(tmp_path, body, base=base))
+    summary = run_sweep(spec, tmp_path / "o", chunk_size=3, progress=False, verbose=False)
+    assert not summary["fast_path"]
+    table = pd.read_parquet(tmp_path / "o" / "metrics.parquet")
+    plan = build_plan(spec)
+    for i in range(4):
+        ref = simulate([plan.build_scenario(i)], record=False).metrics(0)
+        assert table["status"][i] == "ok"
+        assert abs(table["nadir_hz"][i] - ref["nadir_hz"]) <= 1e-9

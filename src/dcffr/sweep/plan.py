@@ -204,7 +204,12 @@ def build_plan(spec: SweepSpec) -> SweepPlan:
     aggregate = isinstance(base.grid, AggregateGrid)
 
     # one base run: metric columns and signal names, and warms the compiled-code cache
-    res = simulate([base], record=True)
+    try:
+        res = simulate([base], record=True)
+    except ImportError as exc:                    # e.g. a grid model whose solver is missing
+        raise ScenarioError(f"grid.model = {base.grid.model!r}: no solver available ({exc})") from None
+    if not res.ok(0):
+        raise ScenarioError(f"sweep base scenario {str(spec.base_path)!r}: simulation {res.status[0]}")
     metric_columns = [c for c in res.metrics_table().columns if c != "status"]
     signal_names = list(res.signals)
     bad = [s for s in spec.signals if s not in signal_names]

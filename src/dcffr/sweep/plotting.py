@@ -36,7 +36,11 @@ def plot_summary(table: pd.DataFrame, spec, path: Path) -> None:
         ax.set_axis_off()
     elif spec.method != "grid" and len(main) == 2 and all(
             pd.api.types.is_numeric_dtype(table[m]) for m in main):
-        sc = ax.scatter(table[main[0]], table[main[1]], c=nadir, s=6, cmap="viridis")
+        pick = np.arange(len(table))
+        if len(pick) > 20000:                     # a readable, quick plot of huge sample sets
+            pick = np.random.default_rng(0).choice(len(pick), 20000, replace=False)
+        sc = ax.scatter(table[main[0]].to_numpy()[pick], table[main[1]].to_numpy()[pick],
+                        c=nadir.to_numpy()[pick], s=6, cmap="viridis")
         fig.colorbar(sc, ax=ax, label="frequency nadir [Hz]")
         ax.set_xlabel(main[0])
         ax.set_ylabel(main[1])

@@ -128,7 +128,9 @@ def _write_chunk(out: Path, cid: int, table: pd.DataFrame, traj: dict | None) ->
 
 
 def _assemble(out: Path, man: dict) -> pd.DataFrame:
-    """Stream all chunks into metrics.parquet and metrics.csv (memory: one chunk)."""
+    """Stream all chunks into metrics.parquet and metrics.csv (memory: one chunk).
+
+    Returns the axis columns, status and nadir of the whole table (for the summary plot)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -136,6 +138,7 @@ def _assemble(out: Path, man: dict) -> pd.DataFrame:
     tmp_pq = out / ".metrics.parquet.tmp"
     tmp_csv = out / ".metrics.csv.tmp"
     writer = None
+    schema = None
     rows = 0
     try:
         with open(tmp_csv, "w", newline="") as csv:
@@ -162,7 +165,9 @@ def _assemble(out: Path, man: dict) -> pd.DataFrame:
         for t in (tmp_pq, tmp_csv):
             if t.exists():
                 t.unlink()
-    return pd.read_parquet(out / "metrics.parquet")
+    # what the summary and the plot need (not the whole table: keeps the peak memory low)
+    cols = man["axes"] + ["status", "nadir_hz"]
+    return pd.read_parquet(out / "metrics.parquet", columns=[c for c in cols if c in schema.names])
 
 
 def _clean_temp(out: Path) -> None:
