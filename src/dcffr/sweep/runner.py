@@ -242,7 +242,11 @@ def _run_dask(plan, out, todo, size, scheduler, workers, bar, hook) -> None:
         n_threads = max(1, (os.cpu_count() or 1) // workers)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ScenarioError(f"--scheduler {scheduler!r}: cannot connect to a Dask scheduler "
+                                f"({exc}); finished chunks are kept, re-run to resume") from None
     try:
         plan_f = client.scatter(plan, broadcast=True, hash=False)
         futures = [client.submit(_worker_chunk, plan_f, cid, size, n_threads, hook,
