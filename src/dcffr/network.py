@@ -256,7 +256,10 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     # ---- retained buses: loads, static units, data centers, meters, load steps
     zip_bus = bus_load_zip(case)
     static_gens = [g for g in range(len(case.gen_bus)) if g not in gen_machine]
-    keep = set(int(b) for b in np.nonzero(np.abs(zip_bus).sum(axis=1) > 0)[0])
+    load_buses = set(int(b) for b in np.nonzero(np.abs(zip_bus).sum(axis=1) > 0)[0])
+    # constant-impedance loads are linear: they go into the admittance matrix and their buses
+    # are eliminated unless something else needs them (a much smaller network to solve)
+    keep = set() if load_model == "constant_impedance" else set(load_buses)
     keep |= set(int(case.gen_bus[g]) for g in static_gens)
     metered = []
     for b in buses:
@@ -291,6 +294,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
             if ev[1] == kn.EV_LOAD_STEP:
                 keep.add(ev[2])
     n_list = sorted(keep)
+    eliminated_loads = sorted(load_buses - keep)
     pos = {b: p for p, b in enumerate(n_list)}
     nn = len(n_list)
 
@@ -316,7 +320,10 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     keep_nodes = np.array(n_list + [case.n_bus + k for k in range(nm)], dtype=np.int64)
     ycfg = np.zeros((len(cfg_keys), nk, nk), dtype=np.complex128)
     for (tm, tb), c in cfg_keys.items():
-        ycfg[c] = kron_reduce(machine_norton_ybus(case, mi, tm, tb), keep_nodes)
+        y_full = machine_norton_ybus(case, mi, tm, tb)
+        for b in eliminated_loads:
+            y_full[b, b] += (pf.load_p_pu[b] - 1j * pf.load_q_pu[b]) / pf.vm_pu[b] ** 2
+        ycfg[c] = kron_reduce(y_full, keep_nodes)
 
     # ---- retained-bus data
     n_arr = np.array(n_list, dtype=np.int64)

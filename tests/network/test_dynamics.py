@@ -225,3 +225,16 @@ def test_metrics_match_trajectories_and_metrics_only_mode(case):
         assert np.allclose(m_only.metrics[k], v, equal_nan=True), k
     on_bus = simulate_network(case, scs[1], duration_s=30.0, metrics_bus=18)
     assert on_bus.metrics["nadir_hz"][0] == pytest.approx(on_bus.bus_frequency_hz[18][0].min())
+
+
+def test_constant_impedance_loads_folded_into_the_network(case):
+    """Eliminating constant-impedance load buses (their admittance in Ybus) gives the same
+    trajectories as keeping them as retained buses with Z loads (forced here by metering)."""
+    sc = NetworkScenario(events=(GeneratorTrip(1.0, 37),))
+    load_buses = sorted({int(case.bus_numbers[b]) for b in case.load_bus})
+    small = simulate_network(case, sc, load_model="constant_impedance", duration_s=5.0,
+                             buses=(18,), tol_pu=1e-10, refresh_every=1)
+    full = simulate_network(case, sc, load_model="constant_impedance", duration_s=5.0,
+                            buses=tuple(load_buses), tol_pu=1e-10, refresh_every=1)
+    assert np.abs(small.frequency_hz - full.frequency_hz).max() < 1e-7
+    assert np.abs(small.bus_frequency_hz[18] - full.bus_frequency_hz[18]).max() < 1e-6
