@@ -61,6 +61,8 @@ N_GOV_STATES = 6
 STATUS_OK, STATUS_DIVERGED, STATUS_NETWORK = 0, 1, 2
 METHOD_RK4, METHOD_TRAPEZOID = 0, 1
 INCREMENT_FACTOR = 100.0
+#: reassociation/contraction only: NaN and inf must stay detectable (divergence checks)
+FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
 MAX_DEVIATION_PU = 0.25
 # solver statistics columns
 ST_NEWTON, ST_REFRESH, ST_MAXIT = 0, 1, 2
@@ -99,7 +101,7 @@ def lu_factor(a, piv):
     return True
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def lu_solve(lu, piv, b):
     """Solve in place ``A x = b`` given :func:`lu_factor` output."""
     n = lu.shape[0]
@@ -121,7 +123,7 @@ def lu_solve(lu, piv, b):
         b[i] = s / lu[i, i]
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def lu_inverse(lu, piv, inv):
     """``inv = A^-1`` from :func:`lu_factor` output (row operations, vectorised over columns).
 
@@ -156,7 +158,7 @@ def lu_inverse(lu, piv, inv):
             inv[i, j] *= d
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def matvec(a, x, out):
     """``out = a @ x`` (dense)."""
     n = a.shape[0]
@@ -178,7 +180,7 @@ def _voltages(y, nn, v):
         v[i] = y[nn + i] * complex(math.cos(y[i]), math.sin(y[i]))
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc, v, cur, f):
     """Mismatch ``f`` (2 nn) at ``y``; also fills bus voltages ``v`` and injections ``cur``.
 
@@ -210,7 +212,7 @@ def network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc, v, cur, f):
     return err
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def machine_power(Y, v, e, alive, pe):
     """Air-gap power of each machine [pu system base]: Re(E conj(Y_GN V + Y_GG E))."""
     nn = v.shape[0]
@@ -227,7 +229,7 @@ def machine_power(Y, v, e, alive, pe):
         pe[g] = (e[g] * acc.conjugate()).real
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def _voltages_re(y, nn, vr, vi):
     for i in range(nn):
         vm = y[nn + i]
@@ -257,7 +259,7 @@ def _bus_voltages(y, nn, bc, bs, vr, vi):
         vi[i] = y[nn + i] * bs[i]
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def network_mismatch_re(G, B, y, zip_, pgen, qgen, pv, vset, pdc, vr, vi, f):
     """:func:`network_mismatch` in real arithmetic (the hot path; vectorises).
 
@@ -291,7 +293,7 @@ def network_mismatch_re(G, B, y, zip_, pgen, qgen, pv, vset, pdc, vr, vi, f):
     return err
 
 
-@njit(cache=True, error_model='numpy', fastmath=True)
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def machine_power_re(G, B, vr, vi, alive, nn, pe):
     """Air-gap power of each machine [pu system base], real arithmetic."""
     nk = vr.shape[0]
@@ -503,7 +505,7 @@ def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
 # batch driver
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def _simulate_one(
         si, Ycfg, Gcfg, Bcfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
         emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
