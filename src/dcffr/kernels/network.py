@@ -898,6 +898,11 @@ def _simulate_one(
             _clamp_governor(gov_kind[g], gov_par, g, x, sg)
         for d in range(nd):
             dc_clamp(x, od + d * N_STATES, dcp_i, d)
+        # flush tiny values: decaying filter states otherwise become subnormal numbers,
+        # which slow the floating-point unit down by two orders of magnitude
+        for j in range(n_states):
+            if abs(x[j]) < 1e-150:
+                x[j] = 0.0
         bad = False
         for g in range(nm):
             if alive[g] > 0 and abs(x[nm + g]) > MAX_DEVIATION_PU:
