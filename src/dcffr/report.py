@@ -339,10 +339,10 @@ def table3_values(m: dict[str, dict], scenario: str, h: int, agc: bool) -> dict[
     return out
 
 
-def build_table3(m: dict[str, dict], model: str) -> pd.DataFrame:
-    """Tidy Table 3 (all blocks): paper value where the paper gives one (Scenario A, H = 2 s)."""
+def build_table3(m: dict[str, dict], model: str, blocks=TABLE3_BLOCKS) -> pd.DataFrame:
+    """Tidy Table 3 (given blocks): paper value where the paper gives one (Scenario A, H = 2 s)."""
     rows = []
-    for s, h, agc in TABLE3_BLOCKS:
+    for s, h, agc in blocks:
         vals = table3_values(m, s, h, agc)
         for key, label, unit, _, paper in TABLE3_ROWS:
             for c in CASES:
@@ -1058,12 +1058,9 @@ def reproduce(out_dir: Path | str, model: str = "both", quick: bool = False) -> 
             else:
                 have = [b for b in TABLE3_BLOCKS
                         if all(paper_name(b[0], c, b[1], b[2]) in net_run.metrics for c in CASES)]
-                parts = []
-                for s, h, agc in have:
-                    sub = build_table3(net_run.metrics, "network")
-                    parts.append(sub[(sub.scenario == s.upper()) & (sub.inertia_h_s == h) & (sub.agc == agc)])
-                if parts:
-                    t3 = pd.concat([t3] + parts, ignore_index=True)
+                if have:      # the network model has no AGC: only the paper's own variant
+                    t3 = pd.concat([t3, build_table3(net_run.metrics, "network", have)],
+                                   ignore_index=True)
     if model == "network":
         t3 = t3[t3.model == "network"] if (t3.model == "network").any() else t3
     _write_csv(out, "table3.csv", t3, written)

@@ -1,0 +1,126 @@
+"""Scenario files with ``grid.model = "network"`` → the multi-machine simulator → BatchResult.
+
+Maps validated :class:`~dcffr.scenario.Scenario` objects onto :func:`dcffr.network.simulate_network`
+(same contract as the aggregate path in :mod:`dcffr.solver`): scenarios that share the case,
+load model, step, duration, method and metered buses run in one batched compiled call. Grid
+metrics are computed on the centre-of-inertia frequency; each data center is driven by its own
+bus meter (or the COI, ``measurement.source = "coi"``).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from .kernels.datacenter import OUTPUT_NAMES
+from .kernels.metrics import DC_METRICS, GRID_METRICS
+from .network import (BranchTrip, GeneratorTrip, LoadStep, MechanicalPowerStep,
+                      NetworkDataCenter, NetworkScenario, simulate_network)
+from .models.network import CaseDataError, load_case, load_ieee39
+from .params import ScenarioError
+from .results import BatchResult
+from .scenario import NetworkGrid, Scenario
+
+
+@lru_cache(maxsize=8)
+def _case(raw: str | None, dyr: str | None):
+    try:
+        if raw is None and dyr is None:
+            return load_ieee39()
+        if raw is None or dyr is None:
+            from .models.network import ieee39_paths
+            raw_default, dyr_default = ieee39_paths()
+            raw, dyr = raw or str(raw_default), dyr or str(dyr_default)
+        return load_case(raw, dyr)
+    except (CaseDataError, ValueError, OSError) as exc:
+        raise ScenarioError(f"grid.raw/grid.dyr: {exc}") from None
+
+
+def _network_events(scenario: Scenario) -> tuple:
+    out = []
+    for j, e in enumerate(scenario.events):
+        where = f"event[{j}]"
+        if e.kind == "generator_trip":
+            out.append(GeneratorTrip(e.time_s, e.bus, e.id))
+        elif e.kind == "load_step":
+            out.append(LoadStep(e.time_s, e.bus, e.size_mw))
+        elif e.kind == "mechanical_power_step":
+            out.append(MechanicalPowerStep(e.time_s, e.bus, e.size_mw, e.id))
+        elif e.kind == "line_trip":
+            out.append(BranchTrip(e.time_s, e.bus, e.to_bus, e.id))
+        else:
+            raise ScenarioError(f"{where}.kind = {e.kind!r}: not available on the network model "
+                                "(use generator_trip, load_step, mechanical_power_step or line_trip)")
+    return tuple(out)
+
+
+def _group_key(s: Scenario) -> tuple:
+    g: NetworkGrid = s.grid
+    return (g.raw, g.dyr, g.load_model, s.simulation.step_s, s.simulation.n_steps(),
+            s.simulation.method, s.simulation.record_every, tuple(sorted(s.output.buses)))
+
+
+def simulate_network_scenarios(scenarios: list[Scenario], record: bool = True) -> BatchResult:
+    """Simulate network scenarios (one batched call per group of compatible scenarios)."""
+    keys = [_group_key(s) for s in scenarios]
+    if len({k[3:5] for k in keys}) > 1:
+        raise ScenarioError("simulation: all scenarios in one batch must share step_s and duration_s")
+    n = len(scenarios)
+    groups: dict[tuple, list[int]] = {}
+    for i, k in enumerate(keys):
+        groups.setdefault(k, []).append(i)
+    nd_max = max(1, max(len(s.datacenters) for s in scenarios))
+    mg = np.full((n, len(GRID_METRICS)), np.nan)
+    md = np.full((n, nd_max, len(DC_METRICS)), np.nan)
+    status: list[str] = [""] * n
+    signals: dict[str, np.ndarray] = {}
+    time_s = np.zeros(0)
+    single_dc = all(len(s.datacenters) <= 1 for s in scenarios)
+    for key, idx in groups.items():
+        raw, dyr, load_model, step_s, n_steps, method, record_every, buses = key
+        case = _case(raw, dyr)
+        batch = []
+        for i in idx:
+            s = scenarios[i]
+            dcs = tuple(NetworkDataCenter(bus=d.bus, model=d, signal=d.measurement.source)
+                        for d in s.datacenters)
+            batch.append(NetworkScenario(events=_network_events(s), datacenters=dcs,
+                                         inertia_h_s=s.grid.inertia_h_s, label=s.name))
+        try:
+            res = simulate_network(case, batch, duration_s=n_steps * step_s, step_s=step_s,
+                                   load_model=load_model, buses=buses, record_every=record_every,
+                                   record=record, method="rk4" if method == "rk4" else "trapezoid")
+        except (CaseDataError, ValueError) as exc:
+            raise ScenarioError(f"network model: {exc}") from None
+        for j, name in enumerate(GRID_METRICS):
+            mg[idx, j] = res.metrics[name]
+        md[idx, :res.datacenter_metrics.shape[1]] = res.datacenter_metrics[:, :nd_max]
+        for j, i in enumerate(idx):
+            code = int(res.status[j])
+            status[i] = "ok" if code == 0 else (
+                f"diverged at t = {res.fail_time_s[j]:.3f} s" if code == 1 else
+                f"network solution failed at t = {res.fail_time_s[j]:.3f} s")
+            if code != 0:
+                mg[i] = np.nan
+                md[i] = np.nan
+        if record:
+            time_s = res.time_s
+            n_rec = len(time_s)
+
+            def put(name, values, rows=idx):
+                arr = signals.setdefault(name, np.full((n, n_rec), np.nan))
+                arr[rows] = values
+
+            put("frequency_hz", res.frequency_hz)
+            for bus, arr in res.bus_frequency_hz.items():
+                put(f"bus_{bus}_frequency_hz", arr)
+            if res.datacenter is not None:
+                for j, i in enumerate(idx):
+                    for d, center in enumerate(scenarios[i].datacenters):
+                        prefix = "" if single_dc else f"{center.name}_"
+                        for o, oname in enumerate(OUTPUT_NAMES):
+                            put(prefix + oname, res.datacenter[j, :, d, o], [i])
+    dc_names = tuple(tuple(d.name for d in s.datacenters) for s in scenarios)
+    return BatchResult(time_s=time_s, signals=signals, metrics_grid=mg, metrics_dc=md,
+                       dc_names=dc_names, status=tuple(status))

@@ -1,0 +1,51 @@
+"""Network scenario files through the public API and the CLI (glue in dcffr.network_solver)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dcffr import ScenarioError, load_scenario, scenario_from_dict, simulate
+from dcffr.cli import main
+
+CASES = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases" / "paper_network"
+
+
+def test_all_shipped_network_scenarios_run_in_one_batch():
+    files = sorted(CASES.glob("*.toml"))
+    assert len(files) == 12
+    r = simulate([load_scenario(p) for p in files], record=False)
+    assert all(s == "ok" for s in r.status)
+    table = r.metrics_table()
+    assert table["nadir_hz"].between(59.0, 60.0).all()
+    case1 = [i for i, p in enumerate(files) if "case1" in p.stem]
+    assert (table.loc[case1, "dc_energy_mwh"] == 0.0).all()
+
+
+def test_network_cli_run_writes_bus_frequencies(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["run", str(CASES / "scenario_a_case3_h2.toml"), "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    ts = pd.read_csv(out / "timeseries.csv")
+    for col in ("time_s", "frequency_hz", "bus_18_frequency_hz", "bus_38_frequency_hz",
+                "p_dc_mw", "p_ups_mw", "soc"):
+        assert col in ts.columns
+    assert doc["metrics"]["nadir_hz"] == pytest.approx(ts["frequency_hz"][ts.time_s >= 5].min())
+    # the data center responds to its own (bus 18) frequency
+    assert np.max(np.abs(ts["f_meas_dev_hz"] - (ts["bus_18_frequency_hz"] - 60.0))) < 1e-6  # CSV: 9 digits
+
+
+def test_network_rejects_aggregate_only_events():
+    with pytest.raises(ScenarioError, match="not available on the network model"):
+        s = scenario_from_dict({"grid": {"model": "network"},
+                                "event": [{"kind": "generation_loss", "size_mw": 100.0}]})
+        simulate(s)
+
+
+def test_network_bad_bus_is_a_clear_error():
+    s = scenario_from_dict({"grid": {"model": "network"},
+                            "event": [{"kind": "load_step", "bus": 999, "size_mw": 100.0}]})
+    with pytest.raises(ScenarioError, match="999"):
+        simulate(s)
