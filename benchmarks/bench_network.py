@@ -113,10 +113,20 @@ def main(argv=None) -> int:
             for method in ("rk4", "trapezoid"):
                 print(f"ratio ANDES / project ({method}): "
                       f"{best / res[f'project_{method}_s']:.0f}x")
-    t_batch, t_single = bench_batch("rk4")
-    res.update(batch_100_s=t_batch, single_100_s=t_single)
-    print(f"100 scenarios: one batch call {t_batch:.2f} s, 100 single calls {t_single:.2f} s "
-          f"({t_single / t_batch:.1f}x)")
+    import numba
+    threads = numba.get_num_threads()
+    for n in sorted({1, threads}):
+        numba.set_num_threads(n)
+        t_batch, t_single = bench_batch("rk4")
+        res.update({f"batch_100_s_{n}thr": t_batch, f"single_100_s_{n}thr": t_single})
+        print(f"100 scenarios, {n} thread(s): one batch call {t_batch:.2f} s, 100 single calls "
+              f"{t_single:.2f} s ({t_single / t_batch:.1f}x)")
+    numba.set_num_threads(threads)
+    try:
+        import os
+        print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    except OSError:
+        pass
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
     return 0

@@ -20,9 +20,18 @@ Time stepping (fixed step ``h``)
     iteration count exceeds 3, and every ``refresh_every`` steps). The polar Jacobian only
     depends on angle *differences*, so it stays valid while all angles drift with the
     frequency. The same factorisation gives the sensitivities ``dy/d[delta, P_dc]`` and
-    ``dP_e/d[delta, P_dc]``; the four classical RK4 stages use this linearisation about the
-    step's converged solution (exact for a uniform angle shift), so one full network solve
-    per step suffices.
+    ``dP_e/d[delta, P_dc]``; the stages of the integrator (classical RK4, or the implicit
+    trapezoidal rule as ANDES) use this linearisation about the step's converged solution
+    (exact for a uniform angle shift), so one full network solve per step suffices.
+
+Data centers (:mod:`dcffr.kernels.datacenter`)
+    At every stage ``dc_eval`` gets the deviation of the data center's own bus meter (or the
+    COI) in Hz and returns its draw ``out[d, O_P_DC]`` [MW], which enters the network as a
+    constant-power load at its bus; ``dc_clamp`` after each step; delays by a ring buffer.
+
+Layout: :func:`simulate_network_batch` is a small ``prange`` over scenarios calling the
+serial :func:`_simulate_one` (one compiled body; parfors over the whole body compile slowly).
+Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the COI or one meter.
 
 Machines (ANDES GENCLS/GENBase form, machine base)::
 
