@@ -8,6 +8,7 @@ input validation (:func:`build`) and the parameter tables in ``docs/model.md``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -92,6 +93,12 @@ def _coerce(path: str, value: Any, annotation: Any) -> Any:
     return value
 
 
+@functools.lru_cache(maxsize=None)
+def _type_hints(cls: type) -> dict:
+    """Resolved annotations of a dataclass (cached: resolving them dominates validation time)."""
+    return typing.get_type_hints(cls)
+
+
 def build(cls: type, data: Mapping[str, Any] | None, path: str,
           nested: Mapping[str, Any] | None = None) -> Any:
     """Build frozen dataclass ``cls`` from a TOML table, strictly.
@@ -105,7 +112,7 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str,
         raise ScenarioError(f"{path}: must be a table")
     # fields without metadata are internal (filled by the loader), not user-settable
     fields = {f.name: f for f in dataclasses.fields(cls) if f.metadata or f.name in nested}
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ScenarioError(f"{path}.{unknown[0]}: unknown key (valid keys: {', '.join(sorted(fields))})")
