@@ -162,3 +162,25 @@ def test_genrou_needs_opt_in(tmp_path):
 def test_missing_file():
     with pytest.raises(CaseFormatError, match="cannot read file"):
         read_raw("/nonexistent/case.raw")
+
+
+def _add_isolated_bus(lines, with_load_status):
+    i = _find(lines, "0 / END OF BUS DATA")
+    lines.insert(i, "    40,'ISLAND      ', 345.0000,4,   1,   1,   2,1.00000,   0.0000,1.05,0.95,1.10000,0.90000")
+    j = _find(lines, "0 / END OF LOAD DATA")
+    lines.insert(j, f"    40,'1 ',{with_load_status},   1,   1,   50.000,   10.000,     0.000,     0.000,     0.000,     0.000,   1,1,0")
+    return lines
+
+
+def test_isolated_bus_dropped(tmp_path):
+    from dcffr.models.network import solve_power_flow
+    p = _edit(tmp_path, RAW, "iso.raw", lambda ls: _add_isolated_bus(ls, 0))
+    case = load_case(p, DYR)
+    assert case.n_bus == 39 and 40 not in case.bus_numbers
+    assert solve_power_flow(case).max_mismatch_pu < 1e-10
+
+
+def test_in_service_load_at_isolated_bus_rejected(tmp_path):
+    p = _edit(tmp_path, RAW, "iso.raw", lambda ls: _add_isolated_bus(ls, 1))
+    i = _find(Path(p).read_text().splitlines(), "40,'1 ',1,")
+    _expect(p, i + 1, "in-service load at isolated bus 40")

@@ -9,7 +9,7 @@ every record it cannot represent raises :class:`CaseFormatError` naming the file
 What is read (PSS/E v33 field order, program operation manual, "Power Flow Raw Data File")
 
 * case identification (``IC, SBASE, REV, XFRRAT, NXFRAT, BASFRQ``); ``REV`` must be 33;
-* buses, loads (``PL, QL, IP, IQ, YP, YQ``), fixed shunts, generators (incl. ``ZSORCE`` =
+* buses (isolated buses, IDE 4, are dropped; an in-service element there raises), loads (``PL, QL, IP, IQ, YP, YQ``), fixed shunts, generators (incl. ``ZSORCE`` =
   ``ZR + jZX`` on ``MBASE``), non-transformer branches, two-winding transformers
   (``CW`` 1–3, ``CZ`` 1–2, ``CM`` 1), switched shunts (held at ``BINIT``);
 * area, zone, owner, inter-area transfer and multi-section-line records are checked for
@@ -57,7 +57,7 @@ class RawBus:
     number: int
     name: str
     base_kv: float
-    ide: int               #: 1 load bus, 2 generator bus, 3 swing bus, 4 isolated
+    ide: int               #: 1 load bus, 2 generator bus, 3 swing bus, 4 isolated (dropped)
     area: int
     zone: int
     owner: int
@@ -414,9 +414,9 @@ def read_raw(path: str | os.PathLike) -> RawCase:
         if r["I"] in buses:
             raise CaseFormatError(path, ln, f"bus {r['I']} defined twice (first on line "
                                   f"{buses[r['I']].line})")
-        if r["IDE"] not in (1, 2, 3):
-            raise CaseFormatError(path, ln, f"bus {r['I']}: IDE = {r['IDE']} is not supported "
-                                  "(1 load, 2 generator, 3 swing; isolated buses (4) must be removed)")
+        if r["IDE"] not in (1, 2, 3, 4):
+            raise CaseFormatError(path, ln, f"bus {r['I']}: IDE = {r['IDE']} is not a bus type "
+                                  "(1 load, 2 generator, 3 swing, 4 isolated)")
         if r["BASKV"] <= 0:
             raise CaseFormatError(path, ln, f"bus {r['I']}: BASKV = {r['BASKV']} must be > 0 kV")
         if r["VM"] <= 0:
@@ -525,6 +525,21 @@ def read_raw(path: str | os.PathLike) -> RawCase:
     for ln, r in out["switched shunt"]:
         swsh.append(RawSwitchedShunt(need_bus(r["I"], ln, "switched shunt"), r["STAT"],
                                      r["BINIT"], ln))
+    isolated = {n for n, b in buses.items() if b.ide == 4}
+    if isolated:
+        for what, recs, on in (("load", loads, lambda r: r.status == 1),
+                               ("fixed shunt", fshunts, lambda r: r.status == 1),
+                               ("generator", gens, lambda r: r.status == 1),
+                               ("switched shunt", swsh, lambda r: r.status == 1)):
+            for r in recs:
+                if r.bus in isolated and on(r):
+                    raise CaseFormatError(path, r.line, f"in-service {what} at isolated bus "
+                                          f"{r.bus} (IDE = 4)")
+        for what, recs in (("branch", branches), ("transformer", xfs)):
+            for r in recs:
+                if (r.from_bus in isolated or r.to_bus in isolated) and r.status == 1:
+                    raise CaseFormatError(path, r.line, f"in-service {what} {r.from_bus}-"
+                                          f"{r.to_bus} connects isolated bus (IDE = 4)")
     return RawCase(str(path), sbase, h["BASFRQ"], title, tuple(buses.values()), tuple(loads),
                    tuple(fshunts), tuple(gens), tuple(branches), tuple(xfs), tuple(swsh))
 

@@ -185,6 +185,18 @@ def load_case(raw_path, dyr_path=None, *, name: str | None = None,
 def build_case(raw: RawCase, dyr: DyrData, *, name: str, genrou_as_classical: bool = False
                ) -> NetworkCase:
     sb = raw.base_mva
+    # isolated buses (IDE 4) and the out-of-service devices at them are dropped (the reader
+    # has already rejected in-service devices there)
+    iso = {b.number for b in raw.buses if b.ide == 4}
+    if iso:
+        raw = dataclasses.replace(
+            raw, buses=tuple(b for b in raw.buses if b.ide != 4),
+            loads=tuple(r for r in raw.loads if r.bus not in iso),
+            fixed_shunts=tuple(r for r in raw.fixed_shunts if r.bus not in iso),
+            switched_shunts=tuple(r for r in raw.switched_shunts if r.bus not in iso),
+            branches=tuple(r for r in raw.branches if r.from_bus not in iso and r.to_bus not in iso),
+            transformers=tuple(r for r in raw.transformers
+                               if r.from_bus not in iso and r.to_bus not in iso))
     nums = np.array([b.number for b in raw.buses], dtype=np.int64)
     index = {int(n): i for i, n in enumerate(nums)}
     nb = len(nums)
