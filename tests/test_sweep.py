@@ -339,3 +339,19 @@ def test_network_sweep_equals_single_runs(tmp_path):
         ref = simulate([plan.build_scenario(i)], record=False).metrics(0)
         assert table["status"][i] == "ok"
         assert abs(table["nadir_hz"][i] - ref["nadir_hz"]) <= 1e-9
+
+
+def test_several_datacenters_prefixed_columns(tmp_path):
+    base = tmp_path / "multi.toml"
+    base.write_text('[simulation]\nduration_s = 30.0\n[[event]]\nkind = "generation_loss"\n'
+                    'time_s = 2.0\nsize_mw = 200.0\n[[datacenter]]\nname = "a"\n'
+                    '[[datacenter]]\nname = "b"\npower_mw = 40.0\n')
+    body = ('[[axis]]\npath = "datacenter.1.ups.k_mw_per_hz"\nvalues = [5.0, 40.0]\n'
+            '[[axis]]\npath = "datacenter.0.control.strategy"\nvalues = ["none", "coordinated"]\n')
+    plan = build_plan(load_sweep(write_sweep(tmp_path, body, base=base)))
+    assert plan.fast and plan.dc_names == ("a", "b")
+    table, _ = compute_chunk(plan, 0, plan.n)
+    ref = simulate([plan.build_scenario(i) for i in range(plan.n)], record=False).metrics_table()
+    cols = [c for c in ref.columns if c != "status"]
+    assert "b_ups_energy_mwh" in cols and list(table.columns[2:]) == list(ref.columns)
+    np.testing.assert_array_equal(table[cols].to_numpy(float), ref[cols].to_numpy(float))

@@ -214,8 +214,13 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None
                 _run_dask(plan, out, todo, size, scheduler, workers, bar, _chunk_hook)
     finally:
         bar.close()
-    table = _assemble(out, man)
-    if spec.plot:
+    finished = (not todo and man.get("complete") and (out / "metrics.parquet").is_file()
+                and (out / "metrics.csv").is_file())
+    if finished:                                  # nothing to do: keep the assembled files
+        table = pd.read_parquet(out / "metrics.parquet", columns=man["axes"] + ["status", "nadir_hz"])
+    else:
+        table = _assemble(out, man)
+    if spec.plot and not (finished and (out / "summary.png").is_file()):
         from .plotting import plot_summary
 
         plot_summary(table, spec, out / "summary.png")
