@@ -10,7 +10,7 @@ scenario-steps/s and the peak resident memory of the process.
     .venv/bin/python benchmarks/bench_sweep.py --n 1000000 --duration 6   # same, 10x quicker
     .venv/bin/python benchmarks/bench_sweep.py --n 20000        # quick throughput figure
     .venv/bin/python benchmarks/bench_sweep.py --n 2000 --cold  # includes compilation (empty cache)
-    .venv/bin/python benchmarks/bench_sweep.py --n 1000 --base network.toml   # network model
+    .venv/bin/python benchmarks/bench_sweep.py --n 1000 --base benchmarks/sweep_network_base.toml
 """
 
 from __future__ import annotations
@@ -31,8 +31,9 @@ CASE = ROOT / "src" / "dcffr" / "cases" / "paper" / "scenario_a_case3_h2.toml"
 
 
 def sweep_text(base: Path, n: int, network: bool) -> str:
-    k = max(1, round(n ** (1 / 3)))
-    a, b = k, k
+    k = max(1, round(n ** (1 / 2 if network else 1 / 3)))
+    a = k
+    b = k if not network else max(1, math.ceil(n / a))
     c = max(1, math.ceil(n / (a * b)))
     size_path = "event.0.size_mw"
     return (f'base = "{base}"\n'
