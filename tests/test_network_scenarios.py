@@ -49,3 +49,10 @@ def test_network_bad_bus_is_a_clear_error():
                             "event": [{"kind": "load_step", "bus": 999, "size_mw": 100.0}]})
     with pytest.raises(ScenarioError, match="999"):
         simulate(s)
+
+
+def test_network_nominal_frequency_must_match_the_case():
+    s = scenario_from_dict({"grid": {"model": "network", "f_nominal_hz": 50.0},
+                            "event": [{"kind": "load_step", "bus": 18, "size_mw": 100.0}]})
+    with pytest.raises(ScenarioError, match="grid.f_nominal_hz = 50.0"):
+        simulate(s)

@@ -80,6 +80,11 @@ def simulate_network_scenarios(scenarios: list[Scenario], record: bool = True) -
     for key, idx in groups.items():
         raw, dyr, load_model, step_s, n_steps, method, record_every, buses = key
         case = _case(raw, dyr)
+        for i in idx:
+            f_set = scenarios[i].grid.f_nominal_hz
+            if f_set is not None and f_set != case.f0_hz:
+                raise ScenarioError(f"grid.f_nominal_hz = {f_set}: the case {case.name!r} is "
+                                    f"{case.f0_hz:g} Hz (from its RAW file); omit the key or match it")
         batch = []
         for i in idx:
             s = scenarios[i]

@@ -76,8 +76,9 @@ class NetworkGrid:
     inertia_h_s: float | None = field(default=None, metadata=meta(
         "s", "target system inertia: all synchronous H scaled so sum(H S)/sum(S) equals it",
         0.0, 100.0, low_open=True))
-    f_nominal_hz: float = field(default=60.0, metadata=meta(
-        "Hz", "nominal frequency", choices=(50.0, 60.0)))
+    f_nominal_hz: float | None = field(default=None, metadata=meta(
+        "Hz", "nominal frequency (default: the RAW file's; if given it must match)",
+        choices=(50.0, 60.0)))
 
 
 @dataclass(frozen=True)
