@@ -232,11 +232,10 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                 for j in range(n_states):
                     x[j] = x_new[j]
             _clamp(x, grid_i, gov_i, dcp_i, nd)
-            ok = abs(x[0]) < MAX_DEVIATION_PU
+            total = 0.0
             for j in range(n_states):
-                if not np.isfinite(x[j]):
-                    ok = False
-            if not ok:
+                total += x[j]
+            if not (abs(x[0]) < MAX_DEVIATION_PU and total - total == 0.0):   # NaN/inf anywhere
                 status[i] = STATUS_DIVERGED
                 fail_time[i] = t + h
                 break
