@@ -1184,6 +1184,19 @@ def reproduce(out_dir: Path | str, model: str = "both", quick: bool = False) -> 
     return manifest
 
 
+def _network_summary(t3: pd.DataFrame) -> list[str]:
+    """One summary line for the IEEE 39-bus network model, from its Table 3 rows (if run)."""
+    rows = t3[(t3.model == "network") & (t3.scenario == "A") & (t3.inertia_h_s == 2)
+              & (~t3.agc) & (t3.metric == "nadir_hz")].sort_values("case")
+    if len(rows) != len(CASES):
+        return []
+    nad = rows.project.to_numpy()
+    return [f"IEEE 39-bus network model (Scenario A as a 200 MW mechanical-power step on the bus-38 "
+            f"unit, H = 2 s, data center driven by its bus-18 meter): COI nadir {nad[0]:.3f} / "
+            f"{nad[1]:.3f} / {nad[2]:.3f} Hz for cases 1/2/3, an improvement of "
+            f"{1000 * (nad[2] - nad[0]):.1f} mHz — the same conclusion as the aggregate model."]
+
+
 def _build_doc(model, t3, claims, errata, errata_src, sens, req_sol, req_base, fig10, figs, out,
                net_note, net_dir, m, scen, elapsed, quick) -> Doc:
     d = Doc()
@@ -1209,7 +1222,7 @@ def _build_doc(model, t3, claims, errata, errata_src, sens, req_sol, req_base, f
           "single 20 MW data center cannot move the nadir of a 200 MW loss by tenths of a hertz.",
           "Without AGC the frequency settles ≈ 0.094 Hz low, outside the ±0.02 Hz band: no case ever "
           "“recovers”. The paper's recovery times need secondary control; the AGC variant is shown beside.",
-          ] + ([f"**{net_note}**"] if net_note else []))
+          ] + _network_summary(t3) + ([f"**{net_note}**"] if net_note else []))
 
     # interpretation
     d.h(2, "Interpretation of ambiguous parameters", "interpretation")
