@@ -15,7 +15,6 @@ def test_kernel_metrics_match_numpy_on_trajectories(paper_dc, agc):
     t = r.time_s
     f = r.signals["frequency_hz"][0]
     win = t >= 5.0 - 1e-9
-    dt = t[1] - t[0]
     assert m["nadir_hz"] == pytest.approx(f[win].min(), abs=1e-12)
     assert m["nadir_time_s"] == pytest.approx(t[win][np.argmin(f[win])] - 5.0, abs=1e-9)
     assert m["zenith_hz"] == pytest.approx(f[win].max(), abs=1e-12)

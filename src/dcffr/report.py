@@ -700,7 +700,7 @@ def claims_table(m: dict[str, dict], run: Run, fig10: pd.DataFrame,
     rows: list[dict] = []
     n1, n2, n3 = (paper_name("a", c, 2, False) for c in CASES)
     g1, g2, g3 = (paper_name("a", c, 2, True) for c in CASES)
-    m1, m2, m3, a1, a3 = m[n1], m[n2], m[n3], m[g1], m[g3]
+    m1, m3, a1, a3 = m[n1], m[n3], m[g1], m[g3]
     s3 = scen[n3]
     dc = s3.datacenters[0]
     grid = s3.grid

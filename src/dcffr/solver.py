@@ -34,9 +34,13 @@ def simulate(scenarios: Scenario | list[Scenario], record: bool = True) -> Batch
     return simulate_network_scenarios(scenarios, record)
 
 
-def _simulate_aggregate(scenarios: list[Scenario], record: bool) -> BatchResult:
-    pb = system.pack(scenarios)
-    n = len(scenarios)
+def run_packed(pb: system.PackedBatch, record: bool):
+    """Run packed aggregate-grid inputs through the batch kernel.
+
+    Returns (recording (n, n_rec, n_signals) or a dummy, metrics_grid, metrics_dc,
+    status codes, failure times [s]).
+    """
+    n = pb.grid.shape[0]
     nd = pb.dc.shape[1]
     n_rec = pb.n_steps // pb.record_every + 1
     n_sig = K.N_GRID_SIG + nd * N_OUT
@@ -48,6 +52,15 @@ def _simulate_aggregate(scenarios: list[Scenario], record: bool) -> BatchResult:
     K.simulate_batch(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw, pb.prof_t,
                      pb.prof_mw, pb.n_prof, pb.step_s, pb.n_steps, pb.method, pb.record_every,
                      record, rocof_lag_steps(pb.step_s), rec, mg, md, status, fail_t)
+    return rec, mg, md, status, fail_t
+
+
+def _simulate_aggregate(scenarios: list[Scenario], record: bool) -> BatchResult:
+    pb = system.pack(scenarios)
+    n = len(scenarios)
+    nd = pb.dc.shape[1]
+    n_rec = pb.n_steps // pb.record_every + 1
+    rec, mg, md, status, fail_t = run_packed(pb, record)
     dc_names = tuple(tuple(d.name for d in s.datacenters) for s in scenarios)
     signals: dict[str, np.ndarray] = {}
     if record:

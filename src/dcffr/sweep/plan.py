@@ -29,13 +29,13 @@ import pandas as pd
 
 from .. import __version__, system
 from ..kernels import aggregate as K
-from ..kernels.datacenter import N_OUT, OUTPUT_NAMES
-from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
+from ..kernels.datacenter import OUTPUT_NAMES
+from ..kernels.metrics import DC_METRICS, GRID_METRICS
 from ..models.grid import AggregateGrid
 from ..params import ScenarioError
 from ..results import BatchResult
 from ..scenario import Scenario, scenario_from_dict
-from ..solver import simulate
+from ..solver import run_packed, simulate
 from .spec import SweepSpec, hash_json, sample_axis_values, scenario_data, split_path
 
 FAST_GROUPS = ("grid", "event", "datacenter")
@@ -151,18 +151,8 @@ def simulate_packed(pb: system.PackedBatch, dc_names: tuple[str, ...],
 
     Returns (metrics_grid, metrics_dc, status_code, fail_time, signal names, recording).
     """
-    n = pb.grid.shape[0]
     nd = pb.dc.shape[1]
-    n_rec = pb.n_steps // pb.record_every + 1
-    n_sig = K.N_GRID_SIG + nd * N_OUT
-    rec = np.full((n, n_rec, n_sig), np.nan) if record else np.zeros((1, 1, 1))
-    mg = np.full((n, len(GRID_METRICS)), np.nan)
-    md = np.full((n, nd, len(DC_METRICS)), np.nan)
-    status = np.zeros(n, dtype=np.int64)
-    fail_t = np.full(n, np.nan)
-    K.simulate_batch(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw, pb.prof_t,
-                     pb.prof_mw, pb.n_prof, pb.step_s, pb.n_steps, pb.method, pb.record_every,
-                     record, rocof_lag_steps(pb.step_s), rec, mg, md, status, fail_t)
+    rec, mg, md, status, fail_t = run_packed(pb, record)
     names = list(K.GRID_SIGNALS)
     single = len(dc_names) <= 1
     for d in range(nd):

@@ -131,7 +131,6 @@ def _assemble(out: Path, man: dict) -> pd.DataFrame:
     """Stream all chunks into metrics.parquet and metrics.csv (memory: one chunk).
 
     Returns the axis columns, status and nadir of the whole table (for the summary plot)."""
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
     n_ch = man["n_chunks"]
