@@ -246,7 +246,7 @@ def _voltages_re(y, nn, vr, vi):
         vi[i] = vm * math.sin(y[i])
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _rotate(c, s, d):
     """(cos, sin) of (a + d) from (cos a, sin a): a Taylor rotation for |d| < 0.02 rad (exact
     to round-off, no transcendental call), else the library functions."""
@@ -260,7 +260,7 @@ def _rotate(c, s, d):
     return c * cd - s * sd, s * cd + c * sd
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _bus_voltages(y, nn, bc, bs, vr, vi):
     """Rectangular bus voltages from |V| = y[nn:] and the kept (cos, sin) of the angles."""
     for i in range(nn):
@@ -427,35 +427,68 @@ def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu, 
 # machine, governor, meter and data-center derivatives
 # ---------------------------------------------------------------------------------------
 
+# reciprocal / ratio slots of the governor parameters (``_governor_recip``)
+GR_INV_R, GR_INV_T1, GR_INV_T3, GR_T2_T3 = 0, 1, 2, 3          # TGOV1
+GR_INV_IT1, GR_IT2_IT1, GR_INV_IT3 = 0, 1, 2                  # IEEEG1
+GR_INV_T4, GR_KSUM = 4, 8                                     # IEEEG1, 4 slots each
+N_GR = 12
+
+
 @njit(cache=True, error_model='numpy')
-def _governor(kind, gp, g, x, dx, o, dw, pm0):
+def _governor_recip(gov_kind, gp):
+    """Reciprocals and ratios of the governor time constants, once per run, so that the
+    derivatives in the hot loop multiply instead of divide (``(nm, N_GR)``)."""
+    nm = gov_kind.shape[0]
+    gr = np.zeros((nm, N_GR))
+    for g in range(nm):
+        if gov_kind[g] == GOV_TGOV1:
+            gr[g, GR_INV_R] = 1.0 / gp[g, TG_R]
+            if gp[g, TG_T1] > 0.0:
+                gr[g, GR_INV_T1] = 1.0 / gp[g, TG_T1]
+            gr[g, GR_INV_T3] = 1.0 / gp[g, TG_T3]
+            gr[g, GR_T2_T3] = gp[g, TG_T2] / gp[g, TG_T3]
+        elif gov_kind[g] == GOV_IEEEG1:
+            if gp[g, IG_T1] > 0.0:
+                gr[g, GR_INV_IT1] = 1.0 / gp[g, IG_T1]
+                gr[g, GR_IT2_IT1] = gp[g, IG_T2] / gp[g, IG_T1]
+            gr[g, GR_INV_IT3] = 1.0 / gp[g, IG_T3]
+            for s in range(4):
+                t = gp[g, IG_T4 + s]
+                if t > 0.0:
+                    gr[g, GR_INV_T4 + s] = 1.0 / t
+                gr[g, GR_KSUM + s] = gp[g, IG_KN + 2 * s] + gp[g, IG_KN + 2 * s + 1]
+    return gr
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _governor(kind, gp, gr, g, x, dx, o, dw, pm0):
     """Mechanical power [pu machine base] of machine ``g``; governor states at ``x[o:o+6]``,
-    derivatives written to ``dx[o:o+6]``. ``gp`` is the (nm, 24) parameter array."""
-    for j in range(N_GOV_STATES):
-        dx[o + j] = 0.0
+    derivatives written to the used slots of ``dx[o:o+6]`` (the caller keeps the unused
+    slots at 0). ``gp`` is the (nm, 24) parameter array, ``gr`` its
+    :func:`_governor_recip`."""
     if kind == GOV_TGOV1:
-        pd = pm0 - dw / gp[g, TG_R]
+        pd = pm0 - dw * gr[g, GR_INV_R]
         if gp[g, TG_T1] > 0.0:
             x1 = x[o]
-            d1 = (pd - x1) / gp[g, TG_T1]
+            d1 = (pd - x1) * gr[g, GR_INV_T1]
             if (x1 >= gp[g, TG_VMAX] and d1 > 0.0) or (x1 <= gp[g, TG_VMIN] and d1 < 0.0):
                 d1 = 0.0
             dx[o] = d1
         else:
             x1 = min(max(pd, gp[g, TG_VMIN]), gp[g, TG_VMAX])
         x2 = x[o + 1]
-        dx[o + 1] = (x1 - x2) / gp[g, TG_T3]
-        return gp[g, TG_T2] / gp[g, TG_T3] * (x1 - x2) + x2 - gp[g, TG_DT] * dw
+        dx[o + 1] = (x1 - x2) * gr[g, GR_INV_T3]
+        return gr[g, GR_T2_T3] * (x1 - x2) + x2 - gp[g, TG_DT] * dw
     if kind == GOV_IEEEG1:
         wd = -dw
         if gp[g, IG_T1] > 0.0:
             xl = x[o]
-            dx[o] = (wd - xl) / gp[g, IG_T1]
-            ll = gp[g, IG_K] * (gp[g, IG_T2] / gp[g, IG_T1] * (wd - xl) + xl)
+            dx[o] = (wd - xl) * gr[g, GR_INV_IT1]
+            ll = gp[g, IG_K] * (gr[g, GR_IT2_IT1] * (wd - xl) + xl)
         else:
             ll = gp[g, IG_K] * wd
         pv_ = x[o + 1]
-        vs = (ll + pm0 - pv_) / gp[g, IG_T3]
+        vs = (ll + pm0 - pv_) * gr[g, GR_INV_IT3]
         vs = min(max(vs, gp[g, IG_UC]), gp[g, IG_UO])
         if (pv_ >= gp[g, IG_PMAX] and vs > 0.0) or (pv_ <= gp[g, IG_PMIN] and vs < 0.0):
             vs = 0.0
@@ -463,19 +496,18 @@ def _governor(kind, gp, g, x, dx, o, dw, pm0):
         u = pv_
         out = 0.0
         for s in range(4):
-            t = gp[g, IG_T4 + s]
-            if t > 0.0:
+            if gp[g, IG_T4 + s] > 0.0:
                 ys = x[o + 2 + s]
-                dx[o + 2 + s] = (u - ys) / t
+                dx[o + 2 + s] = (u - ys) * gr[g, GR_INV_T4 + s]
             else:
                 ys = u
-            out += (gp[g, IG_KN + 2 * s] + gp[g, IG_KN + 2 * s + 1]) * ys
+            out += gr[g, GR_KSUM + s] * ys
             u = ys
         return out
     return pm0
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _clamp_governor(kind, gp, g, x, o):
     if kind == GOV_TGOV1 and gp[g, TG_T1] > 0.0:
         x[o] = min(max(x[o], gp[g, TG_VMIN]), gp[g, TG_VMAX])
@@ -483,13 +515,13 @@ def _clamp_governor(kind, gp, g, x, o):
         x[o + 1] = min(max(x[o + 1], gp[g, IG_PMIN]), gp[g, IG_PMAX])
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _meter_dev_pu(x, o, tw, f0):
     """BusFreq output at state offset ``o``: deviation [pu] = (x_L - x_W) / (Tw 2 pi f0)."""
     return (x[o] - x[o + 1]) / (tw * 2.0 * math.pi * f0)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _coi_dev_pu(x, nm, alive, hsn):
     """Centre-of-inertia speed deviation [pu], weights H*S of the machines in service."""
     hs = 0.0
@@ -501,7 +533,7 @@ def _coi_dev_pu(x, nm, alive, hsn):
     return acc / hs if hs > 0.0 else 0.0
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
     """Frequency deviation seen by data center ``d`` [Hz]: its meter, or the COI if -1."""
     m = dc_mon[d]
@@ -591,6 +623,16 @@ def _simulate_one(
     for g in range(nm):
         hsn[g] = h_mach[si, g] * sn_pu[g]
     h_i = h_mach[si]
+    # reciprocals, once per run: the hot loop multiplies instead of dividing
+    gr = _governor_recip(gov_kind, gov_par)
+    inv_2h = np.zeros(nm)
+    inv_sn = np.zeros(nm)
+    for g in range(nm):
+        inv_2h[g] = 1.0 / (2.0 * h_i[g])
+        inv_sn[g] = 1.0 / sn_pu[g]
+    inv_base = 1.0 / base_mva
+    inv_tf = 1.0 / tf
+    inv_tw = 1.0 / tw
     dcp_i = dcp[si]
     dcb = dc_bus[si]
     dcm = dc_mon[si]
@@ -642,6 +684,9 @@ def _simulate_one(
     stats[si, 2] = 0.0
     h = step_s
     evp = 0
+    Y = Ycfg[0]        # views of the current topology's matrices, re-taken at events only
+    Gm = Gcfg[0]
+    Bm = Bcfg[0]
     for k in range(n_steps + 1):
         t = k * h
         # ---- events due at this step
@@ -676,9 +721,10 @@ def _simulate_one(
             elif kind == EV_MECH_STEP:
                 pm_step[tg] += val
             evp += 1
-        Y = Ycfg[cfg]
-        Gm = Gcfg[cfg]
-        Bm = Bcfg[cfg]
+        if event_now:
+            Y = Ycfg[cfg]
+            Gm = Gcfg[cfg]
+            Bm = Bcfg[cfg]
         # ---- delayed data-center inputs, held over the step
         for d in range(nd):
             dd = int(dcp_i[d, P_DELAY_STEPS])
@@ -696,7 +742,7 @@ def _simulate_one(
         for i in range(nn):
             pdc_bus[i] = 0.0
         for d in range(nd):
-            pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) / base_mva
+            pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) * inv_base
         # ---- network solve at the step start (predictor from the linearisation)
         for g in range(nm):
             mc[g], ms[g] = _rotate(mc[g], ms[g], x[g] - d_trig[g])
@@ -715,7 +761,7 @@ def _simulate_one(
                 for g in range(nm):
                     acc += sens[r, g] * (x[g] - delta_prev[g])
                 for d in range(nd):
-                    acc += sens[r, nm + dcb[d]] * (pdc[d] - pdc_prev[d]) / base_mva
+                    acc += sens[r, nm + dcb[d]] * (pdc[d] - pdc_prev[d]) * inv_base
                 if carry:
                     acc += y_err[r]
                 if r < nn:
@@ -820,7 +866,7 @@ def _simulate_one(
                         sg = og + g * N_GOV_STATES
                         rec_m[si, r, g] = pe_n[g] * base_mva
                         if alive[g] > 0:
-                            pmg = _governor(gov_kind[g], gov_par, g, x, k2, sg, x[nm + g],
+                            pmg = _governor(gov_kind[g], gov_par, gr, g, x, k2, sg, x[nm + g],
                                             pm0[g])
                             rec_m[si, r, nm + g] = (pmg - pm_step[g]) * sn_pu[g] * base_mva
                         else:
@@ -857,11 +903,12 @@ def _simulate_one(
                 for hh in range(nm):
                     pe_g += kpe[g, hh] * (xs[hh] - delta_n[hh])
                 for d in range(nd):
-                    pe_g += kpe[g, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
+                    pe_g += kpe[g, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) * inv_base
                 dw = xs[nm + g]
-                pm_g = _governor(gov_kind[g], gov_par, g, xs, kc, sg, dw, pm0[g]) - pm_step[g]
+                pm_g = (_governor(gov_kind[g], gov_par, gr, g, xs, kc, sg, dw, pm0[g])
+                        - pm_step[g])
                 kc[g] = wn * dw
-                kc[nm + g] = (pm_g - pe_g / sn_pu[g] - damp[g] * dw) / (2.0 * h_i[g])
+                kc[nm + g] = (pm_g - pe_g * inv_sn[g] - damp[g] * dw) * inv_2h[g]
             # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
             for m in range(n_mon):
                 rr = mon_pos[m]
@@ -869,10 +916,10 @@ def _simulate_one(
                 for hh in range(nm):
                     th += sens[rr, hh] * (xs[hh] - delta_n[hh])
                 for d in range(nd):
-                    th += sens[rr, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) / base_mva
+                    th += sens[rr, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) * inv_base
                 o = om + 2 * m
-                kc[o] = ((th - theta0_mon[m]) - xs[o]) / tf
-                kc[o + 1] = (xs[o] - xs[o + 1]) / tw
+                kc[o] = ((th - theta0_mon[m]) - xs[o]) * inv_tf
+                kc[o + 1] = (xs[o] - xs[o + 1]) * inv_tw
             if method == METHOD_RK4:
                 wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
                 cnext = 0.5 * h if stage < 2 else h
@@ -909,15 +956,14 @@ def _simulate_one(
             dc_clamp(x, od + d * N_STATES, dcp_i, d)
         # flush tiny values: decaying filter states otherwise become subnormal numbers,
         # which slow the floating-point unit down by two orders of magnitude
+        bad = False
         for j in range(n_states):
             if abs(x[j]) < 1e-150:
                 x[j] = 0.0
-        bad = False
+            if not math.isfinite(x[j]):
+                bad = True
         for g in range(nm):
             if alive[g] > 0 and abs(x[nm + g]) > MAX_DEVIATION_PU:
-                bad = True
-        for j in range(n_states):
-            if not math.isfinite(x[j]):
                 bad = True
         if bad:
             status[si] = STATUS_DIVERGED
