@@ -55,7 +55,8 @@ class Event:
     file: str | None = field(default=None, metadata=meta(
         "-", "power_profile: CSV with columns time_s, power_mw (relative to the scenario)"))
     bus: int | None = field(default=None, metadata=meta("-", "network model: bus number", 1, None))
-    id: str | None = field(default=None, metadata=meta("-", "network model: unit id on the bus"))
+    id: str | None = field(default=None, metadata=meta(
+        "-", "network model: unit id on the bus (line_trip: circuit id)"))
     to_bus: int | None = field(default=None, metadata=meta("-", "line_trip: other end bus", 1, None))
     profile_time_s: tuple[float, ...] = field(default=(), metadata={})
     profile_mw: tuple[float, ...] = field(default=(), metadata={})
