@@ -56,3 +56,17 @@ def test_network_nominal_frequency_must_match_the_case():
                             "event": [{"kind": "load_step", "bus": 18, "size_mw": 100.0}]})
     with pytest.raises(ScenarioError, match="grid.f_nominal_hz = 50.0"):
         simulate(s)
+
+
+def test_line_and_generator_trips_through_scenario_files():
+    base = {"grid": {"model": "network"}, "simulation": {"duration_s": 10.0}}
+    trip = scenario_from_dict({**base, "event": [{"kind": "generator_trip", "bus": 37, "time_s": 2.0}]})
+    both = scenario_from_dict({**base, "event": [
+        {"kind": "line_trip", "bus": 16, "to_bus": 17, "time_s": 1.0},
+        {"kind": "generator_trip", "bus": 37, "time_s": 2.0}]})
+    r = simulate([trip, both])
+    assert r.status == ("ok", "ok")
+    # a 540 MW unit lost: a clear dip; the line trip changes the trajectory but not the COI much
+    assert 59.5 < r.metrics(0)["nadir_hz"] < 59.9
+    assert abs(r.signals["frequency_hz"][0][150] - 60.0) < 1e-9          # flat before the trip
+    assert np.max(np.abs(r.signals["frequency_hz"][0] - r.signals["frequency_hz"][1])) > 1e-6
