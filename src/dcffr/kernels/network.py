@@ -246,10 +246,13 @@ def _voltages_re(y, nn, vr, vi):
         vi[i] = vm * math.sin(y[i])
 
 
-@njit(cache=True, error_model='numpy', inline='always')
+@njit(cache=True, error_model='numpy')
 def _rotate(c, s, d):
     """(cos, sin) of (a + d) from (cos a, sin a): a Taylor rotation for |d| < 0.02 rad (exact
-    to round-off, no transcendental call), else the library functions."""
+    to round-off, no transcendental call), else the library functions.
+
+    Not inlined on purpose: inlined into the fastmath body of :func:`_simulate_one`, LLVM
+    if-converts the branch and calls cos/sin at every rotation (measured with callgrind)."""
     if abs(d) < 0.02:
         d2 = d * d
         cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
@@ -258,6 +261,32 @@ def _rotate(c, s, d):
         cd = math.cos(d)
         sd = math.sin(d)
     return c * cd - s * sd, s * cd + c * sd
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _rotate_all(c, s, d, sign, n):
+    """``(c[i], s[i])`` rotated by ``sign * d[i]`` for ``i < n``, as :func:`_rotate`.
+
+    When every angle is small (the normal case) one branch-free Taylor loop does all of them
+    (it vectorises and calls no library function); a loop calling :func:`_rotate` per
+    element gets if-converted by LLVM into cos/sin calls for every element."""
+    small = True
+    for i in range(n):
+        if abs(d[i]) >= 0.02:
+            small = False
+    if small:
+        for i in range(n):
+            di = sign * d[i]
+            d2 = di * di
+            cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+            sd = di * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+            ci = c[i]
+            si = s[i]
+            c[i] = ci * cd - si * sd
+            s[i] = si * cd + ci * sd
+    else:
+        for i in range(n):
+            c[i], s[i] = _rotate(c[i], s[i], sign * d[i])
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -643,6 +672,7 @@ def _simulate_one(
         ucols[nm + d] = nm + dcb[d]
     y_err = np.zeros(nx)
     y_pred = np.zeros(nx)
+    du = np.zeros(nm + nd_max)   # change of the linearisation inputs [delta, P_dc (pu)]
     # ---- initial state
     og = 2 * nm
     om = og + nm * N_GOV_STATES
@@ -745,8 +775,10 @@ def _simulate_one(
             pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) * inv_base
         # ---- network solve at the step start (predictor from the linearisation)
         for g in range(nm):
-            mc[g], ms[g] = _rotate(mc[g], ms[g], x[g] - d_trig[g])
+            du[g] = x[g] - d_trig[g]
             d_trig[g] = x[g]
+        _rotate_all(mc, ms, du, 1.0, nm)
+        for g in range(nm):
             cg = emf[g] * mc[g]
             sg_ = emf[g] * ms[g]
             e[g] = complex(cg, sg_)
@@ -756,17 +788,22 @@ def _simulate_one(
         # prediction error (the second-order remainder changes slowly)
         carry = k > 1 and not need_refresh and not event_now
         if k > 0 and not need_refresh:
+            for g in range(nm):
+                du[g] = x[g] - delta_prev[g]
+            for d in range(nd):
+                du[nm + d] = (pdc[d] - pdc_prev[d]) * inv_base
             for r in range(nx):
-                acc = y[r]
+                acc = 0.0
                 for g in range(nm):
-                    acc += sens[r, g] * (x[g] - delta_prev[g])
+                    acc += sens[r, g] * du[g]
                 for d in range(nd):
-                    acc += sens[r, nm + dcb[d]] * (pdc[d] - pdc_prev[d]) * inv_base
+                    acc += sens[r, nm + dcb[d]] * du[nm + d]
                 if carry:
                     acc += y_err[r]
-                if r < nn:
-                    bc[r], bs[r] = _rotate(bc[r], bs[r], acc - y[r])
-                y[r] = acc
+                col[r] = acc
+            _rotate_all(bc, bs, col, 1.0, nn)
+            for r in range(nx):
+                y[r] += col[r]
         for r in range(nx):
             y_pred[r] = y[r]
         _bus_voltages(y, nn, bc, bs, vr, vi)
@@ -806,8 +843,7 @@ def _simulate_one(
             for r in range(nx):
                 y[r] -= col[r]
                 dmax = max(dmax, abs(col[r]))
-                if r < nn:
-                    bc[r], bs[r] = _rotate(bc[r], bs[r], -col[r])
+            _rotate_all(bc, bs, col, -1.0, nn)
             _bus_voltages(y, nn, bc, bs, vr, vi)
             it += 1
             stats[si, ST_NEWTON] += 1.0
@@ -890,6 +926,11 @@ def _simulate_one(
                 df_hz = _dc_signal_hz(xs, d, dcm, nm, om, alive, hsn, tw, f0)
                 dc_eval(xs, s0, dcp_i, d, df_hz, held[d], kc, dc_tmp)
                 pdc_s[d] = dc_tmp[d, O_P_DC]
+            # inputs of the linearised network at this stage: u - u_n
+            for g in range(nm):
+                du[g] = xs[g] - delta_n[g]
+            for d in range(nd):
+                du[nm + d] = (pdc_s[d] - pdc_n[d]) * inv_base
             for g in range(nm):
                 sg = og + g * N_GOV_STATES
                 if alive[g] == 0:
@@ -901,9 +942,9 @@ def _simulate_one(
                 # electrical power from u = [delta, P_draw at retained buses]
                 pe_g = pe_n[g]
                 for hh in range(nm):
-                    pe_g += kpe[g, hh] * (xs[hh] - delta_n[hh])
+                    pe_g += kpe[g, hh] * du[hh]
                 for d in range(nd):
-                    pe_g += kpe[g, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) * inv_base
+                    pe_g += kpe[g, nm + dcb[d]] * du[nm + d]
                 dw = xs[nm + g]
                 pm_g = (_governor(gov_kind[g], gov_par, gr, g, xs, kc, sg, dw, pm0[g])
                         - pm_step[g])
@@ -914,9 +955,9 @@ def _simulate_one(
                 rr = mon_pos[m]
                 th = th_n[m]
                 for hh in range(nm):
-                    th += sens[rr, hh] * (xs[hh] - delta_n[hh])
+                    th += sens[rr, hh] * du[hh]
                 for d in range(nd):
-                    th += sens[rr, nm + dcb[d]] * (pdc_s[d] - pdc_n[d]) * inv_base
+                    th += sens[rr, nm + dcb[d]] * du[nm + d]
                 o = om + 2 * m
                 kc[o] = ((th - theta0_mon[m]) - xs[o]) * inv_tf
                 kc[o + 1] = (xs[o] - xs[o + 1]) * inv_tw
