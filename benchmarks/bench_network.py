@@ -5,8 +5,14 @@
    whole ``simulate_network`` call, power flow and set-up included) against ANDES
    ``TDS.run()`` alone (set-up and power flow outside the timer), one after the other.
 2. A batch of 100 scenarios in one call against 100 single calls.
+3. ``--kernel``: the compiled kernel alone (arguments captured from ``simulate_network``,
+   set-up outside the timer) on one thread, for the single run and the 100-scenario batch:
+   the per-step cost. For deterministic instruction counts run that under
+   ``valgrind --tool=callgrind --toggle-collect='*call_cfunc*'`` with
+   ``NUMBA_CPU_NAME=haswell NUMBA_CPU_FEATURES=+avx,+avx2,+fma`` (valgrind has no AVX-512;
+   compile once natively with the same variables so that the cache is hit).
 
-Run: ``.venv/bin/python benchmarks/bench_network.py [--repeat N] [--no-andes]``.
+Run: ``.venv/bin/python benchmarks/bench_network.py [--repeat N] [--no-andes] [--kernel]``.
 """
 
 from __future__ import annotations
@@ -89,14 +95,69 @@ def bench_batch(method):
     return t_batch, t_single
 
 
+def _kernel_args(case, scenarios):
+    """The arguments ``simulate_network`` passes to the compiled batch kernel."""
+    from dcffr.kernels import network as kn
+    captured = {}
+    orig = kn.simulate_network_batch
+
+    def capture(*args):
+        captured["args"] = args
+        return orig(*args)
+    kn.simulate_network_batch = capture
+    try:
+        simulate_network(case, scenarios, buses=(18,))
+    finally:
+        kn.simulate_network_batch = orig
+    return captured["args"]
+
+
+def bench_kernel(repeat):
+    """Kernel alone on one thread: (single run best [s], batch of 100 best [s], n_steps)."""
+    import numba
+    from dcffr.kernels import network as kn
+    case = load_ieee39()
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    out = []
+    try:
+        for scs, rep in (([NetworkScenario(events=(GeneratorTrip(5.0, 37),))], repeat),
+                         (batch_scenarios(), max(1, repeat // 4))):
+            args = _kernel_args(case, scs)
+            best = float("inf")
+            for _ in range(rep + 1):           # the first call only warms up
+                a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
+                t0 = time.perf_counter()
+                kn.simulate_network_batch(*a)
+                best = min(best, time.perf_counter() - t0)
+            out.append(best)
+            n_steps = args[36]
+    finally:
+        numba.set_num_threads(threads)
+    return out[0], out[1], n_steps
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--andes-repeat", type=int, default=2)
     ap.add_argument("--no-andes", action="store_true")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument("--kernel", action="store_true",
+                    help="only time the compiled kernel alone on one thread")
     args = ap.parse_args(argv)
     res = {}
+    if args.kernel:
+        single, batch, n_steps = bench_kernel(args.repeat)
+        res.update({"kernel_single_s": single, "kernel_batch_100_s": batch})
+        print(f"kernel alone, 1 thread: single run {single * 1e3:.2f} ms "
+              f"({single / n_steps * 1e6:.2f} us per step), batch of 100 {batch:.3f} s "
+              f"({batch / 100 * 1e3:.2f} ms per scenario)")
+        import os
+        print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        if args.json:
+            args.json.write_text(json.dumps(res, indent=2))
+        return 0
     for method in ("rk4", "trapezoid"):
         best, med = bench_project(args.repeat, method)
         res[f"project_{method}_s"] = best
