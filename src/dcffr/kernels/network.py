@@ -335,7 +335,7 @@ def network_mismatch_re(G, B, y, zip_, pgen, qgen, pv, vset, pdc, vr, vi, f):
 def machine_power_re(G, B, vr, vi, alive, nn, pe):
     """Air-gap power of each machine [pu system base], real arithmetic."""
     nk = vr.shape[0]
-    nm = nk - nn
+    nm = alive.shape[0]
     for g in range(nm):
         if alive[g] == 0:
             pe[g] = 0.0
@@ -614,8 +614,21 @@ def _simulate_one(
     v = np.zeros(nn, dtype=np.complex128)
     cur = np.zeros(nn, dtype=np.complex128)
     e = np.zeros(nm, dtype=np.complex128)
-    vr = np.zeros(nn + nm)
-    vi = np.zeros(nn + nm)
+    # node voltages and the real/imaginary reduced matrices with the node index padded with
+    # zeros to a multiple of 16: the vectorised row loops of the mismatch and the machine
+    # powers then have no scalar remainder (31 nodes left 7 scalar iterations per row)
+    nk = nn + nm
+    nkp = (nk + 15) // 16 * 16
+    vr = np.zeros(nkp)
+    vi = np.zeros(nkp)
+    n_cfg = Gcfg.shape[0]
+    Gp = np.zeros((n_cfg, nk, nkp))
+    Bp = np.zeros((n_cfg, nk, nkp))
+    for c in range(n_cfg):
+        for i in range(nk):
+            for j in range(nk):
+                Gp[c, i, j] = Gcfg[c, i, j]
+                Bp[c, i, j] = Bcfg[c, i, j]
     bc = np.zeros(nn)          # cos / sin of the bus angles, kept by small rotations
     bs = np.zeros(nn)
     mc = np.zeros(nm)          # cos / sin of the rotor angles
@@ -715,8 +728,8 @@ def _simulate_one(
     h = step_s
     evp = 0
     Y = Ycfg[0]        # views of the current topology's matrices, re-taken at events only
-    Gm = Gcfg[0]
-    Bm = Bcfg[0]
+    Gm = Gp[0]
+    Bm = Bp[0]
     for k in range(n_steps + 1):
         t = k * h
         # ---- events due at this step
@@ -753,8 +766,8 @@ def _simulate_one(
             evp += 1
         if event_now:
             Y = Ycfg[cfg]
-            Gm = Gcfg[cfg]
-            Bm = Bcfg[cfg]
+            Gm = Gp[cfg]
+            Bm = Bp[cfg]
         # ---- delayed data-center inputs, held over the step
         for d in range(nd):
             dd = int(dcp_i[d, P_DELAY_STEPS])
