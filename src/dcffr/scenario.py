@@ -272,13 +272,18 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
                     name=str(data.get("name", name)))
 
 
+def read_toml(path: str | Path, what: str) -> dict:
+    """Parse a TOML file; a missing file or bad TOML is a :class:`ScenarioError` naming ``what``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{what} file {str(path)!r}: not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{what} file {str(path)!r}: invalid TOML ({exc})") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"scenario file {str(path)!r}: not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"scenario file {str(path)!r}: invalid TOML ({exc})") from None
-    return scenario_from_dict(data, path.parent, name=path.stem)
+    return scenario_from_dict(read_toml(path, "scenario"), path.parent, name=path.stem)

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..params import ScenarioError
 from ..results import METRIC_NAMES
+from ..scenario import read_toml
 
 SAMPLE_METHODS = ("random", "lhs")
 TRAJECTORY_DTYPES = ("float32", "float64")
@@ -346,13 +347,7 @@ def parse_sweep(data: dict, sweep_path: Path) -> SweepSpec:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep TOML file."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"sweep file {str(path)!r}: not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"sweep file {str(path)!r}: invalid TOML ({exc})") from None
-    return parse_sweep(data, path)
+    return parse_sweep(read_toml(path, "sweep"), path)
 
 
 def sample_axis_values(spec: SweepSpec) -> list[np.ndarray]:
