@@ -18,9 +18,8 @@ from numba import njit, prange
 
 from .datacenter import (FASTMATH, N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, dc_clamp, dc_eval,
                          dc_initial_state, measured_hz)
-from .metrics import (D_SIZE, DC_METRICS, G_HEADER, GRID_METRICS, dc_metrics_finish,
-                      dc_metrics_init, dc_metrics_update, grid_metrics_finish, grid_metrics_init,
-                      grid_metrics_update)
+from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
+                      grid_metrics_update, write_scenario_metrics)
 
 (GR_F0, GR_BASE, GR_H, GR_D, GR_AGC_ON, GR_AGC_KI, GR_AGC_BETA, GR_AGC_MIN, GR_AGC_MAX,
  GR_SUM_SHARE, GR_N_GOV, GR_T_EVENT, GR_INV_2H, GR_INV_BASE, GR_INV_SUM_SHARE) = range(15)
@@ -239,12 +238,5 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                 status[i] = STATUS_DIVERGED
                 fail_time[i] = t + h
                 break
-        res = np.zeros(len(GRID_METRICS))
-        grid_metrics_finish(gm, h, res)
-        for j in range(len(GRID_METRICS)):
-            metrics_grid[i, j] = res[j] if status[i] == STATUS_OK else np.nan
-        resd = np.zeros(len(DC_METRICS))
-        for d in range(nd):
-            dc_metrics_finish(dm, d, dcp_i, resd)
-            for j in range(len(DC_METRICS)):
-                metrics_dc[i, d, j] = resd[j] if status[i] == STATUS_OK else np.nan
+        write_scenario_metrics(gm, dm, nd, dcp_i, h, status[i] == STATUS_OK, i, metrics_grid,
+                               metrics_dc)

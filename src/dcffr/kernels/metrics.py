@@ -149,3 +149,18 @@ def dc_metrics_finish(m, d, p, res):
     res[5] = m[d, D_DEFER] / (p[d, P_IT0] * window_s) if window_s > 0 else 0.0
     res[6] = m[d, D_SOC_MIN]
     res[7] = m[d, D_LAT]
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def write_scenario_metrics(g, m, n_dc, p, step_s, ok, row, metrics_grid, metrics_dc):
+    """Finish the accumulators of one scenario into row ``row`` of the metric arrays
+    (NaN everywhere when the run failed, ``ok`` False)."""
+    res = np.zeros(len(GRID_METRICS))
+    grid_metrics_finish(g, step_s, res)
+    for j in range(len(GRID_METRICS)):
+        metrics_grid[row, j] = res[j] if ok else np.nan
+    resd = np.zeros(len(DC_METRICS))
+    for d in range(n_dc):
+        dc_metrics_finish(m, d, p, resd)
+        for j in range(len(DC_METRICS)):
+            metrics_dc[row, d, j] = resd[j] if ok else np.nan

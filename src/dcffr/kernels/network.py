@@ -52,9 +52,8 @@ from numba import njit, prange
 
 from .datacenter import (N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp, dc_eval,
                          dc_initial_state, measured_hz)
-from .metrics import (D_SIZE, DC_METRICS, G_HEADER, GRID_METRICS, dc_metrics_finish,
-                      dc_metrics_init, dc_metrics_update, grid_metrics_finish, grid_metrics_init,
-                      grid_metrics_update)
+from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
+                      grid_metrics_update, write_scenario_metrics)
 
 # event kinds
 EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_BRANCH_TRIP = 1, 2, 3, 4, 5
@@ -1024,15 +1023,8 @@ def _simulate_one(
             fail_time[si] = t + h
             break
 
-    res = np.zeros(len(GRID_METRICS))
-    grid_metrics_finish(gm, h, res)
-    for j in range(len(GRID_METRICS)):
-        metrics_grid[si, j] = res[j] if status[si] == STATUS_OK else np.nan
-    resd = np.zeros(len(DC_METRICS))
-    for d in range(nd):
-        dc_metrics_finish(dm, d, dcp_i, resd)
-        for j in range(len(DC_METRICS)):
-            metrics_dc[si, d, j] = resd[j] if status[si] == STATUS_OK else np.nan
+    write_scenario_metrics(gm, dm, nd, dcp_i, h, status[si] == STATUS_OK, si, metrics_grid,
+                           metrics_dc)
 
 
 @njit(parallel=True, cache=True, error_model='numpy')
