@@ -1,7 +1,10 @@
 """Compiled batch kernel of the aggregated grid with governors, AGC and data centers.
 
-One call simulates ``n`` scenarios in parallel (``prange`` over scenarios, the time loop
-inside, fixed step, RK4 or implicit trapezoidal). State of scenario i::
+One call simulates ``n`` scenarios (fixed step, RK4 or implicit trapezoidal). Scenarios are
+stepped together in blocks of ``lanes`` (``prange`` over blocks, the time loop inside): every
+block array is laid out as structure of arrays, row ``j`` of lane ``b`` at ``[j * lanes + b]``,
+and every lane loop is branch-free, so that LLVM vectorises it (SIMD across scenarios). State
+rows of a scenario::
 
     [omega, p_agc_pu, (valve_g, leadlag_g) for g < G, dc states (N_STATES each) for d < ND]
 
@@ -9,6 +12,10 @@ Parameter arrays (built by :mod:`dcffr.system`):
     grid[n, N_GRID]; gov[n, G, N_GOV]; dc[n, ND, N_PARAMS]; n_dc[n];
     step_t[n, S], step_mw[n, S] (step disturbances, MW of extra load, t = inf padding);
     prof_t[n, K], prof_mw[n, K], n_prof[n] (piecewise-linear extra load [MW]).
+
+Unused governor groups (padding: share 0, T1 = 0, limits 0) and data centers (all
+parameters 0) contribute exactly zero, so a block may mix scenarios of different sizes; a
+short last block repeats its last scenario in the spare lanes.
 """
 
 from __future__ import annotations
@@ -16,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .datacenter import (FASTMATH, N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, dc_clamp, dc_eval,
-                         dc_initial_state, measured_hz)
+from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0,
+                         dc_clamp, dc_eval, dc_initial_state, measured_hz)
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
 
@@ -32,100 +39,120 @@ GRID_SIGNALS = ("frequency_hz", "p_mech_mw", "p_disturbance_mw", "p_agc_mw")
 N_GRID_SIG = 4
 MAX_DEVIATION_PU = 0.25      # |omega| beyond this (15 Hz at 60 Hz) is reported as divergence
 STATUS_OK, STATUS_DIVERGED = 0, 1
+# Scenarios stepped together. A compile-time constant: LLVM then groups each array's rows into
+# one alias check and vectorises the lane loops; 16 is also above its full-unroll limit.
+LANES = 16
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _disturbance_mw(t, t_step, step_t, step_mw, prof_t, prof_mw, n_prof):
-    """Extra load at stage time t [MW]: steps plus a linearly interpolated profile.
+def _row(i):
+    """Row offset i, visibly non-negative to LLVM: numba wraps negative indices, and that
+    select makes the addresses of a lane loop non-affine, which stops vectorisation."""
+    return i & 0x3FFFFFFF
 
-    A step event acts from the first integration step starting at or after its time
-    (t_step is the start of the current step), so no stage of the preceding step sees it.
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _profile_mw(t, prof_t, prof_mw, i, n_prof):
+    """Piecewise-linear extra load of scenario i at stage time t [MW] (held beyond the ends)."""
+    if t <= prof_t[i, 0]:
+        return prof_mw[i, 0]
+    if t >= prof_t[i, n_prof - 1]:
+        return prof_mw[i, n_prof - 1]
+    j = np.searchsorted(prof_t[i, :n_prof], t) - 1
+    w = (t - prof_t[i, j]) / (prof_t[i, j + 1] - prof_t[i, j])
+    return prof_mw[i, j] + w * (prof_mw[i, j + 1] - prof_mw[i, j])
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, prof_t, prof_mw,
+         n_prof, any_prof, dx, out, sig, acc, lanes):
+    """State derivatives of all lanes of a block; fills ``out`` and the grid signals ``sig``.
+
+    A step event acts from the first integration step starting at or after its time (t_step
+    is the start of the current step), so no stage of the preceding step sees it.
+    ``acc`` is scratch: rows 0..3 = p_mech [pu], data-center change [MW], disturbance [MW],
+    frequency deviation [Hz].
     """
-    total = 0.0
-    for j in range(step_t.shape[0]):
-        if t_step >= step_t[j] - 1e-9:
-            total += step_mw[j]
-    if n_prof > 0:
-        if t <= prof_t[0]:
-            total += prof_mw[0]
-        elif t >= prof_t[n_prof - 1]:
-            total += prof_mw[n_prof - 1]
-        else:
-            j = np.searchsorted(prof_t[:n_prof], t) - 1
-            w = (t - prof_t[j]) / (prof_t[j + 1] - prof_t[j])
-            total += prof_mw[j] + w * (prof_mw[j + 1] - prof_mw[j])
-    return total
-
-
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _rhs(t, t_step, x, grid, gov, dcp, n_dc, held, step_t, step_mw, prof_t, prof_mw, n_prof,
-         dx, dc_out, sig):
-    """State derivatives of one scenario; fills ``dc_out[d]`` and grid signals ``sig``."""
-    f0 = grid[GR_F0]
-    base = grid[GR_BASE]
-    omega = x[0]
-    p_agc = x[1]
-    n_gov = int(grid[GR_N_GOV])
-    # AGC: integral of the area control error, non-windup limited
-    d_agc = -grid[GR_AGC_KI] * grid[GR_AGC_BETA] * omega if grid[GR_AGC_ON] > 0.0 else 0.0
-    if (p_agc >= grid[GR_AGC_MAX] and d_agc > 0.0) or (p_agc <= grid[GR_AGC_MIN] and d_agc < 0.0):
-        d_agc = 0.0
-    dx[1] = d_agc
-    agc_group = p_agc * grid[GR_INV_SUM_SHARE]
-    p_mech = 0.0
+    L = lanes
+    for b in range(L):
+        omega = x[b]
+        p_agc = x[L + b]
+        d_agc = -gr[GR_AGC_KI * L + b] * gr[GR_AGC_BETA * L + b] * omega
+        d_agc = d_agc if gr[GR_AGC_ON * L + b] > 0.0 else 0.0
+        a_max = gr[GR_AGC_MAX * L + b]
+        a_min = gr[GR_AGC_MIN * L + b]
+        windup = ((p_agc >= a_max) & (d_agc > 0.0)) | ((p_agc <= a_min) & (d_agc < 0.0))
+        dx[L + b] = 0.0 if windup else d_agc      # AGC: integral of ACE, non-windup limited
+        acc[b] = 0.0
+        acc[L + b] = 0.0
+        acc[2 * L + b] = 0.0
+        acc[3 * L + b] = omega * gr[GR_F0 * L + b]
     for g in range(n_gov):
-        u = gov[g, GV_PREF] + agc_group - gov[g, GV_KM_OVER_R] * omega
-        iv = 2 + 2 * g
-        if gov[g, GV_T1] > 0.0:
-            v = x[iv]
-            dv = (u - v) * gov[g, GV_INV_T1]
-            if (v >= gov[g, GV_VMAX] and dv > 0.0) or (v <= gov[g, GV_VMIN] and dv < 0.0):
-                dv = 0.0
-            dx[iv] = dv
-        else:
-            v = min(max(u, gov[g, GV_VMIN]), gov[g, GV_VMAX])
-            dx[iv] = 0.0
-        z = x[iv + 1]
-        dx[iv + 1] = (v - z) * gov[g, GV_INV_T3]
-        pm = z + gov[g, GV_T2_OVER_T3] * (v - z) - gov[g, GV_DT] * omega
-        p_mech += gov[g, GV_SHARE] * (pm - gov[g, GV_PREF])
-    # data centers, all seeing the system frequency
-    df_hz = omega * f0
-    dp_dc = 0.0
-    off = 2 + 2 * gov.shape[0]
-    for d in range(n_dc):
-        dc_eval(x, off + d * N_STATES, dcp, d, df_hz, held[d], dx, dc_out)
-        dp_dc += dc_out[d, O_P_DC] - dcp[d, 0]
-    p_dist = _disturbance_mw(t, t_step, step_t, step_mw, prof_t, prof_mw, n_prof)
-    dx[0] = (p_mech - (p_dist + dp_dc) * grid[GR_INV_BASE] - grid[GR_D] * omega) * grid[GR_INV_2H]
-    sig[0] = f0 * (1.0 + omega)
-    sig[1] = p_mech * base
-    sig[2] = p_dist
-    sig[3] = p_agc * base
+        o = _row(g * N_GOV)
+        iv = _row(2 + 2 * g)
+        for b in range(L):
+            omega = x[b]
+            pref = gv[(o + GV_PREF) * L + b]
+            u = pref + x[L + b] * gr[GR_INV_SUM_SHARE * L + b] - gv[(o + GV_KM_OVER_R) * L + b] * omega
+            v_state = x[iv * L + b]
+            v_max = gv[(o + GV_VMAX) * L + b]
+            v_min = gv[(o + GV_VMIN) * L + b]
+            dv = (u - v_state) * gv[(o + GV_INV_T1) * L + b]
+            windup = ((v_state >= v_max) & (dv > 0.0)) | ((v_state <= v_min) & (dv < 0.0))
+            has_lag = gv[(o + GV_T1) * L + b] > 0.0
+            v = v_state if has_lag else min(max(u, v_min), v_max)
+            dv = 0.0 if windup else dv
+            dx[iv * L + b] = dv if has_lag else 0.0
+            z = x[(iv + 1) * L + b]
+            dx[(iv + 1) * L + b] = (v - z) * gv[(o + GV_INV_T3) * L + b]
+            pm = z + gv[(o + GV_T2_OVER_T3) * L + b] * (v - z) - gv[(o + GV_DT) * L + b] * omega
+            acc[b] += gv[(o + GV_SHARE) * L + b] * (pm - pref)
+    for d in range(n_dcs):                       # data centers, all seeing the system frequency
+        po = _row(d * N_PARAMS)
+        oo = _row(d * N_OUT)
+        dc_eval(x, _row(2 + 2 * n_gov + d * N_STATES), pb, po, acc, 3 * L, held, _row(d * L), dx,
+                out, oo, L)
+        for b in range(L):
+            acc[L + b] += out[(oo + O_P_DC) * L + b] - pb[(po + P_P0) * L + b]
+    for j in range(n_stp):
+        r = _row(j)
+        for b in range(L):
+            size = stm[r * L + b]
+            acc[2 * L + b] += size if t_step >= stt[r * L + b] - 1e-9 else 0.0
+    if any_prof:
+        for b in range(L):
+            if n_prof[scen[b]] > 0:
+                acc[2 * L + b] += _profile_mw(t, prof_t, prof_mw, scen[b], n_prof[scen[b]])
+    for b in range(L):
+        omega = x[b]
+        p_mech = acc[b]
+        p_dist = acc[2 * L + b]
+        dx[b] = (p_mech - (p_dist + acc[L + b]) * gr[GR_INV_BASE * L + b]
+                 - gr[GR_D * L + b] * omega) * gr[GR_INV_2H * L + b]
+        base = gr[GR_BASE * L + b]
+        sig[b] = gr[GR_F0 * L + b] * (1.0 + omega)
+        sig[L + b] = p_mech * base
+        sig[2 * L + b] = p_dist
+        sig[3 * L + b] = x[L + b] * base
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _initial_state(x, grid, gov, dcp, n_dc):
-    x[:] = 0.0
-    for g in range(int(grid[GR_N_GOV])):
-        x[2 + 2 * g] = gov[g, GV_PREF]
-        x[3 + 2 * g] = gov[g, GV_PREF]
-    off = 2 + 2 * gov.shape[0]
-    for d in range(n_dc):
-        dc_initial_state(x, off + d * N_STATES, dcp, d)
-
-
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _clamp(x, grid, gov, dcp, n_dc):
-    x[1] = min(max(x[1], grid[GR_AGC_MIN]), grid[GR_AGC_MAX])
-    for g in range(int(grid[GR_N_GOV])):
-        if gov[g, GV_T1] > 0.0:
-            x[2 + 2 * g] = min(max(x[2 + 2 * g], gov[g, GV_VMIN]), gov[g, GV_VMAX])
-    off = 2 + 2 * gov.shape[0]
-    for d in range(n_dc):
-        dc_clamp(x, off + d * N_STATES, dcp, d)
-    if abs(x[0]) < 1e-150:
-        x[0] = 0.0
+def _clamp(x, gr, gv, n_gov, pb, n_dcs, lanes):
+    """Limits after a step (AGC, governor valves, data centers) and the subnormal flush."""
+    L = lanes
+    for b in range(L):
+        x[L + b] = min(max(x[L + b], gr[GR_AGC_MIN * L + b]), gr[GR_AGC_MAX * L + b])
+    for g in range(n_gov):
+        o = _row(g * N_GOV)
+        iv = _row(2 + 2 * g)
+        for b in range(L):
+            v = x[iv * L + b]
+            v_lim = min(max(v, gv[(o + GV_VMIN) * L + b]), gv[(o + GV_VMAX) * L + b])
+            x[iv * L + b] = v_lim if gv[(o + GV_T1) * L + b] > 0.0 else v
+    for d in range(n_dcs):
+        dc_clamp(x, _row(2 + 2 * n_gov + d * N_STATES), pb, _row(d * N_PARAMS), L)
+    for b in range(L):
+        x[b] = 0.0 if abs(x[b]) < 1e-150 else x[b]
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FASTMATH)
@@ -134,109 +161,156 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                    rec, metrics_grid, metrics_dc, status, fail_time):
     """Simulate all scenarios; fill ``rec`` (if record), metrics, status and failure time."""
     n = grid.shape[0]
-    nd_max = dcp.shape[1]
-    n_states = 2 + 2 * gov.shape[1] + nd_max * N_STATES
-    for i in prange(n):
-        x = np.zeros(n_states)
-        xs = np.zeros(n_states)
-        x_new = np.zeros(n_states)
-        k1 = np.zeros(n_states)
-        k2 = np.zeros(n_states)
-        kst = np.zeros((4, n_states))               # RK4 stage derivatives
-        dc_out = np.zeros((nd_max, N_OUT))
-        dc_tmp = np.zeros((nd_max, N_OUT))
-        sig = np.zeros(N_GRID_SIG)
-        sig_tmp = np.zeros(N_GRID_SIG)
-        held = np.zeros(nd_max)
+    n_gov = gov.shape[1]
+    nd = dcp.shape[1]
+    n_stp = step_t.shape[1]
+    ns = 2 + 2 * n_gov + nd * N_STATES
+    L = LANES
+    gsz = G_HEADER + rocof_lag
+    n_blocks = (n + L - 1) // L
+    for blk in prange(n_blocks):
+        i0 = blk * L
+        nl = min(L, n - i0)
+        scen = np.empty(L, dtype=np.int64)
+        for b in range(L):
+            scen[b] = i0 + min(b, nl - 1)
+        # the block's inputs, transposed to lanes
+        gr = np.empty(N_GRID * L)
+        gv = np.empty(n_gov * N_GOV * L)
+        pb = np.empty(nd * N_PARAMS * L)
+        stt = np.empty(n_stp * L)
+        stm = np.empty(n_stp * L)
+        any_prof = False
         max_delay = 0
-        for d in range(n_dc[i]):
-            max_delay = max(max_delay, int(dcp[i, d, P_DELAY_STEPS]))
-        ring = np.zeros((nd_max, max_delay + 1))
-        gm = np.zeros(G_HEADER + rocof_lag)
-        dm = np.zeros((nd_max, D_SIZE))
-        grid_i = grid[i]
-        gov_i = gov[i]
-        dcp_i = dcp[i]
-        nd = n_dc[i]
-        st_i = step_t[i]
-        sm_i = step_mw[i]
-        pt_i = prof_t[i]
-        pm_i = prof_mw[i]
-        np_i = n_prof[i]
-        off = 2 + 2 * gov.shape[1]
-        _initial_state(x, grid_i, gov_i, dcp_i, nd)
-        grid_metrics_init(gm, grid_i[GR_T_EVENT])
-        for d in range(nd):
-            dc_metrics_init(dm, d, grid_i[GR_T_EVENT])
-        status[i] = STATUS_OK
-        fail_time[i] = np.nan
+        for b in range(L):
+            i = scen[b]
+            for j in range(N_GRID):
+                gr[j * L + b] = grid[i, j]
+            for g in range(n_gov):
+                for j in range(N_GOV):
+                    gv[(g * N_GOV + j) * L + b] = gov[i, g, j]
+            for d in range(nd):
+                for j in range(N_PARAMS):
+                    pb[(d * N_PARAMS + j) * L + b] = dcp[i, d, j]
+                max_delay = max(max_delay, int(dcp[i, d, P_DELAY_STEPS]))
+            for j in range(n_stp):
+                stt[j * L + b] = step_t[i, j]
+                stm[j * L + b] = step_mw[i, j]
+            any_prof = any_prof or n_prof[i] > 0
+        x = np.zeros(ns * L)
+        xs = np.zeros(ns * L)
+        x_new = np.zeros(ns * L)
+        k1 = np.zeros(ns * L)
+        k2 = np.zeros(ns * L)
+        kst = np.zeros((4, ns * L))                # RK4 stage derivatives
+        out = np.zeros(nd * N_OUT * L)
+        out_tmp = np.zeros(nd * N_OUT * L)
+        sig = np.zeros(N_GRID_SIG * L)
+        sig_tmp = np.zeros(N_GRID_SIG * L)
+        acc = np.zeros(4 * L)
+        total = np.zeros(L)
+        held = np.zeros(nd * L)
+        ring = np.zeros((nd * L, max_delay + 1))
+        gm2 = np.zeros((L, gsz))
+        gm = gm2.reshape(-1)
+        dm3 = np.zeros((L, nd, D_SIZE))
+        dm = dm3.reshape(-1)
+        alive = np.ones(L, dtype=np.bool_)
+        ftime = np.full(L, np.nan)
+        off = 2 + 2 * n_gov
+        for b in range(L):
+            for g in range(int(gr[GR_N_GOV * L + b])):
+                x[(2 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
+                x[(3 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
+            for d in range(nd):
+                dc_initial_state(x, off + d * N_STATES, pb, d * N_PARAMS, L, b)
+                dc_metrics_init(dm, (b * nd + d) * D_SIZE, gr[GR_T_EVENT * L + b])
+            grid_metrics_init(gm, b * gsz, gr[GR_T_EVENT * L + b])
         h = step_s
+        n_eval = 3 if method == 0 else 50
         for k in range(n_steps + 1):
             t = k * h
-            # delayed controller inputs, held over the step
-            for d in range(nd):
-                dd = int(dcp_i[d, P_DELAY_STEPS])
-                if dd > 0:
-                    ring[d, k % (dd + 1)] = measured_hz(x, off + d * N_STATES, dcp_i, d,
-                                                        x[0] * grid_i[GR_F0])
-                    held[d] = ring[d, (k + 1) % (dd + 1)] if k >= dd else 0.0
-            _rhs(t, t, x, grid_i, gov_i, dcp_i, nd, held, st_i, sm_i, pt_i,
-                 pm_i, np_i, k1, dc_out, sig)
-            for j in range(n_states):
-                kst[0, j] = k1[j]
-            # sample k: metrics and recording
-            grid_metrics_update(gm, k, t, sig[0], grid_i[GR_F0], rocof_lag, h)
-            for d in range(nd):
-                dc_metrics_update(dm, d, t, h, dc_out, dcp_i)
-            if record and k % record_every == 0:
-                r = k // record_every
-                for j in range(N_GRID_SIG):
-                    rec[i, r, j] = sig[j]
-                for d in range(nd):
-                    for j in range(N_OUT):
-                        rec[i, r, N_GRID_SIG + d * N_OUT + j] = dc_out[d, j]
+            if max_delay > 0:                        # delayed controller inputs, held over the step
+                for b in range(L):
+                    for d in range(n_dc[scen[b]]):
+                        dd = int(pb[(d * N_PARAMS + P_DELAY_STEPS) * L + b])
+                        if dd > 0:
+                            r = d * L + b
+                            ring[r, k % (dd + 1)] = measured_hz(
+                                x, off + d * N_STATES, pb, d * N_PARAMS,
+                                x[b] * gr[GR_F0 * L + b], L, b)
+                            held[r] = ring[r, (k + 1) % (dd + 1)] if k >= dd else 0.0
+            _rhs(t, t, x, gr, gv, n_gov, pb, nd, held, stt, stm, n_stp, scen, prof_t, prof_mw,
+                 n_prof, any_prof, k1, out, sig, acc, L)
+            # sample k: metrics and recording (scalar over the live lanes)
+            for b in range(nl):
+                if not alive[b]:
+                    continue
+                grid_metrics_update(gm, b * gsz, k, t, sig[b], gr[GR_F0 * L + b], rocof_lag, h)
+                for d in range(n_dc[scen[b]]):
+                    dc_metrics_update(dm, (b * nd + d) * D_SIZE, t, h, out, d * N_OUT, pb,
+                                      d * N_PARAMS, L, b)
+                if record and k % record_every == 0:
+                    r = k // record_every
+                    for j in range(N_GRID_SIG):
+                        rec[i0 + b, r, j] = sig[j * L + b]
+                    for d in range(n_dc[scen[b]]):
+                        for j in range(N_OUT):
+                            rec[i0 + b, r, N_GRID_SIG + d * N_OUT + j] = out[(d * N_OUT + j) * L + b]
             if k == n_steps:
                 break
             # stage evaluations share one call site (each call site inlines the whole model)
-            n_eval = 3 if method == 0 else 50
-            for j in range(n_states):
+            for j in range(ns * L):
+                kst[0, j] = k1[j]
                 x_new[j] = x[j] + h * k1[j]          # trapezoidal predictor (explicit Euler)
             for it in range(n_eval):
                 if method == 0:                      # classical RK4 stages 2..4
                     a_s = 1.0 if it == 2 else 0.5
-                    for j in range(n_states):
+                    for j in range(ns * L):
                         xs[j] = x[j] + a_s * h * kst[it, j]
                     t_s = t + a_s * h
                 else:                                # implicit trapezoidal, fixed point
-                    for j in range(n_states):
+                    for j in range(ns * L):
                         xs[j] = x_new[j]
                     t_s = t + h
-                _rhs(t_s, t, xs, grid_i, gov_i, dcp_i, nd, held, st_i, sm_i, pt_i, pm_i, np_i,
-                     k2, dc_tmp, sig_tmp)
+                _rhs(t_s, t, xs, gr, gv, n_gov, pb, nd, held, stt, stm, n_stp, scen, prof_t,
+                     prof_mw, n_prof, any_prof, k2, out_tmp, sig_tmp, acc, L)
                 if method == 0:
-                    for j in range(n_states):
+                    for j in range(ns * L):
                         kst[it + 1, j] = k2[j]
                 else:
                     change = 0.0
-                    for j in range(n_states):
+                    for j in range(ns * L):
                         v = x[j] + 0.5 * h * (k1[j] + k2[j])
                         change = max(change, abs(v - x_new[j]) / (1.0 + abs(v)))
                         x_new[j] = v
                     if change < 1e-13:
                         break
             if method == 0:
-                for j in range(n_states):
+                for j in range(ns * L):
                     x[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
             else:
-                for j in range(n_states):
+                for j in range(ns * L):
                     x[j] = x_new[j]
-            _clamp(x, grid_i, gov_i, dcp_i, nd)
-            total = 0.0
-            for j in range(n_states):
-                total += x[j]
-            if not (abs(x[0]) < MAX_DEVIATION_PU and total - total == 0.0):   # NaN/inf anywhere
-                status[i] = STATUS_DIVERGED
-                fail_time[i] = t + h
+            _clamp(x, gr, gv, n_gov, pb, nd, L)
+            for b in range(L):
+                total[b] = 0.0
+            for j in range(ns):
+                for b in range(L):
+                    total[b] += x[j * L + b]
+            n_alive = 0
+            for b in range(nl):
+                if alive[b] and not (abs(x[b]) < MAX_DEVIATION_PU and total[b] - total[b] == 0.0):
+                    alive[b] = False                 # NaN/inf anywhere, or a runaway frequency
+                    ftime[b] = t + h
+                    for j in range(ns):              # keep the dead lane finite
+                        x[j * L + b] = 0.0
+                n_alive += 1 if alive[b] else 0
+            if n_alive == 0:
                 break
-        write_scenario_metrics(gm, dm, nd, dcp_i, h, status[i] == STATUS_OK, i, metrics_grid,
-                               metrics_dc)
+        for b in range(nl):
+            i = i0 + b
+            status[i] = STATUS_OK if alive[b] else STATUS_DIVERGED
+            fail_time[i] = ftime[b]
+            write_scenario_metrics(gm2[b], dm3[b], n_dc[i], dcp[i], h, alive[b], i, metrics_grid,
+                                   metrics_dc)

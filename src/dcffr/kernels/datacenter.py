@@ -1,18 +1,21 @@
 """Compiled data-center dynamics shared by the aggregate and the network kernels.
 
-A data center ``d`` is row ``d`` of a packed parameter array ``p[n_dc, N_PARAMS]`` (float64,
-indices ``P_*``, rows built by :func:`pack_datacenter`) and ``N_STATES`` consecutive entries of
-the scenario's state vector ``x`` starting at offset ``xo`` (indices ``S_*``). Outputs go to row
-``d`` of ``out[n_dc, N_OUT]``. All functions are ``numba.njit`` and work on one data center of
-one scenario; the calling kernel loops over scenarios (``prange``) and data centers. Arrays are
-passed whole with indices (no slicing in the hot loop: views cost reference counting).
+Layout: structure of arrays over ``lanes`` scenarios stepped together, so that the lane
+loops vectorise (SIMD). Every array is flat; entry ``j`` of lane ``b`` of a block that starts
+at row offset ``o`` is ``a[(o + j) * lanes + b]``. Data center ``d``'s parameters are the
+``N_PARAMS`` rows from ``po = d * N_PARAMS`` of ``p`` (float64, indices ``P_*``, rows built by
+:func:`pack_datacenter`); its ``N_STATES`` states are rows ``xo + S_*`` of the state vector
+``x``; its outputs rows ``oo + O_*`` (``oo = d * N_OUT``) of ``out``. With ``lanes = 1`` this is
+the plain row-major layout of one scenario (``p`` = ``dcp[i].reshape(-1)``), as the network
+kernel uses it. Arrays are passed whole with offsets (no slicing in the hot loop: views cost
+reference counting).
 
 Per step the caller must:
 
-1. compute ``df_raw_hz`` (frequency deviation at the measurement point, Hz) at each solver
-   stage, and ``df_held_hz`` = the *delayed* controller input held over the step (only used when
-   ``p[P_DELAY_STEPS] > 0``; maintain it with :func:`measured_hz` and a ring buffer of
-   ``int(p[P_DELAY_STEPS]) + 1`` samples, initialised to 0);
+1. compute ``df_raw_hz[b]`` (frequency deviation at the measurement point, Hz) at each solver
+   stage, and ``df_held_hz`` = the *delayed* controller input held over the step (only used
+   when the delay parameter is > 0; maintain it with :func:`measured_hz` and a ring buffer of
+   ``int(delay) + 1`` samples, initialised to 0);
 2. call :func:`dc_eval` (derivatives ``dx`` and outputs ``out``, indices ``O_*``) at each stage;
 3. after the step call :func:`dc_clamp` (non-windup limits, SOC window, subnormal flush).
 
@@ -112,162 +115,181 @@ def _clip(v, lo, hi):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def dc_initial_state(x, xo, p, d):
-    """Steady pre-event state: no reduction, UPS idle, SOC at soc_initial, empty queue."""
+def dc_initial_state(x, xo, p, po, lanes, b):
+    """Steady pre-event state of lane b: no reduction, UPS idle, SOC at soc_initial, empty queue."""
     for j in range(N_STATES):
-        x[xo + j] = 0.0
-    x[xo + S_P_COOL] = p[d, P_COOL0]
-    x[xo + S_E_BATT] = p[d, P_SOC0] * p[d, P_E_UPS]
+        x[(xo + j) * lanes + b] = 0.0
+    x[(xo + S_P_COOL) * lanes + b] = p[(po + P_COOL0) * lanes + b]
+    x[(xo + S_E_BATT) * lanes + b] = p[(po + P_SOC0) * lanes + b] * p[(po + P_E_UPS) * lanes + b]
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def measured_hz(x, xo, p, d, df_raw_hz):
-    """Frequency deviation after the measurement filter (before any pure delay) [Hz]."""
-    if p[d, P_TAU_MEAS] > 0.0:
-        return x[xo + S_FMEAS]
+def measured_hz(x, xo, p, po, df_raw_hz, lanes, b):
+    """Frequency deviation of lane b after the measurement filter (before any delay) [Hz]."""
+    if p[(po + P_TAU_MEAS) * lanes + b] > 0.0:
+        return x[(xo + S_FMEAS) * lanes + b]
     return df_raw_hz
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _ups_limits(soc, p, d, facility_load_mw):
+def _ups_limits(soc, ups_max, ch_max, soc_floor, soc_max, inv_taper, export, facility_load_mw):
     """(lower, upper) UPS power limits [MW]: inverter rating, BMS taper at the SOC limits, no-export."""
-    inv_taper = p[d, P_INV_TAPER]
-    hi = p[d, P_UPS_MAX] * _clip((soc - p[d, P_SOC_FLOOR]) * inv_taper, 0.0, 1.0)
-    lo = -p[d, P_UPS_CH_MAX] * _clip((p[d, P_SOC_MAX] - soc) * inv_taper, 0.0, 1.0)
-    if p[d, P_EXPORT] == 0.0:
-        hi = min(hi, max(facility_load_mw, 0.0))
-    return lo, hi
+    hi = ups_max * _clip((soc - soc_floor) * inv_taper, 0.0, 1.0)
+    lo = -ch_max * _clip((soc_max - soc) * inv_taper, 0.0, 1.0)
+    hi_no_export = min(hi, max(facility_load_mw, 0.0))
+    return lo, (hi if export > 0.0 else hi_no_export)
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _resume_available_mw(backlog_mwh, p, d):
-    """Power above nominal IT load available to catch up deferred work [MW]."""
-    headroom = min(p[d, P_IT_PEAK] - p[d, P_IT0], p[d, P_CATCHUP])
-    return headroom * _clip(backlog_mwh * p[d, P_INV_BACKLOG_TAPER], 0.0, 1.0)
+def dc_eval(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, out, oo, lanes):
+    """Derivatives ``dx`` [state units/s] and outputs ``out`` of one data center, all lanes.
 
-
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def dc_eval(x, xo, p, d, df_raw_hz, df_held_hz, dx, out):
-    """Derivatives ``dx`` [state units/s] and outputs ``out`` of one data center.
-
-    df_raw_hz: deviation at the measurement point at this stage [Hz];
-    df_held_hz: delayed controller input held over the step [Hz] (used if a delay is set).
+    df_raw_hz[ro + b]: deviation at the measurement point at this stage [Hz];
+    df_held_hz[ho + b]: delayed controller input held over the step [Hz] (used if a delay is set).
+    The lane loop is branch-free (selects of values already loaded), so that LLVM vectorises it.
     """
-    strategy = p[d, P_STRATEGY]
-    # measurement
-    if p[d, P_TAU_MEAS] > 0.0:
-        dx[xo + S_FMEAS] = (df_raw_hz - x[xo + S_FMEAS]) * p[d, P_INV_TAU_MEAS]
-    else:
-        dx[xo + S_FMEAS] = 0.0
-    df = df_held_hz if p[d, P_DELAY_STEPS] > 0.0 else measured_hz(x, xo, p, d, df_raw_hz)
+    for b in range(lanes):
+        strategy = p[(po + P_STRATEGY) * lanes + b]
+        tau_meas = p[(po + P_TAU_MEAS) * lanes + b]
+        delayed = p[(po + P_DELAY_STEPS) * lanes + b] > 0.0
+        db = p[(po + P_DEADBAND) * lanes + b]
+        db_cont = p[(po + P_DB_CONT) * lanes + b] > 0.0
+        k_ups = p[(po + P_K_UPS) * lanes + b]
+        k_it = p[(po + P_K_IT) * lanes + b]
+        it0 = p[(po + P_IT0) * lanes + b]
+        curtail = p[(po + P_CURTAIL) * lanes + b]
+        inv_tau_it = p[(po + P_INV_TAU_IT) * lanes + b]
+        inv_tau_restore = p[(po + P_INV_TAU_RESTORE) * lanes + b]
+        inv_tau_sched = p[(po + P_INV_TAU_SCHED) * lanes + b]
+        sched_on = p[(po + P_SCHED_ON) * lanes + b] > 0.0
+        tau_cool = p[(po + P_TAU_COOL) * lanes + b]
+        pue = p[(po + P_PUE) * lanes + b]
+        inv_taper = p[(po + P_INV_TAPER) * lanes + b]
+        inv_eta_dis = p[(po + P_INV_ETA_DIS) * lanes + b]
+        eta_ch = p[(po + P_ETA_CH) * lanes + b]
+        recharge_mw = p[(po + P_RECHARGE_MW) * lanes + b]
+        recharge_target = p[(po + P_RECHARGE_TARGET) * lanes + b]
+        f_meas = x[(xo + S_FMEAS) * lanes + b]
+        r_fast = x[(xo + S_R_FAST) * lanes + b]
+        r_sched = x[(xo + S_R_SCHED) * lanes + b]
+        x_ups = x[(xo + S_P_UPS) * lanes + b]
+        x_cool = x[(xo + S_P_COOL) * lanes + b]
+        backlog = x[(xo + S_BACKLOG) * lanes + b]
+        raw = df_raw_hz[ro + b]
+        held = df_held_hz[ho + b]
 
-    # deadband (Fig. 4): e is the deviation the droop acts on
-    db = p[d, P_DEADBAND]
-    active = abs(df) > db and strategy > 0.0
-    e = 0.0
-    if active:
-        e = df - np.sign(df) * db if p[d, P_DB_CONT] > 0.0 else df
-    coordinated = strategy == 2.0
-    s_ups = -p[d, P_K_UPS] * e                    # UPS support demand [MW], + = discharge
-    s_it = -p[d, P_K_IT] * e if coordinated else 0.0
+        # measurement
+        filtered = tau_meas > 0.0
+        d_meas = (raw - f_meas) * p[(po + P_INV_TAU_MEAS) * lanes + b]
+        dx[(xo + S_FMEAS) * lanes + b] = d_meas if filtered else 0.0
+        measured = f_meas if filtered else raw
+        df = held if delayed else measured
 
-    r_fast = x[xo + S_R_FAST]
-    r_sched = x[xo + S_R_SCHED]
-    resume = _resume_available_mw(x[xo + S_BACKLOG], p, d)
+        # deadband (Fig. 4): e is the deviation the droop acts on
+        active = (abs(df) > db) & (strategy > 0.0)
+        e_band = df - np.sign(df) * db if db_cont else df
+        e = e_band if active else 0.0
+        coordinated = strategy == 2.0
+        s_ups = -k_ups * e                         # UPS support demand [MW], + = discharge
+        s_it = -k_it * e if coordinated else 0.0
 
-    # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
-    if coordinated and active:
-        c_fast = _clip(s_it, -resume, p[d, P_CURTAIL])
-        inv_tau_fast = p[d, P_INV_TAU_IT]
-    else:
-        c_fast = 0.0
-        inv_tau_fast = p[d, P_INV_TAU_RESTORE]
-    dx[xo + S_R_FAST] = (c_fast - r_fast) * inv_tau_fast
+        # power above nominal IT load available to catch up deferred work [MW]
+        headroom = min(p[(po + P_IT_PEAK) * lanes + b] - it0, p[(po + P_CATCHUP) * lanes + b])
+        resume = headroom * _clip(backlog * p[(po + P_INV_BACKLOG_TAPER) * lanes + b], 0.0, 1.0)
 
-    # slow scheduler: takes over the UPS share by deferring work; catches up when in band
-    c_sched = 0.0
-    if coordinated and p[d, P_SCHED_ON] > 0.0:
-        if active:
-            lo = -resume - r_fast
-            hi = p[d, P_CURTAIL] - r_fast
-            c_sched = _clip(s_ups, min(lo, 0.0), max(hi, 0.0))
-        else:
-            c_sched = -resume
-    dx[xo + S_R_SCHED] = (c_sched - r_sched) * p[d, P_INV_TAU_SCHED]
+        # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
+        fast_on = coordinated & active
+        c_fast = _clip(s_it, -resume, curtail) if fast_on else 0.0
+        inv_tau_fast = inv_tau_it if fast_on else inv_tau_restore
+        dx[(xo + S_R_FAST) * lanes + b] = (c_fast - r_fast) * inv_tau_fast
 
-    # IT and cooling power; catch-up (r < 0) never exceeds what the queue holds, so the work
-    # done later equals the work deferred (the lag states may still be restoring)
-    r_it = max(r_fast + r_sched, -resume)
-    p_it = p[d, P_IT0] - r_it
-    if p[d, P_TAU_COOL] > 0.0:
-        p_cool = x[xo + S_P_COOL]
-        dx[xo + S_P_COOL] = ((p[d, P_PUE] - 1.0) * p_it - p_cool) * p[d, P_INV_TAU_COOL]
-    else:
-        p_cool = (p[d, P_PUE] - 1.0) * p_it
-        dx[xo + S_P_COOL] = 0.0
+        # slow scheduler: takes over the UPS share by deferring work; catches up when in band
+        lo_s = -resume - r_fast
+        hi_s = curtail - r_fast
+        c_sched_band = _clip(s_ups, min(lo_s, 0.0), max(hi_s, 0.0)) if active else -resume
+        c_sched = c_sched_band if (coordinated & sched_on) else 0.0
+        dx[(xo + S_R_SCHED) * lanes + b] = (c_sched - r_sched) * inv_tau_sched
 
-    # UPS: droop minus what the scheduler has taken over; recharge only inside the band
-    soc = x[xo + S_E_BATT] * p[d, P_INV_E]
-    if strategy == 0.0:
-        c_ups = 0.0
-    elif active:
-        c_ups = s_ups - r_sched if coordinated else s_ups
-    else:
-        c_ups = -p[d, P_RECHARGE_MW] * _clip((p[d, P_RECHARGE_TARGET] - soc) * p[d, P_INV_TAPER], 0.0, 1.0)
-    lo_u, hi_u = _ups_limits(soc, p, d, p_it + p_cool)
-    c_ups = _clip(c_ups, lo_u, hi_u)
-    p_ups = _clip(x[xo + S_P_UPS], lo_u, hi_u)
-    d_ups = (c_ups - x[xo + S_P_UPS]) * p[d, P_INV_TAU_UPS]
-    if (x[xo + S_P_UPS] >= hi_u and d_ups > 0.0) or (x[xo + S_P_UPS] <= lo_u and d_ups < 0.0):
-        d_ups = 0.0                           # non-windup limiter
-    dx[xo + S_P_UPS] = d_ups
+        # IT and cooling power; catch-up (r < 0) never exceeds what the queue holds, so the
+        # work done later equals the work deferred (the lag states may still be restoring)
+        r_it = max(r_fast + r_sched, -resume)
+        p_it = it0 - r_it
+        cool_target = (pue - 1.0) * p_it
+        cool_lag = tau_cool > 0.0
+        p_cool = x_cool if cool_lag else cool_target
+        d_cool = (cool_target - x_cool) * p[(po + P_INV_TAU_COOL) * lanes + b]
+        dx[(xo + S_P_COOL) * lanes + b] = d_cool if cool_lag else 0.0
 
-    # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
-    if p_ups > 0.0:
-        dx[xo + S_E_BATT] = -p_ups * p[d, P_INV_ETA_DIS] * (1.0 / 3600.0)
-    else:
-        dx[xo + S_E_BATT] = -p_ups * p[d, P_ETA_CH] * (1.0 / 3600.0)
+        # UPS: droop minus what the scheduler has taken over; recharge only inside the band
+        soc = x[(xo + S_E_BATT) * lanes + b] * p[(po + P_INV_E) * lanes + b]
+        c_droop = s_ups - r_sched if coordinated else s_ups
+        c_recharge = -recharge_mw * _clip((recharge_target - soc) * inv_taper, 0.0, 1.0)
+        c_ups = c_droop if active else c_recharge
+        c_ups = c_ups if strategy != 0.0 else 0.0
+        lo_u, hi_u = _ups_limits(soc, p[(po + P_UPS_MAX) * lanes + b],
+                                 p[(po + P_UPS_CH_MAX) * lanes + b],
+                                 p[(po + P_SOC_FLOOR) * lanes + b], p[(po + P_SOC_MAX) * lanes + b],
+                                 inv_taper, p[(po + P_EXPORT) * lanes + b], p_it + p_cool)
+        c_ups = _clip(c_ups, lo_u, hi_u)
+        p_ups = _clip(x_ups, lo_u, hi_u)
+        d_ups = (c_ups - x_ups) * p[(po + P_INV_TAU_UPS) * lanes + b]
+        windup = ((x_ups >= hi_u) & (d_ups > 0.0)) | ((x_ups <= lo_u) & (d_ups < 0.0))
+        dx[(xo + S_P_UPS) * lanes + b] = 0.0 if windup else d_ups     # non-windup limiter
 
-    # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up
-    d_backlog = r_it * (1.0 / 3600.0)
-    if x[xo + S_BACKLOG] <= 0.0 and d_backlog < 0.0:
-        d_backlog = 0.0
-    dx[xo + S_BACKLOG] = d_backlog
+        # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
+        eff = inv_eta_dis if p_ups > 0.0 else eta_ch
+        dx[(xo + S_E_BATT) * lanes + b] = -p_ups * eff * (1.0 / 3600.0)
 
-    out[d, O_P_DC] = p_it + p_cool - p_ups
-    out[d, O_P_IT] = p_it
-    out[d, O_P_COOL] = p_cool
-    out[d, O_P_UPS] = p_ups
-    out[d, O_SOC] = soc
-    out[d, O_BACKLOG] = x[xo + S_BACKLOG]
-    out[d, O_CMD] = c_fast + r_sched + c_ups if active else 0.0
-    out[d, O_ACTIVE] = 1.0 if active else 0.0
-    out[d, O_F_MEAS] = df
-    out[d, O_DEFER] = r_it
+        # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up
+        d_backlog = r_it * (1.0 / 3600.0)
+        empty = (backlog <= 0.0) & (d_backlog < 0.0)
+        dx[(xo + S_BACKLOG) * lanes + b] = 0.0 if empty else d_backlog
+
+        out[(oo + O_P_DC) * lanes + b] = p_it + p_cool - p_ups
+        out[(oo + O_P_IT) * lanes + b] = p_it
+        out[(oo + O_P_COOL) * lanes + b] = p_cool
+        out[(oo + O_P_UPS) * lanes + b] = p_ups
+        out[(oo + O_SOC) * lanes + b] = soc
+        out[(oo + O_BACKLOG) * lanes + b] = backlog
+        out[(oo + O_CMD) * lanes + b] = c_fast + r_sched + c_ups if active else 0.0
+        out[(oo + O_ACTIVE) * lanes + b] = 1.0 if active else 0.0
+        out[(oo + O_F_MEAS) * lanes + b] = df
+        out[(oo + O_DEFER) * lanes + b] = r_it
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def dc_clamp(x, xo, p, d):
+def dc_clamp(x, xo, p, po, lanes):
     """After a step: enforce the limits exactly and flush tiny values (avoid subnormals)."""
-    e_lo = p[d, P_SOC_FLOOR] * p[d, P_E_UPS]
-    e_hi = p[d, P_SOC_MAX] * p[d, P_E_UPS]
-    if p[d, P_SOC0] * p[d, P_E_UPS] < e_lo:
-        e_lo = p[d, P_SOC0] * p[d, P_E_UPS]
-    x[xo + S_E_BATT] = _clip(x[xo + S_E_BATT], e_lo, e_hi)
-    if x[xo + S_BACKLOG] < 0.0:
-        x[xo + S_BACKLOG] = 0.0
-    r_total = x[xo + S_R_FAST] + x[xo + S_R_SCHED]
-    hi_r = p[d, P_CURTAIL]
-    lo_r = -(p[d, P_IT_PEAK] - p[d, P_IT0])
-    if r_total > hi_r:
-        x[xo + S_R_SCHED] -= r_total - hi_r
-    elif r_total < lo_r:
-        x[xo + S_R_SCHED] += lo_r - r_total
-    p_it = p[d, P_IT0] - (x[xo + S_R_FAST] + x[xo + S_R_SCHED])
-    p_cool = x[xo + S_P_COOL] if p[d, P_TAU_COOL] > 0.0 else (p[d, P_PUE] - 1.0) * p_it
-    soc = x[xo + S_E_BATT] * p[d, P_INV_E]
-    lo_u, hi_u = _ups_limits(soc, p, d, p_it + p_cool)
-    x[xo + S_P_UPS] = _clip(x[xo + S_P_UPS], lo_u, hi_u)
-    for i in range(N_STATES):
-        if abs(x[xo + i]) < 1e-150:
-            x[xo + i] = 0.0
+    for b in range(lanes):
+        e_ups = p[(po + P_E_UPS) * lanes + b]
+        e_lo = min(p[(po + P_SOC_FLOOR) * lanes + b] * e_ups, p[(po + P_SOC0) * lanes + b] * e_ups)
+        e_batt = _clip(x[(xo + S_E_BATT) * lanes + b], e_lo, p[(po + P_SOC_MAX) * lanes + b] * e_ups)
+        backlog = x[(xo + S_BACKLOG) * lanes + b]
+        backlog = 0.0 if backlog < 0.0 else backlog
+        r_fast = x[(xo + S_R_FAST) * lanes + b]
+        r_sched = x[(xo + S_R_SCHED) * lanes + b]
+        it0 = p[(po + P_IT0) * lanes + b]
+        hi_r = p[(po + P_CURTAIL) * lanes + b]
+        lo_r = -(p[(po + P_IT_PEAK) * lanes + b] - it0)
+        r_total = r_fast + r_sched
+        r_low = r_sched + (lo_r - r_total) if r_total < lo_r else r_sched
+        r_sched = r_sched - (r_total - hi_r) if r_total > hi_r else r_low
+        p_it = it0 - (r_fast + r_sched)
+        x_cool = x[(xo + S_P_COOL) * lanes + b]
+        p_cool = x_cool if p[(po + P_TAU_COOL) * lanes + b] > 0.0 else \
+            (p[(po + P_PUE) * lanes + b] - 1.0) * p_it
+        soc = e_batt * p[(po + P_INV_E) * lanes + b]
+        lo_u, hi_u = _ups_limits(soc, p[(po + P_UPS_MAX) * lanes + b],
+                                 p[(po + P_UPS_CH_MAX) * lanes + b],
+                                 p[(po + P_SOC_FLOOR) * lanes + b], p[(po + P_SOC_MAX) * lanes + b],
+                                 p[(po + P_INV_TAPER) * lanes + b], p[(po + P_EXPORT) * lanes + b],
+                                 p_it + p_cool)
+        x_ups = _clip(x[(xo + S_P_UPS) * lanes + b], lo_u, hi_u)
+        f_meas = x[(xo + S_FMEAS) * lanes + b]
+        x[(xo + S_FMEAS) * lanes + b] = 0.0 if abs(f_meas) < 1e-150 else f_meas
+        x[(xo + S_R_FAST) * lanes + b] = 0.0 if abs(r_fast) < 1e-150 else r_fast
+        x[(xo + S_R_SCHED) * lanes + b] = 0.0 if abs(r_sched) < 1e-150 else r_sched
+        x[(xo + S_P_UPS) * lanes + b] = 0.0 if abs(x_ups) < 1e-150 else x_ups
+        x[(xo + S_P_COOL) * lanes + b] = 0.0 if abs(x_cool) < 1e-150 else x_cool
+        x[(xo + S_E_BATT) * lanes + b] = 0.0 if abs(e_batt) < 1e-150 else e_batt
+        x[(xo + S_BACKLOG) * lanes + b] = 0.0 if abs(backlog) < 1e-150 else backlog

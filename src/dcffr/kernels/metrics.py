@@ -39,39 +39,41 @@ def rocof_lag_steps(step_s: float) -> int:
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def grid_metrics_init(g, t_event_s):
-    g[:] = 0.0
-    g[G_NADIR] = np.inf
-    g[G_ZENITH] = -np.inf
-    g[G_NADIR_T] = np.nan
-    g[G_LAST_OUT] = -np.inf
-    g[G_T_EVENT] = t_event_s
-    g[G_T_LAST] = np.nan
+def grid_metrics_init(g, go, t_event_s):
+    """Reset the grid accumulator at offset ``go`` of ``g`` (G_HEADER slots + the ring)."""
+    for j in range(G_HEADER):
+        g[go + j] = 0.0
+    g[go + G_NADIR] = np.inf
+    g[go + G_ZENITH] = -np.inf
+    g[go + G_NADIR_T] = np.nan
+    g[go + G_LAST_OUT] = -np.inf
+    g[go + G_T_EVENT] = t_event_s
+    g[go + G_T_LAST] = np.nan
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def grid_metrics_update(g, k, t_s, f_hz, f0_hz, lag, step_s):
-    """Feed sample k (time t_s, frequency f_hz) into the grid accumulator ``g``.
+def grid_metrics_update(g, go, k, t_s, f_hz, f0_hz, lag, step_s):
+    """Feed sample k (time t_s, frequency f_hz) into the grid accumulator at offset ``go``.
 
     RoCoF is |f(t) - f(t - lag*step_s)| / (lag*step_s) over the whole run.
     """
-    slot = G_HEADER + k % lag               # ring buffer of the last ``lag`` samples
+    slot = go + G_HEADER + k % lag          # ring buffer of the last ``lag`` samples
     if k >= lag:
         r = abs(f_hz - g[slot]) / (lag * step_s)
-        if r > g[G_ROCOF]:
-            g[G_ROCOF] = r
+        if r > g[go + G_ROCOF]:
+            g[go + G_ROCOF] = r
     g[slot] = f_hz
-    if t_s >= g[G_T_EVENT] - 1e-9:
-        if f_hz < g[G_NADIR]:
-            g[G_NADIR] = f_hz
-            g[G_NADIR_T] = t_s - g[G_T_EVENT]
-        if f_hz > g[G_ZENITH]:
-            g[G_ZENITH] = f_hz
+    if t_s >= g[go + G_T_EVENT] - 1e-9:
+        if f_hz < g[go + G_NADIR]:
+            g[go + G_NADIR] = f_hz
+            g[go + G_NADIR_T] = t_s - g[go + G_T_EVENT]
+        if f_hz > g[go + G_ZENITH]:
+            g[go + G_ZENITH] = f_hz
         if abs(f_hz - f0_hz) > RECOVERY_BAND_HZ:
-            g[G_LAST_OUT] = t_s
-        g[G_COUNT] += 1.0
-    g[G_FINAL] = f_hz
-    g[G_T_LAST] = t_s
+            g[go + G_LAST_OUT] = t_s
+        g[go + G_COUNT] += 1.0
+    g[go + G_FINAL] = f_hz
+    g[go + G_T_LAST] = t_s
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -91,50 +93,52 @@ def grid_metrics_finish(g, step_s, res):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def dc_metrics_init(m, d, t_event_s):
-    """Reset row d of the data-center accumulator array ``m[n_dc, D_SIZE]``."""
+def dc_metrics_init(m, mo, t_event_s):
+    """Reset one data center's accumulator: the D_SIZE slots from offset ``mo`` of ``m``."""
     for j in range(D_SIZE):
-        m[d, j] = 0.0
-    m[d, D_SOC_MIN] = np.inf
-    m[d, D_LAT] = np.nan
-    m[d, D_T_CROSS] = np.nan
-    m[d, D_T_EVENT] = t_event_s
+        m[mo + j] = 0.0
+    m[mo + D_SOC_MIN] = np.inf
+    m[mo + D_LAT] = np.nan
+    m[mo + D_T_CROSS] = np.nan
+    m[mo + D_T_EVENT] = t_event_s
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def dc_metrics_update(m, d, t_s, dt_s, out, p):
-    """Feed data center d's outputs (row d of ``out``) at sample time t_s into row d of ``m``."""
-    net = p[d, P_P0] - out[d, O_P_DC]               # net reduction of grid draw [MW]
-    ups = out[d, O_P_UPS]
-    defer = max(out[d, O_DEFER], 0.0)
-    in_win = t_s >= m[d, D_T_EVENT] - 1e-9
-    if out[d, O_SOC] < m[d, D_SOC_MIN]:
-        m[d, D_SOC_MIN] = out[d, O_SOC]
-    active = out[d, O_ACTIVE] > 0.5
-    if active and math.isnan(m[d, D_T_CROSS]):
-        m[d, D_T_CROSS] = t_s
-    if (not math.isnan(m[d, D_T_CROSS])) and math.isnan(m[d, D_LAT]) and active:
-        cmd = out[d, O_CMD]
+def dc_metrics_update(m, mo, t_s, dt_s, out, oo, p, po, lanes, b):
+    """Feed lane b's outputs (rows ``oo + O_*`` of ``out``, layout of ``datacenter``) at sample
+    time t_s into the accumulator at offset ``mo`` of ``m``; ``po`` is the parameter row offset."""
+    net = p[(po + P_P0) * lanes + b] - out[(oo + O_P_DC) * lanes + b]   # net reduction [MW]
+    ups = out[(oo + O_P_UPS) * lanes + b]
+    defer = max(out[(oo + O_DEFER) * lanes + b], 0.0)
+    soc = out[(oo + O_SOC) * lanes + b]
+    in_win = t_s >= m[mo + D_T_EVENT] - 1e-9
+    if soc < m[mo + D_SOC_MIN]:
+        m[mo + D_SOC_MIN] = soc
+    active = out[(oo + O_ACTIVE) * lanes + b] > 0.5
+    if active and math.isnan(m[mo + D_T_CROSS]):
+        m[mo + D_T_CROSS] = t_s
+    if (not math.isnan(m[mo + D_T_CROSS])) and math.isnan(m[mo + D_LAT]) and active:
+        cmd = out[(oo + O_CMD) * lanes + b]
         if cmd != 0.0 and net * np.sign(cmd) >= 0.9 * abs(cmd):
-            m[d, D_LAT] = t_s - m[d, D_T_CROSS]
+            m[mo + D_LAT] = t_s - m[mo + D_T_CROSS]
     if in_win:
-        if m[d, D_PREV_IN] > 0.5:
-            m[d, D_ENERGY] += 0.5 * (net + m[d, D_PREV_NET]) * dt_s
-            m[d, D_UPS_E] += 0.5 * (max(ups, 0.0) + max(m[d, D_PREV_UPS], 0.0)) * dt_s
-            m[d, D_DEFER] += 0.5 * (defer + m[d, D_PREV_DEF]) * dt_s
-        if ups > m[d, D_UPS_PEAK]:
-            m[d, D_UPS_PEAK] = ups
+        if m[mo + D_PREV_IN] > 0.5:
+            m[mo + D_ENERGY] += 0.5 * (net + m[mo + D_PREV_NET]) * dt_s
+            m[mo + D_UPS_E] += 0.5 * (max(ups, 0.0) + max(m[mo + D_PREV_UPS], 0.0)) * dt_s
+            m[mo + D_DEFER] += 0.5 * (defer + m[mo + D_PREV_DEF]) * dt_s
+        if ups > m[mo + D_UPS_PEAK]:
+            m[mo + D_UPS_PEAK] = ups
         if active:
-            m[d, D_UPS_ACT_SUM] += ups
-            m[d, D_ACT_N] += 1.0
-        red = p[d, P_IT0] - out[d, O_P_IT]
-        if red > m[d, D_IT_PEAK]:
-            m[d, D_IT_PEAK] = red
-        m[d, D_PREV_IN] = 1.0
-        m[d, D_T_LAST] = t_s
-    m[d, D_PREV_NET] = net
-    m[d, D_PREV_UPS] = ups
-    m[d, D_PREV_DEF] = defer
+            m[mo + D_UPS_ACT_SUM] += ups
+            m[mo + D_ACT_N] += 1.0
+        red = p[(po + P_IT0) * lanes + b] - out[(oo + O_P_IT) * lanes + b]
+        if red > m[mo + D_IT_PEAK]:
+            m[mo + D_IT_PEAK] = red
+        m[mo + D_PREV_IN] = 1.0
+        m[mo + D_T_LAST] = t_s
+    m[mo + D_PREV_NET] = net
+    m[mo + D_PREV_UPS] = ups
+    m[mo + D_PREV_DEF] = defer
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)

@@ -50,7 +50,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .datacenter import (N_OUT, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp, dc_eval,
+from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp, dc_eval,
                          dc_initial_state, measured_hz)
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
@@ -653,9 +653,10 @@ def _simulate_one(
     pdc_prev = np.zeros(nd_max)
     th_n = np.zeros(n_mon)
     theta0_mon = np.zeros(n_mon)
-    dc_out = np.zeros((nd_max, N_OUT))
-    dc_tmp = np.zeros((nd_max, N_OUT))
+    dc_out = np.zeros(nd_max * N_OUT)      # data-center layout of kernels.datacenter, one lane
+    dc_tmp = np.zeros(nd_max * N_OUT)
     held = np.zeros(nd_max)
+    df_dc = np.zeros(1)
     max_delay = 0
     for d in range(nd):
         max_delay = max(max_delay, int(dcp[si, d, P_DELAY_STEPS]))
@@ -675,6 +676,7 @@ def _simulate_one(
     inv_tf = 1.0 / tf
     inv_tw = 1.0 / tw
     dcp_i = dcp[si]
+    dcp_f = dcp_i.reshape(-1)
     dcb = dc_bus[si]
     dcm = dc_mon[si]
     ucols = np.zeros(nm + nd, dtype=np.int64)
@@ -703,7 +705,7 @@ def _simulate_one(
     for m in range(n_mon):
         theta0_mon[m] = y0[mon_pos[m]]
     for d in range(nd):
-        dc_initial_state(x, od + d * N_STATES, dcp_i, d)
+        dc_initial_state(x, od + d * N_STATES, dcp_f, d * N_PARAMS, 1, 0)
     for i in range(nn):
         bc[i] = math.cos(y[i])
         bs[i] = math.sin(y[i])
@@ -712,10 +714,10 @@ def _simulate_one(
         ms[g] = math.sin(x[g])
         d_trig[g] = x[g]
     gm = np.zeros(G_HEADER + rocof_lag)
-    dm = np.zeros((nd_max, D_SIZE))
-    grid_metrics_init(gm, t_event[si])
+    dm = np.zeros(nd_max * D_SIZE)
+    grid_metrics_init(gm, 0, t_event[si])
     for d in range(nd):
-        dc_metrics_init(dm, d, t_event[si])
+        dc_metrics_init(dm, d * D_SIZE, t_event[si])
     cfg = 0
     need_refresh = True
     since_refresh = 0
@@ -773,14 +775,14 @@ def _simulate_one(
             if dd > 0:
                 s0 = od + d * N_STATES
                 raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
-                ring[d, k % (dd + 1)] = measured_hz(x, s0, dcp_i, d, raw)
+                ring[d, k % (dd + 1)] = measured_hz(x, s0, dcp_f, d * N_PARAMS, raw, 1, 0)
                 held[d] = ring[d, (k + 1) % (dd + 1)] if k >= dd else 0.0
         # ---- the network at x_k needs P_dc(x_k): evaluate the data centers first
         for d in range(nd):
             s0 = od + d * N_STATES
-            raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
-            dc_eval(x, s0, dcp_i, d, raw, held[d], k1, dc_out)
-            pdc[d] = dc_out[d, O_P_DC]
+            df_dc[0] = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
+            dc_eval(x, s0, dcp_f, d * N_PARAMS, df_dc, 0, held, d, k1, dc_out, d * N_OUT, 1)
+            pdc[d] = dc_out[d * N_OUT + O_P_DC]
         for i in range(nn):
             pdc_bus[i] = 0.0
         for d in range(nd):
@@ -899,9 +901,9 @@ def _simulate_one(
             f_met = f0 * (1.0 + _meter_dev_pu(x, om + 2 * metrics_mon, tw, f0))
         else:
             f_met = f_coi
-        grid_metrics_update(gm, k, t, f_met, f0, rocof_lag, h)
+        grid_metrics_update(gm, 0, k, t, f_met, f0, rocof_lag, h)
         for d in range(nd):
-            dc_metrics_update(dm, d, t, h, dc_out, dcp_i)
+            dc_metrics_update(dm, d * D_SIZE, t, h, dc_out, d * N_OUT, dcp_f, d * N_PARAMS, 1, 0)
         # ---- record sample k
         if record and k % record_every == 0:
             r = k // record_every
@@ -922,7 +924,7 @@ def _simulate_one(
                 if record_dc:
                     for d in range(nd):
                         for j in range(N_OUT):
-                            rec_dc[si, r, d, j] = dc_out[d, j]
+                            rec_dc[si, r, d, j] = dc_out[d * N_OUT + j]
         if k == n_steps:
             break
         # ---- RK4 on the linearised network about the step start (stage code inline:
@@ -935,9 +937,9 @@ def _simulate_one(
             # data centers
             for d in range(nd):
                 s0 = od + d * N_STATES
-                df_hz = _dc_signal_hz(xs, d, dcm, nm, om, alive, hsn, tw, f0)
-                dc_eval(xs, s0, dcp_i, d, df_hz, held[d], kc, dc_tmp)
-                pdc_s[d] = dc_tmp[d, O_P_DC]
+                df_dc[0] = _dc_signal_hz(xs, d, dcm, nm, om, alive, hsn, tw, f0)
+                dc_eval(xs, s0, dcp_f, d * N_PARAMS, df_dc, 0, held, d, kc, dc_tmp, d * N_OUT, 1)
+                pdc_s[d] = dc_tmp[d * N_OUT + O_P_DC]
             # inputs of the linearised network at this stage: u - u_n
             for g in range(nm):
                 du[g] = xs[g] - delta_n[g]
@@ -1006,7 +1008,7 @@ def _simulate_one(
             sg = og + g * N_GOV_STATES
             _clamp_governor(gov_kind[g], gov_par, g, x, sg)
         for d in range(nd):
-            dc_clamp(x, od + d * N_STATES, dcp_i, d)
+            dc_clamp(x, od + d * N_STATES, dcp_f, d * N_PARAMS, 1)
         # flush tiny values: decaying filter states otherwise become subnormal numbers,
         # which slow the floating-point unit down by two orders of magnitude
         bad = False
@@ -1023,7 +1025,7 @@ def _simulate_one(
             fail_time[si] = t + h
             break
 
-    write_scenario_metrics(gm, dm, nd, dcp_i, h, status[si] == STATUS_OK, si, metrics_grid,
+    write_scenario_metrics(gm, dm.reshape((nd_max, D_SIZE)), nd, dcp_i, h, status[si] == STATUS_OK, si, metrics_grid,
                            metrics_dc)
 
 
