@@ -240,31 +240,14 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                                 x, off + d * N_STATES, pb, d * N_PARAMS,
                                 x[b] * gr[GR_F0 * L + b], L, b)
                             held[r] = ring[r, (k + 1) % (dd + 1)] if k >= dd else 0.0
-            _rhs(t, t, x, gr, gv, n_gov, pb, nd, held, stt, stm, n_stp, scen, prof_t, prof_mw,
-                 n_prof, any_prof, k1, out, sig, acc, L)
-            # sample k: metrics and recording (scalar over the live lanes)
-            for b in range(nl):
-                if not alive[b]:
-                    continue
-                grid_metrics_update(gm, b * gsz, k, t, sig[b], gr[GR_F0 * L + b], rocof_lag, h)
-                for d in range(n_dc[scen[b]]):
-                    dc_metrics_update(dm, (b * nd + d) * D_SIZE, t, h, out, d * N_OUT, pb,
-                                      d * N_PARAMS, L, b)
-                if record and k % record_every == 0:
-                    r = k // record_every
-                    for j in range(N_GRID_SIG):
-                        rec[i0 + b, r, j] = sig[j * L + b]
-                    for d in range(n_dc[scen[b]]):
-                        for j in range(N_OUT):
-                            rec[i0 + b, r, N_GRID_SIG + d * N_OUT + j] = out[(d * N_OUT + j) * L + b]
-            if k == n_steps:
-                break
-            # stage evaluations share one call site (each call site inlines the whole model)
-            for j in range(ns * L):
-                kst[0, j] = k1[j]
-                x_new[j] = x[j] + h * k1[j]          # trapezoidal predictor (explicit Euler)
-            for it in range(n_eval):
-                if method == 0:                      # classical RK4 stages 2..4
+            # all stage evaluations share one call site (each call site inlines the whole
+            # model, and compilation time grows with it): it = -1 is the step start
+            for it in range(-1, n_eval):
+                if it < 0:
+                    for j in range(ns * L):
+                        xs[j] = x[j]
+                    t_s = t
+                elif method == 0:                    # classical RK4 stages 2..4
                     a_s = 1.0 if it == 2 else 0.5
                     for j in range(ns * L):
                         xs[j] = x[j] + a_s * h * kst[it, j]
@@ -275,7 +258,35 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                     t_s = t + h
                 _rhs(t_s, t, xs, gr, gv, n_gov, pb, nd, held, stt, stm, n_stp, scen, prof_t,
                      prof_mw, n_prof, any_prof, k2, out_tmp, sig_tmp, acc, L)
-                if method == 0:
+                if it < 0:
+                    for j in range(ns * L):
+                        k1[j] = k2[j]
+                        kst[0, j] = k2[j]
+                        x_new[j] = x[j] + h * k2[j]  # trapezoidal predictor (explicit Euler)
+                    for j in range(nd * N_OUT * L):
+                        out[j] = out_tmp[j]
+                    for j in range(N_GRID_SIG * L):
+                        sig[j] = sig_tmp[j]
+                    # sample k: metrics and recording (scalar over the live lanes)
+                    for b in range(nl):
+                        if not alive[b]:
+                            continue
+                        grid_metrics_update(gm, b * gsz, k, t, sig[b], gr[GR_F0 * L + b],
+                                            rocof_lag, h)
+                        for d in range(n_dc[scen[b]]):
+                            dc_metrics_update(dm, (b * nd + d) * D_SIZE, t, h, out, d * N_OUT,
+                                              pb, d * N_PARAMS, L, b)
+                        if record and k % record_every == 0:
+                            r = k // record_every
+                            for j in range(N_GRID_SIG):
+                                rec[i0 + b, r, j] = sig[j * L + b]
+                            for d in range(n_dc[scen[b]]):
+                                for j in range(N_OUT):
+                                    rec[i0 + b, r, N_GRID_SIG + d * N_OUT + j] = \
+                                        out[(d * N_OUT + j) * L + b]
+                    if k == n_steps:
+                        break
+                elif method == 0:
                     for j in range(ns * L):
                         kst[it + 1, j] = k2[j]
                 else:
@@ -286,6 +297,8 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                         x_new[j] = v
                     if change < 1e-13:
                         break
+            if k == n_steps:
+                break
             if method == 0:
                 for j in range(ns * L):
                     x[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
