@@ -1,8 +1,8 @@
 """Compiled batch kernel of the aggregated grid with governors, AGC and data centers.
 
 One call simulates ``n`` scenarios (fixed step, RK4 or implicit trapezoidal). Scenarios are
-stepped together in blocks of ``lanes`` (``prange`` over blocks, the time loop inside): every
-block array is laid out as structure of arrays, row ``j`` of lane ``b`` at ``[j * lanes + b]``,
+stepped together in blocks of ``LANES`` (``prange`` over blocks, the time loop inside): every
+block array is laid out as structure of arrays, row ``j`` of lane ``b`` at ``[j * LANES + b]``,
 and every lane loop is branch-free, so that LLVM vectorises it (SIMD across scenarios). State
 rows of a scenario::
 
@@ -312,13 +312,13 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                 for b in range(L):
                     total[b] += x[j * L + b]
             n_alive = 0
-            for b in range(nl):
+            for b in range(L):                       # spare lanes too: keep every lane finite
                 if alive[b] and not (abs(x[b]) < MAX_DEVIATION_PU and total[b] - total[b] == 0.0):
                     alive[b] = False                 # NaN/inf anywhere, or a runaway frequency
                     ftime[b] = t + h
-                    for j in range(ns):              # keep the dead lane finite
+                    for j in range(ns):
                         x[j * L + b] = 0.0
-                n_alive += 1 if alive[b] else 0
+                n_alive += 1 if (alive[b] and b < nl) else 0
             if n_alive == 0:
                 break
         for b in range(nl):
