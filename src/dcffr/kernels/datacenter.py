@@ -132,12 +132,16 @@ def measured_hz(x, xo, p, po, df_raw_hz, lanes, b):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _ups_limits(soc, ups_max, ch_max, soc_floor, soc_max, inv_taper, export, facility_load_mw):
-    """(lower, upper) UPS power limits [MW]: inverter rating, BMS taper at the SOC limits, no-export."""
-    hi = ups_max * _clip((soc - soc_floor) * inv_taper, 0.0, 1.0)
-    lo = -ch_max * _clip((soc_max - soc) * inv_taper, 0.0, 1.0)
+def _ups_limits(soc, facility_load_mw, p, po, lanes, b):
+    """(lower, upper) UPS power limits of lane b [MW]: inverter rating, BMS taper at the SOC
+    limits, no-export (the facility's own load caps the discharge)."""
+    inv_taper = p[(po + P_INV_TAPER) * lanes + b]
+    room_down = _clip((soc - p[(po + P_SOC_FLOOR) * lanes + b]) * inv_taper, 0.0, 1.0)
+    room_up = _clip((p[(po + P_SOC_MAX) * lanes + b] - soc) * inv_taper, 0.0, 1.0)
+    hi = p[(po + P_UPS_MAX) * lanes + b] * room_down
+    lo = -p[(po + P_UPS_CH_MAX) * lanes + b] * room_up
     hi_no_export = min(hi, max(facility_load_mw, 0.0))
-    return lo, (hi if export > 0.0 else hi_no_export)
+    return lo, (hi if p[(po + P_EXPORT) * lanes + b] > 0.0 else hi_no_export)
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -226,10 +230,7 @@ def dc_eval(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, out, oo, lanes):
         c_recharge = -recharge_mw * _clip((recharge_target - soc) * inv_taper, 0.0, 1.0)
         c_ups = c_droop if active else c_recharge
         c_ups = c_ups if strategy != 0.0 else 0.0
-        lo_u, hi_u = _ups_limits(soc, p[(po + P_UPS_MAX) * lanes + b],
-                                 p[(po + P_UPS_CH_MAX) * lanes + b],
-                                 p[(po + P_SOC_FLOOR) * lanes + b], p[(po + P_SOC_MAX) * lanes + b],
-                                 inv_taper, p[(po + P_EXPORT) * lanes + b], p_it + p_cool)
+        lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, lanes, b)
         c_ups = _clip(c_ups, lo_u, hi_u)
         p_ups = _clip(x_ups, lo_u, hi_u)
         d_ups = (c_ups - x_ups) * p[(po + P_INV_TAU_UPS) * lanes + b]
@@ -279,11 +280,7 @@ def dc_clamp(x, xo, p, po, lanes):
         p_cool = x_cool if p[(po + P_TAU_COOL) * lanes + b] > 0.0 else \
             (p[(po + P_PUE) * lanes + b] - 1.0) * p_it
         soc = e_batt * p[(po + P_INV_E) * lanes + b]
-        lo_u, hi_u = _ups_limits(soc, p[(po + P_UPS_MAX) * lanes + b],
-                                 p[(po + P_UPS_CH_MAX) * lanes + b],
-                                 p[(po + P_SOC_FLOOR) * lanes + b], p[(po + P_SOC_MAX) * lanes + b],
-                                 p[(po + P_INV_TAPER) * lanes + b], p[(po + P_EXPORT) * lanes + b],
-                                 p_it + p_cool)
+        lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, lanes, b)
         x_ups = _clip(x[(xo + S_P_UPS) * lanes + b], lo_u, hi_u)
         f_meas = x[(xo + S_FMEAS) * lanes + b]
         x[(xo + S_FMEAS) * lanes + b] = 0.0 if abs(f_meas) < 1e-150 else f_meas
