@@ -200,9 +200,8 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
         x = np.zeros(ns * L)
         xs = np.zeros(ns * L)
         x_new = np.zeros(ns * L)
-        k1 = np.zeros(ns * L)
         k2 = np.zeros(ns * L)
-        kst = np.zeros((4, ns * L))                # RK4 stage derivatives
+        kst = np.zeros((4, ns * L))                # stage derivatives (row 0: step start)
         out = np.zeros(nd * N_OUT * L)
         out_tmp = np.zeros(nd * N_OUT * L)
         sig = np.zeros(N_GRID_SIG * L)
@@ -260,7 +259,6 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                      prof_mw, n_prof, any_prof, k2, out_tmp, sig_tmp, acc, L)
                 if it < 0:
                     for j in range(ns * L):
-                        k1[j] = k2[j]
                         kst[0, j] = k2[j]
                         x_new[j] = x[j] + h * k2[j]  # trapezoidal predictor (explicit Euler)
                     for j in range(nd * N_OUT * L):
@@ -292,7 +290,7 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
                 else:
                     change = 0.0
                     for j in range(ns * L):
-                        v = x[j] + 0.5 * h * (k1[j] + k2[j])
+                        v = x[j] + 0.5 * h * (kst[0, j] + k2[j])
                         change = max(change, abs(v - x_new[j]) / (1.0 + abs(v)))
                         x_new[j] = v
                     if change < 1e-13:
