@@ -19,7 +19,8 @@ from tests.conftest import make_scenario
 
 def _mixed_scenarios(tmp_path, paper_dc):
     csv = tmp_path / "profile.csv"
-    pd.DataFrame({"time_s": [0.0, 4.0, 9.0], "power_mw": [0.0, 80.0, -20.0]}).to_csv(csv, index=False)
+    profile = {"time_s": [0.0, 4.0, 9.0], "power_mw": [0.0, 80.0, -20.0]}
+    pd.DataFrame(profile).to_csv(csv, index=False)
     two_groups = {"inertia_h_s": 3.0, "governor": [
         {"share": 0.6, "t1_s": 0.3}, {"share": 0.4, "t1_s": 0.0, "droop_pu": 0.04}],
         "agc": {"ki_per_s": 0.1}}

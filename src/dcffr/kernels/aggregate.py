@@ -93,7 +93,8 @@ def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, pr
         for b in range(L):
             omega = x[b]
             pref = gv[(o + GV_PREF) * L + b]
-            u = pref + x[L + b] * gr[GR_INV_SUM_SHARE * L + b] - gv[(o + GV_KM_OVER_R) * L + b] * omega
+            agc_group = x[L + b] * gr[GR_INV_SUM_SHARE * L + b]
+            u = pref + agc_group - gv[(o + GV_KM_OVER_R) * L + b] * omega
             v_state = x[iv * L + b]
             v_max = gv[(o + GV_VMAX) * L + b]
             v_min = gv[(o + GV_VMIN) * L + b]

@@ -264,7 +264,8 @@ def dc_clamp(x, xo, p, po, lanes):
     for b in range(lanes):
         e_ups = p[(po + P_E_UPS) * lanes + b]
         e_lo = min(p[(po + P_SOC_FLOOR) * lanes + b] * e_ups, p[(po + P_SOC0) * lanes + b] * e_ups)
-        e_batt = _clip(x[(xo + S_E_BATT) * lanes + b], e_lo, p[(po + P_SOC_MAX) * lanes + b] * e_ups)
+        e_hi = p[(po + P_SOC_MAX) * lanes + b] * e_ups
+        e_batt = _clip(x[(xo + S_E_BATT) * lanes + b], e_lo, e_hi)
         backlog = x[(xo + S_BACKLOG) * lanes + b]
         backlog = 0.0 if backlog < 0.0 else backlog
         r_fast = x[(xo + S_R_FAST) * lanes + b]
