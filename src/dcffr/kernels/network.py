@@ -50,8 +50,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp, dc_eval,
-                         dc_initial_state, measured_hz)
+from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp,
+                         dc_eval, dc_initial_state, measured_hz)
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
 
@@ -1025,8 +1025,8 @@ def _simulate_one(
             fail_time[si] = t + h
             break
 
-    write_scenario_metrics(gm, dm.reshape((nd_max, D_SIZE)), nd, dcp_i, h, status[si] == STATUS_OK, si, metrics_grid,
-                           metrics_dc)
+    write_scenario_metrics(gm, dm.reshape((nd_max, D_SIZE)), nd, dcp_i, h,
+                           status[si] == STATUS_OK, si, metrics_grid, metrics_dc)
 
 
 @njit(parallel=True, cache=True, error_model='numpy')
