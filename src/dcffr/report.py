@@ -409,13 +409,11 @@ def fig10_sweep_specs() -> dict[str, dict]:
 def fig10_table() -> tuple[pd.DataFrame, str]:
     """Nadir improvement vs K_dc (IT:UPS = 0.4:0.6) for H = 2–5 s, Scenario A, Case 3.
 
-    Runs through :mod:`dcffr.sweep` (in process, one batched call per sweep) when it is
-    available, else through one batched simulate call. Returns (table, code path used).
+    Runs through :mod:`dcffr.sweep` (in process, one batched call per sweep). Returns
+    (table, code path used).
     """
-    try:
-        from .sweep import build_plan, compute_chunk, parse_sweep
-    except ImportError:
-        return _fig10_batched(), "batched simulate (dcffr.sweep not available)"
+    from .sweep import build_plan, compute_chunk, parse_sweep
+
     tables = {}
     for key, spec_data in fig10_sweep_specs().items():
         plan = build_plan(parse_sweep(spec_data, PAPER_DIR / f"fig10_{key}.toml"))
@@ -433,30 +431,6 @@ def fig10_table() -> tuple[pd.DataFrame, str]:
     df["it_reduction_peak_mw"] = t["it_reduction_peak_mw"].to_numpy(float)
     df["task_delay_pct"] = 100 * t["task_delay_ratio"].to_numpy(float)
     return df, "dcffr.sweep (build_plan + compute_chunk)"
-
-
-def _fig10_batched() -> pd.DataFrame:
-    scen = []
-    for h in FIG10_H:
-        scen.append(variant_from("scenario_a_case1_h2", {"grid.inertia_h_s": h}, f"base_h{h:g}"))
-        for k in FIG10_K:
-            scen.append(variant_from("scenario_a_case3_h2", {
-                "grid.inertia_h_s": h, "datacenter.it.k_mw_per_hz": IT_SHARE * k,
-                "datacenter.ups.k_mw_per_hz": (1 - IT_SHARE) * k}, f"h{h:g}_k{k:g}"))
-    run = run_batch(scen)
-    rows = []
-    for h in FIG10_H:
-        base = _num(run.metrics[f"base_h{h:g}"]["nadir_hz"])
-        for k in FIG10_K:
-            mm = run.metrics[f"h{h:g}_k{k:g}"]
-            rows.append({"inertia_h_s": h, "k_dc_mw_per_hz": k, "k_srv_mw_per_hz": IT_SHARE * k,
-                         "k_ups_mw_per_hz": (1 - IT_SHARE) * k, "nadir_hz": _num(mm["nadir_hz"]),
-                         "baseline_nadir_hz": base,
-                         "nadir_improvement_hz": _num(mm["nadir_hz"]) - base,
-                         "ups_power_peak_mw": _num(mm["ups_power_peak_mw"]),
-                         "it_reduction_peak_mw": _num(mm["it_reduction_peak_mw"]),
-                         "task_delay_pct": 100 * _num(mm["task_delay_ratio"])})
-    return pd.DataFrame(rows)
 
 
 # -- sensitivity to the interpretation -----------------------------------------------------
