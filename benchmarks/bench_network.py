@@ -5,22 +5,30 @@
    whole ``simulate_network`` call, power flow and set-up included) against ANDES
    ``TDS.run()`` alone (set-up and power flow outside the timer), one after the other.
 2. A batch of 100 scenarios in one call against 100 single calls.
-3. ``--kernel``: the compiled kernel alone (arguments captured from ``simulate_network``,
+3. ``--cli``: the same comparison as a user makes it, one command per scenario: one
+   ``dcffr sweep`` of 100 network scenarios (H x K_ups, 10 x 10, over
+   ``benchmarks/sweep_network_base.toml``) against 100 ``dcffr run`` of the same scenarios,
+   each a fresh process (start-up, compiled-cache load, power flow, outputs included); the
+   metrics of the two must agree (checked).
+4. ``--kernel``: the compiled kernel alone (arguments captured from ``simulate_network``,
    set-up outside the timer) on one thread, for the single run and the 100-scenario batch:
    the per-step cost. For deterministic instruction counts run that under
    ``valgrind --tool=callgrind --toggle-collect='*call_cfunc*'`` with
    ``NUMBA_CPU_NAME=haswell NUMBA_CPU_FEATURES=+avx,+avx2,+fma`` (valgrind has no AVX-512;
    compile once natively with the same variables so that the cache is hit).
 
-Run: ``.venv/bin/python benchmarks/bench_network.py [--repeat N] [--no-andes] [--kernel]``.
+Run: ``.venv/bin/python benchmarks/bench_network.py [--repeat N] [--no-andes] [--kernel] [--cli]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -112,29 +120,83 @@ def _kernel_args(case, scenarios):
     return captured["args"]
 
 
+def _best_kernel_time(args, repeat):
+    from dcffr.kernels import network as kn
+    best = float("inf")
+    for _ in range(repeat + 1):           # the first call only warms up
+        a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
+        t0 = time.perf_counter()
+        kn.simulate_network_batch(*a)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def bench_kernel(repeat):
-    """Kernel alone on one thread: (single run best [s], batch of 100 best [s], n_steps)."""
+    """Kernel alone on one thread: (single run best [s], batch of 100 best [s], n_steps,
+    single run with the Jacobian refreshed only when needed [s] (not every 100 steps))."""
+    import inspect
+
     import numba
     from dcffr.kernels import network as kn
+    names = list(inspect.signature(kn.simulate_network_batch.py_func).parameters)
     case = load_ieee39()
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
-    out = []
     try:
-        for scs, rep in (([NetworkScenario(events=(GeneratorTrip(5.0, 37),))], repeat),
-                         (batch_scenarios(), max(1, repeat // 4))):
-            args = _kernel_args(case, scs)
-            best = float("inf")
-            for _ in range(rep + 1):           # the first call only warms up
-                a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
-                t0 = time.perf_counter()
-                kn.simulate_network_batch(*a)
-                best = min(best, time.perf_counter() - t0)
-            out.append(best)
-            n_steps = args[36]
+        args = _kernel_args(case, [NetworkScenario(events=(GeneratorTrip(5.0, 37),))])
+        n_steps = args[names.index("n_steps")]
+        single = _best_kernel_time(args, repeat)
+        rare = list(args)
+        rare[names.index("refresh_every")] = n_steps + 1
+        single_rare = _best_kernel_time(rare, repeat)
+        batch = _best_kernel_time(_kernel_args(case, batch_scenarios()), max(1, repeat // 4))
     finally:
         numba.set_num_threads(threads)
-    return out[0], out[1], n_steps
+    return single, batch, n_steps, single_rare
+
+
+CLI_BASE = ROOT / "benchmarks" / "sweep_network_base.toml"
+CLI_H_S = np.linspace(2.0, 5.0, 10)
+CLI_K_UPS_MW_PER_HZ = np.linspace(5.0, 50.0, 10)
+
+
+def _dcffr(*args):
+    exe = Path(sys.executable).with_name("dcffr")
+    subprocess.run([str(exe), *map(str, args)], check=True, capture_output=True, text=True)
+
+
+def bench_cli():
+    """(one ``dcffr sweep`` of 100 [s], 100 ``dcffr run`` [s], max |nadir difference| [Hz])."""
+    import pandas as pd
+    base = CLI_BASE.read_text()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        sweep = tmp / "sweep.toml"
+        sweep.write_text(f'base = "{CLI_BASE}"\n'
+                         f'[[axis]]\npath = "grid.inertia_h_s"\nlinspace = [2.0, 5.0, 10]\n'
+                         f'[[axis]]\npath = "datacenter.ups.k_mw_per_hz"\n'
+                         f'linspace = [5.0, 50.0, 10]\n')
+        _dcffr("sweep", sweep, "--out", tmp / "warm")          # compiled cache warm
+        t0 = time.perf_counter()
+        _dcffr("sweep", sweep, "--out", tmp / "sweep")
+        t_sweep = time.perf_counter() - t0
+        metrics = pd.read_csv(tmp / "sweep" / "metrics.csv")
+        t_single = 0.0
+        worst = 0.0
+        for h in CLI_H_S:
+            for k in CLI_K_UPS_MW_PER_HZ:
+                text = base.replace("inertia_h_s = 3.0", f"inertia_h_s = {float(h)!r}")
+                text += f"[datacenter.ups]\nk_mw_per_hz = {float(k)!r}\n"
+                path = tmp / "one.toml"
+                path.write_text(text)
+                t0 = time.perf_counter()
+                _dcffr("run", path, "--out", tmp / "one")
+                t_single += time.perf_counter() - t0
+                nadir = json.loads((tmp / "one" / "metrics.json").read_text())["metrics"]["nadir_hz"]
+                row = metrics[np.isclose(metrics["grid.inertia_h_s"], h)
+                              & np.isclose(metrics["datacenter.ups.k_mw_per_hz"], k)]
+                worst = max(worst, abs(float(row["nadir_hz"].iloc[0]) - nadir))
+    return t_sweep, t_single, worst
 
 
 def main(argv=None) -> int:
@@ -145,15 +207,29 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     ap.add_argument("--kernel", action="store_true",
                     help="only time the compiled kernel alone on one thread")
+    ap.add_argument("--cli", action="store_true",
+                    help="only compare one dcffr sweep of 100 with 100 dcffr run (~5 min)")
     args = ap.parse_args(argv)
     res = {}
+    if args.cli:
+        t_sweep, t_single, worst = bench_cli()
+        res.update({"cli_sweep_100_s": t_sweep, "cli_run_100_s": t_single})
+        print(f"100 network scenarios as commands: one dcffr sweep {t_sweep:.1f} s, "
+              f"100 dcffr run {t_single:.1f} s ({t_single / t_sweep:.0f}x); "
+              f"max |nadir difference| {worst:.1e} Hz")
+        print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        if args.json:
+            args.json.write_text(json.dumps(res, indent=2))
+        return 0
     if args.kernel:
-        single, batch, n_steps = bench_kernel(args.repeat)
-        res.update({"kernel_single_s": single, "kernel_batch_100_s": batch})
+        single, batch, n_steps, single_rare = bench_kernel(args.repeat)
+        res.update({"kernel_single_s": single, "kernel_batch_100_s": batch,
+                    "kernel_single_no_periodic_refresh_s": single_rare})
         print(f"kernel alone, 1 thread: single run {single * 1e3:.2f} ms "
               f"({single / n_steps * 1e6:.2f} us per step), batch of 100 {batch:.3f} s "
               f"({batch / 100 * 1e3:.2f} ms per scenario)")
-        import os
+        print(f"single run without the periodic Jacobian refresh: {single_rare * 1e3:.2f} ms "
+              f"(the refreshes cost {(1 - single_rare / single) * 100:.0f} % of a run)")
         print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
         if args.json:
             args.json.write_text(json.dumps(res, indent=2))
@@ -184,7 +260,6 @@ def main(argv=None) -> int:
               f"{t_single:.2f} s ({t_single / t_batch:.1f}x)")
     numba.set_num_threads(threads)
     try:
-        import os
         print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     except OSError:
         pass
