@@ -195,7 +195,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
                      record_machines: bool = False, record_datacenters: bool = True,
                      record: bool = True, metrics_bus: int | None = None,
                      method: str = "rk4", tol_pu: float = 1e-6, max_iter: int = 8,
-                     refresh_every: int = 100
+                     refresh_every: int = 500
                      ) -> NetworkResult:
     """Simulate a batch of scenarios on ``case`` with fixed step ``step_s`` [s].
 
@@ -207,7 +207,10 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     "trapezoid" (implicit trapezoidal rule, ANDES' integrator, for like-for-like checks).
     ``record=False`` returns metrics only (no trajectories; for large sweeps). Event metrics
     (:data:`dcffr.kernels.metrics.GRID_METRICS`, from the first event on) are computed on the
-    COI frequency, or on the meter of ``metrics_bus``.
+    COI frequency, or on the meter of ``metrics_bus``. Network solve: Newton to ``tol_pu``
+    [pu]; the Jacobian and the stage linearisation are refreshed at events, after
+    ``max_iter`` iterations without convergence or a solve needing more than 3, and every
+    ``refresh_every`` steps (``docs/network.md`` §3).
     """
     if isinstance(scenarios, NetworkScenario):
         scenarios = [scenarios]
@@ -232,8 +235,13 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     if method not in ("rk4", "trapezoid"):
         raise ValueError(f"method = {method!r}: must be 'rk4' or 'trapezoid'")
     meth = kn.METHOD_RK4 if method == "rk4" else kn.METHOD_TRAPEZOID
-    if not isinstance(record_every, int) or record_every < 1:
-        raise ValueError(f"record_every = {record_every!r}: must be an integer >= 1")
+    for name, val, lo, hi in (("record_every", record_every, 1, None),
+                              ("max_iter", max_iter, 1, 100),
+                              ("refresh_every", refresh_every, 1, None)):
+        if isinstance(val, bool) or not isinstance(val, int) or val < lo \
+                or (hi is not None and val > hi):
+            valid = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
+            raise ValueError(f"{name} = {val!r}: must be {valid}")
     n_steps = int(round(duration_s / step_s))
     if abs(n_steps * step_s - duration_s) > 1e-9 * max(1.0, duration_s):
         raise ValueError(f"duration_s = {duration_s}: must be a whole number of steps of "

@@ -166,6 +166,10 @@ def test_to_frame_columns(case):
     (dict(buses=(99,)), "bus = 99"),
     (dict(method="euler"), "method = 'euler'"),
     (dict(record_every=0), "record_every"),
+    (dict(refresh_every=0), r"refresh_every = 0: must be an integer >= 1"),
+    (dict(refresh_every=2.5), "refresh_every = 2.5"),
+    (dict(max_iter=0), r"max_iter = 0: must be an integer in \[1, 100\]"),
+    (dict(tol_pu=0.1), "tol_pu = 0.1"),
 ])
 def test_bad_options(case, kwargs, match):
     with pytest.raises(ValueError, match=match):
