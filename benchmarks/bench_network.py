@@ -133,7 +133,7 @@ def _best_kernel_time(args, repeat):
 
 def bench_kernel(repeat):
     """Kernel alone on one thread: (single run best [s], batch of 100 best [s], n_steps,
-    single run with the Jacobian refreshed only when needed [s] (not every 100 steps))."""
+    single run with the Jacobian refreshed only at events and slow solves [s])."""
     import inspect
 
     import numba
@@ -156,8 +156,8 @@ def bench_kernel(repeat):
 
 
 CLI_BASE = ROOT / "benchmarks" / "sweep_network_base.toml"
-CLI_H_S = np.linspace(2.0, 5.0, 10)
-CLI_K_UPS_MW_PER_HZ = np.linspace(5.0, 50.0, 10)
+#: the two sweep axes (start, stop, count): system inertia [s] and UPS droop gain [MW/Hz]
+CLI_AXES = {"grid.inertia_h_s": (2.0, 5.0, 10), "datacenter.ups.k_mw_per_hz": (5.0, 50.0, 10)}
 
 
 def _dcffr(*args):
@@ -172,10 +172,9 @@ def bench_cli():
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         sweep = tmp / "sweep.toml"
-        sweep.write_text(f'base = "{CLI_BASE}"\n'
-                         f'[[axis]]\npath = "grid.inertia_h_s"\nlinspace = [2.0, 5.0, 10]\n'
-                         f'[[axis]]\npath = "datacenter.ups.k_mw_per_hz"\n'
-                         f'linspace = [5.0, 50.0, 10]\n')
+        sweep.write_text(f'base = "{CLI_BASE}"\n' + "".join(
+            f'[[axis]]\npath = "{path}"\nlinspace = [{a}, {b}, {n}]\n'
+            for path, (a, b, n) in CLI_AXES.items()))
         _dcffr("sweep", sweep, "--out", tmp / "warm")          # compiled cache warm
         t0 = time.perf_counter()
         _dcffr("sweep", sweep, "--out", tmp / "sweep")
@@ -183,8 +182,9 @@ def bench_cli():
         metrics = pd.read_csv(tmp / "sweep" / "metrics.csv")
         t_single = 0.0
         worst = 0.0
-        for h in CLI_H_S:
-            for k in CLI_K_UPS_MW_PER_HZ:
+        assert base.count("inertia_h_s = 3.0") == 1 and "[datacenter.ups]" not in base
+        for h in np.linspace(*CLI_AXES["grid.inertia_h_s"]):
+            for k in np.linspace(*CLI_AXES["datacenter.ups.k_mw_per_hz"]):
                 text = base.replace("inertia_h_s = 3.0", f"inertia_h_s = {float(h)!r}")
                 text += f"[datacenter.ups]\nk_mw_per_hz = {float(k)!r}\n"
                 path = tmp / "one.toml"

@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 from dcffr.kernels import network as kn
 
 
-def test_lu_inverse_and_solve_match_numpy():
+def test_lu_inverse_and_matvec_match_numpy():
     rng = np.random.default_rng(3)
     a = rng.normal(size=(12, 12)) + 12 * np.eye(12)
     b = rng.normal(size=12)
@@ -18,12 +18,9 @@ def test_lu_inverse_and_solve_match_numpy():
     inv = np.zeros_like(a)
     kn.lu_inverse(lu, piv, inv)
     assert np.allclose(inv, np.linalg.inv(a), atol=1e-12)
-    x = b.copy()
-    kn.lu_solve(lu, piv, x)
-    assert np.allclose(x, np.linalg.solve(a, b), atol=1e-12)
     out = np.zeros(12)
     kn.matvec(inv, b, out)
-    assert np.allclose(out, x, atol=1e-12)
+    assert np.allclose(out, np.linalg.solve(a, b), atol=1e-12)
 
 
 def test_lu_factor_detects_singular():
@@ -38,7 +35,7 @@ def test_rotation_matches_trig(a, d):
     assert abs(c - math.cos(a + d)) < 1e-14 and abs(s - math.sin(a + d)) < 1e-14
 
 
-def test_real_and_complex_mismatch_agree():
+def test_real_and_complex_mismatch_and_machine_power_agree():
     rng = np.random.default_rng(5)
     nn, nm = 6, 3
     y_full = rng.normal(size=(nn + nm, nn + nm)) + 1j * rng.normal(size=(nn + nm, nn + nm))
@@ -62,8 +59,8 @@ def test_real_and_complex_mismatch_agree():
                                 np.ascontiguousarray(y_full.imag), yv, zip_, pgen, qgen, pv,
                                 vset, pdc, vr, vi, f2)
     assert np.allclose(f1, f2, atol=1e-12) and abs(e1 - e2) < 1e-12
-    pe1 = np.zeros(nm)
-    kn.machine_power(y_full, vr[:nn] + 1j * vi[:nn], e, np.ones(nm, dtype=np.int64), pe1)
+    v = vr[:nn] + 1j * vi[:nn]
+    pe1 = (e * np.conj(y_full[nn:, :nn] @ v + y_full[nn:, nn:] @ e)).real
     pe2 = np.zeros(nm)
     kn.machine_power_re(np.ascontiguousarray(y_full.real), np.ascontiguousarray(y_full.imag),
                         vr, vi, np.ones(nm, dtype=np.int64), nn, pe2)

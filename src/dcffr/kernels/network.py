@@ -110,28 +110,6 @@ def lu_factor(a, piv):
 
 
 @njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def lu_solve(lu, piv, b):
-    """Solve in place ``A x = b`` given :func:`lu_factor` output."""
-    n = lu.shape[0]
-    for k in range(n):
-        p = piv[k]
-        if p != k:
-            tmp = b[k]
-            b[k] = b[p]
-            b[p] = tmp
-    for i in range(n):
-        s = b[i]
-        for j in range(i):
-            s -= lu[i, j] * b[j]
-        b[i] = s
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= lu[i, j] * b[j]
-        b[i] = s / lu[i, i]
-
-
-@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def lu_inverse(lu, piv, inv):
     """``inv = A^-1`` from :func:`lu_factor` output (row operations, vectorised over columns).
 
@@ -218,31 +196,6 @@ def network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc, v, cur, f):
         f[nn + i] = fq
         err = max(err, abs(fp), abs(fq))
     return err
-
-
-@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def machine_power(Y, v, e, alive, pe):
-    """Air-gap power of each machine [pu system base]: Re(E conj(Y_GN V + Y_GG E))."""
-    nn = v.shape[0]
-    nm = e.shape[0]
-    for g in range(nm):
-        if alive[g] == 0:
-            pe[g] = 0.0
-            continue
-        acc = 0j
-        for j in range(nn):
-            acc += Y[nn + g, j] * v[j]
-        for h in range(nm):
-            acc += Y[nn + g, nn + h] * e[h]
-        pe[g] = (e[g] * acc.conjugate()).real
-
-
-@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def _voltages_re(y, nn, vr, vi):
-    for i in range(nn):
-        vm = y[nn + i]
-        vr[i] = vm * math.cos(y[i])
-        vi[i] = vm * math.sin(y[i])
 
 
 @njit(cache=True, error_model='numpy')
@@ -412,9 +365,9 @@ def machine_power_partials(Y, v, y, e, alive, pey, ped):
 
 @njit(cache=True, error_model='numpy')
 def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu, pey, ped,
-                          sens, kpe, col, ucols):
-    """Factor the Jacobian at ``y`` (fills ``v``, ``cur`` there) and fill columns ``ucols`` of ``sens = dy/du`` and
-    ``kpe = dPe/du`` for ``u = [delta (nm), P_draw at each retained bus (nn)]``.
+                          sens, kpe, ucols):
+    """Factor the Jacobian at ``y`` (fills ``v``, ``cur`` there) and fill columns ``ucols``
+    of ``sens = dy/du`` and ``kpe = dPe/du`` for ``u = [delta (nm), P_draw at each retained bus (nn)]``.
 
     Returns False if the Jacobian is singular.
     """
@@ -823,7 +776,7 @@ def _simulate_one(
         _bus_voltages(y, nn, bc, bs, vr, vi)
         if need_refresh:
             if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
-                                         pey, ped, sens, kpe, col, ucols):
+                                         pey, ped, sens, kpe, ucols):
                 status[si] = STATUS_NETWORK
                 fail_time[si] = t
                 break
@@ -845,7 +798,7 @@ def _simulate_one(
                     ok = False
                     break
                 if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv,
-                                             fu, pey, ped, sens, kpe, col, ucols):
+                                             fu, pey, ped, sens, kpe, ucols):
                     ok = False
                     break
                 stats[si, ST_REFRESH] += 1.0
@@ -880,7 +833,7 @@ def _simulate_one(
                 bs[i] = math.sin(y[i])
             _bus_voltages(y, nn, bc, bs, vr, vi)
             if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
-                                         pey, ped, sens, kpe, col, ucols):
+                                         pey, ped, sens, kpe, ucols):
                 status[si] = STATUS_NETWORK
                 fail_time[si] = t
                 break
