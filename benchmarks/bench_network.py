@@ -192,7 +192,8 @@ def bench_cli():
                 t0 = time.perf_counter()
                 _dcffr("run", path, "--out", tmp / "one")
                 t_single += time.perf_counter() - t0
-                nadir = json.loads((tmp / "one" / "metrics.json").read_text())["metrics"]["nadir_hz"]
+                one = json.loads((tmp / "one" / "metrics.json").read_text())
+                nadir = one["metrics"]["nadir_hz"]
                 row = metrics[np.isclose(metrics["grid.inertia_h_s"], h)
                               & np.isclose(metrics["datacenter.ups.k_mw_per_hz"], k)]
                 worst = max(worst, abs(float(row["nadir_hz"].iloc[0]) - nadir))

@@ -367,7 +367,8 @@ def machine_power_partials(Y, v, y, e, alive, pey, ped):
 def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu, pey, ped,
                           sens, kpe, ucols):
     """Factor the Jacobian at ``y`` (fills ``v``, ``cur`` there) and fill columns ``ucols``
-    of ``sens = dy/du`` and ``kpe = dPe/du`` for ``u = [delta (nm), P_draw at each retained bus (nn)]``.
+    of ``sens = dy/du`` and ``kpe = dPe/du`` for
+    ``u = [delta (nm), P_draw at each retained bus (nn)]``.
 
     Returns False if the Jacobian is singular.
     """
