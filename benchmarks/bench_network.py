@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from dcffr.models.network import load_ieee39  # noqa: E402
+from dcffr.network import load_ieee39  # noqa: E402
 from dcffr.network import (GeneratorTrip, LoadStep, MechanicalPowerStep,  # noqa: E402
                            NetworkScenario, simulate_network)
 
@@ -105,28 +105,28 @@ def bench_batch(method):
 
 def _kernel_args(case, scenarios):
     """The arguments ``simulate_network`` passes to the compiled batch kernel."""
-    from dcffr.kernels import network as kn
+    from dcffr.kernels import network as network_kernel
     captured = {}
-    orig = kn.simulate_network_batch
+    orig = network_kernel.simulate_network_batch
 
     def capture(*args):
         captured["args"] = args
         return orig(*args)
-    kn.simulate_network_batch = capture
+    network_kernel.simulate_network_batch = capture
     try:
         simulate_network(case, scenarios, buses=(18,))
     finally:
-        kn.simulate_network_batch = orig
+        network_kernel.simulate_network_batch = orig
     return captured["args"]
 
 
 def _best_kernel_time(args, repeat):
-    from dcffr.kernels import network as kn
+    from dcffr.kernels import network as network_kernel
     best = float("inf")
     for _ in range(repeat + 1):           # the first call only warms up
         a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
         t0 = time.perf_counter()
-        kn.simulate_network_batch(*a)
+        network_kernel.simulate_network_batch(*a)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -137,8 +137,8 @@ def bench_kernel(repeat):
     import inspect
 
     import numba
-    from dcffr.kernels import network as kn
-    names = list(inspect.signature(kn.simulate_network_batch.py_func).parameters)
+    from dcffr.kernels import network as network_kernel
+    names = list(inspect.signature(network_kernel.simulate_network_batch.py_func).parameters)
     case = load_ieee39()
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
@@ -235,7 +235,7 @@ def main(argv=None) -> int:
         if args.json:
             args.json.write_text(json.dumps(res, indent=2))
         return 0
-    for method in ("rk4", "trapezoid"):
+    for method in ("rk4", "trapezoidal"):
         best, med = bench_project(args.repeat, method)
         res[f"project_{method}_s"] = best
         print(f"project ({method}, 60 s at 10 ms, warm): best {best * 1e3:.1f} ms, "
@@ -248,7 +248,7 @@ def main(argv=None) -> int:
             best, med = bench_andes(args.andes_repeat)
             res["andes_tds_s"] = best
             print(f"ANDES TDS.run() (60 s at 10 ms):       best {best:.2f} s, median {med:.2f} s")
-            for method in ("rk4", "trapezoid"):
+            for method in ("rk4", "trapezoidal"):
                 print(f"ratio ANDES / project ({method}): "
                       f"{best / res[f'project_{method}_s']:.0f}x")
     import numba

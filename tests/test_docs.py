@@ -24,24 +24,79 @@ def test_parameter_tables_in_docs_are_current():
     assert block == parameter_tables_markdown(), "run scripts/gen_param_tables.py"
 
 
-LAYERS = ["params", "models", "kernels", "scenario", "system", "solver", "results", "metrics",
-          "sweep", "plotting", "report", "cli"]
+#: the one-way data flow, lowest layer first: a module may import only from its own layer or
+#: below (longest dotted prefix wins). A new module or package must be placed here.
+LAYERS = [
+    ("dcffr.params", "dcffr.io", "dcffr.kernels.common"),
+    ("dcffr.models",),
+    ("dcffr.kernels",),
+    ("dcffr.scenario",),
+    ("dcffr.outputs", "dcffr.results"),
+    ("dcffr.aggregate", "dcffr.network"),
+    ("dcffr.solver",),
+    ("dcffr.sweep",),
+    ("dcffr.plotting", "dcffr.docs_tables"),
+    ("dcffr.report", "dcffr.paper"),
+    ("dcffr.cli",),
+]
 
 
-def test_one_way_imports_and_matplotlib_only_in_plotting():
-    """models never import the solver layers; only plotting/report import matplotlib."""
+def _layer(module: str) -> int:
+    best, level = "", None
+    for k, prefixes in enumerate(LAYERS):
+        for p in prefixes:
+            if (module == p or module.startswith(p + ".")) and len(p) > len(best):
+                best, level = p, k
+    assert level is not None, f"{module} is in no layer of tests/test_docs.py LAYERS"
+    return level
+
+
+def _dcffr_imports(path: Path, module: str) -> set[str]:
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            names = [target + "." + a.name for a in node.names] if not node.module else [target]
+            out.update(n for n in names if n.startswith("dcffr"))
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name.startswith("dcffr"))
+    return out
+
+
+def test_one_way_imports():
+    """Every dcffr module imports only from its own layer or lower ones (the public API
+    ``dcffr/__init__.py`` excepted); the check itself is checked on a known import."""
+    src = ROOT / "src" / "dcffr"
+    seen = 0
+    for path in src.rglob("*.py"):
+        rel = path.relative_to(src.parent).with_suffix("")
+        module = ".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts)
+        if module == "dcffr":
+            continue
+        for target in _dcffr_imports(path, module):
+            if target in ("dcffr", "dcffr.__version__"):
+                continue
+            seen += 1
+            assert _layer(target) <= _layer(module), f"{module} imports {target} (a higher layer)"
+    assert seen > 50
+    assert "dcffr.aggregate.pack" in _dcffr_imports(src / "sweep" / "plan.py", "dcffr.sweep.plan")
+    assert _layer("dcffr.kernels.common") < _layer("dcffr.models") < _layer("dcffr.kernels.network")
+
+
+def test_matplotlib_only_in_plotting_modules():
     src = ROOT / "src" / "dcffr"
     for path in src.rglob("*.py"):
-        tree = ast.parse(path.read_text())
         names = set()
-        for node in ast.walk(tree):
+        for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module:
                 names.add(node.module)
             elif isinstance(node, ast.Import):
                 names.update(a.name for a in node.names)
-        rel = path.relative_to(src).parts
-        if rel[0] in ("models", "kernels"):
-            for bad in ("solver", "sweep", "report", "cli", "plotting"):
-                assert not any(n.endswith(bad) for n in names), f"{path} imports {bad}"
-        if path.name not in ("plotting.py",):
+        if path.name != "plotting.py":
             assert not any(n.startswith("matplotlib") for n in names), f"{path} imports matplotlib"

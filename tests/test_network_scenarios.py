@@ -1,4 +1,4 @@
-"""Network scenario files through the public API and the CLI (glue in dcffr.network_solver)."""
+"""Network scenario files through the public API and the CLI (glue in dcffr.network.from_scenario)."""
 
 import json
 from pathlib import Path

@@ -206,13 +206,6 @@ def test_figures_replot_from_their_csv(report_dir):
         plotting.save_png(fig, report_dir / "replot" / f"{stem}.png")
 
 
-def test_network_unavailable_is_reported_not_silent():
-    run, note, _ = report.network_study()
-    assert (run is None) == (note is not None)
-    if note is not None:
-        assert "network model not available" in note
-
-
 _CHECK_SCRIPT = """
 <script>
 window.__errors = [];

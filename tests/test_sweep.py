@@ -14,11 +14,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dcffr import ScenarioError, scenario_from_dict, simulate, system
+from dcffr import ScenarioError, scenario_from_dict, simulate
+from dcffr.aggregate.pack import pack
 from dcffr.cli import main
 from dcffr.results import METRIC_NAMES
 from dcffr.sweep import apply_override, build_plan, load_sweep, run_sweep
-from dcffr.sweep.plan import compute_chunk, metrics_frame, simulate_packed
+from dcffr.aggregate.simulate import simulate_packed
+from dcffr.sweep.plan import compute_chunk
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "src" / "dcffr" / "cases" / "paper"
@@ -121,7 +123,7 @@ values = [2.0, 5.0]
     assert plan.fast and plan.n == 2 * 3 * 3 * 2 * 2 * 2 * 2
     idx = np.arange(plan.n)
     fast = plan.pack_chunk(idx)
-    slow = system.pack([plan.build_scenario(i) for i in idx])
+    slow = pack([plan.build_scenario(i) for i in idx])
     for name in ("grid", "gov", "dc", "n_dc", "step_t", "step_mw", "prof_t", "prof_mw", "n_prof"):
         a, b = getattr(fast, name), getattr(slow, name)
         assert a.dtype == b.dtype and a.shape == b.shape and a.flags.c_contiguous, name
@@ -157,13 +159,13 @@ def test_sweep_equals_single_runs(tmp_path):
                 assert abs(row[name] - value) <= 1e-9, name
 
 
-def test_metrics_frame_equals_metrics_table(tmp_path):
+def test_gathered_chunk_equals_simulating_the_built_scenarios(tmp_path):
+    """The fast path's gathered kernel rows give the metrics of the fully built scenarios."""
     plan = build_plan(load_sweep(write_sweep(tmp_path, GRID4)))
     idx = np.arange(plan.n)
     scenarios = [plan.build_scenario(i) for i in idx]
     ref = simulate(scenarios, record=False).metrics_table()
-    mg, md, code, fail_t, _, _ = simulate_packed(plan.pack_chunk(idx), plan.dc_names, False)
-    got = metrics_frame(mg, md, plan.dc_names, ["ok"] * len(idx))
+    got = simulate_packed(plan.pack_chunk(idx), (plan.dc_names,) * len(idx), False).metrics_table()
     ref = ref.astype({c: float for c in METRIC_NAMES})
     pd.testing.assert_frame_equal(got, ref, check_exact=True, check_dtype=False)
 
@@ -324,7 +326,6 @@ strategy = "coordinated"
 
 
 def test_network_sweep_equals_single_runs(tmp_path):
-    pytest.importorskip("dcffr.network_solver", reason="network solver not available yet")
     base = tmp_path / "net.toml"
     base.write_text(NETWORK_BASE)
     body = ('[[axis]]\npath = "grid.inertia_h_s"\nvalues = [2.0, 4.0]\n'

@@ -15,7 +15,6 @@ import base64
 import copy
 import dataclasses
 import html
-import importlib
 import json
 import math
 import re
@@ -29,13 +28,11 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
-from .results import atomic_write_text
+from .io.files import atomic_write_text
 from .scenario import Scenario, scenario_from_dict
 from .solver import simulate
 
 PAPER_DIR = Path(__file__).parent / "cases" / "paper"
-#: where the network-model versions of the paper scenarios may live (first existing wins)
-NETWORK_DIRS = ("paper_network", "paper_ieee39", "network_paper")
 CASES = (1, 2, 3)
 CASE_NAMES = {1: "Case 1 (baseline)", 2: "Case 2 (UPS only)", 3: "Case 3 (coordinated)"}
 STRATEGY = {1: "none", 2: "ups_only", 3: "coordinated"}
@@ -625,36 +622,17 @@ def baseline_requirement(quick: bool = False) -> pd.DataFrame:
 
 # -- network model ---------------------------------------------------------------------------
 
-def network_cases_dir() -> Path | None:
-    for name in NETWORK_DIRS:
-        d = Path(__file__).parent / "cases" / name
-        if d.is_dir() and any(d.glob("scenario_a_case*_h2*.toml")):
-            return d
-    return None
+NETWORK_DIR = Path(__file__).parent / "cases" / "paper_network"
 
 
-def network_study() -> tuple[Run | None, str | None, Path | None]:
-    """Run the network versions of the paper scenarios; (None, reason) when unavailable.
-
-    Unavailable means: the network solver module is missing or no network scenario files are
-    shipped. Any other error propagates (never silently).
-    """
-    try:
-        importlib.import_module("dcffr.network_solver")
-    except ImportError as exc:
-        return None, (f"network model not available: `dcffr.network_solver` cannot be imported "
-                      f"({exc}); the network sections of this report are empty"), None
-    d = network_cases_dir()
-    if d is None:
-        return None, ("network model not available: no network scenario files in "
-                      f"src/dcffr/cases/{{{','.join(NETWORK_DIRS)}}}"), None
+def network_study() -> Run:
+    """Run the network versions of the paper scenarios (``cases/paper_network``)."""
     from .scenario import load_scenario
 
-    files = sorted(p for p in d.glob("scenario_*.toml"))
+    files = sorted(p for p in NETWORK_DIR.glob("scenario_*.toml"))
     scen = [load_scenario(p) for p in files]
     keep = [paper_name("a", c, 2, False) for c in CASES]
-    run = run_batch(scen, record=True, keep=keep)
-    return run, None, d
+    return run_batch(scen, record=True, keep=keep)
 
 
 # =========================================================================================
@@ -1020,11 +998,9 @@ def reproduce(out_dir: Path | str, model: str = "both", quick: bool = False) -> 
 
     # 2. network ------------------------------------------------------------------------------
     prog.stage("network model")
-    net_run, net_note, net_dir = (None, None, None)
+    net_run, net_note, net_dir = None, None, None
     if model in ("network", "both"):
-        net_run, net_note, net_dir = network_study()
-        if net_note:
-            print(f"warning: {net_note}", file=sys.stderr)
+        net_run, net_dir = network_study(), NETWORK_DIR
         if net_run is not None:
             needed = {paper_name(s, c, h, a) for s, h, a in TABLE3_BLOCKS for c in CASES}
             if needed <= set(net_run.metrics):

@@ -3,23 +3,76 @@
 ``BatchResult`` holds what one solver call produced for ``n`` scenarios. Trajectories are
 optional (sweeps keep metrics only). Results are plain data: tables and plots are made from
 them (or from the CSV/JSON they write) without re-simulating.
+
+This module is the one adapter from kernel output to names: the ``<dc>_`` signal and metric
+prefixes (:func:`datacenter_prefix`), the status text (:func:`status_text`) and the metrics
+table (:func:`metrics_frame`) serve both grid paths and the sweeps. What every output means
+and its unit: :mod:`dcffr.outputs`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .io.files import atomic_write_text
+from .kernels.common import STATUS_DIVERGED, STATUS_OK
 from .kernels.metrics import DC_METRICS, GRID_METRICS
 
 METRIC_NAMES = GRID_METRICS + DC_METRICS
+
+
+def datacenter_prefix(dc_names: tuple[str, ...], d: int, single: bool | None = None) -> str:
+    """Prefix of data center ``d``'s signals and metrics: none when ``single`` (default: the
+    scenario has at most one data center; for a batch's signals: each of its scenarios has),
+    else ``<name>_`` (``dc<d+1>_`` for a padding slot)."""
+    if single is None:
+        single = len(dc_names) <= 1
+    if single:
+        return ""
+    return f"{dc_names[d]}_" if d < len(dc_names) else f"dc{d + 1}_"
+
+
+def status_text(code: int, fail_time_s: float) -> str:
+    """Status of one scenario from the kernel's code: "ok" or why and when it failed."""
+    if code == STATUS_OK:
+        return "ok"
+    if code == STATUS_DIVERGED:
+        return f"diverged at t = {fail_time_s:.3f} s"
+    return f"network solution failed at t = {fail_time_s:.3f} s"
+
+
+def _finite_or_nan(a) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a[~np.isfinite(a)] = np.nan
+    return a
+
+
+def metrics_frame(metrics_grid: np.ndarray, metrics_dc: np.ndarray,
+                  dc_names: tuple[tuple[str, ...], ...], status) -> pd.DataFrame:
+    """One row per scenario: ``status`` then every metric (data-center metrics prefixed as
+    :func:`datacenter_prefix` says; no data center: its metrics are NaN). Non-finite values
+    become NaN. Scenarios may differ in their data centers; columns are the union, in order."""
+    n = metrics_grid.shape[0]
+    columns: dict[str, np.ndarray] = {"status": np.array(list(status), dtype=object)}
+    for j, name in enumerate(GRID_METRICS):
+        columns[name] = _finite_or_nan(metrics_grid[:, j])
+    groups: dict[tuple[str, ...], list[int]] = {}
+    for i, names in enumerate(dc_names):
+        groups.setdefault(tuple(names), []).append(i)
+    for names, rows in groups.items():
+        slots = [(d, datacenter_prefix(names, d)) for d in range(len(names))] or [(None, "")]
+        for d, prefix in slots:
+            for j, name in enumerate(DC_METRICS):
+                col = columns.setdefault(prefix + name, np.full(n, np.nan))
+                if d is not None:
+                    col[rows] = _finite_or_nan(metrics_dc[rows, d, j])
+    return pd.DataFrame(columns)
 
 
 @dataclass(frozen=True)
@@ -55,47 +108,14 @@ class BatchResult:
         return pd.DataFrame(cols)
 
     def metrics(self, i: int = 0) -> dict[str, float | None]:
-        """Metrics of scenario i; data-center metrics prefixed when there are several."""
-        out: dict[str, float | None] = {}
-        for j, name in enumerate(GRID_METRICS):
-            out[name] = _clean(self.metrics_grid[i, j])
-        names = self.dc_names[i]
-        if len(names) == 0:
-            for name in DC_METRICS:
-                out[name] = None
-        for d, dc in enumerate(names):
-            prefix = "" if len(names) == 1 else f"{dc}_"
-            for j, name in enumerate(DC_METRICS):
-                out[prefix + name] = _clean(self.metrics_dc[i, d, j])
-        return out
+        """Metrics of scenario i (``None`` where not finite); names as :func:`metrics_frame`."""
+        row = metrics_frame(self.metrics_grid[i:i + 1], self.metrics_dc[i:i + 1],
+                            self.dc_names[i:i + 1], self.status[i:i + 1]).iloc[0]
+        return {k: (None if math.isnan(v) else float(v)) for k, v in row.items() if k != "status"}
 
     def metrics_table(self) -> pd.DataFrame:
         """One row per scenario: status then every metric (first data center unprefixed)."""
-        rows = []
-        for i in range(self.n_scenarios):
-            row = {"status": self.status[i]}
-            row.update(self.metrics(i))
-            rows.append(row)
-        return pd.DataFrame(rows)
-
-
-def _clean(value: float) -> float | None:
-    v = float(value)
-    return None if math.isnan(v) or math.isinf(v) else v
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write a file atomically (temporary file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        return metrics_frame(self.metrics_grid, self.metrics_dc, self.dc_names, self.status)
 
 
 def write_run_outputs(out_dir: Path, result: BatchResult, metrics_doc: dict, i: int = 0) -> None:

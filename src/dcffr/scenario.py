@@ -20,7 +20,7 @@ import numpy as np
 
 from .models.datacenter import (ControlParams, CoolingParams, DataCenter, ItParams,
                                 MeasurementParams, UpsParams)
-from .models.grid import Agc, AggregateGrid, GovernorGroup
+from .models.grid import Agc, AggregateGrid, GovernorGroup, NetworkGrid
 from .params import ScenarioError, build, meta
 
 EVENT_KINDS = ("generation_loss", "load_step", "power_profile", "generator_trip",
@@ -60,26 +60,6 @@ class Event:
     to_bus: int | None = field(default=None, metadata=meta("-", "line_trip: other end bus", 1, None))
     profile_time_s: tuple[float, ...] = field(default=(), metadata={})
     profile_mw: tuple[float, ...] = field(default=(), metadata={})
-
-
-@dataclass(frozen=True)
-class NetworkGrid:
-    """Multi-machine network grid read from PSS/E RAW + DYR (see docs/network.md)."""
-
-    model: str = field(default="network", metadata=meta("-", "grid model", choices=("network",)))
-    raw: str | None = field(default=None, metadata=meta(
-        "-", "PSS/E v33 RAW file (default: bundled IEEE 39)"))
-    dyr: str | None = field(default=None, metadata=meta(
-        "-", "PSS/E DYR file (default: bundled IEEE 39 classical)"))
-    load_model: str = field(default="constant_power", metadata=meta(
-        "-", "static load model", choices=("constant_power", "constant_current",
-                                            "constant_impedance")))
-    inertia_h_s: float | None = field(default=None, metadata=meta(
-        "s", "target system inertia: all synchronous H scaled so sum(H S)/sum(S) equals it",
-        0.0, 100.0, low_open=True))
-    f_nominal_hz: float | None = field(default=None, metadata=meta(
-        "Hz", "nominal frequency (default: the RAW file's; if given it must match)",
-        choices=(50.0, 60.0)))
 
 
 @dataclass(frozen=True)

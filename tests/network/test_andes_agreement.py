@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dcffr.models.network import load_ieee39
+from dcffr.network import load_ieee39
 from dcffr.network import GeneratorTrip, LoadStep, NetworkScenario, simulate_network
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "andes"
@@ -44,7 +44,7 @@ def _deviation(res, ref, t_event=5.0):
 def runs():
     case = load_ieee39()
     out = {}
-    for method in ("trapezoid", "rk4"):
+    for method in ("trapezoidal", "rk4"):
         r = simulate_network(case, [NetworkScenario(events=(ev,)) for ev in EVENTS.values()],
                              buses=(18,), method=method)
         assert (r.status == 0).all()
@@ -62,7 +62,7 @@ def _one(res, i):
 
 @pytest.mark.parametrize("i, name", list(enumerate(EVENTS)))
 def test_like_for_like_trapezoid(runs, i, name):
-    d_coi, d_bus = _deviation(_one(runs["trapezoid"], i), _reference(name))
+    d_coi, d_bus = _deviation(_one(runs["trapezoidal"], i), _reference(name))
     assert d_coi < COI_TOL_HZ, f"{name}: max |dCOI| = {d_coi * 1e3:.3f} mHz"
     assert d_bus < BUS_TOL_HZ, f"{name}: max |df18| = {d_bus * 1e3:.3f} mHz"
 
@@ -77,7 +77,7 @@ def test_default_rk4_against_converged_andes(runs, i, name):
 def test_nadirs_match(runs):
     for i, name in enumerate(EVENTS):
         ref = _reference(name)
-        assert runs["trapezoid"].frequency_hz[i].min() == pytest.approx(ref.frequency_hz.min(), abs=5e-4)
+        assert runs["trapezoidal"].frequency_hz[i].min() == pytest.approx(ref.frequency_hz.min(), abs=5e-4)
 
 
 @pytest.mark.slow
@@ -93,22 +93,22 @@ def test_live_andes_short_run():
     t, coi, f18, _ = ar.run("load_step")
     ref = pd.DataFrame({"time_s": t, "frequency_hz": coi, "bus_18_frequency_hz": f18})
     r = simulate_network(load_ieee39(), NetworkScenario(events=(LoadStep(2.0, 18, 150.0),)),
-                         buses=(18,), duration_s=10.0, method="trapezoid")
+                         buses=(18,), duration_s=10.0, method="trapezoidal")
     d_coi, d_bus = _deviation(r, ref, t_event=2.0)
     assert d_coi < COI_TOL_HZ and d_bus < BUS_TOL_HZ
 
 
 def test_ieeeg1_against_andes():
     """IEEEG1 on every unit (ANDES defaults, wide rate limits), +150 MW at bus 16, 30 s."""
-    from dcffr.models.network import ieee39_paths, load_case
+    from dcffr.network import ieee39_paths, load_case
     raw, _ = ieee39_paths()
     case = load_case(raw, DATA / "ieee39_ieeeg1.dyr")
     ref = _reference("ieeeg1_load_step")
     out = {}
-    for method in ("trapezoid", "rk4"):
+    for method in ("trapezoidal", "rk4"):
         r = simulate_network(case, NetworkScenario(events=(LoadStep(5.0, 16, 150.0),)),
                              buses=(18,), duration_s=30.0, method=method)
         out[method] = _deviation(r, ref)
-    d_coi, d_bus = out["trapezoid"]
+    d_coi, d_bus = out["trapezoidal"]
     assert d_coi < COI_TOL_HZ and d_bus < BUS_TOL_HZ, out
     assert out["rk4"][0] < COI_TOL_HZ, out

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from dcffr.models.datacenter import DataCenter, MeasurementParams
-from dcffr.models.network import load_ieee39
-from dcffr.network import (BranchTrip, GeneratorTrip, LoadStep, MechanicalPowerStep,
+from dcffr.network import load_ieee39
+from dcffr.network import (LineTrip, GeneratorTrip, LoadStep, MechanicalPowerStep,
                            NetworkDataCenter, NetworkScenario, simulate_network)
 
 
@@ -14,7 +14,7 @@ def _mixed_scenarios():
     return [
         NetworkScenario(events=(LoadStep(1.0, 18, 120.0),), inertia_h_s=2.0),
         NetworkScenario(events=(GeneratorTrip(0.5, 33),), inertia_h_s=3.0),
-        NetworkScenario(events=(BranchTrip(1.5, 16, 17), MechanicalPowerStep(2.0, 38, 150.0))),
+        NetworkScenario(events=(LineTrip(1.5, 16, 17), MechanicalPowerStep(2.0, 38, 150.0))),
         NetworkScenario(events=(GeneratorTrip(1.0, 25),)),            # wind unit (static PV)
         NetworkScenario(events=(MechanicalPowerStep(0.7, 38, 200.0),), inertia_h_s=4.0,
                         datacenters=(NetworkDataCenter(18, DataCenter()),
@@ -26,7 +26,7 @@ def _mixed_scenarios():
     ]
 
 
-@pytest.mark.parametrize("method", ["rk4", "trapezoid"])
+@pytest.mark.parametrize("method", ["rk4", "trapezoidal"])
 def test_mixed_batch_equals_single_runs(method):
     case = load_ieee39()
     scs = _mixed_scenarios()

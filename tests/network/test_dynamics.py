@@ -5,8 +5,8 @@ import pytest
 
 from dcffr.kernels.datacenter import O_P_DC, O_P_UPS
 from dcffr.models.datacenter import ControlParams, DataCenter
-from dcffr.models.network import CaseDataError, load_ieee39
-from dcffr.network import (BranchTrip, GeneratorTrip, LoadStep, MechanicalPowerStep,
+from dcffr.network import CaseDataError, load_ieee39
+from dcffr.network import (LineTrip, GeneratorTrip, LoadStep, MechanicalPowerStep,
                            NetworkDataCenter, NetworkScenario, simulate_network)
 
 
@@ -84,7 +84,7 @@ def test_mechanical_step_equals_load_step_in_coi(case):
 
 def test_wind_trip_and_branch_trip(case):
     r = simulate_network(case, [NetworkScenario(events=(GeneratorTrip(5.0, 25),)),
-                                NetworkScenario(events=(BranchTrip(5.0, 16, 17),))],
+                                NetworkScenario(events=(LineTrip(5.0, 16, 17),))],
                          duration_s=20.0)
     assert (r.status == 0).all()
     assert r.frequency_hz[0].min() < 59.92          # 250 MW of wind lost
@@ -180,7 +180,7 @@ def test_bad_options(case, kwargs, match):
     (GeneratorTrip(1.0, 18), "no in-service generator"),
     (MechanicalPowerStep(1.0, 25, 50.0), "no dynamic"),
     (LoadStep(5.0, 18, 10.0), "after the end"),
-    (BranchTrip(0.5, 1, 30), "branch 1-30"),
+    (LineTrip(0.5, 1, 30), "branch 1-30"),
     (LoadStep(0.5, 77, 10.0), "bus = 77"),
 ])
 def test_bad_events(case, event, match):

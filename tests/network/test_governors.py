@@ -5,9 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dcffr.models.network import (CaseDataError, governor_arrays, ieee39_paths, init_machines,
-                                  load_case, load_ieee39, solve_power_flow)
-from dcffr.network import LoadStep, NetworkScenario, simulate_network
+from dcffr.network import (CaseDataError, LoadStep, NetworkScenario, ieee39_paths, load_case,
+                           load_ieee39, simulate_network)
+from dcffr.network.initialise import governor_arrays, init_machines
+from dcffr.network.powerflow import solve_power_flow
 
 RAW, DYR = ieee39_paths()
 

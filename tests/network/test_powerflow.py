@@ -6,8 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dcffr.models.network import (kinetic_energy_mws, load_ieee39, scale_inertia,
-                                  solve_power_flow, system_inertia_h_s, ybus)
+from dcffr.network.case import kinetic_energy_mws, load_ieee39, scale_inertia, system_inertia_h_s
+from dcffr.network.kron import ybus
+from dcffr.network.powerflow import solve_power_flow
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "andes"
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from dcffr.io.psse import CaseFormatError, read_dyr, read_raw
-from dcffr.models.network import CaseDataError, ieee39_paths, load_case
+from dcffr.network import CaseDataError, ieee39_paths, load_case
 
 RAW, DYR = ieee39_paths()
 
@@ -173,7 +173,7 @@ def _add_isolated_bus(lines, with_load_status):
 
 
 def test_isolated_bus_dropped(tmp_path):
-    from dcffr.models.network import solve_power_flow
+    from dcffr.network.powerflow import solve_power_flow
     p = _edit(tmp_path, RAW, "iso.raw", lambda ls: _add_isolated_bus(ls, 0))
     case = load_case(p, DYR)
     assert case.n_bus == 39 and 40 not in case.bus_numbers

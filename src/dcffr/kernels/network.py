@@ -50,28 +50,21 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .common import (FASTMATH, GOV_IEEEG1, GOV_TGOV1, IG_K, IG_KN, IG_PMAX, IG_PMIN, IG_T1,
+                     IG_T2, IG_T3, IG_T4, IG_UC, IG_UO, MAX_DEVIATION_PU,
+                     METHOD_RK4, STATUS_DIVERGED, STATUS_NETWORK, STATUS_OK,
+                     TG_DT, TG_R, TG_T1, TG_T2, TG_T3, TG_VMAX, TG_VMIN)
 from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0, dc_clamp,
                          dc_eval, dc_initial_state, measured_hz)
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
 
 # event kinds
-EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_BRANCH_TRIP = 1, 2, 3, 4, 5
+EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_LINE_TRIP = 1, 2, 3, 4, 5
 # load models
 LM_POWER, LM_CURRENT, LM_IMPEDANCE = 0, 1, 2
-# governor kinds / parameter slots (must match dcffr.models.network)
-GOV_NONE, GOV_TGOV1, GOV_IEEEG1 = 0, 1, 2
-TG_R, TG_T1, TG_VMAX, TG_VMIN, TG_T2, TG_T3, TG_DT = range(7)
-IG_K, IG_T1, IG_T2, IG_T3, IG_UO, IG_UC, IG_PMAX, IG_PMIN, IG_T4, IG_T5, IG_T6, IG_T7 = range(12)
-IG_KN = 12
 N_GOV_STATES = 6
-# status codes
-STATUS_OK, STATUS_DIVERGED, STATUS_NETWORK = 0, 1, 2
-METHOD_RK4, METHOD_TRAPEZOID = 0, 1
 INCREMENT_FACTOR = 100.0
-#: reassociation/contraction only: NaN and inf must stay detectable (divergence checks)
-FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
-MAX_DEVIATION_PU = 0.25
 # solver statistics columns
 ST_NEWTON, ST_REFRESH, ST_MAXIT = 0, 1, 2
 
@@ -698,7 +691,7 @@ def _simulate_one(
                 alive[tg] = 0
                 cfg = ev_cfg[si, evp]
                 need_refresh = True
-            elif kind == EV_BRANCH_TRIP:
+            elif kind == EV_LINE_TRIP:
                 cfg = ev_cfg[si, evp]
                 need_refresh = True
             elif kind == EV_STATIC_TRIP:

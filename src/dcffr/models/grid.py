@@ -1,6 +1,7 @@
-"""Aggregated (single-bus) grid: swing equation, governor groups and AGC parameters.
+"""Grid parameters: the aggregated (single-bus) grid with its governor groups and AGC, and the
+network grid (a PSS/E case, ``docs/network.md``).
 
-Equations (all powers in per unit of ``base_mw``, ``omega = delta_f / f0``)::
+Aggregated grid equations (all powers in per unit of ``base_mw``, ``omega = delta_f / f0``)::
 
     2 H d(omega)/dt = sum_g share_g (Pm_g - Pm_g0) - P_dist/base - dP_dc/base - D omega
 
@@ -12,7 +13,8 @@ Governor group g (per unit of its own rating ``share_g * base_mw``), PSS/E TGOV1
 
 A reheat steam unit (Anderson & Mirheydar 1990) has the transfer function
 ``Km (1 + FH TR s) / (R (1 + TR s))`` from -omega to Pm, which is exactly the structure above
-with ``T2 = FH*TR``, ``T3 = TR`` and no governor lag (T1 = 0). It is resolved to that form.
+with ``T2 = FH*TR``, ``T3 = TR`` and no governor lag (T1 = 0). It is resolved to that form;
+a governor lag ``t1_s`` set on a reheat group (default 0.5 s) is kept in front of it.
 
 AGC (secondary control, single area): ``dP_agc/dt = -ki * beta * omega`` with ``beta`` the
 frequency bias in p.u./p.u. (default: the natural response sum(share/R) + D), limited.
@@ -74,7 +76,8 @@ class GovernorGroup:
         return self.t2_s, self.t3_s
 
     def governor_lag_s(self) -> float:
-        """Governor/valve lag [s]; a reheat unit follows Anderson & Mirheydar (no lag) unless set."""
+        """Governor/valve lag T1 [s], for both kinds (``t1_s``, default 0.5 s). Anderson &
+        Mirheydar's reheat model has no lag: set ``t1_s = 0`` to get it exactly."""
         return self.t1_s
 
 
@@ -120,3 +123,23 @@ class AggregateGrid:
         if self.agc is not None and self.agc.bias_pu is not None:
             return self.agc.bias_pu
         return sum(g.share * g.km / g.droop_pu for g in self.governor) + self.damping_pu
+
+
+@dataclass(frozen=True)
+class NetworkGrid:
+    """Multi-machine network grid read from PSS/E RAW + DYR (see docs/network.md)."""
+
+    model: str = field(default="network", metadata=meta("-", "grid model", choices=("network",)))
+    raw: str | None = field(default=None, metadata=meta(
+        "-", "PSS/E v33 RAW file (default: bundled IEEE 39)"))
+    dyr: str | None = field(default=None, metadata=meta(
+        "-", "PSS/E DYR file (default: bundled IEEE 39 classical)"))
+    load_model: str = field(default="constant_power", metadata=meta(
+        "-", "static load model", choices=("constant_power", "constant_current",
+                                            "constant_impedance")))
+    inertia_h_s: float | None = field(default=None, metadata=meta(
+        "s", "target system inertia: all synchronous H scaled so sum(H S)/sum(S) equals it",
+        0.0, 100.0, low_open=True))
+    f_nominal_hz: float | None = field(default=None, metadata=meta(
+        "Hz", "nominal frequency (default: the RAW file's; if given it must match)",
+        choices=(50.0, 60.0)))

@@ -4,7 +4,7 @@ Validation cost is the bottleneck of large sweeps (``scenario_from_dict`` takes 
 grid sweep on the aggregated model validates *per component group* instead of per scenario:
 axes are grouped by the part of the scenario they touch (``grid`` incl. governors and AGC,
 ``event``, ``datacenter``), every combination of the axes *within* a group is validated once
-(the other groups at their base values) and packed with :func:`dcffr.system.pack`. A chunk is
+(the other groups at their base values) and packed with :func:`dcffr.aggregate.pack.pack`. A chunk is
 then assembled by gathering rows of those small per-group tables (``pack`` builds the grid and
 governor rows only from ``scenario.grid``, the event columns only from ``scenario.events`` and
 the data-center rows only from ``scenario.datacenters`` + the shared step, so the gathered
@@ -27,15 +27,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import __version__, system
-from ..kernels import aggregate as K
-from ..kernels.datacenter import OUTPUT_NAMES
-from ..kernels.metrics import DC_METRICS, GRID_METRICS
+from .. import __version__
+from ..aggregate.pack import PackedBatch, pack
+from ..aggregate.simulate import simulate_packed
+from ..kernels import aggregate as aggregate_kernel
 from ..models.grid import AggregateGrid
 from ..params import ScenarioError
 from ..results import BatchResult
 from ..scenario import Scenario, scenario_from_dict
-from ..solver import run_packed, simulate
+from ..solver import simulate
 from .spec import SweepSpec, hash_json, sample_axis_values, scenario_data, split_path
 
 FAST_GROUPS = ("grid", "event", "datacenter")
@@ -62,8 +62,8 @@ class SweepPlan:
     input_hash: str
     dc_names: tuple[str, ...] = ()
     group_axes: dict[str, list[int]] = field(default_factory=dict)
-    group_packed: dict[str, system.PackedBatch] = field(default_factory=dict)
-    base_packed: system.PackedBatch | None = None
+    group_packed: dict[str, PackedBatch] = field(default_factory=dict)
+    base_packed: PackedBatch | None = None
     axis_arrays: list[np.ndarray] = field(default_factory=list)   # grid values / samples
 
     # -- axis values ----------------------------------------------------------------------
@@ -94,7 +94,7 @@ class SweepPlan:
             raise ScenarioError(f"sweep scenario {i} ({desc}): {exc}") from None
 
     # -- fast packing ---------------------------------------------------------------------
-    def pack_chunk(self, idx: np.ndarray) -> system.PackedBatch:
+    def pack_chunk(self, idx: np.ndarray) -> PackedBatch:
         """Kernel inputs of scenarios ``idx`` gathered from the per-group tables."""
         b = self.base_packed
         m = len(idx)
@@ -110,8 +110,8 @@ class SweepPlan:
             return np.ascontiguousarray(np.repeat(getattr(b, attr), m, axis=0))
 
         grid = take("grid", "grid")
-        grid[:, K.GR_T_EVENT] = take("event", "grid")[:, K.GR_T_EVENT]
-        return system.PackedBatch(
+        grid[:, aggregate_kernel.GR_T_EVENT] = take("event", "grid")[:, aggregate_kernel.GR_T_EVENT]
+        return PackedBatch(
             grid=grid, gov=take("grid", "gov"), dc=take("datacenter", "dc"),
             n_dc=take("datacenter", "n_dc"), step_t=take("event", "step_t"),
             step_mw=take("event", "step_mw"), prof_t=take("event", "prof_t"),
@@ -143,43 +143,6 @@ def _file_hashes(base: Scenario) -> dict:
         if p and Path(p).is_file():
             out[key] = hashlib.sha256(Path(p).read_bytes()).hexdigest()
     return out
-
-
-def simulate_packed(pb: system.PackedBatch, dc_names: tuple[str, ...],
-                    record: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str], np.ndarray]:
-    """Run packed aggregate-grid inputs through the batch kernel (as ``solver.simulate`` does).
-
-    Returns (metrics_grid, metrics_dc, status_code, fail_time, signal names, recording).
-    """
-    nd = pb.dc.shape[1]
-    rec, mg, md, status, fail_t = run_packed(pb, record)
-    names = list(K.GRID_SIGNALS)
-    single = len(dc_names) <= 1
-    for d in range(nd):
-        label = dc_names[d] if d < len(dc_names) else f"dc{d + 1}"
-        names += [("" if single else f"{label}_") + s for s in OUTPUT_NAMES]
-    return mg, md, status, fail_t, names, rec
-
-
-def metrics_frame(mg: np.ndarray, md: np.ndarray, dc_names: tuple[str, ...],
-                  status: list[str]) -> pd.DataFrame:
-    """Vectorised ``BatchResult.metrics_table`` for scenarios sharing their data-center names."""
-    def clean(a):
-        a = np.array(a, dtype=np.float64)
-        a[~np.isfinite(a)] = np.nan
-        return a
-
-    cols: dict[str, object] = {"status": list(status)}
-    for j, name in enumerate(GRID_METRICS):
-        cols[name] = clean(mg[:, j])
-    if not dc_names:
-        for name in DC_METRICS:
-            cols[name] = np.full(mg.shape[0], np.nan)
-    for d, dc in enumerate(dc_names):
-        prefix = "" if len(dc_names) == 1 else f"{dc}_"
-        for j, name in enumerate(DC_METRICS):
-            cols[prefix + name] = clean(md[:, d, j])
-    return pd.DataFrame(cols)
 
 
 def build_plan(spec: SweepSpec) -> SweepPlan:
@@ -227,7 +190,7 @@ def build_plan(spec: SweepSpec) -> SweepPlan:
                      axis_arrays=axis_arrays)
 
     if fast:
-        plan.base_packed = system.pack([base])
+        plan.base_packed = pack([base])
         for g in FAST_GROUPS:
             axes = [j for j, ag in enumerate(axis_group) if ag == g]
             if not axes:
@@ -242,7 +205,7 @@ def build_plan(spec: SweepSpec) -> SweepPlan:
                     desc = ", ".join(f"{a.name} = {v!r}" for a, v in zip(sub_axes, combo))
                     raise ScenarioError(f"sweep axis value ({desc}): {exc}") from None
             plan.group_axes[g] = axes
-            plan.group_packed[g] = system.pack(scenarios)
+            plan.group_packed[g] = pack(scenarios)
             if g == "datacenter":
                 plan.dc_names = tuple(d.name for d in scenarios[0].datacenters)
     elif spec.method == "grid":
@@ -284,14 +247,10 @@ def compute_chunk(plan: SweepPlan, lo: int, hi: int) -> tuple[pd.DataFrame, dict
     traj = None
     if plan.fast:
         pb = plan.pack_chunk(idx)
-        mg, md, code, fail_t, names, rec = simulate_packed(pb, plan.dc_names, record)
-        status = ["ok" if code[k] == K.STATUS_OK else f"diverged at t = {fail_t[k]:.3f} s"
-                  for k in range(len(idx))]
-        table = metrics_frame(mg, md, plan.dc_names, status)
+        result = simulate_packed(pb, (plan.dc_names,) * len(idx), record)
+        table = result.metrics_table()
         if record:
-            time_s = np.arange(rec.shape[1]) * pb.step_s * pb.record_every
-            traj = {"time_s": time_s,
-                    **{s: rec[:, :, names.index(s)] for s in plan.spec.signals}}
+            traj = {"time_s": result.time_s, **{s: result.signals[s] for s in plan.spec.signals}}
     else:
         table, traj = _compute_full(plan, idx, record)
     axis_cols = pd.DataFrame(plan.axis_columns(idx))

@@ -20,7 +20,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import threading
 from pathlib import Path
 from typing import Callable
@@ -29,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..io.files import FILE_MODE, atomic_write
 from ..params import ScenarioError
 from .plan import SweepPlan, build_plan, chunk_bounds, compute_chunk, n_chunks
 from .spec import SweepSpec, load_sweep
@@ -38,8 +38,6 @@ FORMAT = "dcffr-sweep/1"
 CHUNK_WORK_STEPS = 2.5e7          # scenario-steps per chunk (~2-5 s of kernel time)
 RECORD_BYTES_PER_CHUNK = 256e6    # trajectory memory per chunk while it runs
 _KERNEL_LOCK = threading.Lock()
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)   # numba's default threading layer is not thread-safe
 
 
 def auto_chunk_size(plan: SweepPlan, workers: int | None) -> int:
@@ -52,20 +50,6 @@ def auto_chunk_size(plan: SweepPlan, workers: int | None) -> int:
         cap = min(cap, max(1, int(RECORD_BYTES_PER_CHUNK // per)))
     want = math.ceil(plan.n / (8 * max(1, workers or 1)))
     return max(1, min(cap, max(64, want)))
-
-
-def _atomic(path: Path, write: Callable[[object], None], binary: bool = True) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as fh:
-            write(fh)
-        os.chmod(tmp, 0o666 & ~_UMASK)            # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _chunk_path(out: Path, cid: int) -> Path:
@@ -102,7 +86,7 @@ def _open_manifest(out: Path, plan: SweepPlan, chunk_size: int | None, workers: 
            "n_chunks": n_chunks(plan.n, size), "axes": [a.name for a in plan.spec.axes],
            "columns": [a.name for a in plan.spec.axes] + ["status"] + plan.metric_columns,
            "fast_path": plan.fast, "complete": False}
-    _atomic(path, lambda fh: fh.write(json.dumps(man, indent=2) + "\n"), binary=False)
+    atomic_write(path, lambda fh: fh.write(json.dumps(man, indent=2) + "\n"), binary=False)
     return man
 
 
@@ -123,8 +107,8 @@ def _worker_chunk(plan: SweepPlan, cid: int, chunk_size: int, n_threads: int | N
 
 def _write_chunk(out: Path, cid: int, table: pd.DataFrame, traj: dict | None) -> None:
     if traj is not None:
-        _atomic(_traj_path(out, cid), lambda fh: np.savez_compressed(fh, **traj))
-    _atomic(_chunk_path(out, cid), lambda fh: table.to_parquet(fh, index=False))
+        atomic_write(_traj_path(out, cid), lambda fh: np.savez_compressed(fh, **traj))
+    atomic_write(_chunk_path(out, cid), lambda fh: table.to_parquet(fh, index=False))
 
 
 def _assemble(out: Path, man: dict) -> pd.DataFrame:
@@ -155,7 +139,7 @@ def _assemble(out: Path, man: dict) -> pd.DataFrame:
         if rows != man["n_scenarios"]:
             raise RuntimeError(f"assembled {rows} rows, expected {man['n_scenarios']}")
         for t in (tmp_pq, tmp_csv):
-            os.chmod(t, 0o666 & ~_UMASK)
+            os.chmod(t, FILE_MODE)
         os.replace(tmp_pq, out / "metrics.parquet")
         os.replace(tmp_csv, out / "metrics.csv")
     finally:
@@ -224,7 +208,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None
 
         plot_summary(table, spec, out / "summary.png")
     man["complete"] = True
-    _atomic(out / MANIFEST, lambda fh: fh.write(json.dumps(man, indent=2) + "\n"), binary=False)
+    atomic_write(out / MANIFEST, lambda fh: fh.write(json.dumps(man, indent=2) + "\n"), binary=False)
     summary = {"n_scenarios": plan.n, "n_chunks": n_ch, "chunks_done_before": len(done),
                "chunks_computed": len(todo), "failed": int((table["status"] != "ok").sum()),
                "out_dir": str(out), "fast_path": plan.fast}

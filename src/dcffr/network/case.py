@@ -1,20 +1,9 @@
-"""Multi-machine network model: case data, Ybus, AC power flow and dynamic initialisation.
+"""Network case data: buses, branches, loads, generators, machines and governors in per unit.
 
-Physics and data only (no time stepping): the compiled simulator is
-:mod:`dcffr.kernels.network`, the public entry point :func:`dcffr.network.simulate_network`.
-Equations, conventions and decisions: ``docs/network.md``.
-
-Per-unit conventions
-    Network quantities are per unit on the case base ``base_mva`` (100 MVA for IEEE 39) and
-    the bus base voltages; machine and governor parameters are per unit on the unit's
-    ``MBASE`` (PSS/E convention), converted where the two meet.
-
-Power flow
-    Newton–Raphson in polar coordinates on the full Ybus. One swing bus (angle from the RAW
-    file, |V| = the swing generator's VS); every other bus with an in-service generator is
-    PV (|V| = VS); generator reactive limits are **not** enforced (as ANDES' default).
-    Loads are ZIP: ``P(V) = PL + IP·V + YP·V²``, ``Q(V) = QL + IQ·V − YQ·V²`` [MW, Mvar].
-    Switched shunts are held at BINIT.
+Built from PSS/E v33 RAW + DYR records (:mod:`dcffr.io.psse`); physics and data only. Network
+quantities are per unit on the case base ``base_mva`` (100 MVA for IEEE 39) and the bus base
+voltages; machine and governor parameters are per unit on the unit's ``MBASE`` (PSS/E
+convention), converted where the two meet. Conventions and decisions: ``docs/network.md``.
 """
 
 from __future__ import annotations
@@ -24,11 +13,11 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
 from ..io.psse import CaseFormatError, DyrData, RawCase, read_dyr, read_raw
+from ..kernels.common import TG_R, TG_T1, TG_T2, TG_T3, TG_VMAX, TG_VMIN
 
 
 class CaseDataError(ValueError):
@@ -37,13 +26,8 @@ class CaseDataError(ValueError):
 
 LOAD_MODELS = ("constant_power", "constant_current", "constant_impedance")
 STATIC_GEN_MODES = ("pv", "constant_pq")
-GOV_NONE, GOV_TGOV1, GOV_IEEEG1 = 0, 1, 2
-N_GOV_PAR = 24
-# TGOV1 parameter slots
-TG_R, TG_T1, TG_VMAX, TG_VMIN, TG_T2, TG_T3, TG_DT = range(7)
-# IEEEG1 parameter slots (K1n..K8n normalised so that they sum to 1)
-IG_K, IG_T1, IG_T2, IG_T3, IG_UO, IG_UC, IG_PMAX, IG_PMIN, IG_T4, IG_T5, IG_T6, IG_T7 = range(12)
-IG_KN = 12  # 8 slots: K1n..K8n
+
+
 
 
 @dataclass(frozen=True)
@@ -137,16 +121,16 @@ class NetworkCase:
                 return m
         return -1
 
-    def branch_index(self, from_bus: int, to_bus: int, ckt: str | None = None) -> int:
+    def branch_index(self, from_bus: int, to_bus: int, circuit: str | None = None) -> int:
         a, b = self.bus_index(from_bus), self.bus_index(to_bus)
         cand = [k for k in range(len(self.br_from))
                 if {int(self.br_from[k]), int(self.br_to[k])} == {a, b}]
-        if ckt is not None:
-            cand = [k for k in cand if self.br_label[k].endswith(f"'{str(ckt).strip()}'")]
+        if circuit is not None:
+            cand = [k for k in cand if self.br_label[k].endswith(f"'{str(circuit).strip()}'")]
         if not cand:
-            raise ValueError(f"branch {from_bus}-{to_bus} (ckt {ckt!r}): not in case {self.name!r}")
+            raise ValueError(f"branch {from_bus}-{to_bus} (id {circuit!r}): not in case {self.name!r}")
         if len(cand) > 1:
-            raise ValueError(f"branch {from_bus}-{to_bus}: {len(cand)} circuits, give ckt")
+            raise ValueError(f"branch {from_bus}-{to_bus}: {len(cand)} circuits, give id")
         return cand[0]
 
 
@@ -364,247 +348,8 @@ def scale_inertia(case: NetworkCase, inertia_h_s: float) -> NetworkCase:
                                                    f"H = {inertia_h_s} s",))
 
 
-# ---------------------------------------------------------------------------------------
-# admittance matrix and power flow
-# ---------------------------------------------------------------------------------------
-
-def branch_admittances(case: NetworkCase, k: int) -> tuple[complex, complex, complex, complex]:
-    """(Y_ff, Y_ft, Y_tf, Y_tt) of branch ``k`` (π model, tap at the from end)."""
-    y = 1.0 / case.br_z_pu[k]
-    t = case.br_tap[k]
-    yff = (y + case.br_ysh_from_pu[k]) / (abs(t) ** 2)
-    return yff, -y / np.conj(t), -y / t, y + case.br_ysh_to_pu[k]
-
-
-def ybus(case: NetworkCase, tripped_branches: Iterable[int] = ()) -> np.ndarray:
-    """Dense bus admittance matrix [pu] (branches, shunts; no loads or machines)."""
-    n = case.n_bus
-    y = np.zeros((n, n), dtype=np.complex128)
-    off = set(int(k) for k in tripped_branches)
-    for k in range(len(case.br_from)):
-        if case.br_status[k] != 1 or k in off:
-            continue
-        f, t = case.br_from[k], case.br_to[k]
-        yff, yft, ytf, ytt = branch_admittances(case, k)
-        y[f, f] += yff; y[f, t] += yft; y[t, f] += ytf; y[t, t] += ytt
-    y[np.arange(n), np.arange(n)] += case.shunt_pu
-    return y
-
-
 def bus_load_zip(case: NetworkCase) -> np.ndarray:
     """Per-bus ZIP load (n_bus, 6): P_p, P_i, P_z, Q_p, Q_i, Q_z [pu]."""
     z = np.zeros((case.n_bus, 6))
     np.add.at(z, case.load_bus, case.load_zip_pu)
     return z
-
-
-@dataclass(frozen=True)
-class PowerFlowResult:
-    vm_pu: np.ndarray
-    va_rad: np.ndarray
-    gen_p_pu: np.ndarray         #: per in-service generator [pu]
-    gen_q_pu: np.ndarray
-    load_p_pu: np.ndarray        #: per bus, at the solved voltage
-    load_q_pu: np.ndarray
-    iterations: int
-    max_mismatch_pu: float
-    q_limits_enforced: bool = False
-
-    def bus_voltage(self) -> np.ndarray:
-        return self.vm_pu * np.exp(1j * self.va_rad)
-
-
-def solve_power_flow(case: NetworkCase, *, tol_pu: float = 1e-12, max_iter: int = 30,
-                     flat_start: bool = False) -> PowerFlowResult:
-    """AC power flow by Newton–Raphson (polar, dense Jacobian); reactive limits not enforced.
-
-    Raises :class:`CaseDataError` if it does not converge to ``tol_pu`` in ``max_iter``.
-    """
-    n = case.n_bus
-    Y = ybus(case)
-    zip_ = bus_load_zip(case)
-    slack = case.slack
-    pv_set = {}
-    for g in range(len(case.gen_bus)):
-        b = int(case.gen_bus[g])
-        vs = float(case.gen_vs_pu[g])
-        if b in pv_set and abs(pv_set[b] - vs) > 1e-9:
-            raise CaseDataError(f"bus {case.bus_numbers[b]}: generators with different VS "
-                                f"({pv_set[b]} and {vs}) regulate the same bus")
-        pv_set[b] = vs
-    is_pv = np.zeros(n, dtype=bool)
-    for b in pv_set:
-        if b != slack:
-            is_pv[b] = True
-    pg_bus = np.zeros(n)
-    np.add.at(pg_bus, case.gen_bus, case.gen_pg_pu)
-    vm = np.ones(n) if flat_start else case.bus_vm_raw.astype(float).copy()
-    va = np.zeros(n) if flat_start else case.bus_va_raw_rad.astype(float).copy()
-    for b, vs in pv_set.items():
-        vm[b] = vs
-    va[slack] = case.bus_va_raw_rad[slack]
-    pvq = [i for i in range(n) if i != slack]          # angle unknowns
-    pq = [i for i in range(n) if i != slack and not is_pv[i]]  # magnitude unknowns
-    npv = len(pvq)
-
-    def mismatch(vm, va):
-        v = vm * np.exp(1j * va)
-        i = Y @ v
-        s = v * np.conj(i)
-        pl = zip_[:, 0] + zip_[:, 1] * vm + zip_[:, 2] * vm ** 2
-        ql = zip_[:, 3] + zip_[:, 4] * vm + zip_[:, 5] * vm ** 2
-        dp = s.real - (pg_bus - pl)
-        dq = s.imag + ql          # generator Q is free at PV / slack buses
-        return v, i, s, dp, dq, pl, ql
-
-    it = 0
-    while True:
-        v, i, s, dp, dq, pl, ql = mismatch(vm, va)
-        f = np.concatenate([dp[pvq], dq[pq]])
-        err = float(np.max(np.abs(f))) if len(f) else 0.0
-        if err < tol_pu:
-            break
-        if it >= max_iter or not np.isfinite(err):
-            raise CaseDataError(f"power flow of case {case.name!r} did not converge: max "
-                                f"mismatch {err:.3g} pu after {it} iterations")
-        # MATPOWER dSbus/dV
-        vn = v / vm
-        ds_dva = 1j * np.diag(v) @ np.conj(np.diag(i) - Y @ np.diag(v))
-        ds_dvm = np.diag(v) @ np.conj(Y @ np.diag(vn)) + np.conj(np.diag(i)) @ np.diag(vn)
-        dpl = zip_[:, 1] + 2 * zip_[:, 2] * vm
-        dql = zip_[:, 4] + 2 * zip_[:, 5] * vm
-        jp = np.hstack([ds_dva.real[np.ix_(pvq, pvq)],
-                        (ds_dvm.real + np.diag(dpl))[np.ix_(pvq, pq)]])
-        jq = np.hstack([ds_dva.imag[np.ix_(pq, pvq)],
-                        (ds_dvm.imag + np.diag(dql))[np.ix_(pq, pq)]])
-        dx = np.linalg.solve(np.vstack([jp, jq]), -f)
-        va[pvq] += dx[:npv]
-        vm[pq] += dx[npv:]
-        it += 1
-    # generator dispatch: P as scheduled (swing takes the balance), Q of each bus shared
-    # in proportion to MBASE
-    s_gen_bus = s + (pl + 1j * ql)
-    gp = case.gen_pg_pu.copy()
-    gq = np.zeros(len(case.gen_bus))
-    for b in set(int(x) for x in case.gen_bus):
-        gs = [g for g in range(len(case.gen_bus)) if case.gen_bus[g] == b]
-        w = case.gen_mbase_mva[gs] / case.gen_mbase_mva[gs].sum()
-        gq[gs] = s_gen_bus[b].imag * w
-        if b == slack:
-            gp[gs] = s_gen_bus[b].real * w
-    return PowerFlowResult(vm, va, gp, gq, pl, ql, it, err)
-
-
-# ---------------------------------------------------------------------------------------
-# dynamic initialisation
-# ---------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class MachineInit:
-    """Initial conditions of the classical machines (system base unless stated)."""
-
-    emf_pu: np.ndarray           #: |E'| behind ra + jX'd
-    delta0_rad: np.ndarray       #: rotor angle = angle of E' (same frame as bus angles)
-    pm0_pu_mach: np.ndarray      #: initial mechanical power = air-gap power, on MBASE
-    y_norton_pu: np.ndarray      #: 1/(ra + jX'd) on system base
-    p_term_pu: np.ndarray        #: terminal P (system base)
-    q_term_pu: np.ndarray
-
-
-def init_machines(case: NetworkCase, pf: PowerFlowResult) -> MachineInit:
-    """E' = V + (ra + jX'd)·I with I = conj(S/V) from the power flow (ANDES GENCLS init)."""
-    nm = len(case.machines)
-    e = np.zeros(nm); d = np.zeros(nm); pm = np.zeros(nm); yn = np.zeros(nm, complex)
-    pt = np.zeros(nm); qt = np.zeros(nm)
-    v = pf.bus_voltage()
-    for k, m in enumerate(case.machines):
-        g = m.gen
-        sn = case.gen_mbase_mva[g]
-        z_sys = complex(m.ra_pu, m.xdp_pu) * case.base_mva / sn
-        s = complex(pf.gen_p_pu[g], pf.gen_q_pu[g])
-        vt = v[case.gen_bus[g]]
-        i = np.conj(s / vt)
-        ee = vt + z_sys * i
-        e[k] = abs(ee); d[k] = np.angle(ee)
-        pm[k] = (s.real + z_sys.real * abs(i) ** 2) * case.base_mva / sn
-        yn[k] = 1.0 / z_sys
-        pt[k] = s.real; qt[k] = s.imag
-    # keep delta in the same branch as the terminal angle (no 2*pi jump)
-    for k, m in enumerate(case.machines):
-        th = pf.va_rad[case.gen_bus[m.gen]]
-        d[k] = th + np.angle(np.exp(1j * (d[k] - th)))
-    return MachineInit(e, d, pm, yn, pt, qt)
-
-
-def governor_arrays(case: NetworkCase, mi: MachineInit) -> tuple[np.ndarray, np.ndarray]:
-    """(kind (n_machine,), params (n_machine, N_GOV_PAR)) in machine-base per unit.
-
-    Raises :class:`CaseDataError` if the initial mechanical power lies outside the
-    governor's limits (VMIN..VMAX for TGOV1, PMIN..PMAX for IEEEG1).
-    """
-    nm = len(case.machines)
-    kind = np.zeros(nm, dtype=np.int64)
-    par = np.zeros((nm, N_GOV_PAR))
-    for gov in case.governors:
-        m = case.machine_of_gen(gov.gen)
-        pm0 = mi.pm0_pu_mach[m]
-        label = f"{gov.model} at bus {case.bus_numbers[case.gen_bus[gov.gen]]}"
-        if gov.model == "TGOV1":
-            kind[m] = GOV_TGOV1
-            par[m, :7] = gov.params
-            if not (gov.params[TG_VMIN] - 1e-9 <= pm0 <= gov.params[TG_VMAX] + 1e-9):
-                raise CaseDataError(f"{label}: initial mechanical power {pm0:.4f} pu (machine "
-                                    f"base) is outside [VMIN, VMAX] = [{gov.params[TG_VMIN]}, "
-                                    f"{gov.params[TG_VMAX]}]")
-        else:
-            kind[m] = GOV_IEEEG1
-            (k_, t1, t2, t3, uo, uc, pmax, pmin, t4, k1, k2, t5, k3, k4, t6, k5, k6, t7, k7,
-             k8) = gov.params
-            par[m, :12] = (k_, t1, t2, t3, uo, uc, pmax, pmin, t4, t5, t6, t7)
-            ks = np.array([k1, k2, k3, k4, k5, k6, k7, k8])
-            par[m, IG_KN:IG_KN + 8] = ks / ks.sum()
-            if not (pmin - 1e-9 <= pm0 <= pmax + 1e-9):
-                raise CaseDataError(f"{label}: initial mechanical power {pm0:.4f} pu is outside "
-                                    f"[PMIN, PMAX] = [{pmin}, {pmax}]")
-    return kind, par
-
-
-def machine_norton_ybus(case: NetworkCase, mi: MachineInit, tripped_machines=(),
-                        tripped_branches=()) -> np.ndarray:
-    """Admittance matrix of buses + machine internal nodes (n_bus + n_machine square).
-
-    Internal node ``n_bus + m`` connects to machine ``m``'s terminal through 1/(ra + jX'd);
-    a tripped machine is disconnected.
-    """
-    n = case.n_bus
-    nm = len(case.machines)
-    y = np.zeros((n + nm, n + nm), dtype=np.complex128)
-    y[:n, :n] = ybus(case, tripped_branches)
-    off = set(int(k) for k in tripped_machines)
-    for k, m in enumerate(case.machines):
-        if k in off:
-            continue
-        b = int(case.gen_bus[m.gen])
-        yn = mi.y_norton_pu[k]
-        y[b, b] += yn; y[n + k, n + k] += yn
-        y[b, n + k] -= yn; y[n + k, b] -= yn
-    return y
-
-
-def kron_reduce(y_full: np.ndarray, keep: np.ndarray) -> np.ndarray:
-    """Eliminate every node not in ``keep`` (no current injection there)."""
-    keep = np.asarray(keep, dtype=np.int64)
-    mask = np.ones(y_full.shape[0], dtype=bool)
-    mask[keep] = False
-    elim = np.nonzero(mask)[0]
-    ykk = y_full[np.ix_(keep, keep)]
-    if len(elim) == 0:
-        return ykk.copy()
-    yee = y_full[np.ix_(elim, elim)]
-    yke = y_full[np.ix_(keep, elim)]
-    yek = y_full[np.ix_(elim, keep)]
-    try:
-        return ykk - yke @ np.linalg.solve(yee, yek)
-    except np.linalg.LinAlgError:
-        raise CaseDataError("the network has an island without a retained bus (singular "
-                            "admittance matrix in the Kron reduction)") from None

@@ -1,7 +1,6 @@
-"""Public API of the multi-machine network simulator (IEEE 39 or any PSS/E v33 case).
+"""The multi-machine network simulator (IEEE 39 or any PSS/E v33 case) on network records.
 
-    >>> from dcffr.network import simulate_network, NetworkScenario, LoadStep
-    >>> from dcffr.models.network import load_ieee39
+    >>> from dcffr.network import LoadStep, NetworkScenario, load_ieee39, simulate_network
     >>> res = simulate_network(load_ieee39(), [NetworkScenario(events=(LoadStep(5.0, 18, 150.0),))])
     >>> res.frequency_hz.shape          # (n_scenarios, n_samples), COI frequency [Hz]
 
@@ -18,91 +17,15 @@ from typing import Sequence
 
 import numpy as np
 
-from .kernels import network as kn
-from .kernels.datacenter import N_OUT, N_PARAMS, OUTPUT_NAMES, P_P0
-from .kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
-from .models.network import (LOAD_MODELS, STATIC_GEN_MODES, CaseDataError, NetworkCase,
-                             bus_load_zip, governor_arrays, init_machines, kron_reduce,
-                             machine_norton_ybus, scale_inertia, solve_power_flow)
-
-__all__ = ["GeneratorTrip", "LoadStep", "MechanicalPowerStep", "BranchTrip",
-           "NetworkDataCenter", "NetworkScenario", "NetworkResult", "simulate_network",
-           "DEFAULT_MECH_STEP_BUS"]
-
-#: unit that carries the paper's "200 MW generation loss" as a mechanical-power step:
-#: bus 38 (830 MW on 1684 MVA, VMAX 1.05 -> 938 MW up and 830 MW down of headroom)
-DEFAULT_MECH_STEP_BUS = 38
-
-
-# ---------------------------------------------------------------------------------------
-# events and data centers
-# ---------------------------------------------------------------------------------------
-
-def _check_time(name, t):
-    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0:
-        raise ValueError(f"{name}.time_s = {t!r}: must be a finite number >= 0 s")
-
-
-def _check_mw(name, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{name}.size_mw = {v!r}: must be a finite number [MW]")
-
-
-@dataclass(frozen=True)
-class GeneratorTrip:
-    """Trip of the generator at ``bus`` (``id`` if several): its machine, governor and
-    injection are removed; a tripped machine leaves the COI. A unit without a dynamic record
-    (e.g. a wind unit) loses its P and its voltage control."""
-
-    time_s: float
-    bus: int
-    id: str | None = None
-
-    def __post_init__(self):
-        _check_time("generator_trip", self.time_s)
-
-
-@dataclass(frozen=True)
-class LoadStep:
-    """Extra load ``size_mw`` at ``bus`` from ``time_s`` on (positive = more load), with the
-    case's load model (its value at the pre-event bus voltage)."""
-
-    time_s: float
-    bus: int
-    size_mw: float
-
-    def __post_init__(self):
-        _check_time("load_step", self.time_s)
-        _check_mw("load_step", self.size_mw)
-
-
-@dataclass(frozen=True)
-class MechanicalPowerStep:
-    """Step of ``-size_mw`` in the mechanical power of the unit at ``bus`` (positive
-    ``size_mw`` = less mechanical power = worse for the grid), added after its governor."""
-
-    time_s: float
-    bus: int = DEFAULT_MECH_STEP_BUS
-    size_mw: float = 200.0
-    id: str | None = None
-
-    def __post_init__(self):
-        _check_time("mechanical_power_step", self.time_s)
-        _check_mw("mechanical_power_step", self.size_mw)
-
-
-@dataclass(frozen=True)
-class BranchTrip:
-    """Opening of the branch (line or transformer) ``from_bus``-``to_bus`` (``ckt``)."""
-
-    time_s: float
-    from_bus: int
-    to_bus: int
-    ckt: str | None = None
-
-    def __post_init__(self):
-        _check_time("branch_trip", self.time_s)
-
+from ..kernels import network as network_kernel
+from ..kernels.common import METHOD_RK4, METHOD_TRAPEZOIDAL, STATUS_OK
+from ..kernels.datacenter import N_OUT, N_PARAMS, OUTPUT_NAMES, P_P0
+from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
+from .case import LOAD_MODELS, STATIC_GEN_MODES, CaseDataError, NetworkCase, bus_load_zip, scale_inertia
+from .events import GeneratorTrip, LineTrip, LoadStep, MechanicalPowerStep
+from .initialise import governor_arrays, init_machines
+from .kron import kron_reduce, machine_norton_ybus
+from .powerflow import solve_power_flow
 
 @dataclass(frozen=True)
 class NetworkDataCenter:
@@ -128,9 +51,9 @@ class NetworkDataCenter:
                 raise ValueError(f"datacenter.model: a packed row must have shape ({N_PARAMS},), "
                                  f"got {row.shape}")
             return row
-        from .kernels.datacenter import pack_datacenter
+        from ..kernels.datacenter import pack_datacenter
         if self.model is None:
-            from .models.datacenter import DataCenter
+            from ..models.datacenter import DataCenter
             return pack_datacenter(DataCenter(), step_s)
         return pack_datacenter(self.model, step_s)
 
@@ -140,7 +63,7 @@ class NetworkScenario:
     events: tuple = ()
     datacenters: tuple = ()
     inertia_h_s: float | None = None     #: target sum(H S)/sum(S) [s]; None: case as read
-    label: str = ""
+    name: str = ""
 
 
 # ---------------------------------------------------------------------------------------
@@ -204,7 +127,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     generators without a dynamic record keep P and |V| ("pv", as ANDES) or inject their
     power-flow P and Q ("constant_pq"). Meter constants ``meter_tf_s``, ``meter_tw_s`` as
     ANDES BusFreq ``Tf``, ``Tw``. ``method``: "rk4" (classical Runge–Kutta, default) or
-    "trapezoid" (implicit trapezoidal rule, ANDES' integrator, for like-for-like checks).
+    "trapezoidal" (implicit trapezoidal rule, ANDES' integrator, for like-for-like checks).
     ``record=False`` returns metrics only (no trajectories; for large sweeps). Event metrics
     (:data:`dcffr.kernels.metrics.GRID_METRICS`, from the first event on) are computed on the
     COI frequency, or on the meter of ``metrics_bus``. Network solve: Newton to ``tol_pu``
@@ -232,9 +155,9 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) \
                 or not (lo <= val <= hi) or (name == "duration_s" and val <= 0):
             raise ValueError(f"{name} = {val!r}: must be a number in [{lo}, {hi}]")
-    if method not in ("rk4", "trapezoid"):
-        raise ValueError(f"method = {method!r}: must be 'rk4' or 'trapezoid'")
-    meth = kn.METHOD_RK4 if method == "rk4" else kn.METHOD_TRAPEZOID
+    if method not in ("rk4", "trapezoidal"):
+        raise ValueError(f"method = {method!r}: must be 'rk4' or 'trapezoidal'")
+    meth = METHOD_RK4 if method == "rk4" else METHOD_TRAPEZOIDAL
     for name, val, lo, hi in (("record_every", record_every, 1, None),
                               ("max_iter", max_iter, 1, 100),
                               ("refresh_every", refresh_every, 1, None)):
@@ -299,7 +222,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
                 for i, sc in enumerate(scenarios)]
     for evs in resolved:
         for ev in evs:
-            if ev[1] == kn.EV_LOAD_STEP:
+            if ev[1] == network_kernel.EV_LOAD_STEP:
                 keep.add(ev[2])
     n_list = sorted(keep)
     eliminated_loads = sorted(load_buses - keep)
@@ -314,14 +237,14 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         rows = []
         for step, kind, target, value, extra in evs:
             cfg = -1
-            if kind == kn.EV_MACHINE_TRIP:
+            if kind == network_kernel.EV_MACHINE_TRIP:
                 tm.add(target)
-            elif kind == kn.EV_BRANCH_TRIP:
+            elif kind == network_kernel.EV_LINE_TRIP:
                 tb.add(target)
-            if kind in (kn.EV_MACHINE_TRIP, kn.EV_BRANCH_TRIP):
+            if kind in (network_kernel.EV_MACHINE_TRIP, network_kernel.EV_LINE_TRIP):
                 key = (frozenset(tm), frozenset(tb))
                 cfg = cfg_keys.setdefault(key, len(cfg_keys))
-            tgt = pos[target] if kind in (kn.EV_LOAD_STEP, kn.EV_STATIC_TRIP) else target
+            tgt = pos[target] if kind in (network_kernel.EV_LOAD_STEP, network_kernel.EV_STATIC_TRIP) else target
             rows.append((step, kind, tgt, value, cfg))
         ev_arrays.append(rows)
     nk = nn + nm
@@ -401,14 +324,14 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         for j, ((step, kind, tgt, value, cfg), ev) in enumerate(zip(rows, evs)):
             ev_step[i, j] = step; ev_kind[i, j] = kind; ev_target[i, j] = tgt
             ev_value[i, j] = value; ev_cfg[i, j] = cfg
-            if kind == kn.EV_STATIC_TRIP:       # the unit's power-flow P (and Q if not PV)
+            if kind == network_kernel.EV_STATIC_TRIP:       # the unit's power-flow P (and Q if not PV)
                 g = ev[4]
                 ev_value[i, j] = pf.gen_p_pu[g]
                 ev_value2[i, j] = 0.0 if static_gen_mode == "pv" else pf.gen_q_pu[g]
     # ---- consistency of the initial point
     e0 = mi.emf_pu * np.exp(1j * mi.delta0_rad)
     f = np.zeros(2 * nn)
-    err = kn.network_mismatch(ycfg[0], y0.copy(), e0, zip0[0], pgen, qgen, pv, vset,
+    err = network_kernel.network_mismatch(ycfg[0], y0.copy(), e0, zip0[0], pgen, qgen, pv, vset,
                               np.zeros(nn), np.zeros(nn, complex), np.zeros(nn, complex), f)
     if err > 1e-6:
         raise CaseDataError(f"initialisation is inconsistent: network mismatch {err:.3g} pu at t = 0")
@@ -429,9 +352,9 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     status = np.zeros(ns, dtype=np.int64)
     fail = np.zeros(ns)
     stats = np.zeros((ns, 3))
-    lm = {"constant_power": kn.LM_POWER, "constant_current": kn.LM_CURRENT,
-          "constant_impedance": kn.LM_IMPEDANCE}[load_model]
-    kn.simulate_network_batch(
+    lm = {"constant_power": network_kernel.LM_POWER, "constant_current": network_kernel.LM_CURRENT,
+          "constant_impedance": network_kernel.LM_IMPEDANCE}[load_model]
+    network_kernel.simulate_network_batch(
         ycfg, np.ascontiguousarray(ycfg.real), np.ascontiguousarray(ycfg.imag), y0, zip0, pgen, qgen, pv, vset, v0, float(sb),
         mi.emf_pu.copy(), mi.delta0_rad.copy(), h_mach, sn_pu, damp, mi.pm0_pu_mach.copy(),
         gov_kind, gov_par, np.array(mon_pos_list, dtype=np.int64), float(meter_tf_s),
@@ -443,7 +366,7 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         t_event, int(metrics_mon), int(rocof_lag), metrics_grid, metrics_dc,
         status, fail, stats)
     time_s = np.arange(n_rec) * step_s * record_every if record else np.zeros(0)
-    for i in np.nonzero(status != kn.STATUS_OK)[0]:      # no data after a failure
+    for i in np.nonzero(status != STATUS_OK)[0]:      # no data after a failure
         if not record:
             break
         after = time_s > fail[i] - 1e-12
@@ -477,9 +400,9 @@ def _resolve_events(case, events, i, gen_machine, n_steps, step_s):
     tripped = set()
     for j, ev in enumerate(events):
         where = f"scenarios[{i}].events[{j}]"
-        if not isinstance(ev, (GeneratorTrip, LoadStep, MechanicalPowerStep, BranchTrip)):
+        if not isinstance(ev, (GeneratorTrip, LoadStep, MechanicalPowerStep, LineTrip)):
             raise ValueError(f"{where} = {type(ev).__name__}: must be GeneratorTrip, LoadStep, "
-                             "MechanicalPowerStep or BranchTrip")
+                             "MechanicalPowerStep or LineTrip")
         step = int(math.ceil(ev.time_s / step_s - 1e-9))
         if step > n_steps:
             raise ValueError(f"{where}.time_s = {ev.time_s}: after the end of the run "
@@ -491,23 +414,23 @@ def _resolve_events(case, events, i, gen_machine, n_steps, step_s):
                     raise ValueError(f"generator at bus {ev.bus} is tripped twice")
                 tripped.add(g)
                 if g in gen_machine:
-                    out.append((step, kn.EV_MACHINE_TRIP, gen_machine[g], 0.0, g))
+                    out.append((step, network_kernel.EV_MACHINE_TRIP, gen_machine[g], 0.0, g))
                 else:
-                    out.append((step, kn.EV_STATIC_TRIP, int(case.gen_bus[g]), 0.0, g))
+                    out.append((step, network_kernel.EV_STATIC_TRIP, int(case.gen_bus[g]), 0.0, g))
             elif isinstance(ev, LoadStep):
                 b = case.bus_index(_as_int_bus(f"{where}.bus", ev.bus))
-                out.append((step, kn.EV_LOAD_STEP, b, ev.size_mw / case.base_mva, 0))
+                out.append((step, network_kernel.EV_LOAD_STEP, b, ev.size_mw / case.base_mva, 0))
             elif isinstance(ev, MechanicalPowerStep):
                 g = case.generator_index(_as_int_bus(f"{where}.bus", ev.bus), ev.id)
                 if g not in gen_machine:
                     raise ValueError(f"the generator at bus {ev.bus} has no dynamic (machine) "
                                      "record, so it has no mechanical power to step")
-                out.append((step, kn.EV_MECH_STEP, gen_machine[g],
+                out.append((step, network_kernel.EV_MECH_STEP, gen_machine[g],
                             ev.size_mw / case.gen_mbase_mva[g], 0))
             else:
                 k = case.branch_index(_as_int_bus(f"{where}.from_bus", ev.from_bus),
-                                      _as_int_bus(f"{where}.to_bus", ev.to_bus), ev.ckt)
-                out.append((step, kn.EV_BRANCH_TRIP, k, 0.0, 0))
+                                      _as_int_bus(f"{where}.to_bus", ev.to_bus), ev.id)
+                out.append((step, network_kernel.EV_LINE_TRIP, k, 0.0, 0))
         except ValueError as exc:
             if str(exc).startswith(where):
                 raise

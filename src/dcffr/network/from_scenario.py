@@ -1,7 +1,8 @@
 """Scenario files with ``grid.model = "network"`` → the multi-machine simulator → BatchResult.
 
-Maps validated :class:`~dcffr.scenario.Scenario` objects onto :func:`dcffr.network.simulate_network`
-(same contract as the aggregate path in :mod:`dcffr.solver`): scenarios that share the case,
+Maps validated :class:`~dcffr.scenario.Scenario` objects onto
+:func:`dcffr.network.simulate.simulate_network` (same contract as the aggregate path in
+:mod:`dcffr.aggregate.simulate`): scenarios that share the case,
 load model, step, duration, method and metered buses run in one batched compiled call. Grid
 metrics are computed on the centre-of-inertia frequency; each data center is driven by its own
 bus meter (or the COI, ``measurement.source = "coi"``).
@@ -13,14 +14,15 @@ from functools import lru_cache
 
 import numpy as np
 
-from .kernels.datacenter import OUTPUT_NAMES
-from .kernels.metrics import DC_METRICS, GRID_METRICS
-from .network import (BranchTrip, GeneratorTrip, LoadStep, MechanicalPowerStep,
-                      NetworkDataCenter, NetworkScenario, simulate_network)
-from .models.network import CaseDataError, load_case, load_ieee39
-from .params import ScenarioError
-from .results import BatchResult
-from .scenario import NetworkGrid, Scenario
+from ..kernels.datacenter import OUTPUT_NAMES
+from ..kernels.metrics import DC_METRICS, GRID_METRICS
+from ..models.grid import NetworkGrid
+from ..params import ScenarioError
+from ..results import BatchResult, datacenter_prefix, status_text
+from ..scenario import Scenario
+from .case import CaseDataError, ieee39_paths, load_case, load_ieee39
+from .events import GeneratorTrip, LineTrip, LoadStep, MechanicalPowerStep
+from .simulate import NetworkDataCenter, NetworkScenario, simulate_network
 
 
 @lru_cache(maxsize=8)
@@ -29,7 +31,6 @@ def _case(raw: str | None, dyr: str | None):
         if raw is None and dyr is None:
             return load_ieee39()
         if raw is None or dyr is None:
-            from .models.network import ieee39_paths
             raw_default, dyr_default = ieee39_paths()
             raw, dyr = raw or str(raw_default), dyr or str(dyr_default)
         return load_case(raw, dyr)
@@ -48,7 +49,7 @@ def _network_events(scenario: Scenario) -> tuple:
         elif e.kind == "mechanical_power_step":
             out.append(MechanicalPowerStep(e.time_s, e.bus, e.size_mw, e.id))
         elif e.kind == "line_trip":
-            out.append(BranchTrip(e.time_s, e.bus, e.to_bus, e.id))
+            out.append(LineTrip(e.time_s, e.bus, e.to_bus, e.id))
         else:
             raise ScenarioError(f"{where}.kind = {e.kind!r}: not available on the network model "
                                 "(use generator_trip, load_step, mechanical_power_step or line_trip)")
@@ -76,7 +77,8 @@ def simulate_network_scenarios(scenarios: list[Scenario], record: bool = True) -
     status: list[str] = [""] * n
     signals: dict[str, np.ndarray] = {}
     time_s = np.zeros(0)
-    single_dc = all(len(s.datacenters) <= 1 for s in scenarios)
+    dc_names = tuple(tuple(d.name for d in s.datacenters) for s in scenarios)
+    single_dc = all(len(names) <= 1 for names in dc_names)
     for key, idx in groups.items():
         raw, dyr, load_model, step_s, n_steps, method, record_every, buses = key
         case = _case(raw, dyr)
@@ -91,22 +93,19 @@ def simulate_network_scenarios(scenarios: list[Scenario], record: bool = True) -
             dcs = tuple(NetworkDataCenter(bus=d.bus, model=d, signal=d.measurement.source)
                         for d in s.datacenters)
             batch.append(NetworkScenario(events=_network_events(s), datacenters=dcs,
-                                         inertia_h_s=s.grid.inertia_h_s, label=s.name))
+                                         inertia_h_s=s.grid.inertia_h_s, name=s.name))
         try:
             res = simulate_network(case, batch, duration_s=n_steps * step_s, step_s=step_s,
                                    load_model=load_model, buses=buses, record_every=record_every,
-                                   record=record, method="rk4" if method == "rk4" else "trapezoid")
+                                   record=record, method=method)
         except (CaseDataError, ValueError) as exc:
             raise ScenarioError(f"network model: {exc}") from None
         for j, name in enumerate(GRID_METRICS):
             mg[idx, j] = res.metrics[name]
         md[idx, :res.datacenter_metrics.shape[1]] = res.datacenter_metrics[:, :nd_max]
         for j, i in enumerate(idx):
-            code = int(res.status[j])
-            status[i] = "ok" if code == 0 else (
-                f"diverged at t = {res.fail_time_s[j]:.3f} s" if code == 1 else
-                f"network solution failed at t = {res.fail_time_s[j]:.3f} s")
-            if code != 0:
+            status[i] = status_text(int(res.status[j]), res.fail_time_s[j])
+            if status[i] != "ok":
                 mg[i] = np.nan
                 md[i] = np.nan
         if record:
@@ -122,10 +121,10 @@ def simulate_network_scenarios(scenarios: list[Scenario], record: bool = True) -
                 put(f"bus_{bus}_frequency_hz", arr)
             if res.datacenter is not None:
                 for j, i in enumerate(idx):
-                    for d, center in enumerate(scenarios[i].datacenters):
-                        prefix = "" if single_dc else f"{center.name}_"
+                    names = dc_names[i]
+                    for d in range(len(names)):
+                        prefix = datacenter_prefix(names, d, single_dc)
                         for o, oname in enumerate(OUTPUT_NAMES):
                             put(prefix + oname, res.datacenter[j, :, d, o], [i])
-    dc_names = tuple(tuple(d.name for d in s.datacenters) for s in scenarios)
     return BatchResult(time_s=time_s, signals=signals, metrics_grid=mg, metrics_dc=md,
                        dc_names=dc_names, status=tuple(status))

@@ -1,7 +1,8 @@
 """Assemble scenarios of the aggregated grid into the packed arrays of the batch kernel.
 
-This is the only place where SI scenario values become per unit of ``base_mw`` (AGC limits)
-or packed kernel rows. Scenarios in one batch must share the step and duration.
+Here the aggregate path's SI scenario values become per unit of ``base_mw`` (AGC limits) or
+packed kernel rows (the network path converts in :mod:`dcffr.network.simulate`). Scenarios in
+one batch must share the step and duration.
 """
 
 from __future__ import annotations
@@ -10,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import aggregate as K
-from .kernels.datacenter import N_PARAMS, pack_datacenter
-from .models.grid import AggregateGrid
-from .params import ScenarioError
-from .scenario import Scenario
+from ..kernels import aggregate as K
+from ..kernels.datacenter import N_PARAMS, pack_datacenter
+from ..models.grid import AggregateGrid
+from ..params import ScenarioError
+from ..scenario import Scenario
 
 
 @dataclass(frozen=True)

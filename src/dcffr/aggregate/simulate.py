@@ -1,0 +1,64 @@
+"""Kernel entry of the aggregated grid path: packed scenarios → compiled batch kernel → BatchResult."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..kernels import aggregate as K
+from ..kernels.datacenter import N_OUT, OUTPUT_NAMES
+from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
+from ..results import BatchResult, datacenter_prefix, status_text
+from ..scenario import Scenario
+from .pack import PackedBatch, pack
+
+
+def run_packed(pb: PackedBatch, record: bool):
+    """Run packed aggregate-grid inputs through the batch kernel.
+
+    Returns (recording (n, n_rec, n_signals) or a dummy, metrics_grid, metrics_dc,
+    status codes, failure times [s]).
+    """
+    n = pb.grid.shape[0]
+    nd = pb.dc.shape[1]
+    n_rec = pb.n_steps // pb.record_every + 1
+    n_sig = K.N_GRID_SIG + nd * N_OUT
+    rec = np.full((n, n_rec, n_sig), np.nan) if record else np.zeros((1, 1, 1))
+    mg = np.full((n, len(GRID_METRICS)), np.nan)
+    md = np.full((n, nd, len(DC_METRICS)), np.nan)
+    status = np.zeros(n, dtype=np.int64)
+    fail_t = np.full(n, np.nan)
+    K.simulate_batch(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw, pb.prof_t,
+                     pb.prof_mw, pb.n_prof, pb.step_s, pb.n_steps, pb.method, pb.record_every,
+                     record, rocof_lag_steps(pb.step_s), rec, mg, md, status, fail_t)
+    return rec, mg, md, status, fail_t
+
+
+def signal_names(dc_names: tuple[str, ...], n_slots: int, single: bool) -> list[str]:
+    """Names of the recorded columns: the grid signals, then each data-center slot's outputs."""
+    names = list(K.GRID_SIGNALS)
+    for d in range(n_slots):
+        prefix = datacenter_prefix(dc_names, d, single)
+        names += [prefix + s for s in OUTPUT_NAMES]
+    return names
+
+
+def simulate_packed(pb: PackedBatch, dc_names: tuple[tuple[str, ...], ...],
+                    record: bool) -> BatchResult:
+    """Run a packed batch and name its outputs (signals only when ``record``)."""
+    n = pb.grid.shape[0]
+    rec, mg, md, status, fail_t = run_packed(pb, record)
+    signals: dict[str, np.ndarray] = {}
+    time_s = np.arange(pb.n_steps // pb.record_every + 1) * pb.step_s * pb.record_every
+    if record:
+        single = all(len(names) <= 1 for names in dc_names)
+        names = signal_names(dc_names[0], pb.dc.shape[1], single)
+        signals = {name: rec[:, :, j] for j, name in enumerate(names)}
+    return BatchResult(time_s=time_s, signals=signals, metrics_grid=mg, metrics_dc=md,
+                       dc_names=dc_names,
+                       status=tuple(status_text(status[i], fail_t[i]) for i in range(n)))
+
+
+def simulate_aggregate(scenarios: list[Scenario], record: bool) -> BatchResult:
+    """Simulate aggregate-grid scenarios in one batched compiled call."""
+    dc_names = tuple(tuple(d.name for d in s.datacenters) for s in scenarios)
+    return simulate_packed(pack(scenarios), dc_names, record)

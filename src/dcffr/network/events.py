@@ -1,0 +1,79 @@
+"""Disturbances of the network model as small typed records with a ``time_s`` field [s]."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+#: unit that carries the paper's "200 MW generation loss" as a mechanical-power step:
+#: bus 38 (830 MW on 1684 MVA, VMAX 1.05 -> 938 MW up and 830 MW down of headroom)
+DEFAULT_MECH_STEP_BUS = 38
+
+
+
+def _check_time(name, t):
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0:
+        raise ValueError(f"{name}.time_s = {t!r}: must be a finite number >= 0 s")
+
+
+def _check_mw(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{name}.size_mw = {v!r}: must be a finite number [MW]")
+
+
+@dataclass(frozen=True)
+class GeneratorTrip:
+    """Trip of the generator at ``bus`` (``id`` if several): its machine, governor and
+    injection are removed; a tripped machine leaves the COI. A unit without a dynamic record
+    (e.g. a wind unit) loses its P and its voltage control."""
+
+    time_s: float
+    bus: int
+    id: str | None = None
+
+    def __post_init__(self):
+        _check_time("generator_trip", self.time_s)
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """Extra load ``size_mw`` at ``bus`` from ``time_s`` on (positive = more load), with the
+    case's load model (its value at the pre-event bus voltage)."""
+
+    time_s: float
+    bus: int
+    size_mw: float
+
+    def __post_init__(self):
+        _check_time("load_step", self.time_s)
+        _check_mw("load_step", self.size_mw)
+
+
+@dataclass(frozen=True)
+class MechanicalPowerStep:
+    """Step of ``-size_mw`` in the mechanical power of the unit at ``bus`` (positive
+    ``size_mw`` = less mechanical power = worse for the grid), added after its governor."""
+
+    time_s: float
+    bus: int = DEFAULT_MECH_STEP_BUS
+    size_mw: float = 200.0
+    id: str | None = None
+
+    def __post_init__(self):
+        _check_time("mechanical_power_step", self.time_s)
+        _check_mw("mechanical_power_step", self.size_mw)
+
+
+@dataclass(frozen=True)
+class LineTrip:
+    """Opening of the branch (line or transformer) ``from_bus``-``to_bus``, circuit ``id``
+    (needed only when the two buses have several circuits)."""
+
+    time_s: float
+    from_bus: int
+    to_bus: int
+    id: str | None = None
+
+    def __post_init__(self):
+        _check_time("line_trip", self.time_s)
