@@ -30,7 +30,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Sequence
 
 
 class CaseFormatError(ValueError):
@@ -664,7 +664,3 @@ def read_dyr(path: str | os.PathLike) -> DyrData:
         raise CaseFormatError(path, start, "DYR record is not terminated by '/'")
     return DyrData(str(path), tuple(records))
 
-
-def iter_lines_with_numbers(path) -> Iterable[tuple[int, str]]:  # pragma: no cover - helper
-    """(line number, text) pairs of a file (used by tests to build malformed copies)."""
-    return iter(_logical_lines(path))
