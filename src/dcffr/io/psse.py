@@ -21,7 +21,7 @@ DYR: ``GENCLS``, ``GENROU``, ``TGOV1``, ``IEEEG1`` records (``BUS 'MODEL' ID p1 
 records may span lines). Any other model name raises.
 
 All returned values are in the file's own units (MW, Mvar, kV, per unit on the stated
-bases); conversion to a common base is done in :mod:`dcffr.models.network`.
+bases); conversion to a common base is done in :mod:`dcffr.network.case`.
 """
 
 from __future__ import annotations
