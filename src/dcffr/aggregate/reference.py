@@ -1,0 +1,685 @@
+"""Reference model of one aggregate-grid scenario in plain numpy and scipy: read the physics here.
+
+One scenario of the aggregated (single-bus) grid and its data centers, written as a
+right-hand side ``rhs(t, x, u, params)`` (python-control's argument order) and integrated by
+:func:`simulate_reference` with :func:`scipy.integrate.solve_ivp`. It implements
+``docs/model.md`` §1–2 a second time, independently of the compiled kernels
+(``dcffr.kernels``): it imports none of their code and derives its constants from the
+scenario's fields itself. ``tests/test_reference_model.py`` checks every shipped aggregate
+scenario against the kernel (``dcffr.simulate``).
+
+Units. SI at the interface (MW, MWh, Hz, s). Inside the grid equations, per unit where the
+field uses it: ``omega = Δf / f0`` [pu], AGC in pu of ``base_mw``, each governor group in pu
+of its own rating ``share · base_mw``. Data-center states are in MW, MWh and Hz.
+
+Signs (as everywhere in dcffr): ``size_mw > 0`` is worse for the grid, ``P_ups > 0``
+discharges the battery, a "support" > 0 lowers the data center's grid draw.
+
+State vector ``x`` (names from :func:`state_names`)::
+
+    omega [pu], p_agc [pu of base_mw],
+    per governor group g:   v_g (valve) [pu], z_g (lead-lag state) [pu]
+    per data center d:      f_filt [Hz], r_fast [MW], r_sched [MW], p_ups [MW], p_cool [MW],
+                            e_batt [MWh], backlog [MWh]
+
+Where this path differs from the kernel's, by design (both approximate the same
+continuous-time model; the tests bound the difference):
+
+* time integration: adaptive DOP853 instead of fixed-step RK4; the trajectory is sampled on
+  the scenario's step grid ``k · step_s`` and the metrics use the same definitions as the
+  kernel's (README "Metrics") on those samples;
+* a step event acts at its exact time (the kernel: from the first step starting at or after
+  it); the integration is split there, so no step straddles it;
+* the deadband is a discrete mode per data center, switched where ``|Δf_m|`` crosses
+  ``deadband_hz`` (located by ``solve_ivp``'s event finder, then the integration restarts);
+  the kernel evaluates ``|Δf_m| > Δf_th`` at every RK stage;
+* the measurement delay is exact, ``Δf_m(t) = Δf_meas(t − delay_s)``, read from the dense
+  output of the integration so far (a history buffer). The integration is broken into pieces
+  no longer than the delay (method of steps), so the delayed value is always history, and
+  at the delay-shifted times of every discontinuity. The kernel rounds the delay to whole steps
+  and holds the delayed sample over a step;
+* limits are non-windup (the rate is zeroed where the state sits at a limit and is pushed
+  outward) and outputs are clipped to the limits; the kernel also projects the states onto
+  the limits after every step. For the fixed limits (valves, AGC, the IT reduction window,
+  the empty queue) the two are the same continuous-time rule. For the UPS limits that move
+  with the SOC and the facility load, the kernel's lag state follows a limit moving inward at
+  once, this path's state relaxes to it with the UPS lag ``tau_s`` (the output is clipped in
+  both, so they differ only while the limit moves inward and briefly after it).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.integrate import solve_ivp, trapezoid
+
+from ..models.grid import AggregateGrid
+from ..params import ScenarioError
+from ..scenario import Scenario
+
+SECONDS_PER_HOUR = 3600.0
+RECOVERY_BAND_HZ = 0.02        # README "Metrics": |Δf| <= 0.02 Hz counts as recovered
+ROCOF_WINDOW_S = 0.1           # README "Metrics": RoCoF over 0.1 s
+LOOK_AHEAD_S = 1e-9            # after a deadband crossing, the new mode is read this much later
+DC_STATE_NAMES = ("f_filt_hz", "r_fast_mw", "r_sched_mw", "p_ups_mw", "p_cool_mw",
+                  "e_batt_mwh", "backlog_mwh")
+
+
+# --- constants, in the form the equations use --------------------------------------------
+
+@dataclass(frozen=True)
+class GovernorConstants:
+    """One governor group, per unit of its rating ``share · base_mw`` (docs/model.md §1)."""
+
+    share: float          # group rating / base_mw [1]
+    p_ref_pu: float       # reference = initial mechanical output [pu]
+    gain_pu: float        # Km / R [pu power per pu frequency]
+    t1_s: float           # governor/valve lag T1 [s] (0: none)
+    t2_s: float           # lead T2 of (1 + s T2)/(1 + s T3) [s]
+    t3_s: float           # lag T3 [s]
+    v_max_pu: float       # absolute valve limits [pu]
+    v_min_pu: float
+    dt_pu: float          # turbine damping Dt [pu/pu]
+
+
+@dataclass(frozen=True)
+class AgcConstants:
+    """Single-area AGC: ``dP_agc/dt = −ki · β · ω``, limited to [p_min, p_max] [pu of base]."""
+
+    ki_per_s: float
+    bias_pu: float
+    p_min_pu: float
+    p_max_pu: float
+
+
+@dataclass(frozen=True)
+class DataCenterConstants:
+    """One data center, SI units (docs/model.md §2; the names follow the TOML's)."""
+
+    name: str
+    power_mw: float             # pre-event grid draw P_dc0 [MW]
+    it_power_mw: float          # P_it0 = power_mw / PUE [MW]
+    cooling_power_mw: float     # P_cool0 = power_mw − P_it0 [MW]
+    pue: float
+    it_peak_mw: float           # P_peak from P_it0 = P_idle + (P_peak − P_idle) u [MW]
+    it_curtailable_mw: float    # noncritical_fraction · (P_it0 − P_idle) [MW]
+    it_k_mw_per_hz: float       # K_srv [MW/Hz]
+    it_tau_s: float
+    it_restore_tau_s: float
+    scheduler: bool
+    scheduler_tau_s: float
+    catchup_mw: float
+    backlog_taper_mwh: float
+    ups_k_mw_per_hz: float      # K_UPS [MW/Hz]
+    ups_tau_s: float
+    energy_mwh: float
+    ups_power_max_mw: float     # discharge rating (default P_it0) [MW]
+    ups_charge_max_mw: float    # charge rating (default: the discharge rating) [MW]
+    soc_floor: float            # max(soc_min, backup_reserve_mwh / energy_mwh)
+    soc_max: float
+    soc_initial: float
+    eta_discharge: float
+    eta_charge: float
+    allow_export: bool
+    recharge_target_soc: float
+    recharge_power_mw: float
+    soc_taper: float
+    cooling_tau_s: float        # 0: cooling follows IT at once
+    filter_tau_s: float         # 0: no measurement filter
+    delay_s: float              # 0: no measurement delay
+    deadband_hz: float
+    continuous_deadband: bool   # deadband_kind == "continuous"
+    strategy: str               # "none" | "ups_only" | "coordinated"
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    """Everything :func:`rhs` needs for one scenario."""
+
+    f0_hz: float
+    base_mw: float
+    inertia_h_s: float
+    damping_pu: float
+    agc: AgcConstants | None
+    governors: tuple[GovernorConstants, ...]
+    datacenters: tuple[DataCenterConstants, ...]
+    step_events: tuple[tuple[float, float], ...]                # (time_s, size_mw)
+    profiles: tuple[tuple[np.ndarray, np.ndarray], ...]        # (time_s, power_mw), absolute time
+    first_event_s: float
+
+
+def _governor_constants(g) -> GovernorConstants:
+    # A reheat unit Km (1 + FH TR s) / (R (1 + TR s)) is the TGOV1 structure with T2 = FH TR,
+    # T3 = TR (Anderson & Mirheydar 1990); its governor lag is t1_s, as the kernel uses it.
+    t2, t3 = (g.fh * g.tr_s, g.tr_s) if g.kind == "reheat" else (g.t2_s, g.t3_s)
+    return GovernorConstants(share=g.share, p_ref_pu=g.loading_pu, gain_pu=g.km / g.droop_pu,
+                             t1_s=g.t1_s, t2_s=t2, t3_s=t3, v_max_pu=g.vmax_pu,
+                             v_min_pu=g.vmin_pu, dt_pu=g.dt_pu)
+
+
+def _datacenter_constants(dc) -> DataCenterConstants:
+    it, ups = dc.it, dc.ups
+    it0 = dc.power_mw / dc.pue
+    peak = it0 / (it.idle_fraction + (1.0 - it.idle_fraction) * it.utilization)
+    idle = it.idle_fraction * peak
+    ups_max = it0 if ups.power_max_mw is None else ups.power_max_mw
+    charge_max = ups_max if ups.charge_power_max_mw is None else ups.charge_power_max_mw
+    return DataCenterConstants(
+        name=dc.name, power_mw=dc.power_mw, it_power_mw=it0, cooling_power_mw=dc.power_mw - it0,
+        pue=dc.pue, it_peak_mw=peak, it_curtailable_mw=it.noncritical_fraction * (it0 - idle),
+        it_k_mw_per_hz=it.k_mw_per_hz, it_tau_s=it.tau_s, it_restore_tau_s=it.restore_tau_s,
+        scheduler=it.scheduler, scheduler_tau_s=it.scheduler_tau_s, catchup_mw=it.catchup_mw,
+        backlog_taper_mwh=it.backlog_taper_mwh, ups_k_mw_per_hz=ups.k_mw_per_hz,
+        ups_tau_s=ups.tau_s, energy_mwh=ups.energy_mwh, ups_power_max_mw=ups_max,
+        ups_charge_max_mw=charge_max,
+        soc_floor=max(ups.soc_min, ups.backup_reserve_mwh / ups.energy_mwh),
+        soc_max=ups.soc_max, soc_initial=ups.soc_initial, eta_discharge=ups.eta_discharge,
+        eta_charge=ups.eta_charge, allow_export=ups.allow_export,
+        recharge_target_soc=ups.recharge_target_soc, recharge_power_mw=ups.recharge_power_mw,
+        soc_taper=ups.soc_taper, cooling_tau_s=dc.cooling.tau_s,
+        filter_tau_s=dc.measurement.filter_tau_s, delay_s=dc.measurement.delay_s,
+        deadband_hz=dc.control.deadband_hz,
+        continuous_deadband=dc.control.deadband_kind == "continuous",
+        strategy=dc.control.strategy)
+
+
+def reference_params(scenario: Scenario) -> ReferenceParams:
+    """Constants of one aggregate-grid scenario, from its validated fields."""
+    grid = scenario.grid
+    if not isinstance(grid, AggregateGrid):
+        raise ScenarioError(f"grid.model = {grid.model!r}: the reference model needs 'aggregate'")
+    agc = None
+    if grid.agc is not None:
+        natural = sum(g.share * g.km / g.droop_pu for g in grid.governor) + grid.damping_pu
+        bias = natural if grid.agc.bias_pu is None else grid.agc.bias_pu
+        agc = AgcConstants(ki_per_s=grid.agc.ki_per_s, bias_pu=bias,
+                           p_min_pu=grid.agc.p_min_mw / grid.base_mw,
+                           p_max_pu=grid.agc.p_max_mw / grid.base_mw)
+    steps = tuple((e.time_s, e.size_mw) for e in scenario.events
+                  if e.kind in ("generation_loss", "load_step"))
+    profiles = tuple((np.asarray(e.profile_time_s, float), np.asarray(e.profile_mw, float))
+                     for e in scenario.events if e.kind == "power_profile")
+    return ReferenceParams(
+        f0_hz=grid.f_nominal_hz, base_mw=grid.base_mw, inertia_h_s=grid.inertia_h_s,
+        damping_pu=grid.damping_pu, agc=agc,
+        governors=tuple(_governor_constants(g) for g in grid.governor),
+        datacenters=tuple(_datacenter_constants(d) for d in scenario.datacenters),
+        step_events=steps, profiles=profiles,
+        first_event_s=min((e.time_s for e in scenario.events), default=0.0))
+
+
+def state_names(params: ReferenceParams) -> tuple[str, ...]:
+    """Names of the entries of the state vector ``x``."""
+    names = ["omega_pu", "p_agc_pu"]
+    for g in range(len(params.governors)):
+        names += [f"gov{g}_valve_pu", f"gov{g}_leadlag_pu"]
+    for dc in params.datacenters:
+        names += [f"{dc.name}_{n}" for n in DC_STATE_NAMES]
+    return tuple(names)
+
+
+def initial_state(params: ReferenceParams) -> np.ndarray:
+    """Pre-event steady state: ω = 0, governors at their reference, no reduction, UPS idle,
+    cooling at P_cool0, battery at soc_initial, empty work queue."""
+    x = [0.0, 0.0]
+    for g in params.governors:
+        x += [g.p_ref_pu, g.p_ref_pu]
+    for dc in params.datacenters:
+        x += [0.0, 0.0, 0.0, 0.0, dc.cooling_power_mw, dc.soc_initial * dc.energy_mwh, 0.0]
+    return np.array(x)
+
+
+# --- blocks -------------------------------------------------------------------------------
+
+def clip(value: float, lower: float, upper: float) -> float:
+    """``min(max(value, lower), upper)`` [unit of value]."""
+    return min(max(value, lower), upper)
+
+
+def non_windup_rate(state: float, rate: float, lower: float, upper: float) -> float:
+    """Rate of a non-windup limited state [unit/s]: zero where the state sits at a limit and is
+    pushed outward, else ``rate`` (the anti-windup lag of IEEE Std 421.5 Annex E)."""
+    if (state >= upper and rate > 0.0) or (state <= lower and rate < 0.0):
+        return 0.0
+    return rate
+
+
+def deadband_error_hz(df_hz: float, deadband_hz: float, continuous: bool) -> float:
+    """Deviation the droop acts on once outside the band [Hz] (docs/model.md §2, paper Fig. 4):
+    the whole deviation (step kind) or its excess over the band (continuous kind)."""
+    return df_hz - math.copysign(deadband_hz, df_hz) if continuous else df_hz
+
+
+def soc_room(distance: float, taper: float) -> float:
+    """BMS power factor in [0, 1] at a SOC ``distance`` from a limit: linear over ``taper``."""
+    return clip(distance / taper, 0.0, 1.0)
+
+
+def ups_limits_mw(soc: float, facility_load_mw: float,
+                  dc: DataCenterConstants) -> tuple[float, float]:
+    """(lower, upper) UPS terminal power [MW]: ``[−P_ch,max φ_ch, P_max φ_dis]`` with the BMS
+    taper ``φ_dis = room(SOC − SOC_floor)``, ``φ_ch = room(SOC_max − SOC)``; without export
+    also ``P_ups ≤ P_it + P_cool`` (docs/model.md §2, UPS)."""
+    upper = dc.ups_power_max_mw * soc_room(soc - dc.soc_floor, dc.soc_taper)
+    lower = -dc.ups_charge_max_mw * soc_room(dc.soc_max - soc, dc.soc_taper)
+    if not dc.allow_export:
+        upper = min(upper, max(facility_load_mw, 0.0))
+    return lower, upper
+
+
+# --- one data center ------------------------------------------------------------------------
+
+class DataCenterSignals(NamedTuple):
+    """Outputs of one data center (the kernel's ``OUTPUT_NAMES``), SI units."""
+
+    p_dc_mw: float            # grid draw P_it + P_cool − P_ups
+    p_it_mw: float
+    p_cool_mw: float
+    p_ups_mw: float           # > 0 discharge, at the terminals
+    soc: float
+    backlog_mwh: float
+    command_mw: float         # support commanded while active (0 in band)
+    active: float             # 1 outside the deadband
+    f_meas_dev_hz: float      # controller input Δf_m
+    it_reduction_mw: float    # r_it = P_it0 − P_it (< 0: catch-up above nominal)
+
+
+def measured_hz(x_dc, df_raw_hz: float, dc: DataCenterConstants) -> float:
+    """Deviation after the optional first-order measurement filter, before the delay [Hz]."""
+    return x_dc[0] if dc.filter_tau_s > 0.0 else df_raw_hz
+
+
+def datacenter_rhs(x_dc, df_raw_hz: float, df_delayed_hz: float, active: bool,
+                   dc: DataCenterConstants) -> tuple[list[float], DataCenterSignals]:
+    """Rates of one data center's 7 states and its outputs (docs/model.md §2).
+
+    ``df_raw_hz``: deviation seen at the meter now [Hz]; ``df_delayed_hz``: the measured
+    deviation at ``t − delay_s`` (used when a delay is set); ``active``: deadband mode,
+    ``|Δf_m| > deadband_hz``.
+    """
+    f_filt, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = x_dc
+    d_filt = (df_raw_hz - f_filt) / dc.filter_tau_s if dc.filter_tau_s > 0.0 else 0.0
+    df = df_delayed_hz if dc.delay_s > 0.0 else measured_hz(x_dc, df_raw_hz, dc)
+
+    # coordinated controller, paper eq. 11 with corrected signs: demands in MW, > 0 = support
+    on = active and dc.strategy != "none"
+    coordinated = dc.strategy == "coordinated"
+    error = deadband_error_hz(df, dc.deadband_hz, dc.continuous_deadband) if on else 0.0
+    s_ups = -dc.ups_k_mw_per_hz * error
+    s_it = -dc.it_k_mw_per_hz * error if coordinated else 0.0
+
+    # catch-up above nominal IT power only while the queue holds deferred work [MW]
+    resume = (min(dc.it_peak_mw - dc.it_power_mw, dc.catchup_mw)
+              * soc_room(backlog, dc.backlog_taper_mwh))
+    curtail = dc.it_curtailable_mw
+
+    # fast IT loop (DVFS, eq. 8 corrected): tau_it while active, restore_tau in band
+    if coordinated and on:
+        c_fast, tau_fast = clip(s_it, -resume, curtail), dc.it_tau_s
+    else:
+        c_fast, tau_fast = 0.0, dc.it_restore_tau_s
+    d_fast = (c_fast - r_fast) / tau_fast
+
+    # scheduler: defers work to take over the UPS share; in band it catches up the queue
+    if coordinated and dc.scheduler:
+        c_sched = (clip(s_ups, min(-resume - r_fast, 0.0), max(curtail - r_fast, 0.0))
+                   if on else -resume)
+    else:
+        c_sched = 0.0
+    d_sched = (c_sched - r_sched) / dc.scheduler_tau_s
+
+    # the total reduction stays in [-(P_peak - P_it0), curtail]: at a bound the scheduler
+    # gives way (IT power never exceeds P_peak, never drops below the critical load)
+    r_low, r_high = -(dc.it_peak_mw - dc.it_power_mw), curtail
+    r_total = r_fast + r_sched
+    d_total = d_fast + d_sched
+    if (r_total >= r_high and d_total > 0.0) or (r_total <= r_low and d_total < 0.0):
+        d_sched -= d_total
+    r_it = max(clip(r_total, r_low, r_high), -resume)   # catch-up never exceeds the queue
+    p_it = dc.it_power_mw - r_it
+
+    # cooling follows the IT heat through the PUE
+    cool_target = (dc.pue - 1.0) * p_it
+    if dc.cooling_tau_s > 0.0:
+        p_cool, d_cool = x_cool, (cool_target - x_cool) / dc.cooling_tau_s
+    else:
+        p_cool, d_cool = cool_target, 0.0
+
+    # UPS (eq. 9 corrected): droop less what the scheduler took over; recharge in band
+    soc = e_batt / dc.energy_mwh
+    if dc.strategy == "none":
+        c_ups = 0.0
+    elif on:
+        c_ups = s_ups - r_sched if coordinated else s_ups
+    else:
+        c_ups = -dc.recharge_power_mw * soc_room(dc.recharge_target_soc - soc, dc.soc_taper)
+    lower, upper = ups_limits_mw(soc, p_it + p_cool, dc)
+    c_ups = clip(c_ups, lower, upper)
+    p_ups = clip(x_ups, lower, upper)
+    d_ups = non_windup_rate(x_ups, (c_ups - x_ups) / dc.ups_tau_s, lower, upper)
+
+    # battery (eq. 10 corrected) [MWh/s]: the cells give P/eta_dis, store eta_ch of the charge
+    if p_ups > 0.0:
+        d_energy = -p_ups / dc.eta_discharge / SECONDS_PER_HOUR
+    else:
+        d_energy = -p_ups * dc.eta_charge / SECONDS_PER_HOUR
+
+    # work queue [MWh of IT energy]: deferred work enters, catch-up drains, never below empty
+    d_backlog = non_windup_rate(backlog, r_it / SECONDS_PER_HOUR, 0.0, math.inf)
+
+    rates = [d_filt, d_fast, d_sched, d_ups, d_cool, d_energy, d_backlog]
+    signals = DataCenterSignals(
+        p_dc_mw=p_it + p_cool - p_ups, p_it_mw=p_it, p_cool_mw=p_cool, p_ups_mw=p_ups, soc=soc,
+        backlog_mwh=backlog, command_mw=c_fast + r_sched + c_ups if on else 0.0,
+        active=1.0 if on else 0.0, f_meas_dev_hz=df, it_reduction_mw=r_it)
+    return rates, signals
+
+
+# --- the whole scenario ---------------------------------------------------------------------
+
+class Inputs(NamedTuple):
+    """Inputs ``u`` of :func:`rhs` at time t."""
+
+    p_disturbance_mw: float            # sum of the events [MW] (> 0: worse for the grid)
+    df_delayed_hz: tuple[float, ...]   # per data center: measured Δf at t − delay_s [Hz]
+    active: tuple[bool, ...]           # per data center: deadband mode (|Δf_m| > deadband_hz)
+
+
+def disturbance_mw(t: float, params: ReferenceParams) -> float:
+    """Extra load at t [MW]: the step events from their time on, plus the piecewise-linear
+    profiles (held beyond their ends)."""
+    total = sum(size for time, size in params.step_events if t >= time)
+    for times, power in params.profiles:
+        total += float(np.interp(t, times, power))
+    return total
+
+
+def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
+    """Rates and outputs of the whole scenario (used by :func:`rhs` and :func:`outputs`)."""
+    x = x.tolist() if isinstance(x, np.ndarray) else list(x)   # Python floats: fast scalars
+    omega, p_agc = x[0], x[1]
+    rates = [0.0, 0.0]
+    # AGC (single area): integral of the area control error β ω, non-windup limited
+    if params.agc is not None:
+        a = params.agc
+        rates[1] = non_windup_rate(p_agc, -a.ki_per_s * a.bias_pu * omega, a.p_min_pu, a.p_max_pu)
+    # governor groups, TGOV1 structure (docs/model.md §1), pu of each group's rating
+    sum_share = sum(g.share for g in params.governors)
+    p_mech_pu = 0.0
+    i = 2
+    for g in params.governors:
+        v_state, z = x[i], x[i + 1]
+        u_gov = g.p_ref_pu + p_agc / sum_share - g.gain_pu * omega
+        if g.t1_s > 0.0:
+            v = v_state
+            d_v = non_windup_rate(v_state, (u_gov - v_state) / g.t1_s, g.v_min_pu, g.v_max_pu)
+        else:
+            v, d_v = clip(u_gov, g.v_min_pu, g.v_max_pu), 0.0
+        d_z = (v - z) / g.t3_s
+        p_mech = z + g.t2_s / g.t3_s * (v - z) - g.dt_pu * omega
+        p_mech_pu += g.share * (p_mech - g.p_ref_pu)
+        rates += [d_v, d_z]
+        i += 2
+    # data centers, all seeing the system frequency
+    df_hz = omega * params.f0_hz
+    dc_change_mw = 0.0
+    signals = []
+    for d, dc in enumerate(params.datacenters):
+        dc_rates, sig = datacenter_rhs(x[i:i + 7], df_hz, u.df_delayed_hz[d], u.active[d], dc)
+        rates += dc_rates
+        signals.append(sig)
+        dc_change_mw += sig.p_dc_mw - dc.power_mw
+        i += 7
+    # swing equation on base_mw: 2H dω/dt = ΔPm − (P_dist + ΔP_dc)/base − D ω
+    rates[0] = (p_mech_pu - (u.p_disturbance_mw + dc_change_mw) / params.base_mw
+                - params.damping_pu * omega) / (2.0 * params.inertia_h_s)
+    grid = {"frequency_hz": params.f0_hz * (1.0 + omega), "p_mech_mw": p_mech_pu * params.base_mw,
+            "p_disturbance_mw": u.p_disturbance_mw, "p_agc_mw": p_agc * params.base_mw}
+    return rates, grid, signals
+
+
+def rhs(t: float, x: np.ndarray, u: Inputs, params: ReferenceParams) -> np.ndarray:
+    """State derivatives dx/dt of one scenario at time t [state units / s]."""
+    return np.array(_evaluate(t, x, u, params)[0])
+
+
+def outputs(t: float, x: np.ndarray, u: Inputs, params: ReferenceParams) -> dict[str, float]:
+    """Named outputs at time t: the grid signals, then each data center's (prefixed
+    ``<name>_`` when there are several, as ``dcffr.simulate`` names them)."""
+    _, grid, signals = _evaluate(t, x, u, params)
+    out = dict(grid)
+    prefix = len(params.datacenters) > 1
+    for dc, sig in zip(params.datacenters, signals):
+        for name, value in sig._asdict().items():
+            out[f"{dc.name}_{name}" if prefix else name] = value
+    return out
+
+
+# --- integration ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ReferenceResult:
+    """Trajectories sampled at ``time_s`` (the scenario's step grid) and the metrics."""
+
+    time_s: np.ndarray
+    signals: dict[str, np.ndarray]
+    metrics: dict[str, float | None]
+    n_segments: int               # pieces of integration (events, deadband switches, delay)
+
+
+class _History:
+    """Dense output of the pieces integrated so far: the state at any past time."""
+
+    def __init__(self, x0: np.ndarray):
+        self.x0 = x0
+        self.starts: list[float] = []
+        self.pieces: list[tuple[float, float, object, tuple[bool, ...]]] = []
+
+    def add(self, t0: float, t1: float, solution, modes: tuple[bool, ...]) -> None:
+        self.starts.append(t0)
+        self.pieces.append((t0, t1, solution, modes))
+
+    def state(self, t: float) -> np.ndarray:
+        if not self.pieces or t <= self.starts[0]:
+            return self.x0                      # before the start: the steady state
+        j = bisect.bisect_right(self.starts, t) - 1
+        t0, t1, solution, _ = self.pieces[j]
+        return solution(min(t, t1))
+
+
+def _dc_offset(params: ReferenceParams, d: int) -> int:
+    return 2 + 2 * len(params.governors) + 7 * d
+
+
+def _delayed_inputs(t: float, history: _History, params: ReferenceParams) -> tuple[float, ...]:
+    """Per data center: the measured deviation at t − delay_s [Hz] (0 without a delay)."""
+    out = []
+    for d, dc in enumerate(params.datacenters):
+        if dc.delay_s > 0.0:
+            x = history.state(t - dc.delay_s)
+            o = _dc_offset(params, d)
+            out.append(measured_hz(x[o:o + 7], x[0] * params.f0_hz, dc))
+        else:
+            out.append(0.0)
+    return tuple(out)
+
+
+def _controller_input_hz(t, x, d, history, params) -> float:
+    """Δf_m of data center d at (t, x): the deadband compares this with deadband_hz."""
+    dc = params.datacenters[d]
+    if dc.delay_s > 0.0:
+        return _delayed_inputs(t, history, params)[d]
+    o = _dc_offset(params, d)
+    return measured_hz(x[o:o + 7], x[0] * params.f0_hz, dc)
+
+
+def _atol(params: ReferenceParams) -> np.ndarray:
+    """Absolute tolerances per state: 1e-13 pu (6e-12 Hz at 60 Hz), 1e-10 MW, 1e-12 MWh."""
+    atol = [1e-13, 1e-13] + [1e-13, 1e-13] * len(params.governors)
+    atol += [1e-12, 1e-10, 1e-10, 1e-10, 1e-10, 1e-12, 1e-12] * len(params.datacenters)
+    return np.array(atol)
+
+
+def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float = 0.05,
+                       sample_s: float | None = None) -> ReferenceResult:
+    """Integrate one aggregate-grid scenario with ``solve_ivp`` (DOP853) and sample it.
+
+    The integration is split at the step events and the profile breakpoints (time
+    discontinuities), at every deadband crossing (state events: the mode of that data center
+    switches and the integration restarts), and, with a measurement delay, into pieces no
+    longer than the delay and at every break shifted by the delay. ``max_step_s`` bounds the
+    solver's step inside a piece: the deadband event function is checked once per step, so a
+    shorter excursion across the band could go unseen. ``sample_s`` defaults to the scenario's
+    ``step_s``; the metrics are computed on those samples (README "Metrics").
+    """
+    params = reference_params(scenario)
+    sim = scenario.simulation
+    sample_s = sim.step_s if sample_s is None else sample_s
+    t_end = sim.n_steps() * sim.step_s
+    n_dc = len(params.datacenters)
+    delays = [dc.delay_s for dc in params.datacenters if dc.delay_s > 0.0]
+    breaks = {t for t, _ in params.step_events}
+    for times, _ in params.profiles:
+        breaks.update(float(t) for t in times)
+    breaks = {b for b in breaks if 0.0 < b < t_end}
+    breaks |= {b + tau for b in list(breaks) for tau in delays if b + tau < t_end}
+    pending = sorted(breaks)
+
+    x = initial_state(params)
+    history = _History(x.copy())
+    modes = [False] * n_dc
+    atol = _atol(params)
+    t = 0.0
+    stalled = 0
+    while t < t_end:
+        while pending and pending[0] <= t:
+            pending.pop(0)
+        t_next = pending[0] if pending else t_end
+        if delays:
+            t_next = min(t_next, t + min(delays))
+        frozen = tuple(modes)
+
+        def fun(tt, xx, frozen=frozen):
+            u = Inputs(disturbance_mw(tt, params), _delayed_inputs(tt, history, params), frozen)
+            return rhs(tt, xx, u, params)
+
+        events = []
+        for d, dc in enumerate(params.datacenters):
+            if dc.strategy == "none":
+                continue
+
+            def crossing(tt, xx, d=d, db=dc.deadband_hz):
+                return abs(_controller_input_hz(tt, xx, d, history, params)) - db
+            crossing.terminal = True
+            crossing.direction = -1.0 if frozen[d] else 1.0   # leave / enter the active mode
+            crossing.dc = d
+            events.append(crossing)
+        sol = solve_ivp(fun, (t, t_next), x, method="DOP853", rtol=rtol, atol=atol,
+                        max_step=max_step_s, events=events or None, dense_output=True)
+        if sol.status < 0:
+            raise RuntimeError(f"reference integration failed at t = {t:.6f} s: {sol.message}")
+        t_stop = float(sol.t[-1])
+        history.add(t, t_stop, sol.sol, frozen)
+        x = sol.y[:, -1].copy()
+        # the mode of every data center is the side of the band it is on just after t_stop
+        # (on a crossing the side at t_stop itself is a matter of rounding; several data
+        # centers may cross at the same instant, and solve_ivp reports only the first)
+        x_ahead = x + LOOK_AHEAD_S * fun(t_stop, x)
+        for ev in events:
+            modes[ev.dc] = ev(t_stop + LOOK_AHEAD_S, x_ahead) > 0.0
+        if sol.status == 1:                         # a deadband crossing ended the piece
+            for tau in delays:
+                if t_stop + tau < t_end:
+                    bisect.insort(pending, t_stop + tau)
+        # several data centers crossing together end consecutive pieces of (almost) zero length
+        stalled = stalled + 1 if t_stop - t < 1e-12 else 0
+        if stalled > n_dc + 1 or len(history.pieces) > 200_000:
+            raise RuntimeError(f"reference integration stalled at t = {t:.6f} s "
+                               "(a chattering deadband?)")
+        t = t_stop
+
+    time_s = np.arange(int(round(t_end / sample_s)) + 1) * sample_s
+    signals = _sample(time_s, history, params)
+    metrics = reference_metrics(time_s, signals, params)
+    return ReferenceResult(time_s=time_s, signals=signals, metrics=metrics,
+                           n_segments=len(history.pieces))
+
+
+def _sample(time_s: np.ndarray, history: _History, params: ReferenceParams) -> dict:
+    """Outputs at the sample times; a sample on a break belongs to the piece it starts."""
+    piece = np.searchsorted(history.starts, time_s, side="right") - 1
+    rows = []
+    for j in np.unique(piece):
+        t0, t1, solution, modes = history.pieces[j]
+        times = time_s[piece == j]
+        states = solution(np.minimum(times, t1)).T
+        for t, x in zip(times.tolist(), states):
+            u = Inputs(disturbance_mw(t, params), _delayed_inputs(t, history, params), modes)
+            rows.append(outputs(t, x, u, params))
+    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
+
+
+# --- metrics ---------------------------------------------------------------------------------
+
+def reference_metrics(time_s: np.ndarray, signals: dict[str, np.ndarray],
+                      params: ReferenceParams) -> dict[str, float | None]:
+    """The README's metrics from sampled trajectories (numpy; None where undefined)."""
+    t = time_s
+    h = t[1] - t[0]
+    f = signals["frequency_hz"]
+    window = t >= params.first_event_s - 1e-9
+    tw, fw = t[window], f[window]
+    k = int(np.argmin(fw))
+    lag = max(1, int(round(ROCOF_WINDOW_S / h)))
+    out_of_band = np.nonzero(np.abs(fw - params.f0_hz) > RECOVERY_BAND_HZ)[0]
+    if len(out_of_band) == 0:
+        recovery = 0.0
+    elif out_of_band[-1] == len(fw) - 1:
+        recovery = None
+    else:
+        recovery = float(tw[out_of_band[-1]] + h - params.first_event_s)
+    metrics: dict[str, float | None] = {
+        "nadir_hz": float(fw[k]), "nadir_time_s": float(tw[k] - params.first_event_s),
+        "zenith_hz": float(fw.max()),
+        "rocof_max_hz_per_s": float(np.max(np.abs(f[lag:] - f[:-lag])) / (lag * h)),
+        "recovery_time_s": recovery, "frequency_final_hz": float(f[-1])}
+    prefix = len(params.datacenters) > 1
+    for dc in params.datacenters:
+        def sig(name, dc=dc):
+            return signals[f"{dc.name}_{name}" if prefix else name]
+        p_ups = sig("p_ups_mw")
+        active = sig("active") > 0.5
+        net = dc.power_mw - sig("p_dc_mw")
+        window_s = tw[-1] - tw[0]
+        mean_active = p_ups[window & active]
+        key = (lambda name, dc=dc: f"{dc.name}_{name}" if prefix else name)
+        metrics[key("dc_energy_mwh")] = float(trapezoid(net[window], tw)) / SECONDS_PER_HOUR
+        metrics[key("ups_energy_mwh")] = float(
+            trapezoid(np.maximum(p_ups[window], 0.0), tw)) / SECONDS_PER_HOUR
+        metrics[key("ups_power_peak_mw")] = float(max(0.0, p_ups[window].max()))
+        metrics[key("ups_power_mean_mw")] = float(mean_active.mean()) if len(mean_active) else None
+        metrics[key("it_reduction_peak_mw")] = float(
+            max(0.0, (dc.it_power_mw - sig("p_it_mw")[window]).max()))
+        deferred = trapezoid(np.maximum(sig("it_reduction_mw")[window], 0.0), tw)
+        metrics[key("task_delay_ratio")] = (float(deferred / (dc.it_power_mw * window_s))
+                                            if window_s > 0 else 0.0)
+        metrics[key("soc_min")] = float(sig("soc").min())
+        metrics[key("response_latency_s")] = _latency_s(t, active, sig("command_mw"), net)
+    return metrics
+
+
+def _latency_s(t, active, command_mw, net_mw) -> float | None:
+    """First deadband crossing → first active sample whose net reduction reaches 90 % of the
+    command [s] (None if never)."""
+    crossed = np.nonzero(active)[0]
+    if len(crossed) == 0:
+        return None
+    reached = (active & (command_mw != 0.0)
+               & (net_mw * np.sign(command_mw) >= 0.9 * np.abs(command_mw)))
+    reached[:crossed[0]] = False
+    hits = np.nonzero(reached)[0]
+    return float(t[hits[0]] - t[crossed[0]]) if len(hits) else None

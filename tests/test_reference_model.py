@@ -1,0 +1,152 @@
+"""The compiled kernel (``dcffr.simulate``) against the plain-numpy reference model.
+
+``dcffr.aggregate.reference`` integrates the same equations (docs/model.md §1–2) with
+``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-9), locating every deadband crossing and
+applying the measurement delay exactly; the kernel steps fixed RK4 at ``h = step_s``. Both are
+sampled on the same grid ``k·h`` and the metrics use the same definitions, so what differs is
+the kernel's discretisation:
+
+* Where a deadband crossing falls inside a step, the kernel's stages switch the support at up
+  to one step from the true instant, and it holds the delayed measurement over a step. Either
+  shifts the data center's support in time by at most ``h``. A support ``P(t)`` shifted by
+  ``δ ≤ h`` moves at most ``h·TV(P)`` of energy (TV = total variation, from the reference
+  trajectory), and energy ``ΔE`` into the rotating mass moves the frequency by at most
+  ``f0·ΔE / (2H·base_mw)`` (the governors and the damping only reduce it afterwards). Hence:
+
+      frequency (whole trajectory, nadir):  f0 · h · Σ TV(P_dc0 − P_dc) / (2H · base_mw)
+      dc_energy_mwh:                        h · TV(P_dc0 − P_dc) / 3600
+      ups_energy_mwh:                       h · TV(P_ups) / 3600
+      soc_min:                              h · TV(P_ups) / (3600 · η_dis · E_ups)
+
+* RK4's truncation error with ``h/τ ≤ 0.2`` is far smaller: 4.5e-10 Hz on the scenarios
+  without any data-center response (measured). A floor of 1e-8 Hz, 1e-9 MWh and 1e-9 SOC
+  covers it.
+
+Measured on the 24 shipped scenarios (2026-12-16): max |Δf| over the trajectory 1.0e-5 Hz
+(bound ≥ 7e-5 Hz), nadir 4.7e-7 Hz, dc_energy 5.9e-7 MWh, ups_energy 5.9e-7 MWh, soc_min 1.2e-7.
+The extra scenarios below cover what the shipped ones do not reach (reheat, T1 = 0, two
+governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
+reserve, valve and AGC limits, a power profile with over-frequency, two data centers).
+Each tolerance must also stay below 1 % of the frequency deviation at the nadir and 5 % of
+the energy the data center moved, so that a tolerance can never make a comparison empty.
+"""
+
+from __future__ import annotations
+
+import copy
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dcffr import load_scenario, scenario_from_dict, simulate
+from dcffr.aggregate.reference import simulate_reference
+
+CASES = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases" / "paper"
+SHIPPED = sorted(CASES.glob("*.toml"))
+FLOOR_HZ, FLOOR_MWH, FLOOR_SOC = 1e-8, 1e-9, 1e-9
+
+
+@lru_cache(maxsize=1)
+def _kernel_shipped():
+    """All shipped aggregate scenarios in one batched kernel call."""
+    scenarios = [load_scenario(p) for p in SHIPPED]
+    return scenarios, simulate(scenarios)
+
+
+def _total_variation(x: np.ndarray) -> float:
+    return float(np.sum(np.abs(np.diff(x))))
+
+
+def _compare(scenario, kernel, i):
+    """Assert the kernel's run i agrees with the reference within the stated bounds."""
+    ref = simulate_reference(scenario)
+    assert kernel.ok(i), kernel.status[i]
+    grid = scenario.grid
+    h = scenario.simulation.step_s
+    mk, mr = kernel.metrics(i), ref.metrics
+    several = len(scenario.datacenters) > 1
+
+    def name(dc, signal):
+        return f"{dc.name}_{signal}" if several else signal
+
+    tv_net = {dc.name: _total_variation(ref.signals[name(dc, "p_dc_mw")])
+              for dc in scenario.datacenters}
+    tol_hz = FLOOR_HZ + grid.f_nominal_hz * h * sum(tv_net.values()) / (
+        2.0 * grid.inertia_h_s * grid.base_mw)
+    f_kernel = kernel.signals["frequency_hz"][i]
+    assert np.max(np.abs(f_kernel - ref.signals["frequency_hz"])) <= tol_hz
+    assert mk["nadir_hz"] == pytest.approx(mr["nadir_hz"], abs=tol_hz)
+    assert tol_hz < 0.01 * (grid.f_nominal_hz - mr["nadir_hz"])
+    for dc in scenario.datacenters:
+        tol_net = FLOOR_MWH + h * tv_net[dc.name] / 3600.0
+        tv_ups = _total_variation(ref.signals[name(dc, "p_ups_mw")])
+        tol_ups = FLOOR_MWH + h * tv_ups / 3600.0
+        tol_soc = FLOOR_SOC + h * tv_ups / (3600.0 * dc.ups.eta_discharge * dc.ups.energy_mwh)
+        for metric, tol in (("dc_energy_mwh", tol_net), ("ups_energy_mwh", tol_ups),
+                            ("soc_min", tol_soc)):
+            key = name(dc, metric)
+            assert mk[key] == pytest.approx(mr[key], abs=tol), (key, mk[key], mr[key], tol)
+        # the energy moved (the net dc_energy_mwh is support less the rebound of deferred work)
+        moved_mwh = np.sum(np.abs(dc.power_mw - ref.signals[name(dc, "p_dc_mw")])) * h / 3600.0
+        assert tol_net < 0.05 * moved_mwh or moved_mwh < 1e-12, (moved_mwh, tol_net)
+        assert tol_ups < 0.05 * mr[name(dc, "ups_energy_mwh")] or tv_ups < 1e-12
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_scenario_matches_reference(path):
+    scenarios, kernel = _kernel_shipped()
+    _compare(scenarios[SHIPPED.index(path)], kernel, SHIPPED.index(path))
+
+
+PAPER_DC = {"name": "dc", "power_mw": 20.0, "pue": 1.2,
+            "it": {"k_mw_per_hz": 10.0, "tau_s": 0.05},
+            "ups": {"k_mw_per_hz": 15.0, "tau_s": 0.1, "energy_mwh": 5.0},
+            "control": {"strategy": "coordinated", "deadband_hz": 0.03}}
+
+
+def _dc(**sections):
+    dc = copy.deepcopy(PAPER_DC)
+    for key, value in sections.items():
+        if isinstance(value, dict):
+            dc.setdefault(key, {}).update(value)
+        else:
+            dc[key] = value
+    return dc
+
+
+LOSS = [{"kind": "generation_loss", "time_s": 5.0, "size_mw": 200.0}]
+FEATURES = {
+    "reheat_t1_zero_two_groups": ({"governor": [
+        {"kind": "reheat", "share": 0.6, "t1_s": 0.0, "dt_pu": 0.5},
+        {"kind": "tgov1", "share": 0.4, "t1_s": 0.3}]}, LOSS, _dc()),
+    "filter_delay_continuous_deadband": ({}, LOSS, _dc(
+        measurement={"filter_tau_s": 0.2, "delay_s": 0.25},
+        control={"deadband_kind": "continuous"})),
+    "no_export": ({}, LOSS, _dc(power_mw=2.0, control={"strategy": "ups_only"}, ups={
+        "k_mw_per_hz": 200.0, "allow_export": False, "power_max_mw": 10.0})),
+    "soc_floor_backup_reserve": ({}, LOSS, _dc(control={"strategy": "ups_only"}, ups={
+        "k_mw_per_hz": 150.0, "energy_mwh": 0.2, "backup_reserve_mwh": 0.1, "soc_taper": 0.02})),
+    "valve_and_agc_limits": ({"governor": [{"vmax_pu": 0.82}],
+                              "agc": {"ki_per_s": 0.5, "p_max_mw": 50.0}}, LOSS, _dc()),
+    "profile_overfrequency_two_dcs": (
+        {"agc": {}},
+        [{"kind": "power_profile", "file": "profile.csv", "time_s": 0.0},
+         {"kind": "load_step", "time_s": 2.0, "size_mw": 100.0}],
+        [_dc(name="east"), _dc(name="west", it={"scheduler": False},
+                               control={"strategy": "ups_only"})]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FEATURES))
+def test_feature_scenario_matches_reference(case, tmp_path):
+    grid, events, datacenter = FEATURES[case]
+    pd.DataFrame({"time_s": [0.0, 10.0, 20.0, 30.0],
+                  "power_mw": [0.0, -120.0, 60.0, 0.0]}).to_csv(tmp_path / "profile.csv",
+                                                               index=False)
+    data = {"simulation": {"duration_s": 60.0, "step_s": 0.01}, "grid": copy.deepcopy(grid),
+            "event": copy.deepcopy(events), "datacenter": copy.deepcopy(datacenter)}
+    scenario = scenario_from_dict(data, base_dir=tmp_path, name=case)
+    _compare(scenario, simulate(scenario), 0)
