@@ -81,13 +81,18 @@ def test_power_profile_is_interpolated(tmp_path):
     assert p[500] == pytest.approx(50.0) and p[1000] == pytest.approx(100.0) and p[-1] == 0.0
 
 
+REGRESSION = pd.read_csv(Path(__file__).resolve().parent / "data" / "regression" /
+                         "shipped_metrics.csv").set_index("scenario")
+
+
 @pytest.mark.parametrize("path", sorted(CASES.glob("*.toml")), ids=lambda p: p.stem)
 def test_shipped_scenarios_load_and_run(path):
     from dcffr import simulate
-    r = simulate(load_scenario(path), record=False)
+    r = simulate(load_scenario(path), record=False)      # alone, not in the table's batch
     assert r.ok(0)
     m = r.metrics(0)
-    assert 59.0 < m["nadir_hz"] < 60.0
+    expected = REGRESSION.at[f"paper/{path.name}", "nadir_hz"]   # scripts/make_regression_table.py
+    assert m["nadir_hz"] == pytest.approx(expected, rel=1e-9, abs=1e-9)
     if "case1" in path.stem:
         assert m["dc_energy_mwh"] == 0.0 and m["task_delay_ratio"] == 0.0
 

@@ -70,8 +70,22 @@ def test_governor_limit_checked_at_initialisation(tmp_path):
 
 
 def test_valve_limit_caps_response(tmp_path):
-    # bus 30 has VMAX = 1.01 (~28 MW of headroom): a loss next to it saturates its valve
-    r = simulate_network(load_ieee39(), NetworkScenario(events=(LoadStep(1.0, 2, 300.0),)),
-                         record_machines=True, duration_s=30.0)
-    j = r.machine_buses.index(30)
-    assert r.machine_pm_mw[0, :, j].max() <= 1.01 * 275.0 + 1e-6
+    # The bus-30 unit (275 MVA, 251 MW at the start) would rise by ~11 MW after a 300 MW load
+    # step next to it; with VMAX lowered to 0.93 pu (255.75 MW) the valve must stop it there.
+    # (Its bundled VMAX = 1.01 pu leaves 27 MW of headroom, which this event never reaches.)
+    vmax_pu, mbase_mva = 0.93, 275.0
+    lines = [ln.replace("0.5 1.01 0.0", f"0.5 {vmax_pu} 0.0") if ln.startswith("30 'TGOV1'")
+             else ln for ln in Path(DYR).read_text().splitlines()]
+    dyr = tmp_path / "vmax30.dyr"
+    dyr.write_text("\n".join(lines) + "\n")
+    scenario = NetworkScenario(events=(LoadStep(1.0, 2, 300.0),))
+    free = simulate_network(load_ieee39(), scenario, record_machines=True, duration_s=30.0)
+    capped = simulate_network(load_case(RAW, dyr), scenario, record_machines=True,
+                              duration_s=30.0)
+    j = capped.machine_buses.index(30)
+    limit_mw = vmax_pu * mbase_mva
+    pm_free, pm_capped = free.machine_pm_mw[0, :, j], capped.machine_pm_mw[0, :, j]
+    assert pm_capped[0] < limit_mw - 4.0                   # it starts below the limit,
+    assert pm_free.max() > limit_mw + 5.0                  # would go well beyond it,
+    assert pm_capped.max() <= limit_mw + 1e-6              # is stopped at it
+    assert pm_capped[-1] == pytest.approx(limit_mw, abs=0.05)   # and sits there at the end
