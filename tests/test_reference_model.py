@@ -26,9 +26,11 @@ Measured on the 24 shipped scenarios (2026-12-16): max |Δf| over the trajectory
 (bound ≥ 7e-5 Hz), nadir 4.7e-7 Hz, dc_energy 5.9e-7 MWh, ups_energy 5.9e-7 MWh, soc_min 1.2e-7.
 The extra scenarios below cover what the shipped ones do not reach (reheat, T1 = 0, two
 governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
-reserve, valve and AGC limits, a power profile with over-frequency, two data centers).
-Each tolerance must also stay below 1 % of the frequency deviation at the nadir and 5 % of
-the energy the data center moved, so that a tolerance can never make a comparison empty.
+reserve, valve and AGC limits, the IT reduction at its bound, instantaneous cooling, the
+recharge policy at a Zeno point of the deadband, over-frequency with charging, a power
+profile, two data centers). Each tolerance must also stay below 1 % of the largest frequency
+deviation and 5 % of the energy the data center moved, so that a tolerance can never make a
+comparison empty.
 """
 
 from __future__ import annotations
@@ -79,7 +81,7 @@ def _compare(scenario, kernel, i):
     f_kernel = kernel.signals["frequency_hz"][i]
     assert np.max(np.abs(f_kernel - ref.signals["frequency_hz"])) <= tol_hz
     assert mk["nadir_hz"] == pytest.approx(mr["nadir_hz"], abs=tol_hz)
-    assert tol_hz < 0.01 * (grid.f_nominal_hz - mr["nadir_hz"])
+    assert tol_hz < 0.01 * np.max(np.abs(ref.signals["frequency_hz"] - grid.f_nominal_hz))
     for dc in scenario.datacenters:
         tol_net = FLOOR_MWH + h * tv_net[dc.name] / 3600.0
         tv_ups = _total_variation(ref.signals[name(dc, "p_ups_mw")])
@@ -89,10 +91,11 @@ def _compare(scenario, kernel, i):
                             ("soc_min", tol_soc)):
             key = name(dc, metric)
             assert mk[key] == pytest.approx(mr[key], abs=tol), (key, mk[key], mr[key], tol)
-        # the energy moved (the net dc_energy_mwh is support less the rebound of deferred work)
+        # the energy moved (dc_energy_mwh is net of the rebound, ups_energy_mwh of charging)
         moved_mwh = np.sum(np.abs(dc.power_mw - ref.signals[name(dc, "p_dc_mw")])) * h / 3600.0
+        moved_ups_mwh = np.sum(np.abs(ref.signals[name(dc, "p_ups_mw")])) * h / 3600.0
         assert tol_net < 0.05 * moved_mwh or moved_mwh < 1e-12, (moved_mwh, tol_net)
-        assert tol_ups < 0.05 * mr[name(dc, "ups_energy_mwh")] or tv_ups < 1e-12
+        assert tol_ups < 0.05 * moved_ups_mwh or moved_ups_mwh < 1e-12, (moved_ups_mwh, tol_ups)
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
@@ -131,6 +134,14 @@ FEATURES = {
         "k_mw_per_hz": 150.0, "energy_mwh": 0.2, "backup_reserve_mwh": 0.1, "soc_taper": 0.02})),
     "valve_and_agc_limits": ({"governor": [{"vmax_pu": 0.82}],
                               "agc": {"ki_per_s": 0.5, "p_max_mw": 50.0}}, LOSS, _dc()),
+    "two_losses_it_reduction_at_its_bound": ({}, [
+        {"kind": "generation_loss", "time_s": 5.0, "size_mw": 100.0},
+        {"kind": "generation_loss", "time_s": 20.0, "size_mw": 400.0}],
+        _dc(it={"k_mw_per_hz": 40.0})),
+    "recharge_zeno_point_instant_cooling": ({"agc": {}}, LOSS, _dc(cooling={"tau_s": 0.0}, ups={
+        "soc_initial": 0.5, "recharge_power_mw": 2.0, "charge_power_max_mw": 1.0})),
+    "overfrequency_charging": ({}, [{"kind": "load_step", "time_s": 5.0, "size_mw": -200.0}],
+                               _dc(ups={"soc_initial": 0.6, "recharge_target_soc": 0.6})),
     "profile_overfrequency_two_dcs": (
         {"agc": {}},
         [{"kind": "power_profile", "file": "profile.csv", "time_s": 0.0},

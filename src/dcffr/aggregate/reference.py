@@ -65,6 +65,7 @@ SECONDS_PER_HOUR = 3600.0
 RECOVERY_BAND_HZ = 0.02        # README "Metrics": |Δf| <= 0.02 Hz counts as recovered
 ROCOF_WINDOW_S = 0.1           # README "Metrics": RoCoF over 0.1 s
 LOOK_AHEAD_S = 1e-9            # after a deadband crossing, the new mode is read this much later
+DWELL_S = 1e-3                 # a mode switched twice within this long is held this long
 DC_STATE_NAMES = ("f_filt_hz", "r_fast_mw", "r_sched_mw", "p_ups_mw", "p_cool_mw",
                   "e_batt_mwh", "backlog_mwh")
 
@@ -535,6 +536,11 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
     solver's step inside a piece: the deadband event function is checked once per step, so a
     shorter excursion across the band could go unseen. ``sample_s`` defaults to the scenario's
     ``step_s``; the metrics are computed on those samples (README "Metrics").
+
+    Where the frequency touches the band edge or comes to rest on it (both modes push it back
+    to the edge, and exact switching would switch infinitely often: a Zeno point), a mode
+    switched twice within ``DWELL_S`` = 1 ms is held for 1 ms before the next crossing is
+    looked for; the kernel switches at most once per step there.
     """
     params = reference_params(scenario)
     sim = scenario.simulation
@@ -551,14 +557,26 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
 
     x = initial_state(params)
     history = _History(x.copy())
-    modes = [False] * n_dc
     atol = _atol(params)
+    controlled = [d for d, dc in enumerate(params.datacenters) if dc.strategy != "none"]
+    modes = [False] * n_dc                  # deadband mode per data center (active or not)
+    last_switch = [-math.inf] * n_dc        # time of its last mode switch [s]
+    armed_from = [0.0] * n_dc               # its crossing is looked for from this time on [s]
+
+    def crossing_function(d):
+        """|Δf_m| − deadband_hz of data center d: > 0 outside the band [Hz]."""
+        def crossing(tt, xx):
+            return (abs(_controller_input_hz(tt, xx, d, history, params))
+                    - params.datacenters[d].deadband_hz)
+        return crossing
+
     t = 0.0
     stalled = 0
     while t < t_end:
         while pending and pending[0] <= t:
             pending.pop(0)
-        t_next = pending[0] if pending else t_end
+        t_next = min([pending[0] if pending else t_end]
+                     + [armed_from[d] for d in controlled if armed_from[d] > t])
         if delays:
             t_next = min(t_next, t + min(delays))
         frozen = tuple(modes)
@@ -568,16 +586,13 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
             return rhs(tt, xx, u, params)
 
         events = []
-        for d, dc in enumerate(params.datacenters):
-            if dc.strategy == "none":
-                continue
-
-            def crossing(tt, xx, d=d, db=dc.deadband_hz):
-                return abs(_controller_input_hz(tt, xx, d, history, params)) - db
-            crossing.terminal = True
-            crossing.direction = -1.0 if frozen[d] else 1.0   # leave / enter the active mode
-            crossing.dc = d
-            events.append(crossing)
+        for d in controlled:
+            if armed_from[d] <= t:
+                crossing = crossing_function(d)
+                crossing.terminal = True
+                crossing.direction = -1.0 if frozen[d] else 1.0   # leave / enter the band
+                crossing.dc = d
+                events.append(crossing)
         sol = solve_ivp(fun, (t, t_next), x, method="DOP853", rtol=rtol, atol=atol,
                         max_step=max_step_s, events=events or None, dense_output=True)
         if sol.status < 0:
@@ -585,21 +600,33 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
         t_stop = float(sol.t[-1])
         history.add(t, t_stop, sol.sol, frozen)
         x = sol.y[:, -1].copy()
-        # the mode of every data center is the side of the band it is on just after t_stop
-        # (on a crossing the side at t_stop itself is a matter of rounding; several data
-        # centers may cross at the same instant, and solve_ivp reports only the first)
+
+        # New modes. The data center whose crossing ended the piece switches. Any other takes
+        # the side of the band it is on just after t_stop: several may cross at one instant,
+        # and solve_ivp reports only the first (at t_stop itself the side is rounding).
+        fired = {ev.dc for ev, times in zip(events, sol.t_events or []) if len(times)}
         x_ahead = x + LOOK_AHEAD_S * fun(t_stop, x)
-        for ev in events:
-            modes[ev.dc] = ev(t_stop + LOOK_AHEAD_S, x_ahead) > 0.0
+        for d in controlled:
+            if d in fired:
+                mode = not modes[d]
+            elif armed_from[d] <= t_stop:
+                mode = crossing_function(d)(t_stop + LOOK_AHEAD_S, x_ahead) > 0.0
+            else:
+                mode = modes[d]
+            if mode != modes[d]:
+                if t_stop - last_switch[d] < DWELL_S:
+                    # switches pile up: the band edge is touched, or the frequency comes to
+                    # rest on it (both modes push it back: a Zeno point); hold the mode
+                    armed_from[d] = t_stop + DWELL_S
+                last_switch[d] = t_stop
+                modes[d] = mode
         if sol.status == 1:                         # a deadband crossing ended the piece
             for tau in delays:
                 if t_stop + tau < t_end:
                     bisect.insort(pending, t_stop + tau)
-        # several data centers crossing together end consecutive pieces of (almost) zero length
         stalled = stalled + 1 if t_stop - t < 1e-12 else 0
-        if stalled > n_dc + 1 or len(history.pieces) > 200_000:
-            raise RuntimeError(f"reference integration stalled at t = {t:.6f} s "
-                               "(a chattering deadband?)")
+        if stalled > 2 * n_dc + 2 or len(history.pieces) > 200_000:
+            raise RuntimeError(f"reference integration stalled at t = {t:.6f} s")
         t = t_stop
 
     time_s = np.arange(int(round(t_end / sample_s)) + 1) * sample_s
