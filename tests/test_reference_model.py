@@ -161,3 +161,19 @@ def test_feature_scenario_matches_reference(case, tmp_path):
             "event": copy.deepcopy(events), "datacenter": copy.deepcopy(datacenter)}
     scenario = scenario_from_dict(data, base_dir=tmp_path, name=case)
     _compare(scenario, simulate(scenario), 0)
+
+
+def test_reference_starts_flat_and_its_initial_rocof_is_the_swing_equation():
+    """The reference alone: zero rates in the pre-event state, and at the event
+    dω/dt = −ΔP / (2H · base_mw), i.e. RoCoF = −ΔP·f0 / (2H · base_mw) (docs/model.md §1)."""
+    from dcffr.aggregate.reference import Inputs, initial_state, reference_params, rhs, state_names
+    scenario = load_scenario(CASES / "scenario_a_case3_h2_agc.toml")
+    params = reference_params(scenario)
+    x0 = initial_state(params)
+    assert len(state_names(params)) == len(x0)
+    n_dc = len(params.datacenters)
+    steady = Inputs(0.0, (0.0,) * n_dc, (False,) * n_dc)
+    assert np.max(np.abs(rhs(0.0, x0, steady, params))) < 1e-12
+    loss = Inputs(200.0, (0.0,) * n_dc, (False,) * n_dc)
+    rocof_hz_per_s = rhs(5.0, x0, loss, params)[0] * params.f0_hz
+    assert rocof_hz_per_s == pytest.approx(-200.0 * 60.0 / (2.0 * 2.0 * 6100.0), rel=1e-12)

@@ -243,7 +243,7 @@ def clip(value: float, lower: float, upper: float) -> float:
 
 def non_windup_rate(state: float, rate: float, lower: float, upper: float) -> float:
     """Rate of a non-windup limited state [unit/s]: zero where the state sits at a limit and is
-    pushed outward, else ``rate`` (the anti-windup lag of IEEE Std 421.5 Annex E)."""
+    pushed outward, else ``rate`` (a non-windup limiter in the sense of IEEE Std 421.5)."""
     if (state >= upper and rate > 0.0) or (state <= lower and rate < 0.0):
         return 0.0
     return rate
