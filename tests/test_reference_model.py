@@ -31,6 +31,9 @@ recharge policy at a Zeno point of the deadband, over-frequency with charging, a
 profile, two data centers). Each tolerance must also stay below 1 % of the largest frequency
 deviation and 5 % of the energy the data center moved, so that a tolerance can never make a
 comparison empty.
+
+The reference itself is checked alone, too: flat pre-event start, the swing equation's initial
+RoCoF, and the linear transfer-function solution of tests/test_linear_tf.py (< 1e-9 Hz).
 """
 
 from __future__ import annotations
@@ -177,3 +180,34 @@ def test_reference_starts_flat_and_its_initial_rocof_is_the_swing_equation():
     loss = Inputs(200.0, (0.0,) * n_dc, (False,) * n_dc)
     rocof_hz_per_s = rhs(5.0, x0, loss, params)[0] * params.f0_hz
     assert rocof_hz_per_s == pytest.approx(-200.0 * 60.0 / (2.0 * 2.0 * 6100.0), rel=1e-12)
+
+
+def test_reference_matches_the_linear_transfer_function_solution():
+    """The reference alone against scipy.signal.lsim of the linearised model of
+    tests/test_linear_tf.py (deadband 0, limits out of reach): exact up to rtol, < 1e-9 Hz."""
+    from scipy import signal
+
+    from tests import test_linear_tf as lin
+    dc = {"power_mw": 200.0, "pue": lin.PUE,
+          "it": {"k_mw_per_hz": lin.K_IT, "tau_s": lin.TAU_IT, "scheduler": False,
+                 "catchup_mw": 0.0, "idle_fraction": 0.0, "noncritical_fraction": 1.0,
+                 "utilization": 1.0},
+          "cooling": {"tau_s": lin.TAU_COOL},
+          "ups": {"k_mw_per_hz": lin.K_UPS, "tau_s": lin.TAU_UPS, "energy_mwh": 1e6,
+                  "power_max_mw": 1e4, "soc_min": 0.0, "soc_max": 1.0, "soc_initial": 0.5,
+                  "recharge_target_soc": 0.5},
+          "control": {"strategy": "coordinated", "deadband_hz": 0.0,
+                      "deadband_kind": "continuous"}}
+    gov = {"kind": "tgov1", "share": 1.0, "loading_pu": 0.8, "droop_pu": lin.R, "t1_s": lin.T1,
+           "t2_s": lin.T2, "t3_s": lin.T3, "vmax_pu": 100.0, "vmin_pu": -100.0}
+    data = {"simulation": {"duration_s": 30.0, "step_s": 0.01},
+            "grid": {"base_mw": lin.BASE, "inertia_h_s": lin.H, "damping_pu": lin.D,
+                     "governor": [gov]},
+            "event": [{"kind": "generation_loss", "time_s": 0.0, "size_mw": lin.SIZE_MW}],
+            "datacenter": dc}
+    ref = simulate_reference(scenario_from_dict(data))
+    t = ref.time_s
+    _, y, _ = signal.lsim(lin.linear_state_space(), np.full_like(t, lin.SIZE_MW), t)
+    assert np.max(np.abs(ref.signals["frequency_hz"] - lin.F0 - y)) < 1e-9
+    assert np.max(np.abs(y)) > 0.1                       # the event is not trivial
+    assert ref.metrics["it_reduction_peak_mw"] > 5.0 and ref.metrics["ups_power_peak_mw"] > 5.0
