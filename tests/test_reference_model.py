@@ -23,7 +23,8 @@ the kernel's discretisation:
   covers it.
 
 Measured on the 24 shipped scenarios (2026-12-16): max |Δf| over the trajectory 1.0e-5 Hz
-(bound ≥ 7e-5 Hz), nadir 4.7e-7 Hz, dc_energy 5.9e-7 MWh, ups_energy 5.9e-7 MWh, soc_min 1.2e-7.
+(at most 6.5 % of its bound; 16 % on the feature scenarios, the delay case), nadir 4.7e-7 Hz,
+dc_energy 5.9e-7 MWh, ups_energy 5.9e-7 MWh, soc_min 1.2e-7.
 The extra scenarios below cover what the shipped ones do not reach (reheat, T1 = 0, two
 governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
 reserve, valve and AGC limits, the IT reduction at its bound, instantaneous cooling, the
