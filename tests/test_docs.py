@@ -2,9 +2,11 @@
 
 import ast
 import dataclasses
+import re
 from pathlib import Path
 
 from dcffr.docs_tables import SECTIONS, parameter_tables_markdown
+from dcffr.paper.data import errata_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,6 +24,44 @@ def test_parameter_tables_in_docs_are_current():
     text = (ROOT / "docs" / "model.md").read_text()
     block = text.split("<!-- params:begin -->\n", 1)[1].split("<!-- params:end -->", 1)[0]
     assert block == parameter_tables_markdown(), "run scripts/gen_param_tables.py"
+
+
+def test_errata_in_docs_are_current():
+    text = (ROOT / "docs" / "model.md").read_text()
+    block = text.split("<!-- errata:begin -->\n", 1)[1].split("<!-- errata:end -->", 1)[0]
+    assert block == errata_markdown(), "run scripts/render_errata.py"
+    assert block.count("\n| ") >= 9                      # the nine errata, not an empty table
+
+
+def _reaches_for_docs(source: str) -> list[str]:
+    """Code (not docstrings) that could read the docs/ folder: a path component "docs", a bare
+    path "docs/…", or a walk out of the package (``parents[k]``, ``.parent.parent``)."""
+    found = []
+    tree = ast.parse(source)
+    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                  if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                  and n.body and isinstance(n.body[0], ast.Expr)
+                  and isinstance(n.body[0].value, ast.Constant)}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            v = node.value
+            if v == "docs" or re.fullmatch(r"(\.{1,2}/)*docs/\S*", v):
+                found.append(f"line {node.lineno}: {v!r}")
+        elif isinstance(node, ast.Attribute) and node.attr == "parents":
+            found.append(f"line {node.lineno}: .parents")
+        elif (isinstance(node, ast.Attribute) and node.attr == "parent"
+              and isinstance(node.value, ast.Attribute) and node.value.attr == "parent"):
+            found.append(f"line {node.lineno}: .parent.parent")
+    return found
+
+
+def test_no_module_reads_the_docs_folder():
+    """The installed package must behave as a checkout: nothing under src/dcffr reaches for docs/."""
+    bad = 'doc = Path(__file__).resolve().parents[2] / "docs" / "model.md"'
+    assert len(_reaches_for_docs(bad)) == 2               # the check itself can fail
+    assert _reaches_for_docs('p = Path("docs/model.md")') and not _reaches_for_docs('"""docs/x.md"""')
+    for path in (ROOT / "src" / "dcffr").rglob("*.py"):
+        assert not _reaches_for_docs(path.read_text()), (path, _reaches_for_docs(path.read_text()))
 
 
 #: the one-way data flow, lowest layer first: a module may import only from its own layer or

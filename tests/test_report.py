@@ -16,11 +16,16 @@ import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from dcffr import report
 from dcffr.cli import main
+from dcffr.paper.claims import Claim, energy_mwh, soc_drop_pct, within_tolerance
+from dcffr.paper.data import (CASES, ERRATA_COLUMNS, ERRATA_SOURCE, TABLE3_BLOCKS, TABLE3_ROWS,
+                              load_errata)
+from dcffr.paper.document import Doc, format_value
+from dcffr.paper.sections import table3_id
 
 VERDICTS = {"reproduced", "not reproduced", "not checkable"}
 
@@ -93,14 +98,44 @@ def _expected_cells(t3: pd.DataFrame, model, scen, h, agc) -> dict[str, list[str
     """The Table 3 cells the report must show, formatted from table3.csv alone."""
     sub = t3[(t3.model == model) & (t3.scenario == scen) & (t3.inertia_h_s == h) & (t3.agc == agc)]
     out = {}
-    for key, _, _, dec, _ in report.TABLE3_ROWS:
+    for key, _, _, dec, _ in TABLE3_ROWS:
         cells = []
-        for c in report.CASES:
+        for c in CASES:
             x = sub[(sub.metric == key) & (sub.case == c)].iloc[0]
-            proj = "never" if isinstance(x.note, str) and x.note else report.fmt(x.project, dec)
-            cells += [report.fmt(x.paper, dec), proj, report.fmt(x.difference, dec, signed=True)]
+            proj = "never" if isinstance(x.note, str) and x.note else format_value(x.project, dec)
+            cells += [format_value(x.paper, dec), proj, format_value(x.difference, dec, signed=True)]
         out[key] = cells
     return out
+
+
+def test_energy_and_soc_from_trajectories_by_hand():
+    t = np.arange(0.0, 20.0 + 1e-9, 0.01)
+    p = np.where(t >= 5.0, 6.0, 0.0)                     # 6 MW from t = 5 s
+    assert energy_mwh(t, p, 5.0, 15.0) == pytest.approx(6.0 * 10.0 / 3600.0, rel=1e-12)
+    assert energy_mwh(t, p, 0.0, 4.0) == 0.0
+    soc = {"soc": 0.8 - 0.01 * t}                         # 1 %/s
+    assert soc_drop_pct(t, soc, 10.0) == pytest.approx(10.0, abs=1e-9)
+
+
+def test_tolerances_and_verdicts():
+    assert within_tolerance(59.66, 59.669, "hz") and not within_tolerance(59.66, 59.671, "hz")
+    assert within_tolerance(0.15, 0.199, "s") and not within_tolerance(0.15, 0.201, "s")
+    assert within_tolerance(10.0, 10.99, "s") and not within_tolerance(10.0, 11.01, "s")
+    assert within_tolerance(4.0, 3.61, "rel") and not within_tolerance(4.0, 3.59, "rel")
+    assert not within_tolerance(4.0, math.nan, "rel")
+    with pytest.raises(ValueError, match="verdict 'maybe'"):
+        Claim("C0", "§0", "q", "1", "1", "maybe", "r")
+
+
+def test_document_renders_tables_both_ways():
+    doc = Doc()
+    doc.heading(2, "A & B", "ab")
+    doc.table(["x", "y"], [["`a|b`", "**1**"]], table_id="t", row_keys=["k"], caption="cap")
+    md, page = doc.markdown(), doc.html("title")
+    assert md == "## A & B\n\n*cap*\n\n<!-- table:t -->\n| x | y |\n|---|---|\n| `a\\|b` | **1** |\n"
+    assert '<h2 id="ab">A &amp; B</h2>' in page
+    assert ('<table id="t"><caption>cap</caption><thead><tr><th>x</th><th>y</th></tr></thead><tbody>'
+            '<tr data-key="k"><td><code>a|b</code></td><td><b>1</b></td></tr></tbody></table>') in page
 
 
 def test_all_files_written(report_dir):
@@ -116,10 +151,10 @@ def test_all_files_written(report_dir):
 def test_table3_has_every_row_case_and_block(report_dir):
     t3 = pd.read_csv(report_dir / "table3.csv", keep_default_na=False, na_values=[""])
     agg = t3[t3.model == "aggregate"]
-    assert len(agg) == len(report.TABLE3_BLOCKS) * len(report.TABLE3_ROWS) * 3
+    assert len(agg) == len(TABLE3_BLOCKS) * len(TABLE3_ROWS) * 3
     a2 = agg[(agg.scenario == "A") & (agg.inertia_h_s == 2) & (agg.agc == False)]  # noqa: E712
-    for key, _, _, _, paper in report.TABLE3_ROWS:
-        for c in report.CASES:
+    for key, _, _, _, paper in TABLE3_ROWS:
+        for c in CASES:
             row = a2[(a2.metric == key) & (a2.case == c)].iloc[0]
             if paper[c] is None:
                 assert math.isnan(row.paper)
@@ -138,13 +173,13 @@ def test_report_numbers_equal_the_csv(report_dir):
     parser.feed((report_dir / "report.html").read_text())
     md = (report_dir / "report.md").read_text()
     n = 0
-    for s, h, agc in report.TABLE3_BLOCKS:
-        tid = report.table3_id("aggregate", s, h, agc)
+    for s, h, agc in TABLE3_BLOCKS:
+        tid = table3_id("aggregate", s, h, agc)
         expected = _expected_cells(t3, "aggregate", s.upper(), h, agc)
         html_rows = {key: cells[2:] for key, cells in parser.tables[tid]}
         md_rows = _md_table(md, tid)
-        assert len(md_rows) == len(report.TABLE3_ROWS)
-        for (key, *_), md_row in zip(report.TABLE3_ROWS, md_rows):
+        assert len(md_rows) == len(TABLE3_ROWS)
+        for (key, *_), md_row in zip(TABLE3_ROWS, md_rows):
             assert html_rows[key] == expected[key], (tid, key)
             assert md_row[2:] == expected[key], (tid, key)
             n += 1
@@ -173,7 +208,9 @@ def test_errata_and_sensitivity(report_dir):
     eqs = " ".join(r["eq"] for r in errata["rows"])
     for eq in ("1", "4", "8", "9", "10", "11", "12"):
         assert re.search(rf"\b{eq}\b", eqs), eq
-    assert all(r["check"] for r in errata["rows"] if r["eq"] in ("9", "10", "12"))
+    assert errata["source"] == ERRATA_SOURCE
+    assert [{k: r[k] for k in ERRATA_COLUMNS} for r in errata["rows"]] == load_errata()
+    assert all(r["check"] for r in errata["rows"])        # a computed number for every erratum
     sens = pd.read_csv(report_dir / "sensitivity.csv")
     assert sens.alternative.iloc[0] == "as used" and len(sens) >= 6
     req = pd.read_csv(report_dir / "what_it_takes.csv")

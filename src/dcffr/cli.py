@@ -42,7 +42,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .report import reproduce
+    from .paper.reproduce import reproduce
 
     reproduce(Path(args.out), model=args.model)
     return EXIT_OK
