@@ -97,19 +97,57 @@ class Evidence:
     scenario: Scenario              # Case 3, no AGC
     fig10: pd.DataFrame
 
-    def __post_init__(self):
-        s = self.scenario
-        self.dc, self.grid, self.governor = s.datacenters[0], s.grid, s.grid.governor[0]
-        self.t_event_s = s.first_event_time_s()
-        self.nadir_hz = {c: as_float(self.metrics[c]["nadir_hz"]) for c in CASES}
-        self.deviation_hz = {c: F0_HZ - self.nadir_hz[c] for c in CASES}
-        self.k_ups, self.k_it = self.dc.ups.k_mw_per_hz, self.dc.it.k_mw_per_hz
+    @property
+    def dc(self):
+        return self.scenario.datacenters[0]
+
+    @property
+    def grid(self):
+        return self.scenario.grid
+
+    @property
+    def governor(self):
+        return self.scenario.grid.governor[0]
+
+    @property
+    def t_event_s(self) -> float:
+        return self.scenario.first_event_time_s()
+
+    @property
+    def k_ups(self) -> float:
+        """UPS droop gain [MW/Hz]."""
+        return self.dc.ups.k_mw_per_hz
+
+    @property
+    def k_it(self) -> float:
+        """IT droop gain [MW/Hz]."""
+        return self.dc.it.k_mw_per_hz
+
+    @property
+    def nadir_hz(self) -> dict[int, float]:
+        return {c: as_float(self.metrics[c]["nadir_hz"]) for c in CASES}
+
+    @property
+    def deviation_hz(self) -> dict[int, float]:
+        """f0 − nadir [Hz] by case."""
+        return {c: F0_HZ - nadir for c, nadir in self.nadir_hz.items()}
+
+    @property
+    def offset_hz(self) -> float:
+        """Steady-state frequency offset without AGC [Hz]: −ΔP / (Σ share/R + D), pu → Hz."""
         g = self.grid
-        #: steady-state frequency offset without AGC [Hz]: ΔP / (Σ share/R + D), in pu → Hz
-        self.offset_hz = (-EVENT_MW / g.base_mw
-                          / (sum(gv.share / gv.droop_pu for gv in g.governor) + g.damping_pu) * F0_HZ)
-        self.recovery_agc1_s = as_float(self.metrics_agc[1]["recovery_time_s"])
-        self.recovery_agc3_s = as_float(self.metrics_agc[3]["recovery_time_s"])
+        return (-EVENT_MW / g.base_mw
+                / (sum(gv.share / gv.droop_pu for gv in g.governor) + g.damping_pu) * F0_HZ)
+
+    @property
+    def recovery_agc1_s(self) -> float:
+        """Recovery time [s] of Case 1, AGC variant."""
+        return as_float(self.metrics_agc[1]["recovery_time_s"])
+
+    @property
+    def recovery_agc3_s(self) -> float:
+        """Recovery time [s] of Case 3, AGC variant."""
+        return as_float(self.metrics_agc[3]["recovery_time_s"])
 
 
 def evidence(metrics: dict[str, dict], run: Run, fig10: pd.DataFrame,
