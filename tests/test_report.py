@@ -10,6 +10,7 @@ import base64
 import fcntl
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -32,7 +33,9 @@ VERDICTS = {"reproduced", "not reproduced", "not checkable"}
 
 @pytest.fixture(scope="session")
 def report_dir(tmp_path_factory) -> Path:
-    root = tmp_path_factory.getbasetemp().parent      # shared by all xdist workers
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):         # this session's folder, shared by its workers
+        root = root.parent
     out = root / "dcffr_reproduce"
     with open(root / "dcffr_reproduce.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
