@@ -34,7 +34,7 @@ LAYERS = [
     ("dcffr.outputs", "dcffr.results"),
     ("dcffr.aggregate", "dcffr.network"),
     ("dcffr.solver",),
-    ("dcffr.sweep",),
+    ("dcffr.sweep", "dcffr.stability"),
     ("dcffr.plotting", "dcffr.docs_tables"),
     ("dcffr.report", "dcffr.paper"),
     ("dcffr.cli",),

@@ -56,6 +56,32 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_stability(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+    from .stability import analyse, loop_model, result_document
+    from .stability.outputs import write_stability_outputs
+
+    scenario = load_scenario(args.scenario)
+    result = analyse(scenario, pade_order=args.pade_order)
+    doc = {"dcffr_version": __version__, "scenario": scenario.name,
+           "scenario_hash": scenario.hash(), **result_document(result)}
+    if args.out:
+        write_stability_outputs(Path(args.out), loop_model(scenario), result, doc)
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        gm = "none" if doc["gain_margin"] is None else f"{doc['gain_margin']:.3g}"
+        dm = "none" if doc["delay_margin_s"] is None else f"{doc['delay_margin_s']:.3g} s"
+        print(f"{scenario.name}: {'stable' if result.stable else 'UNSTABLE'}; gain margin {gm}, "
+              f"delay margin {dm} at K = {result.gain_mw_per_hz:g} MW/Hz and "
+              f"{result.delay_s:g} s delay")
+        for t, k in result.max_stable_gain:
+            print(f"  delay {t:6.3f} s: largest stable gain {k:.4g} MW/Hz")
+        if args.out:
+            print(f"wrote {Path(args.out)}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dcffr", description="Fast frequency response from data centers.")
     parser.add_argument("--version", action="version", version=f"dcffr {__version__}")
@@ -79,6 +105,16 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, default=None, help="start a local Dask cluster with N workers")
     sw.add_argument("--chunk-size", type=int, default=None, help="scenarios per chunk (default: automatic)")
     sw.set_defaults(func=cmd_sweep)
+
+    st = sub.add_parser("stability", help="small-signal stability of the data-center loop "
+                        "(aggregate grid): margins and largest stable gain vs delay")
+    st.add_argument("scenario", help="scenario TOML file")
+    st.add_argument("--out", default=None, help="output folder (stability.json, "
+                    "max_stable_gain.csv, gain_vs_delay.png, bode.png, nyquist.png)")
+    st.add_argument("--json", action="store_true", help="print the result as JSON only")
+    st.add_argument("--pade-order", type=int, default=6,
+                    help="order of the Padé delay approximation for the eigenvalues")
+    st.set_defaults(func=cmd_stability)
     return parser
 
 
