@@ -143,3 +143,69 @@ def test_cli_writes_outputs_and_json(tmp_path, capsys):
                  "nyquist.png"):
         assert (tmp_path / "st" / name).stat().st_size > 0
     assert main(["stability", str(tmp_path / "missing.toml")]) == 2
+
+
+def _reference_jacobian(scenario, x, eps=1e-7):
+    """Central-difference Jacobian of the plain-numpy reference model (dcffr.aggregate.reference)
+    with the controller held active and no delay: the independent second path."""
+    from dcffr.aggregate import reference as ref
+
+    params = ref.reference_params(scenario)
+
+    def f(state):
+        i = 2 + 2 * len(params.governors)
+        delayed = []
+        for dc in params.datacenters:
+            delayed.append(ref.measured_hz(state[i:i + 7], state[0] * params.f0_hz, dc))
+            i += 7
+        u = ref.Inputs(0.0, tuple(delayed), (True,) * len(params.datacenters))
+        return ref.rhs(0.0, state, u, params)
+
+    n = len(x)
+    jac = np.zeros((n, n))
+    for j in range(n):
+        step = np.zeros(n)
+        step[j] = eps * max(1.0, abs(x[j]))
+        jac[:, j] = (f(x + step) - f(x - step)) / (2 * step[j])
+    return jac
+
+
+@pytest.mark.parametrize("case", ["scenario_a_case2_h2", "scenario_a_case3_h2",
+                                  "scenario_b_case3_h4_agc"])
+def test_eigenvalues_equal_those_of_the_reference_models_jacobian(case):
+    """Paper scenarios: the block model's eigenvalues against the numerical Jacobian of the
+    reference rhs, taken inside the active region (a small under-frequency, small IT and UPS
+    support, so that no clip or max sits at its kink). States the loop does not see (battery
+    energy, backlog, a filter or valve with no time constant, AGC when absent) are left out."""
+    from dcffr import load_scenario
+
+    from dcffr.aggregate import reference as ref
+
+    s = load_scenario(f"src/dcffr/cases/paper/{case}.toml")
+
+    params = ref.reference_params(s)
+    names = ref.state_names(params)
+    x = ref.initial_state(params).astype(float)
+    x[0] = -2e-4                                            # Δf = -12 mHz
+    for k, name in enumerate(names):
+        if name.endswith(("r_fast_mw", "r_sched_mw", "p_ups_mw")):
+            x[k] += 0.01                                    # MW, inside every window
+    jac = _reference_jacobian(s, x)
+    grid = s.grid
+    dc = s.datacenters[0]
+    keep = []
+    for k, name in enumerate(names):
+        drop = (name.endswith(("e_batt_mwh", "backlog_mwh"))
+                or (name.endswith("f_filt_hz") and dc.measurement.filter_tau_s == 0.0)
+                or (name == "p_agc_pu" and grid.agc is None)
+                or (name.endswith("_valve_pu")
+                    and grid.governor[int(name[3:].split("_")[0])].governor_lag_s() == 0)
+                or (name.endswith(("r_fast_mw", "r_sched_mw", "p_cool_mw"))
+                    and dc.control.strategy != "coordinated")
+                or (name.endswith("r_sched_mw") and not dc.it.scheduler))
+        if not drop:
+            keep.append(k)
+    expected = np.sort_complex(np.linalg.eigvals(jac[np.ix_(keep, keep)]))
+    got = np.sort_complex(analyse(s).eigenvalues)
+    assert len(got) == len(expected), (names, keep)
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
