@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..io.files import atomic_write_bytes, atomic_write_text
-from .analysis import OMEGA_RAD_S, StabilityResult, result_document
+from .analysis import OMEGA_RAD_S, StabilityResult
 from .linear import LoopModel
 
 
