@@ -38,7 +38,11 @@ def range_text(m: Mapping[str, Any]) -> str:
 
 
 def check_value(path: str, value: Any, m: Mapping[str, Any]) -> None:
-    """Raise :class:`ScenarioError` if ``value`` is outside the declared range/choices."""
+    """Raise :class:`ScenarioError` if ``value`` (or an element of a list) is outside the range/choices."""
+    if isinstance(value, tuple):
+        for i, item in enumerate(value):
+            check_value(f"{path}[{i}]", item, m)
+        return
     if m.get("choices") is not None:
         if value not in m["choices"]:
             raise ScenarioError(f"{path} = {value!r}: must be {range_text(m)}")
@@ -72,8 +76,10 @@ def _coerce(path: str, value: Any, annotation: Any) -> Any:
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{path} = {value!r}: must be a list")
-        (item,) = typing.get_args(annotation)[:1]
-        return tuple(_coerce(f"{path}[{i}]", v, item) for i, v in enumerate(value))
+        args = typing.get_args(annotation)
+        if Ellipsis not in args and len(value) != len(args):
+            raise ScenarioError(f"{path} = {value!r}: must be a list of {len(args)} values")
+        return tuple(_coerce(f"{path}[{i}]", v, args[0]) for i, v in enumerate(value))
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(f"{path} = {value!r}: must be a number")
@@ -106,10 +112,10 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str,
     Unknown keys, wrong types and out-of-range values raise :class:`ScenarioError` naming
     ``path.key``. ``nested`` maps field names to already-built sub-objects (sub-tables).
     """
+    if data is not None and not isinstance(data, Mapping):
+        raise ScenarioError(f"{path} = {data!r}: must be a table")
     data = dict(data or {})
     nested = dict(nested or {})
-    if not isinstance(data, Mapping):
-        raise ScenarioError(f"{path}: must be a table")
     # fields without metadata are internal (filled by the loader), not user-settable
     fields = {f.name: f for f in dataclasses.fields(cls) if f.metadata or f.name in nested}
     hints = _type_hints(cls)
