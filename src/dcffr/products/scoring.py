@@ -81,6 +81,20 @@ def _envelope_records(product: Product, t: np.ndarray, delivered: np.ndarray, re
     return records
 
 
+def _ramp_down_record(product: Product, t: np.ndarray, delivered: np.ndarray, t_on: float,
+                      contracted_mw: float) -> Requirement:
+    """Fastest decrease of delivery between monitoring instants after the onset [fraction of C/s]."""
+    idx = _monitoring_index(t, product.scoring.monitoring_interval_s)
+    ts, d = t[idx], product.sign() * delivered[idx]
+    fall = (d[:-1] - d[1:]) / np.diff(ts) / contracted_mw
+    after = ts[1:] > t_on
+    value = float(max(fall[after].max(initial=0.0), 0.0))
+    limit = product.timing.ramp_down_max_fraction_per_s
+    return Requirement("ramp_down", value, limit, limit - value, value <= limit * (1.0 + 1e-9), unit="1/s",
+                       note="fastest decrease of delivery between monitoring instants after the onset, "
+                            "fraction of the contracted MW per second")
+
+
 def _rebound_record(product: Product, t: np.ndarray, delivered: np.ndarray, t_event: float) -> Requirement:
     """DS3-type rule: response energy over the gain window exceeds the energy lost over the loss one."""
     gain_w, loss_w = product.energy.rebound_gain_window_s, product.energy.rebound_loss_window_s
@@ -114,9 +128,10 @@ def score_delivery(product: Product, t_s, f_hz, delivered_mw, contracted_mw: flo
 
     Records: ``activations`` (the record must trigger the product at least once),
     ``activation`` and ``delivery`` (smallest delivered/required ratio in the window against
-    ``1 - tolerance``; a step product with an alternative support time passes with either
-    variant, the better one is reported), and ``rebound_energy`` where the product has the
-    rule (energies in MJ = MW s).
+    ``1 - tolerance``), ``ramp_down`` where the product limits the deactivation rate, and
+    ``rebound_energy`` where the product has the rule (energies in MJ = MW s). A product with
+    an alternative support time (Nordic FFR: 5 s and a ramp-down limit, or 30 s and none)
+    passes with either variant: the first variant that passes is reported, else the primary.
     """
     t, f = check_series(t_s, f_hz, "f_hz")
     _, delivered = check_series(t, delivered_mw, "delivered_mw")
@@ -131,14 +146,18 @@ def score_delivery(product: Product, t_s, f_hz, delivered_mw, contracted_mw: flo
                             f"{product.timing.ramp_down_max_fraction_per_s:g} of contracted MW/s"),
                     (True, f"variant: {product.energy.sustain_without_ramp_limit_s:g} s support, "
                            "no ramp-down limit")]
-    best = None
+    chosen = None
     for without_limit, note in variants:
         required = required_power_mw(product, t, f, contracted_mw, without_ramp_limit=without_limit)
         env = _envelope_records(product, t, delivered, required, onsets, contracted_mw, note)
-        key = (all(r.passed for r in env), min(r.margin for r in env))
-        if best is None or key > best[0]:
-            best = (key, env)
-    records += best[1]
+        if not without_limit and product.timing.ramp_down_max_fraction_per_s is not None:
+            env.append(_ramp_down_record(product, t, delivered, float(onsets[0]), contracted_mw))
+        if chosen is None:
+            chosen = env  # the primary variant is reported when no variant passes
+        if all(r.passed for r in env):
+            chosen = env
+            break
+    records += chosen
     if product.energy.rebound_gain_window_s is not None:
         records.append(_rebound_record(product, t, delivered, float(onsets[0])))
     return records
