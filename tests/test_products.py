@@ -353,16 +353,16 @@ DELETE = object()
 BAD_FIELDS = [
     # (base product, "path.in.toml", bad value, text the message must contain)
     ("gb-dc-lf", "id", "GB DC", "id = 'GB DC'"),
-    ("gb-dc-lf", "id", DELETE, "product.id: missing"),
-    ("gb-dc-lf", "name", 5, "product.name = 5"),
-    ("gb-dc-lf", "operator", DELETE, "product.operator: missing"),
-    ("gb-dc-lf", "direction", "sideways", "product.direction = 'sideways'"),
-    ("gb-dc-lf", "f_nominal_hz", 55.0, "product.f_nominal_hz = 55.0"),
-    ("gb-dc-lf", "notes", 3, "product.notes = 3"),
+    ("gb-dc-lf", "id", DELETE, "id: missing"),
+    ("gb-dc-lf", "name", 5, "name = 5"),
+    ("gb-dc-lf", "operator", DELETE, "operator: missing"),
+    ("gb-dc-lf", "direction", "sideways", "direction = 'sideways'"),
+    ("gb-dc-lf", "f_nominal_hz", 55.0, "f_nominal_hz = 55.0"),
+    ("gb-dc-lf", "notes", 3, "notes = 3"),
     ("gb-dc-lf", "unverified", ["response.nope"], "'response.nope' is not a field"),
     ("gb-dc-lf", "unverified", ["timing.reactivation_s"], "'timing.reactivation_s' is not set"),
-    ("gb-dc-lf", "unverified", "scoring.tolerance", "product.unverified = 'scoring.tolerance'"),
-    ("gb-dc-lf", "colour", "red", "product.colour: unknown key"),
+    ("gb-dc-lf", "unverified", "scoring.tolerance", "unverified = 'scoring.tolerance'"),
+    ("gb-dc-lf", "colour", "red", "colour: unknown key"),
     ("gb-dc-lf", "source", DELETE, "source: missing required section"),
     ("gb-dc-lf", "source", "NESO", "source = 'NESO': must be a table"),
     ("gb-dc-lf", "source.url", DELETE, "source.url: missing"),
@@ -460,3 +460,15 @@ def test_unset_tolerance_is_marked_unverified_but_a_set_one_is_not():
     p = product_from_dict(data)
     assert not p.is_unverified("scoring.tolerance") and p.scoring.tolerance == 0.1
     assert dataclasses.replace(p).scoring.tolerance == 0.1
+
+
+def test_curve_array_form_compiles_with_numba_and_matches():
+    """The flat-array form the kernels will take gives the same curve, compiled or not."""
+    numba = pytest.importorskip("numba")
+    from dcffr.products import curve_array, fraction_from_curve
+
+    compiled = numba.njit(fraction_from_curve)
+    df = np.linspace(-1.2, 1.2, 2401)
+    for pid in SHIPPED:
+        p = load_product(pid)
+        np.testing.assert_array_equal(compiled(curve_array(p), df), required_fraction(p, df))

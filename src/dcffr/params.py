@@ -110,18 +110,20 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str,
     """Build frozen dataclass ``cls`` from a TOML table, strictly.
 
     Unknown keys, wrong types and out-of-range values raise :class:`ScenarioError` naming
-    ``path.key``. ``nested`` maps field names to already-built sub-objects (sub-tables).
+    ``path.key`` (``key`` alone if ``path`` is empty: a file's top level). ``nested`` maps field
+    names to already-built sub-objects (sub-tables).
     """
     if data is not None and not isinstance(data, Mapping):
         raise ScenarioError(f"{path} = {data!r}: must be a table")
     data = dict(data or {})
     nested = dict(nested or {})
+    prefix = f"{path}." if path else ""
     # fields without metadata are internal (filled by the loader), not user-settable
     fields = {f.name: f for f in dataclasses.fields(cls) if f.metadata or f.name in nested}
     hints = _type_hints(cls)
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ScenarioError(f"{path}.{unknown[0]}: unknown key (valid keys: {', '.join(sorted(fields))})")
+        raise ScenarioError(f"{prefix}{unknown[0]}: unknown key (valid keys: {', '.join(sorted(fields))})")
     kwargs = {}
     for name, f in fields.items():
         if name in nested:
@@ -129,12 +131,12 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str,
             continue
         if name not in data:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ScenarioError(f"{path}.{name}: missing required key "
+                raise ScenarioError(f"{prefix}{name}: missing required key "
                                     f"({f.metadata.get('description', '')}, valid range {range_text(f.metadata)})")
             continue
-        value = _coerce(f"{path}.{name}", data[name], hints[name])
+        value = _coerce(f"{prefix}{name}", data[name], hints[name])
         if value is not None and f.metadata:
-            check_value(f"{path}.{name}", value, f.metadata)
+            check_value(f"{prefix}{name}", value, f.metadata)
         kwargs[name] = value
     return cls(**kwargs)
 

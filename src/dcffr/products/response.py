@@ -20,12 +20,42 @@ _DIGITS_HZ = 9
 _EPS_S = 1e-9
 
 
-def _curve_points(product: Product) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """Break points (deviation [Hz], fraction) of a droop or two-slope curve."""
+# layout of curve_array(): a flat float64 array a compiled kernel can take
+CURVE_STEP, CURVE_SIDE, CURVE_DEADBAND, CURVE_KNEE, CURVE_KNEE_FRACTION, CURVE_FULL, CURVE_TRIGGER = range(7)
+
+
+def curve_array(product: Product) -> np.ndarray:
+    """The static curve as 7 numbers: [is_step, side (+1 low, -1 high, 0 both), deadband_hz,
+    knee_hz, knee_fraction, full_hz, trigger deviation_hz]. A droop is the two-slope curve
+    with its knee at the midpoint (same line), so one formula serves both."""
     r = product.response
-    if r.shape == "two_slope":
-        return (r.deadband_hz, r.knee_hz, r.full_hz), (0.0, r.knee_fraction, 1.0)
-    return (r.deadband_hz, r.full_hz), (0.0, 1.0)
+    out = np.zeros(7)
+    out[CURVE_SIDE] = product.sign()
+    if r.shape == "step":
+        out[CURVE_STEP] = 1.0
+        out[CURVE_TRIGGER] = round(r.trigger_hz - product.f_nominal_hz, _DIGITS_HZ)
+        return out
+    knee, fraction = ((r.knee_hz, r.knee_fraction) if r.shape == "two_slope"
+                      else (0.5 * (r.deadband_hz + r.full_hz), 0.5))
+    out[[CURVE_DEADBAND, CURVE_KNEE, CURVE_KNEE_FRACTION, CURVE_FULL]] = r.deadband_hz, knee, fraction, r.full_hz
+    return out
+
+
+def fraction_from_curve(curve: np.ndarray, delta_f_hz) -> np.ndarray:
+    """:func:`required_fraction` from a :func:`curve_array` (plain numpy, numba-compatible)."""
+    df = np.round(np.asarray(delta_f_hz, dtype=np.float64), _DIGITS_HZ)
+    side = curve[CURVE_SIDE]
+    if curve[CURVE_STEP] == 1.0:
+        if side > 0:
+            return np.where(df <= curve[CURVE_TRIGGER], 1.0, 0.0)
+        return np.where(df >= curve[CURVE_TRIGGER], -1.0, 0.0)
+    xp = np.array([curve[CURVE_DEADBAND], curve[CURVE_KNEE], curve[CURVE_FULL]])
+    fp = np.array([0.0, curve[CURVE_KNEE_FRACTION], 1.0])  # np.interp holds 0 and 1 outside
+    if side > 0:
+        return np.interp(-df, xp, fp)
+    if side < 0:
+        return -np.interp(df, xp, fp)
+    return -np.sign(df) * np.interp(np.abs(df), xp, fp)
 
 
 def required_fraction(product: Product, delta_f_hz) -> np.ndarray:
@@ -36,19 +66,7 @@ def required_fraction(product: Product, delta_f_hz) -> np.ndarray:
     A step product is memoryless here (1 while at or beyond the trigger); its latching is in
     :func:`required_power_mw`.
     """
-    df = np.round(np.asarray(delta_f_hz, dtype=float), _DIGITS_HZ)
-    r = product.response
-    if r.shape == "step":
-        trigger = round(r.trigger_hz - product.f_nominal_hz, _DIGITS_HZ)
-        if product.direction == "low":
-            return np.where(df <= trigger, 1.0, 0.0)
-        return np.where(df >= trigger, -1.0, 0.0)
-    xp, fp = _curve_points(product)
-    if product.direction == "low":
-        return np.interp(-df, xp, fp, left=0.0, right=1.0)
-    if product.direction == "high":
-        return -np.interp(df, xp, fp, left=0.0, right=1.0)
-    return -np.sign(df) * np.interp(np.abs(df), xp, fp, left=0.0, right=1.0)
+    return fraction_from_curve(curve_array(product), delta_f_hz)
 
 
 def activation_onsets_s(product: Product, t_s, f_hz) -> np.ndarray:

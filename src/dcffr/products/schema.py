@@ -370,7 +370,7 @@ def product_from_dict(data: Mapping[str, Any], path: str = "") -> Product:
         raise ScenarioError("provenance: must be a table of \"section.key\" = \"source text\"")
     nested["provenance"] = tuple(sorted(prov.items()))
     # the top-level keys first, so that the nominal frequency and direction are known
-    top = build(Product, data, "product", {k: v for k, v in nested.items() if k != "tests"})
+    top = build(Product, data, "", nested)
     f0 = top.f_nominal_hz
     built = []
     for i, t in enumerate(tests):
