@@ -369,6 +369,7 @@ BAD_FIELDS = [
     ("gb-dc-lf", "source.title", 1, "source.title = 1"),
     ("gb-dc-lf", "source.date_read", "16/12/2026", "source.date_read = '16/12/2026'"),
     ("gb-dc-lf", "source.publisher", "x", "source.publisher: unknown key"),
+    ("gb-dc-lf", "source.read_via", 1, "source.read_via = 1: must be a string"),
     ("gb-dc-lf", "source.also_urls", "http://x", "source.also_urls = 'http://x': must be a list"),
     ("gb-dc-lf", "response", DELETE, "response: missing required section"),
     ("gb-dc-lf", "response.shape", "sigmoid", "response.shape = 'sigmoid'"),
@@ -418,9 +419,10 @@ BAD_FIELDS = [
     ("gb-dc-lf", "test.0.time_s", [0.0, 10.0, 5.0, 40.0, 40.0], "test[step_-0.5Hz].time_s[2] = 5.0"),
     ("gb-dc-lf", "test.0.time_s", [0.0, -1.0], "test[step_-0.5Hz].time_s[1] = -1.0"),
     ("gb-dc-lf", "test.0.frequency_hz", [50.0, 49.5], "test[step_-0.5Hz].frequency_hz: needs >= 2 points, as many"),
-    ("gb-dc-lf", "test.0.frequency_hz", [50.0, 50.0, 30.0, 30.0, 50.0], "more than 5 Hz from the nominal"),
+    ("gb-dc-lf", "test.0.frequency_hz", [50.0, 50.0, 30.0, 30.0, 50.0], "test[step_-0.5Hz].frequency_hz[2] = 30: more than 5 Hz"),
     ("gb-dc-lf", "test.0.period_s", 10.0, "test[step_-0.5Hz].period_s = 10.0: not used for kind = 'piecewise'"),
     ("gb-dc-lf", "test.0.speed", 1.0, "test[step_-0.5Hz].speed: unknown key"),
+    ("gb-dc-lf", "test.0.description", 2, "test[step_-0.5Hz].description = 2: must be a string"),
 ]
 
 
@@ -436,6 +438,19 @@ def test_product_file_with_an_error_is_refused_naming_the_field(pid, path, value
     assert message in str(err.value)
 
 
+SINE_ERROR_FIELDS = ("period_s", "cycles", "time_s", "amplitude_hz", "centre_hz", "start_s")
+
+
+def test_every_schema_field_has_a_refused_file_case():
+    from dcffr.products.docs import SCHEMA_SECTIONS
+
+    covered = {path.rsplit(".", 1)[-1] for _, path, _, _ in BAD_FIELDS} | set(SINE_ERROR_FIELDS)
+    for _, cls in SCHEMA_SECTIONS:
+        for f in dataclasses.fields(cls):
+            if f.metadata:
+                assert f.name in covered, f"no refused-file case for {cls.__name__}.{f.name}"
+
+
 def test_sine_profile_errors():
     data = raw("nordic-fcrn")
     data["unverified"] = [u for u in data["unverified"] if not u.startswith("test.")]
@@ -444,7 +459,10 @@ def test_sine_profile_errors():
     for change, message in (({"period_s": DELETE}, "test[s].period_s: missing required key for kind = 'sine'"),
                             ({"cycles": 3}, "test[s].cycles = 3.0: the sine ends at 120 s"),
                             ({"time_s": [0.0, 1.0]}, "test[s].time_s = (0.0, 1.0): not used for kind = 'sine'"),
-                            ({"amplitude_hz": 6.0}, "test[s].amplitude_hz = 6.0")):
+                            ({"amplitude_hz": 6.0}, "test[s].amplitude_hz = 6.0"),
+                            ({"centre_hz": -50.0}, "test[s].centre_hz = -50.0"),
+                            ({"centre_hz": 49.0, "amplitude_hz": 4.5}, "test[s].centre_hz, amplitude_hz: the sine spans 44.5-53.5 Hz"),
+                            ({"start_s": -1.0}, "test[s].start_s = -1.0")):
         test = {k: v for k, v in {**base, **change}.items() if v is not DELETE}
         with pytest.raises(ScenarioError, match=None) as err:
             product_from_dict({**data, "test": [test]})

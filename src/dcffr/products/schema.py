@@ -310,7 +310,10 @@ def _check_test(p: TestProfile, where: str, f0: float) -> None:
         if p.time_s[-1] > p.duration_s:
             raise ScenarioError(f"{where}.time_s[{n - 1}] = {p.time_s[-1]}: must be <= duration_s "
                                 f"({p.duration_s})")
-        values = p.frequency_hz
+        for i, v in enumerate(p.frequency_hz):
+            if abs(v - f0) > 5.0:
+                raise ScenarioError(f"{where}.frequency_hz[{i}] = {v:g}: more than 5 Hz from the "
+                                    f"nominal {f0:g} Hz")
     else:
         _require(where, p, ("amplitude_hz", "period_s", "cycles"), "for kind = 'sine'")
         end = p.start_s + p.cycles * p.period_s
@@ -318,11 +321,10 @@ def _check_test(p: TestProfile, where: str, f0: float) -> None:
             raise ScenarioError(f"{where}.cycles = {p.cycles}: the sine ends at {end:g} s, after "
                                 f"duration_s ({p.duration_s})")
         centre = f0 if p.centre_hz is None else p.centre_hz
-        values = (centre - p.amplitude_hz, centre + p.amplitude_hz)
-    for i, v in enumerate(values):
-        if abs(v - f0) > 5.0:
-            key = "frequency_hz" if p.kind == "piecewise" else "amplitude_hz"
-            raise ScenarioError(f"{where}.{key}: {v:g} Hz is more than 5 Hz from the nominal {f0:g} Hz")
+        lo, hi = centre - p.amplitude_hz, centre + p.amplitude_hz
+        if max(abs(lo - f0), abs(hi - f0)) > 5.0:
+            raise ScenarioError(f"{where}.centre_hz, amplitude_hz: the sine spans {lo:g}-{hi:g} Hz, "
+                                f"more than 5 Hz from the nominal {f0:g} Hz")
 
 
 def _field_paths(prod: Product) -> dict[str, Any]:
