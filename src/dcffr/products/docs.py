@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from ..params import parameter_table
-from .schema import Energy, Product, Response, Scoring, Source, TestProfile, Timing, list_products, load_product
+from .schema import (Energy, Product, Response, Scoring, Source, TestProfile, Timing, list_products,
+                     load_product)
 
 SCHEMA_SECTIONS = (("top level", Product), ("[source]", Source), ("[response]", Response),
                    ("[timing]", Timing), ("[energy]", Energy), ("[scoring]", Scoring),
@@ -56,7 +57,8 @@ def _sustain(p: Product) -> str:
         text += ", then ramp-down ≤ " + _v(p, "timing.ramp_down_max_fraction_per_s",
                                            f"{100 * t.ramp_down_max_fraction_per_s:g} %/s")
     if e.sustain_without_ramp_limit_s is not None:
-        text += "; or " + _v(p, "energy.sustain_without_ramp_limit_s", _seconds(e.sustain_without_ramp_limit_s))
+        text += "; or " + _v(p, "energy.sustain_without_ramp_limit_s",
+                             _seconds(e.sustain_without_ramp_limit_s))
     if e.rebound_gain_window_s is not None:
         g, lo = e.rebound_gain_window_s, e.rebound_loss_window_s
         text += "; " + _v(p, "energy.rebound_gain_window_s", f"E({g[0]:g}–{g[1]:g} s)") + " > " + \
@@ -77,11 +79,12 @@ def product_table_markdown() -> str:
     for pid in list_products():
         p = load_product(pid)
         tests = ", ".join(_v(p, f"test.{t.name}", f"`{t.name}`") for t in p.tests)
+        reactivation = _optional(p, "timing.reactivation_s", p.timing.reactivation_s, _seconds)
+        monitoring = _optional(p, "scoring.monitoring_interval_s", p.scoring.monitoring_interval_s,
+                               lambda v: f"{v:g} s")
         rows.append(
             f"| `{p.id}` | {p.operator} | {p.direction} | {_v(p, 'response.shape', p.response.shape)} | "
-            f"{_curve(p)} | {_timing(p)} | {_sustain(p)} | "
-            f"{_optional(p, 'timing.reactivation_s', p.timing.reactivation_s, _seconds)} | "
-            f"{_optional(p, 'scoring.monitoring_interval_s', p.scoring.monitoring_interval_s, lambda v: f'{v:g} s')} | "
+            f"{_curve(p)} | {_timing(p)} | {_sustain(p)} | {reactivation} | {monitoring} | "
             f"{_v(p, 'scoring.tolerance', f'{p.scoring.tolerance:g}')} | {tests} |\n")
     return "".join(rows)
 
@@ -107,7 +110,8 @@ def schema_tables_markdown() -> str:
                      "|---|---|---|---|---|\n")
         for row in parameter_table(cls):
             desc = row["description"].replace("|", "\\|")
-            parts.append(f"| `{row['name']}` | {row['unit']} | {row['default']} | {row['range']} | {desc} |\n")
+            parts.append(f"| `{row['name']}` | {row['unit']} | {row['default']} | {row['range']} | "
+                         f"{desc} |\n")
     return "".join(parts)
 
 

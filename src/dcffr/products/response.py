@@ -37,7 +37,8 @@ def curve_array(product: Product) -> np.ndarray:
         return out
     knee, fraction = ((r.knee_hz, r.knee_fraction) if r.shape == "two_slope"
                       else (0.5 * (r.deadband_hz + r.full_hz), 0.5))
-    out[[CURVE_DEADBAND, CURVE_KNEE, CURVE_KNEE_FRACTION, CURVE_FULL]] = r.deadband_hz, knee, fraction, r.full_hz
+    out[CURVE_DEADBAND], out[CURVE_KNEE], out[CURVE_FULL] = r.deadband_hz, knee, r.full_hz
+    out[CURVE_KNEE_FRACTION] = fraction
     return out
 
 

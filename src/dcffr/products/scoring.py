@@ -76,8 +76,8 @@ def _envelope_records(product: Product, t: np.ndarray, delivered: np.ndarray, re
             records.append(Requirement(name, 1.0, limit, tol, True, note=f"nothing required {what}"))
             continue
         where = f"worst at t = {ts[k]:.6g} s: {d[k]:.6g} MW delivered, {r[k]:.6g} MW required"
-        records.append(Requirement(name, value, limit, value - limit, value >= limit,
-                                   note="; ".join(x for x in (f"delivered/required {what}", where, note) if x)))
+        text = "; ".join(x for x in (f"delivered/required {what}", where, note) if x)
+        records.append(Requirement(name, value, limit, value - limit, value >= limit, note=text))
     return records
 
 
@@ -103,7 +103,6 @@ def _rebound_record(product: Product, t: np.ndarray, delivered: np.ndarray, t_ev
         raise ScenarioError(f"t_s: the record ends at {t[-1]:g} s, the rebound rule of {product.id} "
                             f"needs it to {end:g} s (event at {t_event:g} s)")
     s = product.sign()
-    dt = np.diff(t)
     response = s * delivered[:-1]  # zero-order hold: sample k holds over [t_k, t_k+1)
 
     def energy(window: tuple[float, float], values: np.ndarray) -> float:
