@@ -4,6 +4,7 @@ and a refused product file for an error in each field."""
 
 import copy
 import dataclasses
+import json
 import tomllib
 from pathlib import Path
 
@@ -206,6 +207,7 @@ def test_exact_required_response_passes_every_shipped_test(pid):
         req = required_power_mw(p, t, f, 5.0)
         records = score_delivery(p, t, f, req, 5.0)
         assert all(r.passed for r in records), (pid, name, [r for r in records if not r.passed])
+        json.dumps([r.as_dict() for r in records], allow_nan=False)  # plain, finite JSON
 
 
 @pytest.mark.parametrize("scale, ok", [(1.0, True), (0.96, True), (0.951, True), (0.949, False), (0.5, False)])
@@ -217,6 +219,22 @@ def test_scaled_delivery_passes_only_above_one_minus_tolerance(scale, ok):
     assert rec["delivery"].value == pytest.approx(scale)
     assert rec["delivery"].limit == pytest.approx(0.95)
     assert rec["delivery"].passed is ok and rec["activation"].passed is ok
+
+
+@pytest.mark.parametrize("tau_s", [0.1, 0.26, 0.275, 0.5])
+def test_dc_lagged_unit_passes_only_if_it_is_fast_enough_by_hand(tau_s):
+    """A unit with 0.2 s delay and a first-order lag tau on a full DC-L step: the worst point is
+    full activation (t = 1 s), where it delivers 1 - exp(-0.8/tau); it passes if that is >= 0.95,
+    i.e. tau <= 0.8/ln(20) = 0.267 s (on the ramp before, the envelope is lower)."""
+    p = load_product("gb-dc-lf")
+    t, f = prequalification_profile(p, "step_-0.5Hz", 0.01)
+    age = np.clip(t - 10.2, 0.0, None)
+    delivered = 6.0 * (1.0 - np.exp(-age / tau_s))
+    rec = by_name(score_delivery(p, t, f, delivered, 6.0))
+    expected = 1.0 - np.exp(-0.8 / tau_s)
+    assert rec["delivery"].value == pytest.approx(expected, rel=1e-9)
+    assert rec["delivery"].passed is bool(tau_s <= 0.8 / np.log(20.0))
+    assert rec["activation"].passed is (tau_s < 0.4)   # at 0.75 s: 1 - exp(-0.55/tau) vs 0.475
 
 
 @pytest.mark.parametrize("delay_s, ok", [(0.0, True), (0.6, True), (0.7, True), (0.8, False)])
