@@ -13,8 +13,8 @@ import pytest
 
 from dcffr.params import ScenarioError
 from dcffr.products import (activation_onsets_s, list_products, load_product, prequalification_profile,
-                            product_from_dict, profile_frequency_hz, required_fraction, required_power_mw,
-                            score_delivery)
+                            product_from_dict, profile_frequency_hz, required_energy_mwh, required_fraction,
+                            required_power_mw, score_delivery)
 from dcffr.products.docs import products_markdown
 from dcffr.products.schema import PRODUCT_DIR, SECTIONS
 
@@ -164,6 +164,24 @@ def test_nordic_ffr_latches_ramps_down_and_rearms_after_reactivation():
     assert at(300.5) == 0                                               # not armed: no requirement
     alt = required_power_mw(p, t, f, 1.0, without_ramp_limit=True)
     assert alt[int(40.6 / dt)] == 1 and alt[int(round(40.7 / dt))] == 0
+
+
+@pytest.mark.parametrize("pid, seconds", [("gb-dc-lf", 900.0), ("gb-dm-hf", 1800.0), ("gb-dr-lf", 3600.0),
+                                          ("nordic-fcrn", 3600.0)])
+def test_required_energy_of_curve_products_is_the_duration_rule(pid, seconds):
+    assert required_energy_mwh(load_product(pid), 3.0) == pytest.approx(3.0 * seconds / 3600.0)
+
+
+@pytest.mark.parametrize("pid, seconds", [("nordic-ffr-49.7", 7.5), ("ds3-ffr", 8.0), ("ercot-ffr", 900.0)])
+def test_required_energy_of_step_products_equals_the_integral_of_the_envelope(pid, seconds):
+    """Hand values (Nordic: 5 s + 5 s ramp at 20 %/s = 7.5 s; DS3: 2-10 s; ERCOT 15 min) and the
+    integral of required_power_mw over one activation agree."""
+    p = load_product(pid)
+    t, f = step_record(p.f_nominal_hz, p.response.trigger_hz - 0.05, t_step=1.0, duration=1000.0, dt=0.05)
+    integral_mj = np.sum(required_power_mw(p, t, f, 2.0)[:-1] * np.diff(t))
+    assert required_energy_mwh(p, 2.0) == pytest.approx(2.0 * seconds / 3600.0)
+    # zero-order hold sums a ramp at its left edges: within one sample at full power of the exact
+    assert integral_mj / 3600.0 == pytest.approx(required_energy_mwh(p, 2.0), abs=0.05 * 2.0 / 3600.0)
 
 
 # --- test profiles -------------------------------------------------------------------------------

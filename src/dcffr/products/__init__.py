@@ -4,7 +4,8 @@
 """
 
 from .response import (activation_onsets_s, curve_array, fraction_from_curve, prequalification_profile,
-                       profile_frequency_hz, required_fraction, required_power_mw)
+                       profile_frequency_hz, required_energy_mwh, required_fraction,
+                       required_power_mw)
 from .schema import (DEFAULT_TOLERANCE, Product, list_products, load_product, load_product_file,
                      product_from_dict)
 from .scoring import Requirement, score_delivery
@@ -12,4 +13,4 @@ from .scoring import Requirement, score_delivery
 __all__ = ["DEFAULT_TOLERANCE", "Product", "Requirement", "activation_onsets_s", "curve_array",
            "fraction_from_curve", "list_products", "load_product", "load_product_file",
            "prequalification_profile", "product_from_dict", "profile_frequency_hz",
-           "required_fraction", "required_power_mw", "score_delivery"]
+           "required_energy_mwh", "required_fraction", "required_power_mw", "score_delivery"]

@@ -190,6 +190,24 @@ def required_power_mw(product: Product, t_s, f_hz, contracted_mw: float, *,
     return contracted_mw * np.where(same_sign, np.sign(r) * np.minimum(np.abs(m), np.abs(r)), 0.0)
 
 
+def required_energy_mwh(product: Product, contracted_mw: float) -> float:
+    """Energy [MWh] one full activation takes at the least compliant delivery, per direction.
+
+    Curve-following products: ``contracted_mw * sustain_s`` (the energy-limited duration rule).
+    Step products: the support time at full power plus the ramp-down at the fastest allowed
+    rate (``0.5 / ramp_down_max_fraction_per_s`` seconds at full power), or the alternative
+    support time if that is less. Delivered energy at the point of connection; conversion
+    losses are the caller's.
+    """
+    if not (np.isfinite(contracted_mw) and contracted_mw >= 0):
+        raise ScenarioError(f"contracted_mw = {contracted_mw!r}: must be a finite number >= 0 [MW]")
+    e, rate = product.energy, product.timing.ramp_down_max_fraction_per_s
+    seconds = e.sustain_s + (0.0 if rate is None else 0.5 / rate)
+    if e.sustain_without_ramp_limit_s is not None:
+        seconds = min(seconds, e.sustain_without_ramp_limit_s)
+    return contracted_mw * seconds / 3600.0
+
+
 def check_series(t_s, f_hz, name: str, batch: bool = False) -> tuple[np.ndarray, np.ndarray]:
     t = np.asarray(t_s, dtype=float)
     f = np.asarray(f_hz, dtype=float)
