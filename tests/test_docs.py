@@ -68,9 +68,9 @@ def test_no_module_reads_the_docs_folder():
 #: below (longest dotted prefix wins). A new module or package must be placed here.
 LAYERS = [
     ("dcffr.params", "dcffr.io", "dcffr.kernels.common"),
-    ("dcffr.models", "dcffr.products"),
+    ("dcffr.models",),
     ("dcffr.kernels",),
-    ("dcffr.scenario",),
+    ("dcffr.scenario", "dcffr.products"),
     ("dcffr.outputs", "dcffr.results"),
     ("dcffr.aggregate", "dcffr.network"),
     ("dcffr.solver",),
