@@ -33,7 +33,7 @@ LAYERS = [
     ("dcffr.scenario",),
     ("dcffr.outputs", "dcffr.results"),
     ("dcffr.aggregate", "dcffr.network"),
-    ("dcffr.solver",),
+    ("dcffr.solver", "dcffr.replay"),
     ("dcffr.sweep",),
     ("dcffr.plotting", "dcffr.docs_tables"),
     ("dcffr.report", "dcffr.paper"),

@@ -1,0 +1,1 @@
+"""Replay of measured grid frequency against a data center's controller (``dcffr replay``)."""
