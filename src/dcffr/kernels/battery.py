@@ -15,6 +15,67 @@ REST_C_RATE_PER_H = 1e-2
 
 
 @njit(cache=True)
+def throughput_scan(ups_power_mw, requested_mw, soc, interval_s, soc_floor):
+    """One pass per variant (rows; a single row is shared by all): terminal energy
+    discharged and charged [MWh], time with SOC ≤ ``soc_floor[v]`` [s] and the discharge
+    requested but not delivered there [MWh]. Sample ``i`` holds for ``interval_s[i]``."""
+    variants = soc_floor.size
+    out = np.zeros((4, variants))
+    for v in range(variants):
+        p = ups_power_mw[min(v, ups_power_mw.shape[0] - 1)]
+        r = requested_mw[min(v, requested_mw.shape[0] - 1)]
+        s = soc[min(v, soc.shape[0] - 1)]
+        floor = soc_floor[v]
+        dis = 0.0
+        chg = 0.0
+        at_floor = 0.0
+        short = 0.0
+        for i in range(interval_s.size):
+            dt = interval_s[i]
+            if p[i] > 0.0:
+                dis += p[i] * dt
+            else:
+                chg -= p[i] * dt
+            if s[i] <= floor:
+                at_floor += dt
+                if r[i] > p[i]:
+                    short += (r[i] - p[i]) * dt
+        out[0, v] = dis / 3600.0
+        out[1, v] = chg / 3600.0
+        out[2, v] = at_floor
+        out[3, v] = short / 3600.0
+    return out
+
+
+@njit(cache=True)
+def reversal_indices(x):
+    """Indices of the reversals of ``x`` with its first and last sample: a sample where the
+    direction of the last non-zero step changes; a plateau counts at its last sample (as
+    ``rainflow.reversals``). Two passes (count, fill): no sample-sized temporaries."""
+    n = x.size
+    count = 1 if n == 1 else 2
+    for fill in range(2):
+        if fill:
+            out = np.empty(count, np.int64)
+            out[0] = 0
+            out[count - 1] = n - 1
+        k = 1
+        direction = 0.0
+        for i in range(1, n):
+            d = x[i] - x[i - 1]
+            if d == 0.0:
+                continue
+            s = 1.0 if d > 0.0 else -1.0
+            if direction != 0.0 and s != direction:
+                if fill:
+                    out[k] = i - 1
+                k += 1
+            direction = s
+        count = k + 1 if n > 1 else 1
+    return out
+
+
+@njit(cache=True)
 def half_variation(x):
     """sum |x[i+1] − x[i]| / 2: equivalent full cycles of a SOC series (nominal capacity)."""
     total = 0.0

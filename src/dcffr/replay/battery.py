@@ -23,7 +23,8 @@ from typing import Callable, Sequence
 import numpy as np
 import rainflow
 
-from ..kernels.battery import advance_fade, half_variation, segment_scan
+from ..kernels.battery import (advance_fade, half_variation, reversal_indices, segment_scan,
+                               throughput_scan)
 from ..models.datacenter import UpsParams
 from ..params import ScenarioError
 
@@ -46,9 +47,10 @@ def _series(name: str, values, ndim_max: int = 2) -> np.ndarray:
     if a.ndim == 0 or a.ndim > ndim_max:
         raise ScenarioError(f"{name}: expected a 1-D series or (variants, samples) array, "
                             f"got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ScenarioError(f"{name}: {int(np.sum(~np.isfinite(a)))} non-finite values "
-                            f"(valid: finite numbers)")
+    for row in np.atleast_2d(a):       # row by row: no full-size boolean temporary
+        if not np.isfinite(row).all():
+            raise ScenarioError(f"{name}: {int(np.sum(~np.isfinite(row)))} non-finite values "
+                                "in a row (valid: finite numbers)")
     return a
 
 
@@ -152,12 +154,11 @@ def energy_throughput(ups_power_mw, interval_s, soc, *, energy_mwh, soc_max, soc
     eta_dis = _per_variant("eta_discharge", eta_discharge, variants, 0.0, 1.0, low_open=True)
     eta_ch = _per_variant("eta_charge", eta_charge, variants, 0.0, 1.0, low_open=True)
     req = p if requested_ups_mw is None else _batch("requested_ups_mw", requested_ups_mw, n)
+    if req.shape[0] not in (1, variants):
+        raise ScenarioError(f"requested_ups_mw has {req.shape[0]} variants, expected {variants}")
 
-    to_mwh = dt / 3600.0
-    discharged = np.maximum(p, 0.0) @ to_mwh * np.ones(variants)
-    charged = np.maximum(-p, 0.0) @ to_mwh * np.ones(variants)
-    at_floor = s <= floor[:, None] + SOC_FLOOR_TOLERANCE
-    shortfall = np.where(at_floor, np.maximum(req - p, 0.0), 0.0)
+    discharged, charged, at_floor_s, short_mwh = throughput_scan(
+        p, req, s, dt, floor + SOC_FLOOR_TOLERANCE)
     cell_discharged = discharged / eta_dis
     usable = e * (top - floor)
     return {
@@ -168,8 +169,8 @@ def energy_throughput(ups_power_mw, interval_s, soc, *, energy_mwh, soc_max, soc
         "usable_capacity_mwh": usable,
         "equivalent_full_cycles": cell_discharged / usable,
         "equivalent_full_cycles_nominal": cell_discharged / e,
-        "time_at_soc_floor_s": (at_floor.astype(float) @ dt) * np.ones(variants),
-        "energy_not_delivered_at_floor_mwh": shortfall @ to_mwh * np.ones(variants),
+        "time_at_soc_floor_s": at_floor_s,
+        "energy_not_delivered_at_floor_mwh": short_mwh,
     }
 
 
@@ -181,19 +182,14 @@ def turning_points(soc) -> np.ndarray:
 
     A plateau counts once, at its last sample (as ``rainflow.reversals``). Rainflow counting
     (ASTM E1049-85 §5.4.4) only ever looks at reversals, so counting these points gives the
-    same cycles as counting the full series. This filter is three numpy passes; the
-    ``rainflow`` package's own reversal search is a Python loop over every sample (≈ 1 µs
-    each: 30 s for a year at 1 s).
+    same cycles as counting the full series (tested). The ``rainflow`` package's own reversal
+    search is a Python loop over every sample (≈ 1 µs each: 30 s for a year at 1 s); this
+    compiled filter takes ≈ 0.1 s.
     """
     x = np.asarray(soc, dtype=float)
     if x.ndim != 1 or x.size == 0:
         raise ScenarioError(f"soc: expected a non-empty 1-D series, got shape {x.shape}")
-    ends = np.append(np.flatnonzero(np.diff(x)), x.size - 1)       # last sample of each run
-    if ends.size < 3:
-        return np.unique([0, x.size - 1])
-    step = np.diff(x[ends])
-    inner = np.flatnonzero(step[1:] * step[:-1] < 0) + 1
-    return np.concatenate(([0], ends[inner], [x.size - 1]))
+    return reversal_indices(x)
 
 
 def rainflow_cycles(soc) -> np.ndarray:
@@ -205,7 +201,7 @@ def rainflow_cycles(soc) -> np.ndarray:
     """
     x = np.asarray(soc, dtype=float)
     idx = turning_points(x)
-    cycles = np.array(list(rainflow.extract_cycles(x[idx])), dtype=float).reshape(-1, 5)
+    cycles = np.fromiter(rainflow.extract_cycles(x[idx]), dtype=np.dtype((float, 5)))
     cycles[:, 3:] = idx[cycles[:, 3:].astype(np.int64)]
     return cycles
 
@@ -358,8 +354,8 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
     of discharge and C-rate. As BLAST-Lite, the trajectory is cut into segments of at most
     ``max_segment_efc`` equivalent full cycles (ending at a SOC reversal) or ``max_segment_s``;
     EFC, DOD and C-rates are taken from every sample, the temperature/SOC rate laws from
-    ``block_s`` time-weighted means (SOC moves < 1 % a minute, so this is exact to the
-    sampling noise); each segment advances both losses by the equivalent-time rule
+    ``block_s`` time-weighted means (a 60 s block spans < 2 % of SOC even at 1C, and the laws
+    are smooth: within 1e-5 of per-sample evaluation, tested); each segment advances both losses by the equivalent-time rule
     loss ← k (x_eq + Δx)^p, x_eq = (loss/k)^(1/p), exact for constant stressors.
 
     Projection: the period's segments are repeated, as BLAST-Lite repeats its input, with the
