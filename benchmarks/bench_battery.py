@@ -4,9 +4,10 @@ A synthetic year: first-order (Ornstein–Uhlenbeck) frequency deviation, σ = 2
 τ = 60 s, a UPS with 20 mHz deadband and 5 MW/Hz droop on 2 MWh, SOC pulled back to 60 %
 with a 1 h time constant. Prints warm times [s] for energy throughput, the rainflow DoD
 histogram and the capacity fade (LFP, NMC) for ``--variants`` copies of the site (UPS size
-scaled) and the process's peak resident memory (inputs included); ``--memory`` adds the peak
-numpy memory these calls allocate on top of the inputs (tracemalloc; slows the timings). ``--blast`` also times NREL's blast-lite package on
-the same year (one cell, one variant). Run:
+scaled) and the process's peak resident memory (inputs included); ``--memory`` adds the
+peak numpy memory these calls allocate on top of the inputs (tracemalloc; slows the
+timings); ``--blast`` times NREL's blast-lite package on the same year (one cell, one
+variant). Run:
 .venv/bin/python benchmarks/bench_battery.py [--variants 16] [--days 365] [--memory] [--blast]
 """
 

@@ -233,7 +233,8 @@ def _blast_cell(name, monkeypatch):
 def _run_blast(cell, t, soc, temp):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cell.simulate_battery_life({"Time_s": t, "SOC": soc, "Temperature_C": np.full(t.size, temp)})
+        cell.simulate_battery_life({"Time_s": t, "SOC": soc,
+                                    "Temperature_C": np.full(t.size, temp)})
     return 1 - cell.outputs["q_t"][-1], 1 - cell.outputs["q_EFC"][-1]
 
 
@@ -283,6 +284,22 @@ def test_summary_is_flat_with_units():
     assert row["soc_min"] == pytest.approx(soc.min())
     assert sum(row["rainflow_cycle_counts"]) == pytest.approx(row["rainflow_cycles"])
     assert row["energy_discharged_mwh"] == pytest.approx(0.5 / math.pi * 24, rel=1e-3)
+
+
+def test_summary_leaves_gaps_out_of_ageing():
+    # two days of cycling with a 10-day gap between them (held 0 s) age as two days
+    t_day = np.arange(0.0, DAY, 60.0)
+    soc_day = 0.6 + 0.1 * np.sin(2 * np.pi * t_day / 7200)
+    t = np.concatenate([t_day, t_day + 11 * DAY])
+    soc = np.tile(soc_day, 2)
+    p = np.zeros(t.size)
+    dt = bat.hold_intervals_s(t, max_interval_s=120.0)
+    assert dt.sum() == pytest.approx(2 * DAY - 120.0)
+    (row,) = bat.battery_summary(t, p, soc, UpsParams(), interval_s=dt)
+    t_held = np.concatenate([t_day, t_day + DAY - 60.0])
+    ref = bat.capacity_fade(t_held, soc, 25.0)
+    assert row["capacity_fade_fraction"] == pytest.approx(ref["capacity_fade_fraction"][0],
+                                                          rel=1e-12)
 
 
 @pytest.mark.parametrize("call, field", [

@@ -269,7 +269,8 @@ _LFP = {"p1": 8.37e4, "p2": -5.21e3, "p3": -3.56e3, "p4": 4.38e-8, "p5": 1.55e-8
 
 def _lfp_block_means(temp_k, soc, weight, segment, n):
     p = _LFP
-    k_cal = abs(p["p1"]) * np.exp(p["p2"] / temp_k) * np.exp(p["p3"] * _anode_potential_v(soc) / temp_k)
+    ua = _anode_potential_v(soc)
+    k_cal = abs(p["p1"]) * np.exp(p["p2"] / temp_k) * np.exp(p["p3"] * ua / temp_k)
     k_cyc_t = np.exp(p["p7"] / temp_k) + np.exp(-p["p8"] / temp_k)
     return {"k_cal": _time_mean(k_cal, weight, segment, n),
             "k_cyc_t": _time_mean(k_cyc_t, weight, segment, n)}
@@ -355,8 +356,9 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
     ``max_segment_efc`` equivalent full cycles (ending at a SOC reversal) or ``max_segment_s``;
     EFC, DOD and C-rates are taken from every sample, the temperature/SOC rate laws from
     ``block_s`` time-weighted means (a 60 s block spans < 2 % of SOC even at 1C, and the laws
-    are smooth: within 1e-5 of per-sample evaluation, tested); each segment advances both losses by the equivalent-time rule
-    loss ← k (x_eq + Δx)^p, x_eq = (loss/k)^(1/p), exact for constant stressors.
+    are smooth: within 1e-5 of per-sample evaluation, tested); each segment advances both
+    losses by the equivalent-time rule loss ← k (x_eq + Δx)^p, x_eq = (loss/k)^(1/p), exact
+    for constant stressors.
 
     Projection: the period's segments are repeated, as BLAST-Lite repeats its input, with the
     same power flows: EFC and C-rates per repetition stay as measured (nominal capacity), the
@@ -366,7 +368,8 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
     the capacity stays above :data:`END_OF_LIFE_CAPACITY` for ``max_years``.
 
     ``soc`` [fraction of the beginning-of-life capacity] is ``(n,)`` or ``(variants, n)``;
-    ``temperature_c`` a constant or one cell temperature per sample [°C].
+    ``temperature_c`` a constant or one cell temperature per sample [°C]; ``time_s`` [s] is the
+    ageing clock (:func:`battery_summary` passes the held time, so that gaps are left out).
 
     Returns per variant: ``capacity_fade_fraction`` (1 − q at the end of the period),
     ``calendar_fade_fraction``, ``cycle_fade_fraction``, ``years_to_80_percent``,
@@ -412,7 +415,8 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
         def rates(q):
             k_cal, k_cyc = model.rates(means, np.minimum(seg["dod"] / q, 1.0),
                                        seg["c_rate"], seg["c_charge"])
-            return np.asarray(k_cal, float) * np.ones(nseg), np.asarray(k_cyc, float) * np.ones(nseg)
+            return (np.broadcast_to(k_cal, (nseg,)).astype(float),
+                    np.broadcast_to(k_cyc, (nseg,)).astype(float))
 
         def run(q_eol, steps):
             loss = [0.0, 0.0]
@@ -428,7 +432,8 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
 
         (loss_cal, loss_cyc), _ = run(-math.inf, nseg)
         period_s = t[-1] - t[0]
-        _, t_eol = run(END_OF_LIFE_CAPACITY, int(math.ceil(max_years * SECONDS_PER_YEAR / period_s)) * nseg)
+        repeats = int(math.ceil(max_years * SECONDS_PER_YEAR / period_s))
+        _, t_eol = run(END_OF_LIFE_CAPACITY, repeats * nseg)
         out["capacity_fade_fraction"][v] = loss_cal + loss_cyc
         out["calendar_fade_fraction"][v] = loss_cal
         out["cycle_fade_fraction"][v] = loss_cyc
@@ -449,10 +454,11 @@ def battery_summary(time_s, ups_power_mw, soc, ups: UpsParams | Sequence[UpsPara
     """Every battery figure of a replayed period, one flat dict per variant.
 
     ``ups`` is one :class:`UpsParams` for all variants or one per variant; ``interval_s``
-    defaults to :func:`hold_intervals_s` of ``time_s``. Keys carry their unit: the entries of
+    defaults to :func:`hold_intervals_s` of ``time_s``; the ageing clock is the held time
+    (gaps, held 0 s, are left out). Keys carry their unit: the entries of
     :func:`energy_throughput` and :func:`capacity_fade`, ``soc_min``/``soc_max`` (extremes of
     the trajectory), ``soc_floor``, ``rainflow_dod_bin_edges`` and ``rainflow_cycle_counts``
-    (:func:`dod_histogram`), ``rainflow_cycles`` (their sum), ``chemistry``, ``duration_s``.
+    (:func:`dod_histogram`), ``rainflow_cycles`` (their sum) and ``chemistry``.
     ``years_to_80_percent`` is None beyond the projection horizon.
     """
     t = _time(time_s)
@@ -462,14 +468,17 @@ def battery_summary(time_s, ups_power_mw, soc, ups: UpsParams | Sequence[UpsPara
     upss = [ups] * variants if isinstance(ups, UpsParams) else list(ups)
     if len(upss) != variants:
         raise ScenarioError(f"ups: {len(upss)} UpsParams for {variants} variants")
-    dt = hold_intervals_s(t) if interval_s is None else interval_s
+    dt = hold_intervals_s(t) if interval_s is None else _series("interval_s", interval_s, 1)
+    if dt.shape != t.shape:
+        raise ScenarioError(f"interval_s: {dt.size} values, expected {t.size} (one per sample)")
     floor = np.array([u.soc_floor() for u in upss])
     energy = energy_throughput(
         p, dt, s, energy_mwh=[u.energy_mwh for u in upss], soc_max=[u.soc_max for u in upss],
         soc_floor=floor, eta_discharge=[u.eta_discharge for u in upss],
         eta_charge=[u.eta_charge for u in upss], requested_ups_mw=requested_ups_mw)
     s = np.broadcast_to(s, (variants, t.size))
-    fade = capacity_fade(t, s, temperature_c, chemistry=chemistry)
+    clock_s = np.concatenate(([0.0], np.cumsum(dt[:-1])))     # held time: gaps left out
+    fade = capacity_fade(clock_s, s, temperature_c, chemistry=chemistry)
     hist = dod_histogram(s, dod_bin_edges)
     rows = []
     for v in range(variants):
@@ -481,7 +490,6 @@ def battery_summary(time_s, ups_power_mw, soc, ups: UpsParams | Sequence[UpsPara
         row["segments"] = int(row["segments"])
         row.update(rainflow_dod_bin_edges=[float(x) for x in dod_bin_edges],
                    rainflow_cycle_counts=[float(x) for x in hist[v]],
-                   rainflow_cycles=float(hist[v].sum()), chemistry=chemistry,
-                   duration_s=float(t[-1] - t[0]))
+                   rainflow_cycles=float(hist[v].sum()), chemistry=chemistry)
         rows.append(row)
     return rows
