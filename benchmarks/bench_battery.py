@@ -1,14 +1,14 @@
-"""Battery figures of a replayed year at 1 s (31.5 M samples): time per step and variant count.
+"""Battery figures of a replayed year at 1 s (31.5 M samples), streamed as the replay does.
 
-A synthetic year: first-order (Ornstein–Uhlenbeck) frequency deviation, σ = 20 mHz,
-τ = 60 s, a UPS with 20 mHz deadband and 5 MW/Hz droop on 2 MWh, SOC pulled back to 60 %
-with a 1 h time constant. Prints warm times [s] for energy throughput, the rainflow DoD
-histogram and the capacity fade (LFP, NMC) for ``--variants`` copies of the site (UPS size
-scaled) and the process's peak resident memory (inputs included); ``--memory`` adds the
-peak numpy memory these calls allocate on top of the inputs (tracemalloc; slows the
-timings); ``--blast`` times NREL's blast-lite package on the same year (one cell, one
-variant). Run:
-.venv/bin/python benchmarks/bench_battery.py [--variants 16] [--days 365] [--memory] [--blast]
+A synthetic year, generated day by day: first-order (Ornstein–Uhlenbeck) frequency
+deviation, σ = 20 mHz, τ = 60 s; a UPS with 20 mHz deadband and 5 MW/Hz droop; SOC pulled
+back to 60 % with a 1 h time constant; ``--variants`` sites with UPS energy from 2 MWh up.
+Each day is fed to :class:`dcffr.replay.battery.BatteryTally` (LFP) and, with ``--nmc``, a
+second tally (NMC). Prints the time spent in the tallies (generation excluded), split into
+``add`` (throughput, reversals, ageing scan) and ``summary`` (rainflow count, projection),
+and the peak resident memory. ``--blast`` also times NREL's blast-lite package on the first
+variant's full year (one cell, one call; needs the year in memory). Run:
+.venv/bin/python benchmarks/bench_battery.py [--variants 16] [--days 365] [--nmc] [--blast]
 """
 
 from __future__ import annotations
@@ -17,80 +17,82 @@ import argparse
 import json
 import resource
 import time
-import tracemalloc
 import warnings
 
 import numpy as np
 from scipy.signal import lfilter
 
+from dcffr.models.datacenter import UpsParams
 from dcffr.replay import battery as bat
 
+DAY_S = 86400
 
-def synthetic_year(days: float, variants: int, seed: int = 0):
-    n = int(days * 86400) + 1
+
+def synthetic_days(days: int, energy_mwh: np.ndarray, seed: int = 0):
+    """Yield (ups_power_mw (variants, day), soc (variants, day)) day by day, 1 s samples."""
     rng = np.random.default_rng(seed)
     a = np.exp(-1.0 / 60.0)
-    df = lfilter([np.sqrt(1 - a * a) * 0.02], [1, -a], rng.standard_normal(n))
-    p1 = np.where(np.abs(df) > 0.02, -5.0 * df, 0.0)               # MW, + = discharge
-    energy = 2.0 * (1.0 + np.arange(variants) / max(variants, 1))  # MWh per variant
     pull = 1.0 / 3600.0
-    soc = np.empty((variants, n))
-    for v, e in enumerate(energy):
-        cell = np.where(p1 > 0, p1 / 0.95, p1 * 0.9) / 3600.0 / e   # SOC drop per second
-        soc[v] = lfilter([1.0], [1, -(1 - pull)], pull * 0.6 - cell, zi=[0.6 * (1 - pull)])[0]
-    return np.arange(n, dtype=float), np.broadcast_to(p1, (variants, n)), np.clip(soc, 0, 1), energy
-
-
-def _timed(fn):
-    t = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t
+    zf = np.zeros(1)
+    zs = np.full((energy_mwh.size, 1), 0.6 * (1 - pull))
+    for _ in range(days):
+        df, zf = lfilter([np.sqrt(1 - a * a) * 0.02], [1, -a], rng.standard_normal(DAY_S), zi=zf)
+        p = np.where(np.abs(df) > 0.02, -5.0 * df, 0.0)                 # MW, + = discharge
+        cell = np.where(p > 0, p / 0.95, p * 0.9) / 3600.0 / energy_mwh[:, None]
+        soc, zs = lfilter([1.0], [1, -(1 - pull)], pull * 0.6 - cell, axis=1, zi=zs)
+        yield np.broadcast_to(p, soc.shape), np.clip(soc, 0.0, 1.0)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--variants", type=int, default=1)
-    parser.add_argument("--days", type=float, default=365.0)
-    parser.add_argument("--memory", action="store_true",
-                        help="trace numpy allocations (slows the rainflow count ~10x)")
-    parser.add_argument("--blast", action="store_true", help="also time blast-lite (≈ 1 min)")
+    parser.add_argument("--days", type=int, default=365)
+    parser.add_argument("--nmc", action="store_true", help="also an NMC tally")
+    parser.add_argument("--blast", action="store_true", help="also time blast-lite (minutes)")
     args = parser.parse_args()
-    t, p, soc, energy = synthetic_year(args.days, args.variants)
-    dt = bat.hold_intervals_s(t)
-    short = slice(0, 86401)
-    for v in (0, slice(None)):                                 # compile / load the cache
-        bat.energy_throughput(p[v, short], dt[short], soc[v, short], energy_mwh=energy[v],
-                              soc_max=0.8, soc_floor=0.2, eta_discharge=0.95, eta_charge=0.9)
-        bat.dod_histogram(soc[v, short])
-        for chem in ("lfp", "nmc"):
-            bat.capacity_fade(t[short], soc[v, short], 25.0, chemistry=chem)
-    report = {"samples": t.size, "variants": args.variants}
-    if args.memory:
-        tracemalloc.start()
-    _, report["energy_throughput_s"] = _timed(lambda: bat.energy_throughput(
-        p, dt, soc, energy_mwh=energy, soc_max=0.8, soc_floor=0.2, eta_discharge=0.95,
-        eta_charge=0.9))
-    tp, report["turning_points_s"] = _timed(lambda: bat.turning_points(soc[0]))
-    report["turning_points_per_variant"] = int(tp.size)
-    _, report["dod_histogram_s"] = _timed(lambda: bat.dod_histogram(soc))
-    for chem in ("lfp", "nmc"):
-        fade, report[f"capacity_fade_{chem}_s"] = _timed(
-            lambda: bat.capacity_fade(t, soc, 25.0, chemistry=chem))
-        report[f"capacity_fade_{chem}_fraction"] = float(fade["capacity_fade_fraction"][0])
-        report[f"years_to_80_percent_{chem}"] = float(fade["years_to_80_percent"][0])
-    if args.memory:
-        report["battery_peak_numpy_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
-        tracemalloc.stop()
+    energy = 2.0 * (1.0 + np.arange(args.variants) / args.variants)
+    ups = [UpsParams(energy_mwh=e, power_max_mw=1.0) for e in energy]
+    chems = ("lfp", "nmc") if args.nmc else ("lfp",)
+    interval = np.ones(DAY_S)
+    warm = bat.BatteryTally(ups[:1])                                # compile / load the cache
+    warm.add(*next(synthetic_days(1, energy[:1])), interval)
+    warm.summary()
+    tallies = [bat.BatteryTally(ups, chemistry=c) for c in chems]
+    add_s = 0.0
+    keep = [] if args.blast else None
+    for p, soc in synthetic_days(args.days, energy):
+        t = time.perf_counter()
+        for tally in tallies:
+            tally.add(p, soc, interval)
+        add_s += time.perf_counter() - t
+        if keep is not None:
+            keep.append(soc[0].copy())
+    t = time.perf_counter()
+    rows = {c: tally.summary() for c, tally in zip(chems, tallies)}
+    summary_s = time.perf_counter() - t
+    first = rows["lfp"][0]
+    report = {"samples_per_variant": args.days * DAY_S, "variants": args.variants,
+              "tallies": list(chems), "add_s": add_s, "summary_s": summary_s,
+              "total_s": add_s + summary_s,
+              "equivalent_full_cycles": first["equivalent_full_cycles"],
+              "rainflow_cycles": first["rainflow_cycles"]}
+    for c in chems:
+        report[f"capacity_fade_{c}_fraction"] = rows[c][0]["capacity_fade_fraction"]
+        report[f"years_to_80_percent_{c}"] = rows[c][0]["years_to_80_percent"]
     if args.blast:
         np.trapz = np.trapezoid        # blast-lite 1.1.1 calls np.trapz (removed in numpy 2)
         from blast import models
-        for chem in ("lfp", "nmc"):
-            cell = getattr(models, bat.CELL_MODELS[chem].blast_class)()
+        soc0 = np.concatenate(keep + [keep[-1][-1:]])
+        time_s = np.arange(soc0.size, dtype=float)
+        for c in chems:
+            cell = getattr(models, bat.CELL_MODELS[c].blast_class)()
+            t = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                _, report[f"blast_lite_{chem}_s"] = _timed(lambda: cell.simulate_battery_life(
-                    {"Time_s": t, "SOC": soc[0], "Temperature_C": np.full(t.size, 25.0)}))
-            report[f"blast_lite_{chem}_fade_fraction"] = float(1 - cell.outputs["q"][-1])
+                cell.simulate_battery_life({"Time_s": time_s, "SOC": soc0,
+                                            "Temperature_C": np.full(soc0.size, 25.0)})
+            report[f"blast_lite_{c}_s"] = time.perf_counter() - t
+            report[f"blast_lite_{c}_fade_fraction"] = float(1 - cell.outputs["q"][-1])
     report["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(report, indent=1))
 

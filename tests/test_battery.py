@@ -286,6 +286,33 @@ def test_summary_is_flat_with_units():
     assert row["energy_discharged_mwh"] == pytest.approx(0.5 / math.pi * 24, rel=1e-3)
 
 
+def test_chunked_tally_equals_one_pass():
+    """The replay streams its trace: any chunking gives the figures of one pass."""
+    rng = np.random.default_rng(7)
+    n = 3 * 8640
+    t = np.arange(n) * 10.0
+    p = np.stack([3 * np.sin(t / 900) + 0.3 * rng.normal(size=n), 0.5 * np.sin(t / 4000)])
+    ups = [UpsParams(energy_mwh=2.0), UpsParams(energy_mwh=1.0, backup_reserve_mwh=0.45)]
+    dt = bat.hold_intervals_s(t)
+    soc = 0.5 + 0.25 * np.cos(t / 900) + 0.01 * rng.normal(size=(2, n))
+    soc = np.maximum(soc, [[u.soc_floor()] for u in ups])
+    temp = 25.0 + 5.0 * np.sin(t / 20000)
+    whole = bat.battery_summary(t, p, soc, ups, temperature_c=temp)
+    assert whole[1]["time_at_soc_floor_s"] > 0
+    tally = bat.BatteryTally(ups)
+    cuts = np.sort(rng.choice(np.arange(1, n), 9, replace=False))
+    for chunk in np.split(np.arange(n), cuts):
+        tally.add(p[:, chunk], soc[:, chunk], dt[chunk], temperature_c=temp[chunk])
+    for one, many in zip(whole, tally.summary()):
+        assert one.keys() == many.keys()
+        assert one["segments"] == many["segments"] > 10          # 1-EFC segments
+        for k, v in one.items():
+            if isinstance(v, float):
+                assert many[k] == pytest.approx(v, rel=1e-9, abs=1e-15), k
+            else:
+                assert many[k] == v, k
+
+
 def test_summary_leaves_gaps_out_of_ageing():
     # two days of cycling with a 10-day gap between them (held 0 s) age as two days
     t_day = np.arange(0.0, DAY, 60.0)

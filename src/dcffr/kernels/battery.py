@@ -84,114 +84,116 @@ def half_variation(x):
     return 0.5 * total
 
 
+#: slots of the ageing scan's carried state (one float array per variant)
+(ST_SEG_DT, ST_SEG_EFC, ST_SEG_LO, ST_SEG_HI, ST_CRATE_INT, ST_CHG_INT, ST_CHG_TIME,
+ ST_DIRECTION, ST_SEG_STEPS, ST_BLK_DT, ST_BLK_SOC, ST_BLK_TEMP) = range(12)
+N_STATE = 12
+#: rows of the closed-segment output: duration [s], EFC, DOD, mean |C| [1/h], charge C [1/h]
+SEG_DT, SEG_EFC, SEG_DOD, SEG_CRATE, SEG_CCHG = range(5)
+#: rows of the closed-block output: segment index, duration [s], mean SOC, mean temperature
+BLK_SEG, BLK_DT, BLK_SOC, BLK_TEMP = range(4)
+
+
+@njit(cache=True)
+def new_scan_state(soc0):
+    """Ageing-scan state before the first interval, at SOC ``soc0``."""
+    state = np.zeros(N_STATE)
+    state[ST_SEG_LO] = soc0
+    state[ST_SEG_HI] = soc0
+    return state
+
+
+@njit(cache=True)
+def close_segment(state, seg_out, k):
+    """Write the open segment's stressors into column ``k`` and start a new one."""
+    dt = state[ST_SEG_DT]
+    seg_out[SEG_DT, k] = dt
+    seg_out[SEG_EFC, k] = state[ST_SEG_EFC]
+    seg_out[SEG_DOD, k] = state[ST_SEG_HI] - state[ST_SEG_LO]
+    seg_out[SEG_CRATE, k] = state[ST_CRATE_INT] / dt if dt > 0.0 else 0.0
+    seg_out[SEG_CCHG, k] = state[ST_CHG_INT] / state[ST_CHG_TIME] \
+        if state[ST_CHG_TIME] > 0.0 else 0.0
+    for slot in (ST_SEG_DT, ST_SEG_EFC, ST_CRATE_INT, ST_CHG_INT, ST_CHG_TIME, ST_SEG_STEPS):
+        state[slot] = 0.0
+
+
+@njit(cache=True)
+def close_block(state, blk_out, b, segment):
+    """Write the open block's means into column ``b`` (if it holds time); return b + 1 or b."""
+    dt = state[ST_BLK_DT]
+    if dt <= 0.0:
+        return b
+    blk_out[BLK_SEG, b] = segment
+    blk_out[BLK_DT, b] = dt
+    blk_out[BLK_SOC, b] = state[ST_BLK_SOC] / dt
+    blk_out[BLK_TEMP, b] = state[ST_BLK_TEMP] / dt
+    state[ST_BLK_DT] = 0.0
+    state[ST_BLK_SOC] = 0.0
+    state[ST_BLK_TEMP] = 0.0
+    return b + 1
+
+
 @njit(cache=True, fastmath=FASTMATH)
-def segment_scan(time_s, soc, temperature_c, max_segment_s, max_segment_efc, block_s,
-                 max_segments, max_blocks):
-    """Split one SOC trajectory into ageing segments (BLAST-Lite's breakpoint rule) and blocks.
+def segment_scan(soc, interval_s, temperature_c, state, max_segment_s, max_segment_efc,
+                 block_s, seg_out, blk_out):
+    """Advance the ageing scan over the intervals ``soc[j] → soc[j+1]`` of held duration
+    ``interval_s[j]`` (``soc[0]`` is the previous chunk's last sample); ``state`` carries the
+    open segment and block between chunks.
 
-    A segment ends at the first SOC reversal after more than ``max_segment_efc`` equivalent
-    full cycles (nominal capacity: sum |dSOC| / 2), or once it spans ``max_segment_s``.
-    Segments share their boundary sample. Within a segment, blocks of at most ``block_s``
-    hold the time-weighted (trapezoidal) means of SOC and temperature, on which the nonlinear
-    rate laws are evaluated; everything else is accumulated at full resolution.
-    ``temperature_c`` has one value (constant) or one per sample.
+    BLAST-Lite's breakpoint rule: a segment ends at the first SOC reversal after more than
+    ``max_segment_efc`` equivalent full cycles (nominal capacity: sum |dSOC| / 2), or once it
+    holds ``max_segment_s``. Per segment: held time, EFC, depth of discharge (max − min SOC),
+    mean |C-rate| over the segment and mean charge C-rate over the charging time [1/h] (rest
+    below ``REST_C_RATE_PER_H`` counts as 0, as BLAST-Lite). Blocks of at most ``block_s``
+    inside a segment hold the time-weighted (trapezoidal) means of SOC and temperature [°C];
+    ``temperature_c`` has one value (constant) or one per sample of ``soc``.
 
-    Returns per segment: start and end sample, duration [s], EFC, depth of discharge (max −
-    min SOC), mean |C-rate| over the segment [1/h] and mean charge C-rate over the charging
-    time [1/h] (both with rest below ``REST_C_RATE_PER_H`` counted as 0, as BLAST-Lite);
-    per block: segment index, duration [s], mean SOC, mean temperature [°C].
+    Returns the number of closed segments and blocks written to ``seg_out``/``blk_out``
+    (a block's segment index counts from this chunk's first, still open, segment).
     """
-    n = soc.size
     const_t = temperature_c.size == 1
-    seg_start = np.zeros(max_segments, np.int64)
-    seg_end = np.zeros(max_segments, np.int64)
-    seg_dt = np.zeros(max_segments)
-    seg_efc = np.zeros(max_segments)
-    seg_dod = np.zeros(max_segments)
-    seg_crate = np.zeros(max_segments)
-    seg_cchg = np.zeros(max_segments)
-    blk_seg = np.zeros(max_blocks, np.int64)
-    blk_dt = np.zeros(max_blocks)
-    blk_soc = np.zeros(max_blocks)
-    blk_temp = np.zeros(max_blocks)
-
-    k = 0                      # current segment
-    b = 0                      # current block
-    start = 0
-    efc = 0.0
-    lo = soc[0]
-    hi = soc[0]
-    crate_int = 0.0            # integral of |C| dt [s/h]
-    chg_int = 0.0              # integral of C dt over charging intervals [s/h]
-    chg_time = 0.0
-    direction = 0.0            # sign of the last non-zero SOC step
-    for j in range(n - 1):
+    k = 0
+    b = 0
+    for j in range(soc.size - 1):
         d = soc[j + 1] - soc[j]
-        dt = time_s[j + 1] - time_s[j]
-        # a reversal at sample j closes the segment if it has cycled enough
+        dt = interval_s[j]
         if d != 0.0:
             s = 1.0 if d > 0.0 else -1.0
-            if direction != 0.0 and s != direction and efc > max_segment_efc and j > start:
-                seg_start[k] = start
-                seg_end[k] = j
-                seg_dt[k] = time_s[j] - time_s[start]
-                seg_efc[k] = efc
-                seg_dod[k] = hi - lo
-                seg_crate[k] = crate_int / seg_dt[k] if seg_dt[k] > 0.0 else 0.0
-                seg_cchg[k] = chg_int / chg_time if chg_time > 0.0 else 0.0
+            direction = state[ST_DIRECTION]
+            if (direction != 0.0 and s != direction and state[ST_SEG_EFC] > max_segment_efc
+                    and state[ST_SEG_STEPS] > 0.0):
+                b = close_block(state, blk_out, b, k)
+                close_segment(state, seg_out, k)
                 k += 1
-                if blk_dt[b] > 0.0:
-                    b += 1
-                start = j
-                efc = 0.0
-                lo = soc[j]
-                hi = soc[j]
-                crate_int = 0.0
-                chg_int = 0.0
-                chg_time = 0.0
-            direction = s
-        # accumulate interval j into segment k and block b
-        efc += 0.5 * abs(d)
-        lo = min(lo, soc[j + 1])
-        hi = max(hi, soc[j + 1])
+                state[ST_SEG_LO] = soc[j]
+                state[ST_SEG_HI] = soc[j]
+            state[ST_DIRECTION] = s
+        state[ST_SEG_STEPS] += 1.0
+        state[ST_SEG_EFC] += 0.5 * abs(d)
+        state[ST_SEG_LO] = min(state[ST_SEG_LO], soc[j + 1])
+        state[ST_SEG_HI] = max(state[ST_SEG_HI], soc[j + 1])
+        state[ST_SEG_DT] += dt
         if dt > 0.0:
             c = d / (dt / 3600.0)
             if abs(c) >= REST_C_RATE_PER_H:
-                crate_int += abs(c) * dt
+                state[ST_CRATE_INT] += abs(c) * dt
                 if c > 0.0:
-                    chg_int += c * dt
-                    chg_time += dt
-        t0 = temperature_c[0] if const_t else temperature_c[j]
-        t1 = temperature_c[0] if const_t else temperature_c[j + 1]
-        blk_seg[b] = k
-        blk_soc[b] += 0.5 * (soc[j] + soc[j + 1]) * dt
-        blk_temp[b] += 0.5 * (t0 + t1) * dt
-        blk_dt[b] += dt
-        if blk_dt[b] >= block_s:
-            b += 1
-        if time_s[j + 1] - time_s[start] >= max_segment_s or j + 1 == n - 1:
-            seg_start[k] = start
-            seg_end[k] = j + 1
-            seg_dt[k] = time_s[j + 1] - time_s[start]
-            seg_efc[k] = efc
-            seg_dod[k] = hi - lo
-            seg_crate[k] = crate_int / seg_dt[k] if seg_dt[k] > 0.0 else 0.0
-            seg_cchg[k] = chg_int / chg_time if chg_time > 0.0 else 0.0
+                    state[ST_CHG_INT] += c * dt
+                    state[ST_CHG_TIME] += dt
+            t0 = temperature_c[0] if const_t else temperature_c[j]
+            t1 = temperature_c[0] if const_t else temperature_c[j + 1]
+            state[ST_BLK_SOC] += 0.5 * (soc[j] + soc[j + 1]) * dt
+            state[ST_BLK_TEMP] += 0.5 * (t0 + t1) * dt
+            state[ST_BLK_DT] += dt
+            if state[ST_BLK_DT] >= block_s:
+                b = close_block(state, blk_out, b, k)
+        if state[ST_SEG_DT] >= max_segment_s:
+            b = close_block(state, blk_out, b, k)
+            close_segment(state, seg_out, k)
             k += 1
-            if b < max_blocks and blk_dt[b] > 0.0:
-                b += 1
-            start = j + 1
-            efc = 0.0
-            lo = soc[j + 1]
-            hi = soc[j + 1]
-            crate_int = 0.0
-            chg_int = 0.0
-            chg_time = 0.0
-    for i in range(b):
-        blk_soc[i] /= blk_dt[i]
-        blk_temp[i] /= blk_dt[i]
-    return (seg_start[:k], seg_end[:k], seg_dt[:k], seg_efc[:k], seg_dod[:k], seg_crate[:k],
-            seg_cchg[:k], blk_seg[:b], blk_dt[:b], blk_soc[:b], blk_temp[:b])
+            state[ST_SEG_LO] = soc[j + 1]
+            state[ST_SEG_HI] = soc[j + 1]
+    return k, b
 
 
 @njit(cache=True)

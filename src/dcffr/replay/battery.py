@@ -23,8 +23,10 @@ from typing import Callable, Sequence
 import numpy as np
 import rainflow
 
-from ..kernels.battery import (advance_fade, half_variation, reversal_indices, segment_scan,
-                               throughput_scan)
+from ..kernels.battery import (BLK_DT, BLK_SEG, BLK_SOC, BLK_TEMP, SEG_CCHG, SEG_CRATE,
+                               SEG_DOD, SEG_DT, SEG_EFC, ST_SEG_STEPS, advance_fade, close_block,
+                               close_segment, half_variation, new_scan_state, reversal_indices,
+                               segment_scan, throughput_scan)
 from ..models.datacenter import UpsParams
 from ..params import ScenarioError
 
@@ -157,18 +159,24 @@ def energy_throughput(ups_power_mw, interval_s, soc, *, energy_mwh, soc_max, soc
     if req.shape[0] not in (1, variants):
         raise ScenarioError(f"requested_ups_mw has {req.shape[0]} variants, expected {variants}")
 
-    discharged, charged, at_floor_s, short_mwh = throughput_scan(
-        p, req, s, dt, floor + SOC_FLOOR_TOLERANCE)
-    cell_discharged = discharged / eta_dis
-    usable = e * (top - floor)
+    return _energy_figures(*throughput_scan(p, req, s, dt, floor + SOC_FLOOR_TOLERANCE),
+                           energy_mwh=e, soc_max=top, soc_floor=floor, eta_discharge=eta_dis,
+                           eta_charge=eta_ch)
+
+
+def _energy_figures(discharged, charged, at_floor_s, short_mwh, *, energy_mwh, soc_max,
+                    soc_floor, eta_discharge, eta_charge) -> dict[str, np.ndarray]:
+    """The figures of :func:`energy_throughput` from the terminal sums of ``throughput_scan``."""
+    cell_discharged = discharged / eta_discharge
+    usable = energy_mwh * (soc_max - soc_floor)
     return {
         "energy_discharged_mwh": discharged,
         "energy_charged_mwh": charged,
         "cell_energy_discharged_mwh": cell_discharged,
-        "cell_energy_charged_mwh": charged * eta_ch,
+        "cell_energy_charged_mwh": charged * eta_charge,
         "usable_capacity_mwh": usable,
         "equivalent_full_cycles": cell_discharged / usable,
-        "equivalent_full_cycles_nominal": cell_discharged / e,
+        "equivalent_full_cycles_nominal": cell_discharged / energy_mwh,
         "time_at_soc_floor_s": at_floor_s,
         "energy_not_delivered_at_floor_mwh": short_mwh,
     }
@@ -239,16 +247,13 @@ def _anode_potential_v(soc: np.ndarray) -> np.ndarray:
             - 0.0175 * np.tanh((xa - 0.5692) / 0.0875))
 
 
-def _time_mean(values: np.ndarray, weight: np.ndarray, segment: np.ndarray, n: int) -> np.ndarray:
-    return np.bincount(segment, weight * values, n) / np.bincount(segment, weight, n)
-
-
 @dataclass(frozen=True)
 class CellAgeingModel:
     """One BLAST-Lite cell model: q = 1 − k_cal·x_cal^p_cal − k_cyc·x_cyc^p_cyc, x_cal = days,
-    x_cyc = EFC of the nominal capacity. ``block_means`` reduces the per-block temperature [K]
-    and SOC to per-segment quantities once; ``rates(means, dod, c_rate, c_charge)`` gives the
-    segment rates (k_cal, k_cyc), recomputed as the capacity fades (the DOD grows)."""
+    x_cyc = EFC of the nominal capacity. ``block_terms(temp_k, soc)`` gives the per-block
+    terms whose time averages over a segment the model needs; ``rates(means, dod, c_rate,
+    c_charge)`` the segment rates (k_cal, k_cyc) from those averages, recomputed as the
+    capacity fades (the DOD grows)."""
 
     key: str
     blast_class: str
@@ -258,7 +263,7 @@ class CellAgeingModel:
     cycle_exponent: float
     fitted_cycling_temperature_c: tuple[float, float]
     fitted_dod: tuple[float, float]
-    block_means: Callable
+    block_terms: Callable
     rates: Callable
 
 
@@ -267,13 +272,11 @@ _LFP = {"p1": 8.37e4, "p2": -5.21e3, "p3": -3.56e3, "p4": 4.38e-8, "p5": 1.55e-8
         "p6": 1.68e-7, "p7": 2.19e3, "p8": 1.55e5}
 
 
-def _lfp_block_means(temp_k, soc, weight, segment, n):
+def _lfp_block_terms(temp_k, soc):
     p = _LFP
     ua = _anode_potential_v(soc)
-    k_cal = abs(p["p1"]) * np.exp(p["p2"] / temp_k) * np.exp(p["p3"] * ua / temp_k)
-    k_cyc_t = np.exp(p["p7"] / temp_k) + np.exp(-p["p8"] / temp_k)
-    return {"k_cal": _time_mean(k_cal, weight, segment, n),
-            "k_cyc_t": _time_mean(k_cyc_t, weight, segment, n)}
+    return {"k_cal": abs(p["p1"]) * np.exp(p["p2"] / temp_k) * np.exp(p["p3"] * ua / temp_k),
+            "k_cyc_t": np.exp(p["p7"] / temp_k) + np.exp(-p["p8"] / temp_k)}
 
 
 def _lfp_rates(m, dod, c_rate, c_charge):
@@ -292,9 +295,8 @@ def _arrhenius(temp_k, activation_j_per_mol):
     return np.exp(-(activation_j_per_mol / 8.3144) * (1.0 / temp_k - 1.0 / 298.15))
 
 
-def _nmc_block_means(temp_k, soc, weight, segment, n):
-    return {"temp_k": _time_mean(temp_k, weight, segment, n),
-            "soc": _time_mean(soc, weight, segment, n)}
+def _nmc_block_terms(temp_k, soc):
+    return {"temp_k": temp_k, "soc": soc}
 
 
 def _nmc_rates(m, dod, c_rate, c_charge):
@@ -316,11 +318,11 @@ CELL_MODELS = {
     "lfp": CellAgeingModel(
         "lfp", "Lfp_Gr_250AhPrismatic", "LFP-graphite, 250 Ah prismatic (stationary storage)",
         "Gasper et al., J. Energy Storage 73 (2023) 109042, doi:10.1016/j.est.2023.109042",
-        0.526, 0.828, (10.0, 45.0), (0.8, 1.0), _lfp_block_means, _lfp_rates),
+        0.526, 0.828, (10.0, 45.0), (0.8, 1.0), _lfp_block_terms, _lfp_rates),
     "nmc": CellAgeingModel(
         "nmc", "Nmc622_Gr_DENSO50Ah_Battery", "NMC622-graphite, 50 Ah (DENSO)",
         "Smith et al., J. Electrochem. Soc. 168 (2021) 100530, doi:10.1149/1945-7111/ac2ebd",
-        0.5, 0.5, (10.0, 60.0), (0.1, 1.0), _nmc_block_means, _nmc_rates),
+        0.5, 0.5, (10.0, 60.0), (0.1, 1.0), _nmc_block_terms, _nmc_rates),
 }
 
 #: relative capacity at which the projection stops (``years_to_80_percent``)
@@ -330,22 +332,142 @@ END_OF_LIFE_CAPACITY = 0.8
 RATE_REFRESH_FADE = 0.005
 
 
-def _segments(time_s, soc, temperature_c, max_segment_s, max_segment_efc, block_s):
-    duration = time_s[-1] - time_s[0]
-    efc = half_variation(soc)
-    max_segments = int(duration / max_segment_s + efc / max_segment_efc) + 3
-    max_blocks = int(duration / block_s) + max_segments + 3
-    names = ("start", "end", "dt_s", "efc", "dod", "c_rate", "c_charge",
-             "blk_segment", "blk_dt_s", "blk_soc", "blk_temp_c")
-    out = segment_scan(time_s, soc, temperature_c, max_segment_s, max_segment_efc, block_s,
-                       max_segments, max_blocks)
-    return dict(zip(names, out))
+class AgeingStream:
+    """Ageing stressors of one trajectory, fed chunk by chunk (memory: the chunk).
+
+    :meth:`add` takes consecutive chunks of SOC, the held duration of each sample [s] (the
+    last one: until the next chunk's first sample, 0 at the end) and the cell temperature
+    [°C] (one value, or one per sample); :meth:`finish` closes the last segment and returns
+    the per-segment stressors and rate-law averages :func:`fade_from_segments` needs.
+    """
+
+    def __init__(self, model: CellAgeingModel, max_segment_s: float = SECONDS_PER_DAY,
+                 max_segment_efc: float = 1.0, block_s: float = 60.0):
+        self.model = model
+        self.limits = (float(max_segment_s), float(max_segment_efc), float(block_s))
+        self._state = None
+        self._last = None                  # (soc, held s, temperature) of the last sample
+        self._segments: list[np.ndarray] = []
+        self._means: list[dict] = []
+        self._open_sums: dict[str, float] = {}
+        self._open_weight = 0.0
+
+    def _reduce_blocks(self, blocks: np.ndarray, k: int) -> None:
+        """Time-average the model's terms over the blocks; close segments 0..k-1."""
+        seg = blocks[BLK_SEG].astype(np.int64)
+        w = blocks[BLK_DT]
+        terms = self.model.block_terms(blocks[BLK_TEMP] + 273.15, blocks[BLK_SOC])
+        weight = np.bincount(seg, w, k + 1)
+        weight[0] += self._open_weight
+        sums = {}
+        for name, values in terms.items():
+            sums[name] = np.bincount(seg, w * values, k + 1)
+            sums[name][0] += self._open_sums.get(name, 0.0)
+        if k:
+            held = np.where(weight[:k] > 0, weight[:k], 1.0)
+            self._means.append({name: x[:k] / held for name, x in sums.items()})
+        self._open_weight = float(weight[k])
+        self._open_sums = {name: float(x[k]) for name, x in sums.items()}
+
+    def add(self, soc: np.ndarray, interval_s: np.ndarray, temperature_c: np.ndarray) -> None:
+        if self._state is None:
+            self._state = new_scan_state(float(soc[0]))
+            x, dt, temp = soc, interval_s[:-1], temperature_c
+        else:
+            last_soc, last_dt, last_temp = self._last
+            x = np.concatenate(([last_soc], soc))
+            dt = np.concatenate(([last_dt], interval_s[:-1]))
+            temp = temperature_c if temperature_c.size == 1 else \
+                np.concatenate(([last_temp], temperature_c))
+        self._last = (float(soc[-1]), float(interval_s[-1]), float(temperature_c[-1]))
+        max_s, max_efc, block_s = self.limits
+        held = float(dt.sum())
+        n_seg = int(held / max_s + half_variation(x) / max_efc) + 2
+        n_blk = int(held / block_s) + n_seg + 2
+        seg_out = np.zeros((5, n_seg))
+        blk_out = np.zeros((4, n_blk))
+        k, b = segment_scan(x, dt, temp, self._state, max_s, max_efc, block_s, seg_out, blk_out)
+        self._segments.append(seg_out[:, :k])
+        self._reduce_blocks(blk_out[:, :b], k)
+
+    def finish(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(stressors ``(5, segments)``: rows SEG_DT/EFC/DOD/CRATE/CCHG; rate-law averages)."""
+        if self._state is None:
+            raise ScenarioError("capacity fade: no samples were added")
+        if self._state[ST_SEG_STEPS] > 0:
+            blk_out = np.zeros((4, 1))
+            seg_out = np.zeros((5, 1))
+            b = close_block(self._state, blk_out, 0, 0)
+            close_segment(self._state, seg_out, 0)
+            self._segments.append(seg_out)
+            self._reduce_blocks(blk_out[:, :b], 1)
+        segments = np.concatenate(self._segments, axis=1)
+        names = self.model.block_terms(np.array([298.15]), np.array([0.5])).keys()
+        means = {name: np.concatenate([m[name] for m in self._means] or [np.zeros(0)])
+                 for name in names}
+        return segments, means
+
+
+def fade_from_segments(model: CellAgeingModel, segments: np.ndarray, means: dict,
+                       max_years: float = 100.0) -> dict[str, float]:
+    """Fade over the segments once, and the projection to 80 % (see :func:`capacity_fade`)."""
+    dt_s = segments[SEG_DT]
+    nseg = dt_s.size
+    period_s = float(dt_s.sum())
+    if period_s <= 0:
+        raise ScenarioError("capacity fade: the period holds no time (all intervals 0 s)")
+    cal_x = dt_s / SECONDS_PER_DAY
+
+    def rates(q):
+        k_cal, k_cyc = model.rates(means, np.minimum(segments[SEG_DOD] / q, 1.0),
+                                   segments[SEG_CRATE], segments[SEG_CCHG])
+        return (np.broadcast_to(k_cal, (nseg,)).astype(float),
+                np.broadcast_to(k_cyc, (nseg,)).astype(float))
+
+    def run(q_eol, steps):
+        loss_cal, loss_cyc, elapsed, segment, t_eol = 0.0, 0.0, 0.0, 0, -1.0
+        while steps > 0 and t_eol < 0:
+            q = 1.0 - loss_cal - loss_cyc
+            k_cal, k_cyc = rates(q)
+            loss_cal, loss_cyc, elapsed, segment, steps, t_eol = advance_fade(
+                loss_cal, loss_cyc, elapsed, segment, dt_s, cal_x, segments[SEG_EFC],
+                k_cal, k_cyc, model.calendar_exponent, model.cycle_exponent, q_eol,
+                q - RATE_REFRESH_FADE, steps)
+        return loss_cal, loss_cyc, t_eol
+
+    loss_cal, loss_cyc, _ = run(-math.inf, nseg)
+    repeats = int(math.ceil(max_years * SECONDS_PER_YEAR / period_s))
+    _, _, t_eol = run(END_OF_LIFE_CAPACITY, repeats * nseg)
+    return {"capacity_fade_fraction": loss_cal + loss_cyc,
+            "calendar_fade_fraction": loss_cal,
+            "cycle_fade_fraction": loss_cyc,
+            "years_to_80_percent": t_eol / SECONDS_PER_YEAR if t_eol >= 0 else math.inf,
+            "segments": nseg,
+            "mean_dod": float(np.average(segments[SEG_DOD], weights=dt_s)),
+            "mean_c_rate_per_h": float(np.average(segments[SEG_CRATE], weights=dt_s))}
+
+
+def _cell_model(chemistry: str) -> CellAgeingModel:
+    model = CELL_MODELS.get(chemistry)
+    if model is None:
+        raise ScenarioError(f"chemistry = {chemistry!r}: valid values are "
+                            + ", ".join(repr(k) for k in CELL_MODELS))
+    return model
+
+
+def _temperature(temperature_c, n: int) -> np.ndarray:
+    temp = _series("temperature_c", np.atleast_1d(temperature_c), ndim_max=1)
+    if temp.size not in (1, n):
+        raise ScenarioError(f"temperature_c: {temp.size} values, expected 1 or {n}")
+    if temp.min() < -40.0 or temp.max() > 80.0:
+        raise ScenarioError(f"temperature_c from {temp.min()!r} to {temp.max()!r} °C is outside "
+                            "the valid range [-40, 80]")
+    return temp
 
 
 def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
-                  max_years: float = 100.0,
-                  max_segment_s: float = SECONDS_PER_DAY, max_segment_efc: float = 1.0,
-                  block_s: float = 60.0) -> dict[str, np.ndarray]:
+                  max_years: float = 100.0, max_segment_s: float = SECONDS_PER_DAY,
+                  max_segment_efc: float = 1.0, block_s: float = 60.0) -> dict[str, np.ndarray]:
     """Capacity fade over the period and projected years to 80 % of the initial capacity.
 
     Model: NREL BLAST-Lite's cell models, ``chemistry`` "lfp" (``Lfp_Gr_250AhPrismatic``) or
@@ -369,7 +491,8 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
 
     ``soc`` [fraction of the beginning-of-life capacity] is ``(n,)`` or ``(variants, n)``;
     ``temperature_c`` a constant or one cell temperature per sample [°C]; ``time_s`` [s] is the
-    ageing clock (:func:`battery_summary` passes the held time, so that gaps are left out).
+    ageing clock. For a trace streamed in chunks use :class:`AgeingStream` (as
+    :class:`BatteryTally` does, on the held time: gaps are left out).
 
     Returns per variant: ``capacity_fade_fraction`` (1 − q at the end of the period),
     ``calendar_fade_fraction``, ``cycle_fade_fraction``, ``years_to_80_percent``,
@@ -383,113 +506,116 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
     DOD 0.1–1, 10–60 °C, 1C): FFR micro-cycles are an extrapolation; BLAST-Lite's authors
     expect packs to last 20–30 % less than their cells.
     """
-    model = CELL_MODELS.get(chemistry)
-    if model is None:
-        raise ScenarioError(f"chemistry = {chemistry!r}: valid values are "
-                            + ", ".join(repr(k) for k in CELL_MODELS))
-    t = _time(time_s)
-    s = _soc(soc, t.size)
-    temp = _series("temperature_c", np.atleast_1d(temperature_c), ndim_max=1)
-    if temp.size not in (1, t.size):
-        raise ScenarioError(f"temperature_c: {temp.size} values, expected 1 or {t.size}")
-    if temp.min() < -40.0 or temp.max() > 80.0:
-        raise ScenarioError(f"temperature_c from {temp.min()!r} to {temp.max()!r} °C is outside "
-                            "the valid range [-40, 80]")
-    for name, value, low, high in (("max_years", max_years, 0.0, 1e4),
-                                   ("max_segment_s", max_segment_s, 0.0, math.inf),
-                                   ("max_segment_efc", max_segment_efc, 0.0, math.inf),
-                                   ("block_s", block_s, 0.0, math.inf)):
-        _per_variant(name, value, 1, low, high, low_open=True)
-
-    names = ("capacity_fade_fraction", "calendar_fade_fraction", "cycle_fade_fraction",
-             "years_to_80_percent", "segments", "mean_dod", "mean_c_rate_per_h")
-    out = {k: np.zeros(s.shape[0]) for k in names}
-    for v, row in enumerate(s):
-        seg = _segments(t, np.ascontiguousarray(row), temp, float(max_segment_s),
-                        float(max_segment_efc), float(block_s))
-        nseg = seg["dt_s"].size
-        means = model.block_means(seg["blk_temp_c"] + 273.15, seg["blk_soc"], seg["blk_dt_s"],
-                                  seg["blk_segment"], nseg)
-        cal_x = seg["dt_s"] / SECONDS_PER_DAY
-
-        def rates(q):
-            k_cal, k_cyc = model.rates(means, np.minimum(seg["dod"] / q, 1.0),
-                                       seg["c_rate"], seg["c_charge"])
-            return (np.broadcast_to(k_cal, (nseg,)).astype(float),
-                    np.broadcast_to(k_cyc, (nseg,)).astype(float))
-
-        def run(q_eol, steps):
-            loss = [0.0, 0.0]
-            elapsed, segment, t_eol = 0.0, 0, -1.0
-            while steps > 0 and t_eol < 0:
-                q = 1.0 - loss[0] - loss[1]
-                k_cal, k_cyc = rates(q)
-                loss[0], loss[1], elapsed, segment, steps, t_eol = advance_fade(
-                    loss[0], loss[1], elapsed, segment, seg["dt_s"], cal_x, seg["efc"],
-                    k_cal, k_cyc, model.calendar_exponent, model.cycle_exponent, q_eol,
-                    q - RATE_REFRESH_FADE, steps)
-            return loss, t_eol
-
-        (loss_cal, loss_cyc), _ = run(-math.inf, nseg)
-        period_s = t[-1] - t[0]
-        repeats = int(math.ceil(max_years * SECONDS_PER_YEAR / period_s))
-        _, t_eol = run(END_OF_LIFE_CAPACITY, repeats * nseg)
-        out["capacity_fade_fraction"][v] = loss_cal + loss_cyc
-        out["calendar_fade_fraction"][v] = loss_cal
-        out["cycle_fade_fraction"][v] = loss_cyc
-        out["years_to_80_percent"][v] = t_eol / SECONDS_PER_YEAR if t_eol >= 0 else math.inf
-        out["segments"][v] = nseg
-        out["mean_dod"][v] = np.average(seg["dod"], weights=seg["dt_s"])
-        out["mean_c_rate_per_h"][v] = np.average(seg["c_rate"], weights=seg["dt_s"])
-    return out
+    model = _cell_model(chemistry)
+    dt = hold_intervals_s(time_s)
+    s = _soc(soc, dt.size)
+    temp = _temperature(temperature_c, dt.size)
+    for name, value, high in (("max_years", max_years, 1e4),
+                              ("max_segment_s", max_segment_s, math.inf),
+                              ("max_segment_efc", max_segment_efc, math.inf),
+                              ("block_s", block_s, math.inf)):
+        _per_variant(name, value, 1, 0.0, high, low_open=True)
+    rows = []
+    for row in s:
+        stream = AgeingStream(model, max_segment_s, max_segment_efc, block_s)
+        stream.add(np.ascontiguousarray(row), dt, temp)
+        rows.append(fade_from_segments(model, *stream.finish(), max_years=max_years))
+    return {k: np.array([r[k] for r in rows], dtype=float) for k in rows[0]}
 
 
 # ---------------------------------------------------------------------------------------------
 # summary
 
+class BatteryTally:
+    """Every battery figure of a replay, fed chunk by chunk; memory is bounded by the chunk
+    (per variant a few hundred segments and the rainflow turning points are kept).
+
+    ``ups`` is one :class:`UpsParams` per variant (or one for ``variants`` copies);
+    :meth:`add` takes consecutive chunks, :meth:`summary` returns one flat dict per variant.
+    """
+
+    def __init__(self, ups: UpsParams | Sequence[UpsParams], variants: int = 1, *,
+                 chemistry: str = "lfp", dod_bin_edges: Sequence[float] = DOD_BIN_EDGES):
+        self.ups = [ups] * variants if isinstance(ups, UpsParams) else list(ups)
+        self.variants = len(self.ups)
+        self.chemistry = chemistry
+        self.model = _cell_model(chemistry)
+        self.dod_bin_edges = [float(x) for x in dod_bin_edges]
+        self.floor = np.array([u.soc_floor() for u in self.ups])
+        self._sums = np.zeros((4, self.variants))
+        self._soc_range = np.array([[np.inf] * self.variants, [-np.inf] * self.variants])
+        self._reversals: list[list[np.ndarray]] = [[] for _ in range(self.variants)]
+        self._ageing = [AgeingStream(self.model) for _ in range(self.variants)]
+
+    def add(self, ups_power_mw, soc, interval_s, *, requested_ups_mw=None,
+            temperature_c=25.0) -> None:
+        """One chunk: delivered UPS power [MW, + = discharge], SOC, held duration of each
+        sample [s] (the last: until the next chunk; gaps 0), optionally the requested power
+        [MW] and the cell temperature [°C] (a constant or one per sample)."""
+        dt = _series("interval_s", interval_s, ndim_max=1)
+        if np.any(dt < 0):
+            raise ScenarioError("interval_s: negative hold intervals (valid: ≥ 0 s)")
+        n = dt.size
+        p = _batch("ups_power_mw", ups_power_mw, n)
+        s = _soc(soc, n)
+        req = p if requested_ups_mw is None else _batch("requested_ups_mw", requested_ups_mw, n)
+        for name, a in (("ups_power_mw", p), ("soc", s), ("requested_ups_mw", req)):
+            if a.shape[0] not in (1, self.variants):
+                raise ScenarioError(f"{name} has {a.shape[0]} variants, expected "
+                                    f"{self.variants} (or 1)")
+        temp = _temperature(temperature_c, n)
+        self._sums += throughput_scan(p, req, s, dt, self.floor + SOC_FLOOR_TOLERANCE)
+        s = np.broadcast_to(s, (self.variants, n))
+        self._soc_range[0] = np.minimum(self._soc_range[0], s.min(axis=1))
+        self._soc_range[1] = np.maximum(self._soc_range[1], s.max(axis=1))
+        for v in range(self.variants):
+            row = np.ascontiguousarray(s[v])
+            self._reversals[v].append(row[reversal_indices(row)])
+            self._ageing[v].add(row, dt, temp)
+
+    def summary(self) -> list[dict]:
+        """One flat dict per variant, keys with their unit: the entries of
+        :func:`energy_throughput` and :func:`capacity_fade`, ``soc_min``/``soc_max`` (extremes
+        of the trajectory), ``soc_floor``, ``rainflow_dod_bin_edges``,
+        ``rainflow_cycle_counts`` (:func:`dod_histogram`), ``rainflow_cycles`` (their sum)
+        and ``chemistry``. ``years_to_80_percent`` is None beyond the projection horizon."""
+        u = self.ups
+        energy = _energy_figures(*self._sums, energy_mwh=np.array([x.energy_mwh for x in u]),
+                                 soc_max=np.array([x.soc_max for x in u]), soc_floor=self.floor,
+                                 eta_discharge=np.array([x.eta_discharge for x in u]),
+                                 eta_charge=np.array([x.eta_charge for x in u]))
+        rows = []
+        for v in range(self.variants):
+            row = {k: float(a[v]) for k, a in energy.items()}
+            row.update(soc_min=float(self._soc_range[0, v]), soc_max=float(self._soc_range[1, v]),
+                       soc_floor=float(self.floor[v]))
+            row.update(fade_from_segments(self.model, *self._ageing[v].finish()))
+            if math.isinf(row["years_to_80_percent"]):
+                row["years_to_80_percent"] = None
+            counts = dod_histogram(np.concatenate(self._reversals[v]), self.dod_bin_edges)[0]
+            row.update(rainflow_dod_bin_edges=self.dod_bin_edges,
+                       rainflow_cycle_counts=[float(x) for x in counts],
+                       rainflow_cycles=float(counts.sum()), chemistry=self.chemistry)
+            rows.append(row)
+        return rows
+
+
 def battery_summary(time_s, ups_power_mw, soc, ups: UpsParams | Sequence[UpsParams], *,
                     requested_ups_mw=None, interval_s=None, temperature_c=25.0,
                     chemistry: str = "lfp", dod_bin_edges: Sequence[float] = DOD_BIN_EDGES
                     ) -> list[dict]:
-    """Every battery figure of a replayed period, one flat dict per variant.
+    """:class:`BatteryTally` of a whole trajectory in one chunk, one flat dict per variant.
 
-    ``ups`` is one :class:`UpsParams` for all variants or one per variant; ``interval_s``
-    defaults to :func:`hold_intervals_s` of ``time_s``; the ageing clock is the held time
-    (gaps, held 0 s, are left out). Keys carry their unit: the entries of
-    :func:`energy_throughput` and :func:`capacity_fade`, ``soc_min``/``soc_max`` (extremes of
-    the trajectory), ``soc_floor``, ``rainflow_dod_bin_edges`` and ``rainflow_cycle_counts``
-    (:func:`dod_histogram`), ``rainflow_cycles`` (their sum) and ``chemistry``.
-    ``years_to_80_percent`` is None beyond the projection horizon.
+    ``interval_s`` defaults to :func:`hold_intervals_s` of ``time_s``; the ageing clock is the
+    held time (gaps, held 0 s, are left out).
     """
     t = _time(time_s)
-    s = _soc(soc, t.size)
-    p = _batch("ups_power_mw", ups_power_mw, t.size)
-    variants = max(s.shape[0], p.shape[0])
-    upss = [ups] * variants if isinstance(ups, UpsParams) else list(ups)
-    if len(upss) != variants:
-        raise ScenarioError(f"ups: {len(upss)} UpsParams for {variants} variants")
     dt = hold_intervals_s(t) if interval_s is None else _series("interval_s", interval_s, 1)
     if dt.shape != t.shape:
         raise ScenarioError(f"interval_s: {dt.size} values, expected {t.size} (one per sample)")
-    floor = np.array([u.soc_floor() for u in upss])
-    energy = energy_throughput(
-        p, dt, s, energy_mwh=[u.energy_mwh for u in upss], soc_max=[u.soc_max for u in upss],
-        soc_floor=floor, eta_discharge=[u.eta_discharge for u in upss],
-        eta_charge=[u.eta_charge for u in upss], requested_ups_mw=requested_ups_mw)
-    s = np.broadcast_to(s, (variants, t.size))
-    clock_s = np.concatenate(([0.0], np.cumsum(dt[:-1])))     # held time: gaps left out
-    fade = capacity_fade(clock_s, s, temperature_c, chemistry=chemistry)
-    hist = dod_histogram(s, dod_bin_edges)
-    rows = []
-    for v in range(variants):
-        row = {k: float(a[v]) for k, a in energy.items()}
-        row.update(soc_min=float(s[v].min()), soc_max=float(s[v].max()), soc_floor=float(floor[v]))
-        row.update({k: float(a[v]) for k, a in fade.items()})
-        if math.isinf(row["years_to_80_percent"]):
-            row["years_to_80_percent"] = None
-        row["segments"] = int(row["segments"])
-        row.update(rainflow_dod_bin_edges=[float(x) for x in dod_bin_edges],
-                   rainflow_cycle_counts=[float(x) for x in hist[v]],
-                   rainflow_cycles=float(hist[v].sum()), chemistry=chemistry)
-        rows.append(row)
-    return rows
+    variants = max(np.shape(soc)[0] if np.ndim(soc) == 2 else 1,
+                   np.shape(ups_power_mw)[0] if np.ndim(ups_power_mw) == 2 else 1)
+    tally = BatteryTally(ups, variants, chemistry=chemistry, dod_bin_edges=dod_bin_edges)
+    tally.add(ups_power_mw, soc, dt, requested_ups_mw=requested_ups_mw,
+              temperature_c=temperature_c)
+    return tally.summary()
