@@ -51,28 +51,25 @@ def throughput_scan(ups_power_mw, requested_mw, soc, interval_s, soc_floor):
 def reversal_indices(x):
     """Indices of the reversals of ``x`` with its first and last sample: a sample where the
     direction of the last non-zero step changes; a plateau counts at its last sample (as
-    ``rainflow.reversals``). Two passes (count, fill): no sample-sized temporaries."""
+    ``rainflow.reversals``)."""
     n = x.size
-    count = 1 if n == 1 else 2
-    for fill in range(2):
-        if fill:
-            out = np.empty(count, np.int64)
-            out[0] = 0
-            out[count - 1] = n - 1
-        k = 1
-        direction = 0.0
-        for i in range(1, n):
-            d = x[i] - x[i - 1]
-            if d == 0.0:
-                continue
-            s = 1.0 if d > 0.0 else -1.0
-            if direction != 0.0 and s != direction:
-                if fill:
-                    out[k] = i - 1
-                k += 1
-            direction = s
-        count = k + 1 if n > 1 else 1
-    return out
+    out = np.empty(max(n, 2), np.int64)
+    out[0] = 0
+    k = 1
+    direction = 0.0
+    for i in range(1, n):
+        d = x[i] - x[i - 1]
+        if d == 0.0:
+            continue
+        s = 1.0 if d > 0.0 else -1.0
+        if direction != 0.0 and s != direction:
+            out[k] = i - 1
+            k += 1
+        direction = s
+    if n > 1:
+        out[k] = n - 1
+        k += 1
+    return out[:k].copy()
 
 
 @njit(cache=True)

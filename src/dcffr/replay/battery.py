@@ -1,9 +1,10 @@
 """UPS battery over a replayed period: energy throughput, cycling and capacity fade.
 
-Pure functions on a sampled trajectory, SI units (MW, MWh, s, °C), batched over site
-variants: ``soc`` and ``ups_power_mw`` are ``(n,)`` or ``(variants, n)``; per-variant
-parameters are scalars or ``(variants,)``. Sign convention as the simulator: UPS power at
-the grid terminals, positive = discharge.
+Functions on a sampled trajectory and :class:`BatteryTally`, which streams one chunk by chunk
+(what the replay uses); SI units (MW, MWh, s, °C), batched over site variants: ``soc`` and
+``ups_power_mw`` are ``(n,)`` or ``(variants, n)``; per-variant parameters are scalars or
+``(variants,)``. Sign convention as the simulator: UPS power at the grid terminals,
+positive = discharge.
 
 Sampling convention (zero-order hold, as the replay steps the site model): sample ``i`` holds
 for ``interval_s[i]`` seconds, see :func:`hold_intervals_s`; the replay sets the intervals
