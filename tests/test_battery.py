@@ -301,8 +301,10 @@ def test_chunked_tally_equals_one_pass():
     assert whole[1]["time_at_soc_floor_s"] > 0
     tally = bat.BatteryTally(ups)
     cuts = np.sort(rng.choice(np.arange(1, n), 9, replace=False))
-    for chunk in np.split(np.arange(n), cuts):
+    for i, chunk in enumerate(np.split(np.arange(n), cuts)):
         tally.add(p[:, chunk], soc[:, chunk], dt[chunk], temperature_c=temp[chunk])
+        if i == 4:
+            tally.summary()                      # a look half-way does not end the stream
     for one, many in zip(whole, tally.summary()):
         assert one.keys() == many.keys()
         assert one["segments"] == many["segments"] > 10          # 1-EFC segments

@@ -192,8 +192,8 @@ def turning_points(soc) -> np.ndarray:
     A plateau counts once, at its last sample (as ``rainflow.reversals``). Rainflow counting
     (ASTM E1049-85 §5.4.4) only ever looks at reversals, so counting these points gives the
     same cycles as counting the full series (tested). The ``rainflow`` package's own reversal
-    search is a Python loop over every sample (≈ 1 µs each: 30 s for a year at 1 s); this
-    compiled filter takes ≈ 0.1 s.
+    search is a Python loop over every sample (measured ≈ 1.2 µs each: ≈ 40 s for a year at
+    1 s); this compiled filter takes well under a second.
     """
     x = np.asarray(soc, dtype=float)
     if x.ndim != 1 or x.size == 0:
@@ -219,8 +219,8 @@ def dod_histogram(soc, bin_edges: Sequence[float] = DOD_BIN_EDGES) -> np.ndarray
     """Rainflow cycle counts per depth-of-discharge bin, one row per variant.
 
     ``bin_edges`` [SOC fraction] are increasing; a cycle of depth d falls in
-    ``edges[i] ≤ d < edges[i+1]`` (the last bin includes its right edge). Half cycles count
-    0.5. Returns ``(variants, len(bin_edges) − 1)``.
+    ``edges[i] ≤ d < edges[i+1]`` (the last bin includes its right edge; deeper cycles are
+    not counted). Half cycles count 0.5. Returns ``(variants, len(bin_edges) − 1)``.
     """
     s = _series("soc", soc)
     s = s[None, :] if s.ndim == 1 else s
@@ -252,7 +252,7 @@ def _anode_potential_v(soc: np.ndarray) -> np.ndarray:
 class CellAgeingModel:
     """One BLAST-Lite cell model: q = 1 − k_cal·x_cal^p_cal − k_cyc·x_cyc^p_cyc, x_cal = days,
     x_cyc = EFC of the nominal capacity. ``block_terms(temp_k, soc)`` gives the per-block
-    terms whose time averages over a segment the model needs; ``rates(means, dod, c_rate,
+    ``terms`` whose time averages over a segment the model needs; ``rates(means, dod, c_rate,
     c_charge)`` the segment rates (k_cal, k_cyc) from those averages, recomputed as the
     capacity fades (the DOD grows)."""
 
@@ -264,6 +264,7 @@ class CellAgeingModel:
     cycle_exponent: float
     fitted_cycling_temperature_c: tuple[float, float]
     fitted_dod: tuple[float, float]
+    terms: tuple[str, ...]
     block_terms: Callable
     rates: Callable
 
@@ -319,11 +320,12 @@ CELL_MODELS = {
     "lfp": CellAgeingModel(
         "lfp", "Lfp_Gr_250AhPrismatic", "LFP-graphite, 250 Ah prismatic (stationary storage)",
         "Gasper et al., J. Energy Storage 73 (2023) 109042, doi:10.1016/j.est.2023.109042",
-        0.526, 0.828, (10.0, 45.0), (0.8, 1.0), _lfp_block_terms, _lfp_rates),
+        0.526, 0.828, (10.0, 45.0), (0.8, 1.0), ("k_cal", "k_cyc_t"), _lfp_block_terms,
+        _lfp_rates),
     "nmc": CellAgeingModel(
         "nmc", "Nmc622_Gr_DENSO50Ah_Battery", "NMC622-graphite, 50 Ah (DENSO)",
         "Smith et al., J. Electrochem. Soc. 168 (2021) 100530, doi:10.1149/1945-7111/ac2ebd",
-        0.5, 0.5, (10.0, 60.0), (0.1, 1.0), _nmc_block_terms, _nmc_rates),
+        0.5, 0.5, (10.0, 60.0), (0.1, 1.0), ("temp_k", "soc"), _nmc_block_terms, _nmc_rates),
 }
 
 #: relative capacity at which the projection stops (``years_to_80_percent``)
@@ -392,21 +394,27 @@ class AgeingStream:
         self._reduce_blocks(blk_out[:, :b], k)
 
     def finish(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """(stressors ``(5, segments)``: rows SEG_DT/EFC/DOD/CRATE/CCHG; rate-law averages)."""
+        """Stressors so far with the open segment closed (the stream may go on):
+        ``(5, segments)`` with rows SEG_DT/EFC/DOD/CRATE/CCHG, and the rate-law averages."""
         if self._state is None:
             raise ScenarioError("capacity fade: no samples were added")
+        segments, means = list(self._segments), list(self._means)
         if self._state[ST_SEG_STEPS] > 0:
+            state = self._state.copy()
             blk_out = np.zeros((4, 1))
             seg_out = np.zeros((5, 1))
-            b = close_block(self._state, blk_out, 0, 0)
-            close_segment(self._state, seg_out, 0)
-            self._segments.append(seg_out)
-            self._reduce_blocks(blk_out[:, :b], 1)
-        segments = np.concatenate(self._segments, axis=1)
-        names = self.model.block_terms(np.array([298.15]), np.array([0.5])).keys()
-        means = {name: np.concatenate([m[name] for m in self._means] or [np.zeros(0)])
-                 for name in names}
-        return segments, means
+            b = close_block(state, blk_out, 0, 0)
+            close_segment(state, seg_out, 0)
+            segments.append(seg_out)
+            w = self._open_weight + blk_out[BLK_DT, :b].sum()
+            terms = self.model.block_terms(blk_out[BLK_TEMP, :b] + 273.15, blk_out[BLK_SOC, :b])
+            means.append({name: np.array([(self._open_sums.get(name, 0.0)
+                                           + (blk_out[BLK_DT, :b] * terms[name]).sum())
+                                          / (w if w > 0 else 1.0)])
+                          for name in self.model.terms})
+        return (np.concatenate(segments, axis=1),
+                {name: np.concatenate([m[name] for m in means] or [np.zeros(0)])
+                 for name in self.model.terms})
 
 
 def fade_from_segments(model: CellAgeingModel, segments: np.ndarray, means: dict,
