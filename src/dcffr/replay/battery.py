@@ -319,7 +319,7 @@ def _nmc_rates(m, dod, c_rate, c_charge):
 CELL_MODELS = {
     "lfp": CellAgeingModel(
         "lfp", "Lfp_Gr_250AhPrismatic", "LFP-graphite, 250 Ah prismatic (stationary storage)",
-        "Gasper et al., J. Energy Storage 73 (2023) 109042, doi:10.1016/j.est.2023.109042",
+        "Gasper et al., J. Energy Storage (2023) 109042, doi:10.1016/j.est.2023.109042",
         0.526, 0.828, (10.0, 45.0), (0.8, 1.0), ("k_cal", "k_cyc_t"), _lfp_block_terms,
         _lfp_rates),
     "nmc": CellAgeingModel(
