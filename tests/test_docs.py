@@ -73,7 +73,7 @@ LAYERS = [
     ("dcffr.scenario", "dcffr.products"),
     ("dcffr.outputs", "dcffr.results"),
     ("dcffr.aggregate", "dcffr.network"),
-    ("dcffr.solver",),
+    ("dcffr.solver", "dcffr.replay"),
     ("dcffr.sweep", "dcffr.stability"),
     ("dcffr.plotting", "dcffr.docs_tables"),
     ("dcffr.report", "dcffr.paper"),

@@ -1,0 +1,233 @@
+"""Battery ageing hot loops: one pass over a SOC trajectory, and the fade projection.
+
+Called by :mod:`dcffr.replay.battery`; the ageing equations and their sources are there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .common import FASTMATH
+
+#: |dSOC/dt| below this [1/h] counts as rest, not cycling (BLAST-Lite's storage threshold)
+REST_C_RATE_PER_H = 1e-2
+
+
+@njit(cache=True)
+def throughput_scan(ups_power_mw, requested_mw, soc, interval_s, soc_floor):
+    """One pass per variant (rows; a single row is shared by all): terminal energy
+    discharged and charged [MWh], time with SOC ≤ ``soc_floor[v]`` [s] and the discharge
+    requested but not delivered there [MWh]. Sample ``i`` holds for ``interval_s[i]``."""
+    variants = soc_floor.size
+    out = np.zeros((4, variants))
+    for v in range(variants):
+        p = ups_power_mw[min(v, ups_power_mw.shape[0] - 1)]
+        r = requested_mw[min(v, requested_mw.shape[0] - 1)]
+        s = soc[min(v, soc.shape[0] - 1)]
+        floor = soc_floor[v]
+        dis = 0.0
+        chg = 0.0
+        at_floor = 0.0
+        short = 0.0
+        for i in range(interval_s.size):
+            dt = interval_s[i]
+            if p[i] > 0.0:
+                dis += p[i] * dt
+            else:
+                chg -= p[i] * dt
+            if s[i] <= floor:
+                at_floor += dt
+                if r[i] > p[i]:
+                    short += (r[i] - p[i]) * dt
+        out[0, v] = dis / 3600.0
+        out[1, v] = chg / 3600.0
+        out[2, v] = at_floor
+        out[3, v] = short / 3600.0
+    return out
+
+
+@njit(cache=True)
+def reversal_indices(x):
+    """Indices of the reversals of ``x`` with its first and last sample: a sample where the
+    direction of the last non-zero step changes; a plateau counts at its last sample (as
+    ``rainflow.reversals``)."""
+    n = x.size
+    out = np.empty(max(n, 2), np.int64)
+    out[0] = 0
+    k = 1
+    direction = 0.0
+    for i in range(1, n):
+        d = x[i] - x[i - 1]
+        if d == 0.0:
+            continue
+        s = 1.0 if d > 0.0 else -1.0
+        if direction != 0.0 and s != direction:
+            out[k] = i - 1
+            k += 1
+        direction = s
+    if n > 1:
+        out[k] = n - 1
+        k += 1
+    return out[:k].copy()
+
+
+@njit(cache=True)
+def half_variation(x):
+    """sum |x[i+1] − x[i]| / 2: equivalent full cycles of a SOC series (nominal capacity)."""
+    total = 0.0
+    for i in range(x.size - 1):
+        total += abs(x[i + 1] - x[i])
+    return 0.5 * total
+
+
+#: slots of the ageing scan's carried state (one float array per variant)
+(ST_SEG_DT, ST_SEG_EFC, ST_SEG_LO, ST_SEG_HI, ST_CRATE_INT, ST_CHG_INT, ST_CHG_TIME,
+ ST_DIRECTION, ST_SEG_STEPS, ST_BLK_DT, ST_BLK_SOC, ST_BLK_TEMP) = range(12)
+N_STATE = 12
+#: rows of the closed-segment output: duration [s], EFC, DOD, mean |C| [1/h], charge C [1/h]
+SEG_DT, SEG_EFC, SEG_DOD, SEG_CRATE, SEG_CCHG = range(5)
+#: rows of the closed-block output: segment index, duration [s], mean SOC, mean temperature
+BLK_SEG, BLK_DT, BLK_SOC, BLK_TEMP = range(4)
+
+
+@njit(cache=True)
+def new_scan_state(soc0):
+    """Ageing-scan state before the first interval, at SOC ``soc0``."""
+    state = np.zeros(N_STATE)
+    state[ST_SEG_LO] = soc0
+    state[ST_SEG_HI] = soc0
+    return state
+
+
+@njit(cache=True)
+def close_segment(state, seg_out, k):
+    """Write the open segment's stressors into column ``k`` and start a new one."""
+    dt = state[ST_SEG_DT]
+    seg_out[SEG_DT, k] = dt
+    seg_out[SEG_EFC, k] = state[ST_SEG_EFC]
+    seg_out[SEG_DOD, k] = state[ST_SEG_HI] - state[ST_SEG_LO]
+    seg_out[SEG_CRATE, k] = state[ST_CRATE_INT] / dt if dt > 0.0 else 0.0
+    seg_out[SEG_CCHG, k] = state[ST_CHG_INT] / state[ST_CHG_TIME] \
+        if state[ST_CHG_TIME] > 0.0 else 0.0
+    for slot in (ST_SEG_DT, ST_SEG_EFC, ST_CRATE_INT, ST_CHG_INT, ST_CHG_TIME, ST_SEG_STEPS):
+        state[slot] = 0.0
+
+
+@njit(cache=True)
+def close_block(state, blk_out, b, segment):
+    """Write the open block's means into column ``b`` (if it holds time); return b + 1 or b."""
+    dt = state[ST_BLK_DT]
+    if dt <= 0.0:
+        return b
+    blk_out[BLK_SEG, b] = segment
+    blk_out[BLK_DT, b] = dt
+    blk_out[BLK_SOC, b] = state[ST_BLK_SOC] / dt
+    blk_out[BLK_TEMP, b] = state[ST_BLK_TEMP] / dt
+    state[ST_BLK_DT] = 0.0
+    state[ST_BLK_SOC] = 0.0
+    state[ST_BLK_TEMP] = 0.0
+    return b + 1
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def segment_scan(soc, interval_s, temperature_c, state, max_segment_s, max_segment_efc,
+                 block_s, seg_out, blk_out):
+    """Advance the ageing scan over the intervals ``soc[j] → soc[j+1]`` of held duration
+    ``interval_s[j]`` (``soc[0]`` is the previous chunk's last sample); ``state`` carries the
+    open segment and block between chunks.
+
+    BLAST-Lite's breakpoint rule: a segment ends at the first SOC reversal after more than
+    ``max_segment_efc`` equivalent full cycles (nominal capacity: sum |dSOC| / 2), or once it
+    holds ``max_segment_s``. Per segment: held time, EFC, depth of discharge (max − min SOC),
+    mean |C-rate| over the segment and mean charge C-rate over the charging time [1/h] (rest
+    below ``REST_C_RATE_PER_H`` counts as 0, as BLAST-Lite). Blocks of at most ``block_s``
+    inside a segment hold the time-weighted (trapezoidal) means of SOC and temperature [°C];
+    ``temperature_c`` has one value (constant) or one per sample of ``soc``.
+
+    Returns the number of closed segments and blocks written to ``seg_out``/``blk_out``
+    (a block's segment index counts from this chunk's first, still open, segment).
+    """
+    const_t = temperature_c.size == 1
+    k = 0
+    b = 0
+    for j in range(soc.size - 1):
+        d = soc[j + 1] - soc[j]
+        dt = interval_s[j]
+        if d != 0.0:
+            s = 1.0 if d > 0.0 else -1.0
+            direction = state[ST_DIRECTION]
+            if (direction != 0.0 and s != direction and state[ST_SEG_EFC] > max_segment_efc
+                    and state[ST_SEG_STEPS] > 0.0):
+                b = close_block(state, blk_out, b, k)
+                close_segment(state, seg_out, k)
+                k += 1
+                state[ST_SEG_LO] = soc[j]
+                state[ST_SEG_HI] = soc[j]
+            state[ST_DIRECTION] = s
+        state[ST_SEG_STEPS] += 1.0
+        state[ST_SEG_EFC] += 0.5 * abs(d)
+        state[ST_SEG_LO] = min(state[ST_SEG_LO], soc[j + 1])
+        state[ST_SEG_HI] = max(state[ST_SEG_HI], soc[j + 1])
+        state[ST_SEG_DT] += dt
+        if dt > 0.0:
+            c = d / (dt / 3600.0)
+            if abs(c) >= REST_C_RATE_PER_H:
+                state[ST_CRATE_INT] += abs(c) * dt
+                if c > 0.0:
+                    state[ST_CHG_INT] += c * dt
+                    state[ST_CHG_TIME] += dt
+            t0 = temperature_c[0] if const_t else temperature_c[j]
+            t1 = temperature_c[0] if const_t else temperature_c[j + 1]
+            state[ST_BLK_SOC] += 0.5 * (soc[j] + soc[j + 1]) * dt
+            state[ST_BLK_TEMP] += 0.5 * (t0 + t1) * dt
+            state[ST_BLK_DT] += dt
+            if state[ST_BLK_DT] >= block_s:
+                b = close_block(state, blk_out, b, k)
+        if state[ST_SEG_DT] >= max_segment_s:
+            b = close_block(state, blk_out, b, k)
+            close_segment(state, seg_out, k)
+            k += 1
+            state[ST_SEG_LO] = soc[j + 1]
+            state[ST_SEG_HI] = soc[j + 1]
+    return k, b
+
+
+@njit(cache=True)
+def _power_law_step(loss, dx, k, p):
+    """Advance ``loss = k x^p`` by ``dx`` at rate ``k`` (equivalent-x / virtual-time rule)."""
+    if k <= 0.0 or dx <= 0.0:
+        return loss
+    x_eq = (loss / k) ** (1.0 / p)
+    return k * (x_eq + dx) ** p
+
+
+@njit(cache=True)
+def advance_fade(loss_cal, loss_cyc, elapsed_s, segment, dt_s, cal_x, cyc_x, k_cal, k_cyc,
+                 p_cal, p_cyc, q_end_of_life, q_refresh, steps):
+    """Apply at most ``steps`` segments cyclically from ``segment`` until the capacity
+    1 − loss_cal − loss_cyc reaches ``q_end_of_life`` or falls below ``q_refresh`` (the caller
+    then recomputes the rates). ``cal_x``/``cyc_x`` are each segment's increments of the
+    calendar and cycle variables (days and EFC in the model's scaling).
+
+    Returns (loss_cal, loss_cyc, elapsed_s, next segment, steps left, end-of-life time [s] or
+    -1).
+    """
+    n = dt_s.size
+    while steps > 0:
+        steps -= 1
+        q_before = 1.0 - loss_cal - loss_cyc
+        new_cal = _power_law_step(loss_cal, cal_x[segment], k_cal[segment], p_cal)
+        new_cyc = _power_law_step(loss_cyc, cyc_x[segment], k_cyc[segment], p_cyc)
+        q_after = 1.0 - new_cal - new_cyc
+        if q_after <= q_end_of_life:
+            frac = (q_before - q_end_of_life) / (q_before - q_after)
+            return new_cal, new_cyc, elapsed_s + dt_s[segment], segment, steps, \
+                elapsed_s + frac * dt_s[segment]
+        loss_cal = new_cal
+        loss_cyc = new_cyc
+        elapsed_s += dt_s[segment]
+        segment = segment + 1 if segment + 1 < n else 0
+        if q_after < q_refresh:
+            break
+    return loss_cal, loss_cyc, elapsed_s, segment, steps, -1.0
