@@ -1,0 +1,884 @@
+"""Reader of measured grid-frequency recordings (CSV or Parquet), one for the replay and the
+prescribed-frequency grid.
+
+:func:`read_frequency` reads one or several files that form one recording, checks them and
+returns a :class:`FrequencyRecording`; :func:`frequency_profile` builds one from arrays (an
+inline breakpoint profile). The rules below are also in ``docs/frequency-data.md``; nothing is
+fixed silently: every rule either raises :class:`~dcffr.params.ScenarioError` (naming the file,
+the reason and what would be accepted) or is counted in the result.
+
+Input
+    CSV (UTF-8, ``,`` ``;`` or tab separated, optionally gzip-compressed) or Parquet (told
+    apart by the Parquet magic bytes, not the name). The time column holds seconds (any origin)
+    or ISO-8601 timestamps, with a zone offset / ``Z`` (converted to UTC) or naive (taken as
+    written: a uniform clock, no zone). Columns are found by name (:data:`TIME_NAMES`,
+    :data:`FREQUENCY_NAMES`, compared lower-case with spaces, ``-`` and brackets as ``_``) or
+    given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: pyarrow's
+    streaming reader; Parquet: by row group), so only float64 time and frequency are held.
+
+Unit (``unit = "hz" | "mhz" | "hz-deviation" | "mhz-deviation"``, default ``"hz"``)
+    The unit is detected from the median of the values of each file and must agree with
+    ``unit``: absolute Hz when the median is within 1 Hz of a nominal frequency, absolute mHz
+    when median/1000 is, a deviation when the median is within ±1 (Hz) / ±1000 (mHz) of zero —
+    in Hz if the 99th percentile of |value| is at most 5, otherwise in mHz. A mismatch raises,
+    naming the likely unit and the option (``unit="mhz-deviation"``, CLI ``--unit
+    mhz-deviation``). Between the two deviation units only an impossible choice (a spread above
+    5 Hz read as Hz) is refused: a quiet mHz deviation cannot be told from a Hz deviation.
+
+Nominal frequency
+    Detected as 50 or 60 Hz (the one within 1 Hz of the median of each file), or given with
+    ``nominal_hz`` (then the median must be within 1 Hz of it). Deviation units need it given.
+
+Rules per sample (counts in the result and in :meth:`FrequencyRecording.summary`)
+    1. *NaN*: a row whose time or frequency is empty/NaN/inf is dropped and counted
+       (``nan_samples``). Its timestamp still counts for the sampling interval (rule 4).
+    2. *Out of order*: a row whose timestamp is earlier than the previous row's is counted
+       (``out_of_order_samples``) and the recording is stably sorted — but only when every such
+       backward step is at most twice the median sampling interval (a late-logged sample). A
+       longer step back (a clock reset, a repeated hour of naive local time at a daylight-saving
+       change, a file pasted twice) raises: sorting would interleave two stretches of time.
+    3. *Duplicate timestamps*: after sorting, of rows with equal timestamps the first is kept and
+       the others dropped and counted (``duplicate_timestamps``); those whose frequency differs
+       from the kept one are also counted in ``conflicting_duplicates``. Two files that share
+       only their boundary timestamp are one such duplicate.
+    4. *Sampling interval*: the median of the intervals between the timestamps left after rule 3
+       (computed in single precision and rounded to 7 significant digits); it must be within
+       [10 ms, 60 s].
+    5. *Impossible values*: a frequency outside nominal ± 5 Hz (:data:`IMPOSSIBLE_BAND_HZ`) is
+       dropped and counted (``impossible_samples``). If more than half of the samples are
+       impossible (a wrong unit or nominal) the file is refused.
+    6. *Gaps*: after rules 1–5, every interval longer than twice the median sampling interval
+       is a gap, listed with ``start_s`` (time of the last sample before it) and ``duration_s``
+       (the whole interval to the next sample). ``gaps="skip"`` (default): the recording is cut
+       into segments at the gaps; the consumer carries its state across a gap unchanged and
+       leaves the gap's time out of every statistic. ``"hold"``: the gaps are listed but the
+       recording is one segment, the last value held across each gap. ``"fail"``: a gap raises.
+
+Several files are one recording: ordered by their first timestamp, each must start at or after
+the previous one's last timestamp (equal = a boundary duplicate, rule 3; earlier = overlap,
+refused); all must have the same kind of time (all seconds on one origin, all naive or all with
+an offset), the same unit and nominal frequency. Seconds restarted at 0 in each file cannot be
+joined (they overlap): give ISO timestamps.
+
+Time in the result is float64 seconds from the first kept sample (``time_s[0] == 0``); the
+absolute start (UTC or naive) is in ``start`` when the file had timestamps.
+"""
+
+from __future__ import annotations
+
+import codecs
+import csv
+import hashlib
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from ..params import ScenarioError
+
+#: Column names recognised as time / frequency (normalised, first match wins; a second match
+#: in the same file is an ambiguity that asks for ``time_column=`` / ``frequency_column=``).
+TIME_NAMES = ("time_s", "time", "timestamp", "datetime", "date_time", "time_utc", "utc",
+              "dtm", "t_s", "t", "seconds", "ts")
+FREQUENCY_NAMES = ("frequency_hz", "frequency", "freq_hz", "freq", "f_hz", "f", "frequency_mhz",
+                   "f_mhz", "value")
+UNITS = ("hz", "mhz", "hz-deviation", "mhz-deviation")
+GAP_POLICIES = ("skip", "hold", "fail")
+INTERPOLATIONS = ("hold", "linear")
+DETECTABLE_NOMINALS_HZ = (50.0, 60.0)
+NOMINAL_BAND_HZ = 1.0          #: the median must be within this of the nominal frequency [Hz]
+IMPOSSIBLE_BAND_HZ = 5.0       #: a sample outside nominal ± this is impossible [Hz]
+GAP_FACTOR = 2.0               #: an interval longer than this × the median is a gap
+MIN_INTERVAL_S, MAX_INTERVAL_S = 0.01, 60.0   #: accepted median sampling interval [s]
+ACCEPTED = ("accepted: a CSV (UTF-8; ',', ';' or tab separated; may be gzip-compressed) or "
+            "Parquet file with a time column (seconds, or ISO-8601 timestamps with or without a "
+            "zone offset) and a numeric frequency column, at least two samples")
+
+_BLOCK = 1 << 20               # samples per block in the whole-array passes (bounded temporaries)
+_CSV_CHUNK_BYTES = 32 << 20   # bytes of CSV parsed at once
+_HEAD_BYTES = 1 << 18         # bytes read to find the header, the delimiter and the time type
+_CLASSIFY_SAMPLES = 1 << 18    # values used to classify the unit (an even stride over the file)
+_OFFSET_RE = r"(Z|z|[+-]\d\d(:?\d\d)?)$"
+_NS = 1_000_000_000
+_REL_TOL = 1e-6                # relative tolerance of the interval comparisons (float rounding)
+
+
+@dataclass(frozen=True)
+class FrequencyGap:
+    """An interval between two samples longer than twice the median sampling interval."""
+
+    start_s: float      #: time of the last sample before the gap [s from the start]
+    duration_s: float   #: interval to the next sample [s]
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    path: str
+    sha256: str
+    rows: int           #: data rows read from the file (before the rules)
+
+
+@dataclass(frozen=True, eq=False)
+class FrequencyRecording:
+    """A checked frequency recording; arrays are read-only. See the module docstring for rules."""
+
+    time_s: np.ndarray             #: float64, seconds from the first sample (starts at 0)
+    frequency_hz: np.ndarray       #: float64, absolute frequency [Hz]
+    nominal_hz: float
+    nominal_source: str            #: "detected" or "given"
+    unit: str                      #: the unit the file was read in (one of UNITS)
+    sampling_interval_s: float     #: median interval between timestamps [s]
+    gaps: tuple[FrequencyGap, ...]
+    gap_policy: str                #: "skip" or "hold" ("fail" never returns with gaps)
+    start: pd.Timestamp | None = None   #: absolute time of time_s = 0 (UTC if the file had offsets)
+    rows_read: int = 0
+    nan_samples: int = 0
+    out_of_order_samples: int = 0
+    duplicate_timestamps: int = 0
+    conflicting_duplicates: int = 0
+    impossible_samples: int = 0
+    sources: tuple[SourceFile, ...] = ()
+    gap_index: np.ndarray = field(default=None, repr=False)  #: int64, sample before each gap
+
+    @property
+    def samples(self) -> int:
+        return int(self.time_s.size)
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last sample [s] (gaps included)."""
+        return float(self.time_s[-1])
+
+    @property
+    def gap_time_s(self) -> float:
+        return float(sum(g.duration_s for g in self.gaps))
+
+    @property
+    def segments(self) -> tuple[slice, ...]:
+        """Sample ranges to simulate one after the other, carrying the state across the cut:
+        one per stretch between gaps with ``gap_policy="skip"``, a single one with ``"hold"``."""
+        if self.gap_policy == "hold" or not len(self.gap_index):
+            return (slice(0, self.samples),)
+        bounds = np.concatenate(([0], self.gap_index + 1, [self.samples]))
+        return tuple(slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]))
+
+    def in_gap(self, time_s) -> np.ndarray:
+        """True for the times strictly inside a listed gap (whatever the gap policy)."""
+        t = np.asarray(time_s, dtype=np.float64)
+        if not len(self.gap_index):
+            return np.zeros(t.shape, dtype=bool)
+        lo, hi = self.time_s[self.gap_index], self.time_s[self.gap_index + 1]
+        k = np.searchsorted(lo, t, side="right") - 1
+        inside = k >= 0
+        kk = np.where(inside, k, 0)
+        return inside & (t > lo[kk]) & (t < hi[kk])
+
+    def frequency_at(self, time_s, interpolation: str = "hold") -> np.ndarray:
+        """Frequency [Hz] at the given times [s from the start], e.g. a simulation's finer grid.
+
+        ``"hold"`` (default): the last sample at or before t (a time within 1e-6 sampling
+        intervals of a sample counts as at it). ``"linear"``: straight line between samples.
+        Inside a gap the last value is held in both modes (no line is drawn across missing
+        data); use :meth:`in_gap` to leave those times out. Times outside [0, duration_s] raise.
+        """
+        if interpolation not in INTERPOLATIONS:
+            raise ScenarioError(f"interpolation = {interpolation!r}: must be one of "
+                                + ", ".join(repr(i) for i in INTERPOLATIONS))
+        t = np.asarray(time_s, dtype=np.float64)
+        tol = 1e-6 * self.sampling_interval_s
+        if t.size and (not np.all(np.isfinite(t)) or t.min() < -tol or t.max() > self.duration_s + tol):
+            raise ScenarioError(f"frequency times from {t.min()!r} s to {t.max()!r} s: the "
+                                f"recording covers only [0, {self.duration_s!r}] s")
+        idx = np.clip(np.searchsorted(self.time_s, t + tol, side="right") - 1, 0, self.samples - 1)
+        held = self.frequency_hz[idx]
+        if interpolation == "hold":
+            return held
+        return np.where(self.in_gap(t), held, np.interp(t, self.time_s, self.frequency_hz))
+
+    def summary(self) -> dict:
+        """The detected properties as flat JSON-ready values (units in the key names)."""
+        return {
+            "samples": self.samples, "rows_read": self.rows_read,
+            "duration_s": self.duration_s,
+            "start": None if self.start is None else self.start.isoformat(),
+            "nominal_hz": self.nominal_hz, "nominal_source": self.nominal_source,
+            "unit": self.unit, "sampling_interval_s": self.sampling_interval_s,
+            "gap_policy": self.gap_policy,
+            "gaps": [{"start_s": g.start_s, "duration_s": g.duration_s} for g in self.gaps],
+            "gap_time_s": self.gap_time_s,
+            "nan_samples": self.nan_samples, "out_of_order_samples": self.out_of_order_samples,
+            "duplicate_timestamps": self.duplicate_timestamps,
+            "conflicting_duplicates": self.conflicting_duplicates,
+            "impossible_samples": self.impossible_samples,
+            "sources": [{"path": s.path, "sha256": s.sha256, "rows": s.rows} for s in self.sources],
+        }
+
+
+# ---------------------------------------------------------------------------------------
+# public constructors
+# ---------------------------------------------------------------------------------------
+
+def frequency_profile(time_s, frequency_hz, *, nominal_hz: float | None = None) -> FrequencyRecording:
+    """A prescribed frequency given as breakpoints (tests, prequalification profiles).
+
+    ``time_s`` [s] must start at 0 and increase strictly, ``frequency_hz`` is absolute [Hz]; at
+    least two points, all finite and within nominal ± 5 Hz. Breakpoints are not a sampled
+    recording: no gap detection and no sampling-interval range (use :meth:`frequency_at` with
+    ``"hold"`` for steps, ``"linear"`` for ramps).
+    """
+    t = np.array(time_s, dtype=np.float64).ravel()
+    f = np.array(frequency_hz, dtype=np.float64).ravel()
+    if t.size != f.size or t.size < 2:
+        raise ScenarioError(f"frequency profile: time_s ({t.size}) and frequency_hz ({f.size}) "
+                            "must have the same length, at least 2")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
+        raise ScenarioError("frequency profile: time_s and frequency_hz must be finite")
+    if t[0] != 0.0 or np.any(np.diff(t) <= 0):
+        raise ScenarioError(f"frequency profile: time_s must start at 0 and increase strictly "
+                            f"(got {t[:5].tolist()}...)")
+    nominal, source = _nominal("frequency profile", float(np.median(f)), nominal_hz, "hz")
+    bad = np.abs(f - nominal) > IMPOSSIBLE_BAND_HZ
+    if bad.any():
+        raise ScenarioError(f"frequency profile: frequency_hz = {f[bad][0]!r} at time_s = "
+                            f"{t[bad][0]!r}: must be within {nominal:g} ± {IMPOSSIBLE_BAND_HZ:g} Hz")
+    t.flags.writeable = f.flags.writeable = False
+    return FrequencyRecording(time_s=t, frequency_hz=f, nominal_hz=nominal, nominal_source=source,
+                              unit="hz", sampling_interval_s=float(np.median(np.diff(t))),
+                              gaps=(), gap_policy="hold", rows_read=int(t.size),
+                              gap_index=np.zeros(0, dtype=np.int64))
+
+
+def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
+                   time_column: str | None = None, frequency_column: str | None = None,
+                   unit: str = "hz", nominal_hz: float | None = None,
+                   gaps: str = "skip") -> FrequencyRecording:
+    """Read one recording from one file or several consecutive files (CSV or Parquet).
+
+    ``unit`` is what the frequency column holds (one of :data:`UNITS`); ``nominal_hz`` is
+    detected (50/60) when None; ``gaps`` is ``"skip"``, ``"hold"`` or ``"fail"``. All rules
+    and what the result holds: module docstring and ``docs/frequency-data.md``.
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise ScenarioError("frequency: no file given")
+    if unit not in UNITS:
+        raise ScenarioError(f"unit = {unit!r}: must be one of " + ", ".join(map(repr, UNITS)))
+    if gaps not in GAP_POLICIES:
+        raise ScenarioError(f"gaps = {gaps!r}: must be one of " + ", ".join(map(repr, GAP_POLICIES)))
+    if nominal_hz is not None and not (isinstance(nominal_hz, (int, float)) and 5.0 < nominal_hz <= 1000.0):
+        raise ScenarioError(f"nominal_hz = {nominal_hz!r}: must be a number in (5, 1000]")
+    if unit.endswith("deviation") and nominal_hz is None:
+        raise ScenarioError(f"unit = {unit!r}: a deviation does not tell the nominal frequency; "
+                            "give nominal_hz (CLI: --nominal 50 or 60)")
+
+    readers = [_open(p, time_column, frequency_column) for p in paths]
+    kinds = {r.kind for r in readers}
+    if len(kinds) > 1:
+        raise ScenarioError("frequency files: " + "; ".join(f"{r.path}: {_KIND_TEXT[r.kind]}" for r in readers)
+                            + ": one recording needs one kind of time in all files")
+    readers.sort(key=lambda r: r.first)
+    origin = readers[0].first
+    buf = _Buffer(sum(r.rows_estimate for r in readers))
+    sources, nominal, nominal_source, previous = [], None, None, None
+    for r in readers:
+        a = buf.n
+        for t_native, v in r.batches():
+            buf.append(_relative(t_native, origin, r.kind), v)
+        t, v = buf.t[a:buf.n], buf.v[a:buf.n]
+        if t.size == 0:
+            raise ScenarioError(f"{r.path}: empty (no data rows); {ACCEPTED}")
+        nom, nom_src = _convert_unit(r.path, v, unit, nominal_hz)
+        if nominal is not None and nom != nominal:
+            raise ScenarioError(f"{r.path}: nominal frequency {nom:g} Hz, but {previous[0]} has "
+                                f"{nominal:g} Hz: one recording has one nominal frequency")
+        nominal, nominal_source = nom, nom_src
+        lo, hi = _nan_bounds(t)
+        if math.isnan(lo):
+            raise ScenarioError(f"{r.path}: time column {r.time_column!r} holds no value; {ACCEPTED}")
+        if previous is not None and lo < previous[2]:
+            raise ScenarioError(
+                f"{r.path} overlaps {previous[0]}: it starts at {_when(lo, origin, r.kind)}, before "
+                f"the other ends at {_when(previous[2], origin, r.kind)}; files of one recording "
+                "must follow each other" + (" (seconds restarted at 0 in each file cannot be "
+                                            "joined: give ISO timestamps)" if r.kind == "seconds" else ""))
+        previous = (r.path, lo, hi)
+        sources.append(SourceFile(str(r.path), _sha256(r.path), int(t.size)))
+
+    what = readers[0].path if len(readers) == 1 else f"{len(readers)} files from {readers[0].path}"
+    rec = _apply_rules(what, buf, nominal, unit, gaps)
+    shift = rec.pop("shift_s")
+    start = None if readers[0].kind == "seconds" else _timestamp(origin, shift, readers[0].kind)
+    t_final, f_final = rec.pop("t"), rec.pop("v")
+    t_final.flags.writeable = f_final.flags.writeable = False
+    return FrequencyRecording(time_s=t_final, frequency_hz=f_final, nominal_hz=nominal,
+                              nominal_source=nominal_source, unit=unit, gap_policy=gaps,
+                              start=start, sources=tuple(sources), **rec)
+
+
+# ---------------------------------------------------------------------------------------
+# the rules on the whole recording (block-wise: temporaries stay at _BLOCK samples, except
+# the float32 interval array used for the median and the sort of an out-of-order file)
+# ---------------------------------------------------------------------------------------
+
+def _apply_rules(what, buf: "_Buffer", nominal: float, unit: str, gaps: str) -> dict:
+    t, v = buf.t[:buf.n], buf.v[:buf.n]
+    rows = int(t.size)
+    # rule 1 (time part): rows without a usable time
+    keep = np.isfinite(t)
+    nan_samples = rows - int(np.count_nonzero(keep))
+    if nan_samples:
+        t, v = _compact(t, v, keep)
+    del keep
+    if t.size < 2:
+        raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; {ACCEPTED}")
+    # rule 2: out of order
+    dt32 = _intervals32(t)
+    backward = int(np.count_nonzero(dt32 < 0))
+    if backward:
+        median = _median_interval(dt32[dt32 > 0])
+        worst = int(np.argmin(dt32))
+        if -float(dt32[worst]) > GAP_FACTOR * median * (1 + _REL_TOL):
+            raise ScenarioError(
+                f"{what}: the time goes back by {-float(dt32[worst]):g} s at data row {worst + 2} "
+                f"(from {t[worst]!r} to {t[worst + 1]!r} s after the start; median interval "
+                f"{median:g} s): a clock reset, a repeated hour of naive local time at a "
+                "daylight-saving change, or data pasted twice? Sorting would interleave two "
+                "stretches of time; give timestamps with a zone offset or split the file there")
+        order = np.argsort(t, kind="stable")
+        t[:] = t[order]                  # in place: one temporary at a time
+        v[:] = v[order]
+        del order
+        dt32 = _intervals32(t)
+    # rule 3: duplicate timestamps (the later rows of a run of equal times)
+    dup_idx = np.flatnonzero(dt32 == 0) + 1
+    duplicates, conflicting = int(dup_idx.size), 0
+    if duplicates:
+        run_start = np.concatenate(([True], np.diff(dup_idx) != 1))
+        kept = dup_idx[run_start][np.cumsum(run_start) - 1] - 1
+        same = (v[dup_idx] == v[kept]) | (np.isnan(v[dup_idx]) & np.isnan(v[kept]))
+        conflicting = int(np.count_nonzero(~same))
+        keep = np.ones(t.size, dtype=bool)
+        keep[dup_idx] = False
+        t, v = _compact(t, v, keep)
+        del keep
+        dt32 = _intervals32(t)
+    del dup_idx
+    # rule 4: median sampling interval (timestamps of NaN rows included)
+    if t.size < 2:
+        raise ScenarioError(f"{what}: a single sample: at least two are needed; {ACCEPTED}")
+    median = _median_interval(dt32)
+    del dt32
+    if not (MIN_INTERVAL_S * (1 - _REL_TOL) <= median <= MAX_INTERVAL_S * (1 + _REL_TOL)):
+        raise ScenarioError(f"{what}: median sampling interval {median:g} s: must be within "
+                            f"[{MIN_INTERVAL_S:g}, {MAX_INTERVAL_S:g}] s (resample the recording)")
+    # rules 1 (frequency part) and 5: NaN and impossible values
+    nan_v = impossible = 0
+    keep = np.empty(t.size, dtype=bool)
+    for a in range(0, t.size, _BLOCK):
+        vb = v[a:a + _BLOCK]
+        finite = np.isfinite(vb)
+        ok = finite & (np.abs(vb - nominal) <= IMPOSSIBLE_BAND_HZ)
+        nan_v += vb.size - int(np.count_nonzero(finite))
+        impossible += int(np.count_nonzero(finite & ~ok))
+        keep[a:a + _BLOCK] = ok
+    if impossible > 0.5 * (t.size - nan_v):
+        raise ScenarioError(f"{what}: {impossible} of {t.size - nan_v} values are outside "
+                            f"{nominal:g} ± {IMPOSSIBLE_BAND_HZ:g} Hz (as {unit!r}): wrong unit or "
+                            "nominal frequency? (options unit=, nominal_hz=; CLI --unit, --nominal)")
+    if nan_v or impossible:
+        t, v = _compact(t, v, keep)
+    del keep
+    if t.size < 2:
+        raise ScenarioError(f"{what}: {t.size} valid sample(s): at least two are needed; {ACCEPTED}")
+    shift = float(t[0])
+    if shift != 0.0:
+        t -= shift
+    # rule 6: gaps
+    gap_idx = []
+    for a in range(0, t.size - 1, _BLOCK):
+        d = np.diff(t[a:a + _BLOCK + 1])
+        gap_idx.append(np.flatnonzero(d > GAP_FACTOR * median * (1 + _REL_TOL)) + a)
+    gap_idx = np.concatenate(gap_idx).astype(np.int64)
+    gap_list = tuple(FrequencyGap(float(t[i]), float(t[i + 1] - t[i])) for i in gap_idx)
+    if gaps == "fail" and gap_list:
+        shown = ", ".join(f"{g.duration_s:g} s at {g.start_s:g} s" for g in gap_list[:5])
+        raise ScenarioError(f"{what}: {len(gap_list)} gap(s) longer than {GAP_FACTOR:g} × the median "
+                            f"interval {median:g} s ({shown}{', ...' if len(gap_list) > 5 else ''}) "
+                            "with gaps='fail'; gaps='skip' leaves them out, 'hold' holds the last value")
+    if buf.t.size > 1.25 * t.size:       # do not keep a mostly empty buffer alive
+        t, v = t.copy(), v.copy()
+    return dict(t=t, v=v, shift_s=shift, sampling_interval_s=median, gaps=gap_list,
+                rows_read=rows, nan_samples=nan_samples + nan_v, out_of_order_samples=backward,
+                duplicate_timestamps=duplicates, conflicting_duplicates=conflicting,
+                impossible_samples=impossible, gap_index=gap_idx)
+
+
+def _intervals32(t: np.ndarray) -> np.ndarray:
+    """t[i+1] - t[i] in single precision, computed block-wise (n-1 values)."""
+    out = np.empty(t.size - 1, dtype=np.float32)
+    for a in range(0, t.size - 1, _BLOCK):
+        out[a:a + _BLOCK] = np.diff(t[a:a + _BLOCK + 1])
+    return out
+
+
+def _median_interval(dt32: np.ndarray) -> float:
+    if dt32.size == 0:
+        return math.nan
+    m = float(np.median(dt32, overwrite_input=True))
+    return float(f"{m:.7g}")
+
+
+def _compact(t, v, keep):
+    """t[keep], v[keep] written in place over the leading part (block-wise, no full copies)."""
+    w = 0
+    for a in range(0, t.size, _BLOCK):
+        k = keep[a:a + _BLOCK]
+        tb, vb = t[a:a + _BLOCK][k], v[a:a + _BLOCK][k]
+        t[w:w + tb.size], v[w:w + tb.size] = tb, vb
+        w += tb.size
+    return t[:w], v[:w]
+
+
+def _nan_bounds(t) -> tuple[float, float]:
+    """(min, max) of the finite values of t, block-wise; NaN when there is none."""
+    lo = hi = math.nan
+    for a in range(0, t.size, _BLOCK):
+        b = t[a:a + _BLOCK]
+        b = b[np.isfinite(b)]
+        if b.size:
+            lo, hi = (float(b.min()), float(b.max())) if math.isnan(lo) else \
+                (min(lo, float(b.min())), max(hi, float(b.max())))
+    return lo, hi
+
+
+# ---------------------------------------------------------------------------------------
+# unit and nominal frequency
+# ---------------------------------------------------------------------------------------
+
+def _classify(v: np.ndarray, nominals) -> tuple[str | None, float]:
+    """Likely unit of raw values (an even sample of at most _CLASSIFY_SAMPLES) and their median."""
+    sample = v[::max(1, v.size // _CLASSIFY_SAMPLES)]
+    sample = sample[np.isfinite(sample)]
+    if sample.size == 0:
+        return None, math.nan
+    m = float(np.median(sample))
+    if any(abs(m - n) <= NOMINAL_BAND_HZ for n in nominals):
+        return "hz", m
+    if any(abs(m / 1000.0 - n) <= NOMINAL_BAND_HZ for n in nominals):
+        return "mhz", m
+    if abs(m) <= 1000.0 * NOMINAL_BAND_HZ:
+        spread = float(np.quantile(np.abs(sample), 0.99))
+        if abs(m) <= NOMINAL_BAND_HZ and spread <= IMPOSSIBLE_BAND_HZ:
+            return "hz-deviation", m
+        if spread <= 1000.0 * IMPOSSIBLE_BAND_HZ:
+            return "mhz-deviation", m
+    return None, m
+
+
+def _convert_unit(path, v: np.ndarray, unit: str, nominal_hz: float | None) -> tuple[float, str]:
+    """Check the values against ``unit``, convert them in place to absolute Hz; the nominal."""
+    nominals = (nominal_hz,) if nominal_hz is not None else DETECTABLE_NOMINALS_HZ
+    detected, m = _classify(v, nominals)
+    if detected is None:
+        if math.isnan(m):
+            raise ScenarioError(f"{path}: the frequency column holds no number; {ACCEPTED}")
+        raise ScenarioError(
+            f"{path}: frequency values with median {m:g} are no grid frequency in any accepted "
+            f"unit for a nominal of {' or '.join(f'{n:g}' for n in nominals)} Hz (accepted units: "
+            + ", ".join(UNITS) + "; option unit=, CLI --unit; nominal_hz=, CLI --nominal)")
+    both_deviation = detected.endswith("deviation") and unit.endswith("deviation")
+    if detected != unit and not (both_deviation and unit == "mhz-deviation"):
+        looks = {"hz": "absolute frequency in Hz", "mhz": "absolute frequency in mHz",
+                 "hz-deviation": "a deviation from nominal in Hz",
+                 "mhz-deviation": "a deviation from nominal in mHz"}[detected]
+        hint = f"unit={detected!r} (CLI: --unit {detected}"
+        hint += ", with --nominal)" if detected.endswith("deviation") and nominal_hz is None else ")"
+        raise ScenarioError(f"{path}: the frequency column looks like {looks} (median {m:g}), "
+                            f"not {unit!r}: to read it so, pass {hint}")
+    if unit in ("mhz", "mhz-deviation"):
+        _scale_inplace(v, 1e-3)
+    if unit.endswith("deviation"):
+        _offset_inplace(v, nominal_hz)
+        return float(nominal_hz), "given"
+    return _nominal(path, m / (1000.0 if unit == "mhz" else 1.0), nominal_hz, unit)
+
+
+def _nominal(where, median_hz: float, nominal_hz: float | None, unit: str) -> tuple[float, str]:
+    if nominal_hz is not None:
+        if abs(median_hz - nominal_hz) > NOMINAL_BAND_HZ:
+            raise ScenarioError(f"{where}: median frequency {median_hz:g} Hz is not within "
+                                f"{NOMINAL_BAND_HZ:g} Hz of nominal_hz = {nominal_hz:g}")
+        return float(nominal_hz), "given"
+    for n in DETECTABLE_NOMINALS_HZ:
+        if abs(median_hz - n) <= NOMINAL_BAND_HZ:
+            return n, "detected"
+    raise ScenarioError(f"{where}: median frequency {median_hz:g} Hz is within {NOMINAL_BAND_HZ:g} Hz "
+                        "of neither 50 nor 60 Hz: give nominal_hz (CLI --nominal), or check the "
+                        "unit (a deviation needs unit='hz-deviation' or 'mhz-deviation')")
+
+
+def _scale_inplace(v, k):
+    for a in range(0, v.size, _BLOCK):
+        v[a:a + _BLOCK] *= k
+
+
+def _offset_inplace(v, k):
+    for a in range(0, v.size, _BLOCK):
+        v[a:a + _BLOCK] += k
+
+
+# ---------------------------------------------------------------------------------------
+# files
+# ---------------------------------------------------------------------------------------
+
+_KIND_TEXT = {"seconds": "time in seconds", "naive": "timestamps without a zone offset",
+              "utc": "timestamps with a zone offset"}
+
+
+class _Buffer:
+    """Growable float64 (time, value) arrays, pre-sized from the files' row estimates."""
+
+    def __init__(self, capacity: int):
+        capacity = max(int(capacity), 1024)
+        self.t = np.empty(capacity, dtype=np.float64)
+        self.v = np.empty(capacity, dtype=np.float64)
+        self.n = 0
+
+    def append(self, t: np.ndarray, v: np.ndarray) -> None:
+        end = self.n + t.size
+        if end > self.t.size:
+            capacity = max(end, int(self.t.size * 1.5))
+            self.t = np.resize(self.t, capacity)       # one array at a time: bounded peak
+            self.v = np.resize(self.v, capacity)
+        self.t[self.n:end], self.v[self.n:end] = t, v
+        self.n = end
+
+
+def _relative(t_native: np.ndarray, origin, kind: str) -> np.ndarray:
+    """Native time (float seconds, or int64 ns with a NaN mask) → float64 s from the origin."""
+    if kind == "seconds":
+        return t_native - origin
+    ns, missing = t_native
+    out = (ns - origin).astype(np.float64) / _NS
+    if missing is not None:
+        out[missing] = np.nan
+    return out
+
+
+def _when(t_rel: float, origin, kind: str) -> str:
+    if kind == "seconds":
+        return f"{t_rel + origin:g} s"
+    return _timestamp(origin, t_rel, kind).isoformat()
+
+
+def _timestamp(origin_ns: int, shift_s: float, kind: str) -> pd.Timestamp:
+    return pd.Timestamp(int(origin_ns) + int(round(shift_s * _NS)), unit="ns",
+                        tz="UTC" if kind == "utc" else None)
+
+
+def _sha256(path: Path) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def _normalise(name: str) -> str:
+    name = name.strip().lstrip("\ufeff").lower()
+    name = re.sub(r"[\s\-\[\]\(\)]+", "_", name)
+    return name.strip("_")
+
+
+def _pick_column(path, names: list[str], given: str | None, candidates, what: str, option: str) -> str:
+    flag = f"{option}=NAME (CLI --{option.replace('_', '-')} NAME)"
+    if given is not None:
+        if given in names:
+            return given
+        raise ScenarioError(f"{path}: no column {given!r} ({option}); the columns are {names}")
+    hits = [n for n in names if _normalise(n) in candidates]
+    if len(hits) == 1:
+        return hits[0]
+    if len(hits) > 1:
+        raise ScenarioError(f"{path}: several {what} columns {hits}: choose one with {flag}")
+    raise ScenarioError(f"{path}: no {what} column among {names}; recognised names: "
+                        f"{', '.join(candidates)}, or give {flag}; {ACCEPTED}")
+
+
+class _Reader:
+    """One input file: probed at construction (columns, kind of time, first time), then read
+    block by block with :meth:`batches` yielding (native time, float64 values)."""
+
+    path: Path
+    kind: str                 # "seconds" | "naive" | "utc"
+    first: float | int        # first time: seconds, or int ns since the epoch (naive: as written)
+    rows_estimate: int
+
+    def _time_kind(self, typ: pa.DataType, sample: pa.Array | None) -> str:
+        if pa.types.is_integer(typ) or pa.types.is_floating(typ):
+            return "seconds"
+        if pa.types.is_timestamp(typ):
+            return "utc" if typ.tz is not None else "naive"
+        if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+            values = sample.drop_null() if sample is not None else None
+            if values is not None and len(values):
+                has = pc.match_substring_regex(values, _OFFSET_RE)
+                self.string_time = True
+                kind = "utc" if pc.any(has).as_py() else "naive"
+                try:
+                    self._time_native(values[:10], kind)
+                except ScenarioError:
+                    pass
+                else:
+                    return kind
+                first = values[0].as_py()
+                raise ScenarioError(f"{self.path}: time column {self.time_column!r} is neither "
+                                    f"seconds nor ISO-8601 (first value {first!r}); {ACCEPTED}")
+        raise ScenarioError(f"{self.path}: time column {self.time_column!r} has type {typ}: "
+                            f"neither seconds nor ISO-8601 timestamps; {ACCEPTED}")
+
+    def _time_native(self, col, kind: str | None = None):
+        kind = kind or self.kind
+        if isinstance(col, pa.ChunkedArray):
+            col = col.combine_chunks()
+        if kind == "seconds":
+            return col.cast(pa.float64()).to_numpy(zero_copy_only=False)
+        if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
+            col = self._parse_strings(col, kind)
+        missing = col.is_null().to_numpy(zero_copy_only=False) if col.null_count else None
+        ns = col.cast(pa.timestamp("ns", col.type.tz)).cast(pa.int64()).fill_null(0)
+        return ns.to_numpy(zero_copy_only=False), missing
+
+    def _parse_strings(self, col: pa.Array, kind: str) -> pa.Array:
+        """ISO-8601 strings that Arrow's own parser did not take (pandas' ISO8601 parser)."""
+        try:
+            return col.cast(pa.timestamp("ns", "UTC" if kind == "utc" else None))
+        except pa.ArrowInvalid:
+            pass
+        values = col.drop_null()
+        has = pc.match_substring_regex(values, _OFFSET_RE)
+        if len(values) and pc.any(has).as_py() != pc.all(has).as_py():
+            raise ScenarioError(f"{self.path}: time column {self.time_column!r} mixes timestamps "
+                                "with and without a zone offset; one recording needs one kind")
+        if len(values) and (kind == "utc") != pc.all(has).as_py():
+            raise ScenarioError(f"{self.path}: time column {self.time_column!r} has timestamps "
+                                f"{'without' if kind == 'utc' else 'with'} a zone offset after "
+                                f"ones {'with' if kind == 'utc' else 'without'}: one kind only")
+        try:
+            parsed = pd.to_datetime(pd.Series(col.to_pandas()), format="ISO8601", utc=kind == "utc")
+        except (ValueError, TypeError) as exc:
+            raise ScenarioError(f"{self.path}: time column {self.time_column!r}: not ISO-8601 "
+                                f"({exc}); {ACCEPTED}") from None
+        return pa.Array.from_pandas(parsed.dt.as_unit("ns"))
+
+
+class _CsvReader(_Reader):
+    """CSV read in byte chunks cut at line ends, each parsed by ``pyarrow.csv.read_csv``
+    (multi-threaded; ~4x faster than its streaming reader here). One record per line: a quoted
+    field with a line break inside is not supported."""
+
+    def __init__(self, path: Path, time_column, frequency_column):
+        self.path, self.string_time = path, False
+        self.compression = "gzip" if _magic(path, 2) == b"\x1f\x8b" else None
+        head = self._head()
+        text = _decode_head(path, head)
+        lines = text.splitlines()
+        if not lines or not lines[0].strip():
+            raise ScenarioError(f"{path}: empty (no header line); {ACCEPTED}")
+        header = lines[0].lstrip("\ufeff")
+        self.delimiter = max((",", ";", "\t"), key=header.count) if any(d in header for d in ",;\t") else ","
+        self.names = next(csv.reader([header], delimiter=self.delimiter))
+        self.time_column = _pick_column(path, self.names, time_column, TIME_NAMES, "time", "time_column")
+        self.frequency_column = _pick_column(path, self.names, frequency_column, FREQUENCY_NAMES,
+                                             "frequency", "frequency_column")
+        if len(set(self.names)) != len(self.names):
+            raise ScenarioError(f"{path}: repeated column names in the header {self.names}")
+        start = head.find(b"\n") + 1
+        self._data_offset = start            # bytes of the header line (with any BOM)
+        end = head.rfind(b"\n") + 1 if len(head) == _HEAD_BYTES else len(head)
+        if start == 0 or not head[start:end].strip():
+            raise ScenarioError(f"{path}: empty (a header, no data rows); {ACCEPTED}")
+        first = self._parse(head[start:end], time_type=None)
+        tcol = first.column(self.time_column)
+        self.kind = self._time_kind(tcol.type, tcol.combine_chunks())
+        self.first = _first_finite(self._time_native(tcol), self.kind, path, self.time_column)
+        size = path.stat().st_size * (4 if self.compression else 1)
+        self.rows_estimate = int(size / max((end - start) / max(first.num_rows, 1), 1.0) * 1.05) + 1024
+
+    def _head(self) -> bytes:
+        try:
+            with pa.input_stream(str(self.path), compression=self.compression) as fh:
+                return fh.read(_HEAD_BYTES)
+        except (OSError, pa.ArrowException) as exc:
+            raise ScenarioError(f"{self.path}: cannot be read ({exc}); {ACCEPTED}") from None
+
+    def _parse(self, data: bytes, time_type) -> pa.Table:
+        types = {self.frequency_column: pa.float64()}
+        if time_type is not None:
+            types[self.time_column] = time_type
+        try:
+            return pacsv.read_csv(
+                pa.BufferReader(data),
+                read_options=pacsv.ReadOptions(column_names=self.names, use_threads=True),
+                parse_options=pacsv.ParseOptions(delimiter=self.delimiter),
+                convert_options=pacsv.ConvertOptions(
+                    include_columns=[self.time_column, self.frequency_column], column_types=types,
+                    strings_can_be_null=True))
+        except pa.ArrowInvalid as exc:
+            raise self._error(exc) from None
+        except pa.ArrowException as exc:
+            raise ScenarioError(f"{self.path}: cannot be read as CSV ({exc}); {ACCEPTED}") from None
+
+    def _error(self, exc) -> ScenarioError:
+        msg = str(exc).strip()
+        column = re.search(r"column #(\d+)", msg)
+        column = self.names[int(column.group(1))] if column and int(column.group(1)) < len(self.names) else None
+        if column == self.time_column:
+            return ScenarioError(f"{self.path}: time column {self.time_column!r}: {msg}; "
+                                 f"{ACCEPTED} (one kind of time in the whole file)")
+        if column == self.frequency_column:
+            return ScenarioError(f"{self.path}: frequency column {self.frequency_column!r} is not "
+                                 f"numeric ({msg}); accepted: decimal numbers with a '.' point, "
+                                 "empty or NaN for a missing value")
+        return ScenarioError(f"{self.path}: cannot be read as CSV ({msg}); {ACCEPTED}")
+
+    def _chunks(self) -> Iterator:
+        """The data lines (header dropped) in chunks of about _CSV_CHUNK_BYTES, cut at a line
+        end: zero-copy slices of one read each for a plain file, joined pieces for gzip."""
+        if self.compression is None:
+            with pa.OSFile(str(self.path)) as fh:
+                size, offset = fh.size(), self._data_offset
+                while offset < size:
+                    fh.seek(offset)
+                    data = fh.read_buffer(min(_CSV_CHUNK_BYTES, size - offset))
+                    cut = len(data) if offset + len(data) == size else _last_line_end(data)
+                    if cut == 0:                   # one line longer than a chunk
+                        fh.seek(offset)
+                        data = fh.read_buffer(size - offset)
+                        cut = len(data)
+                    yield data.slice(0, cut)
+                    offset += cut
+            return
+        with pa.input_stream(str(self.path), compression=self.compression) as fh:
+            rest, header = b"", True
+            while True:
+                data = fh.read(_CSV_CHUNK_BYTES)
+                if not data:
+                    if rest.strip():
+                        yield rest
+                    return
+                data = rest + data
+                if header:
+                    cut = data.find(b"\n")
+                    if cut < 0:
+                        rest = data
+                        continue
+                    data, header = data[cut + 1:], False
+                cut = data.rfind(b"\n") + 1
+                rest = data[cut:]
+                if cut:
+                    yield data[:cut]
+
+    def batches(self) -> Iterator[tuple]:
+        time_type = pa.string() if self.string_time else {
+            "seconds": pa.float64(), "naive": pa.timestamp("ns"),
+            "utc": pa.timestamp("ns", "UTC")}[self.kind]
+        try:
+            for chunk in self._chunks():
+                table = self._parse(chunk, time_type)
+                yield (self._time_native(table.column(self.time_column)),
+                       table.column(self.frequency_column).to_numpy())
+        except (OSError, pa.ArrowException) as exc:
+            if isinstance(exc, pa.ArrowInvalid):
+                raise self._error(exc) from None
+            raise ScenarioError(f"{self.path}: cannot be read ({exc}); {ACCEPTED}") from None
+
+
+class _ParquetReader(_Reader):
+    def __init__(self, path: Path, time_column, frequency_column):
+        self.path, self.string_time = path, False
+        try:
+            self.file = pq.ParquetFile(str(path))
+        except (OSError, pa.ArrowException) as exc:
+            raise ScenarioError(f"{path}: not a readable Parquet file ({exc}); {ACCEPTED}") from None
+        schema = self.file.schema_arrow
+        names = list(schema.names)
+        self.time_column = _pick_column(path, names, time_column, TIME_NAMES, "time", "time_column")
+        self.frequency_column = _pick_column(path, names, frequency_column, FREQUENCY_NAMES,
+                                             "frequency", "frequency_column")
+        ftype = schema.field(self.frequency_column).type
+        if not (pa.types.is_integer(ftype) or pa.types.is_floating(ftype) or pa.types.is_decimal(ftype)):
+            raise ScenarioError(f"{path}: frequency column {self.frequency_column!r} is not numeric "
+                                f"(type {ftype}); {ACCEPTED}")
+        self.rows_estimate = self.file.metadata.num_rows
+        if self.rows_estimate == 0:
+            raise ScenarioError(f"{path}: empty (no data rows); {ACCEPTED}")
+        head = next(self.file.iter_batches(batch_size=1024, columns=[self.time_column]))
+        tcol = head.column(0)
+        self.kind = self._time_kind(schema.field(self.time_column).type, tcol)
+        self.first = _first_finite(self._time_native(tcol), self.kind, path, self.time_column)
+
+    def batches(self) -> Iterator[tuple]:
+        for batch in self.file.iter_batches(batch_size=1 << 20,
+                                            columns=[self.time_column, self.frequency_column]):
+            yield (self._time_native(batch.column(0)),
+                   batch.column(1).cast(pa.float64()).to_numpy(zero_copy_only=False))
+
+
+def _open(path: Path, time_column, frequency_column) -> _Reader:
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such file; {ACCEPTED}")
+    if _magic(path, 4) == b"PAR1":
+        return _ParquetReader(path, time_column, frequency_column)
+    return _CsvReader(path, time_column, frequency_column)
+
+
+def _magic(path: Path, n: int) -> bytes:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(n)
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror}); {ACCEPTED}") from None
+
+
+def _last_line_end(data: pa.Buffer) -> int:
+    """Length of data up to and including its last line feed (0 when there is none)."""
+    for back in (1 << 12, 1 << 16, len(data)):
+        tail = data.slice(max(len(data) - back, 0)).to_pybytes()
+        i = tail.rfind(b"\n")
+        if i >= 0:
+            return len(data) - len(tail) + i + 1
+        if back >= len(data):
+            return 0
+    return 0
+
+
+def _decode_head(path: Path, head: bytes) -> str:
+    if head.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise ScenarioError(f"{path}: UTF-16 text, not UTF-8; {ACCEPTED} (re-save as UTF-8)")
+    try:
+        return codecs.getincrementaldecoder("utf-8")().decode(head, final=False)
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{head[exc.start]:02x} at offset "
+                            f"{exc.start}); {ACCEPTED} (re-save as UTF-8)") from None
+
+
+def _first_finite(native, kind: str, path, column) -> float | int:
+    if kind == "seconds":
+        finite = native[np.isfinite(native)]
+        if finite.size:
+            return float(finite[0])
+    else:
+        ns, missing = native
+        ok = ns if missing is None else ns[~missing]
+        if ok.size:
+            return int(ok[0])
+    raise ScenarioError(f"{path}: time column {column!r} has no value in its first block; {ACCEPTED}")
