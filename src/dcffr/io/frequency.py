@@ -17,10 +17,11 @@ Input
     streaming reader; Parquet: by row group), so only float64 time and frequency are held.
 
 Unit (``unit = "hz" | "mhz" | "hz-deviation" | "mhz-deviation"``, default ``"hz"``)
-    The unit is detected from the median of the values of each file and must agree with
-    ``unit``: absolute Hz when the median is within 1 Hz of a nominal frequency, absolute mHz
-    when median/1000 is, a deviation when the median is within ±1 (Hz) / ±1000 (mHz) of zero —
-    in Hz if the 99th percentile of |value| is at most 5, otherwise in mHz. A mismatch raises,
+    The unit is detected from the values of each file and must agree with ``unit``: absolute
+    values lie far from zero with a small relative spread (median of |x - median| at most
+    10 % of the median) and are mHz when median/1000 is within 1 Hz of 50/60 Hz (or
+    ``nominal_hz``), otherwise Hz; any other series is a deviation, in Hz if |median| <= 1 and
+    the 99th percentile of |value| is at most 5, otherwise in mHz (up to 5000). A mismatch raises,
     naming the likely unit and the option (``unit="mhz-deviation"``, CLI ``--unit
     mhz-deviation``). Between the two deviation units only an impossible choice (a spread above
     5 Hz read as Hz) is refused: a quiet mHz deviation cannot be told from a Hz deviation.
@@ -45,8 +46,8 @@ Rules per sample (counts in the result and in :meth:`FrequencyRecording.summary`
        (computed in single precision and rounded to 7 significant digits); it must be within
        [10 ms, 60 s].
     5. *Impossible values*: a frequency outside nominal ± 5 Hz (:data:`IMPOSSIBLE_BAND_HZ`) is
-       dropped and counted (``impossible_samples``). If more than half of the samples are
-       impossible (a wrong unit or nominal) the file is refused.
+       dropped and counted (``impossible_samples``). (A wrong unit or nominal moves the median
+       and is refused by the unit check before this rule.)
     6. *Gaps*: after rules 1–5, every interval longer than twice the median sampling interval
        is a gap, listed with ``start_s`` (time of the last sample before it) and ``duration_s``
        (the whole interval to the next sample). ``gaps="skip"`` (default): the recording is cut
@@ -196,7 +197,7 @@ class FrequencyRecording:
         t = np.asarray(time_s, dtype=np.float64)
         tol = 1e-6 * self.sampling_interval_s
         if t.size and (not np.all(np.isfinite(t)) or t.min() < -tol or t.max() > self.duration_s + tol):
-            raise ScenarioError(f"frequency times from {t.min()!r} s to {t.max()!r} s: the "
+            raise ScenarioError(f"frequency times from {float(t.min())!r} s to {float(t.max())!r} s: the "
                                 f"recording covers only [0, {self.duration_s!r}] s")
         idx = np.clip(np.searchsorted(self.time_s, t + tol, side="right") - 1, 0, self.samples - 1)
         held = self.frequency_hz[idx]
@@ -248,8 +249,8 @@ def frequency_profile(time_s, frequency_hz, *, nominal_hz: float | None = None) 
     nominal, source = _nominal("frequency profile", float(np.median(f)), nominal_hz, "hz")
     bad = np.abs(f - nominal) > IMPOSSIBLE_BAND_HZ
     if bad.any():
-        raise ScenarioError(f"frequency profile: frequency_hz = {f[bad][0]!r} at time_s = "
-                            f"{t[bad][0]!r}: must be within {nominal:g} ± {IMPOSSIBLE_BAND_HZ:g} Hz")
+        raise ScenarioError(f"frequency profile: frequency_hz = {float(f[bad][0])!r} at time_s = "
+                            f"{float(t[bad][0])!r}: must be within {nominal:g} ± {IMPOSSIBLE_BAND_HZ:g} Hz")
     t.flags.writeable = f.flags.writeable = False
     return FrequencyRecording(time_s=t, frequency_hz=f, nominal_hz=nominal, nominal_source=source,
                               unit="hz", sampling_interval_s=float(np.median(np.diff(t))),
@@ -316,7 +317,7 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
         sources.append(SourceFile(str(r.path), _sha256(r.path), int(t.size)))
 
     what = readers[0].path if len(readers) == 1 else f"{len(readers)} files from {readers[0].path}"
-    rec = _apply_rules(what, buf, nominal, unit, gaps)
+    rec = _apply_rules(what, buf, nominal, gaps)
     shift = rec.pop("shift_s")
     start = None if readers[0].kind == "seconds" else _timestamp(origin, shift, readers[0].kind)
     t_final, f_final = rec.pop("t"), rec.pop("v")
@@ -331,7 +332,7 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
 # the float32 interval array used for the median and the sort of an out-of-order file)
 # ---------------------------------------------------------------------------------------
 
-def _apply_rules(what, buf: "_Buffer", nominal: float, unit: str, gaps: str) -> dict:
+def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
     t, v = buf.t[:buf.n], buf.v[:buf.n]
     rows = int(t.size)
     # rule 1 (time part): rows without a usable time
@@ -351,7 +352,7 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, unit: str, gaps: str) -> 
         if -float(dt32[worst]) > GAP_FACTOR * median * (1 + _REL_TOL):
             raise ScenarioError(
                 f"{what}: the time goes back by {-float(dt32[worst]):g} s at data row {worst + 2} "
-                f"(from {t[worst]!r} to {t[worst + 1]!r} s after the start; median interval "
+                f"(from {float(t[worst])!r} to {float(t[worst + 1])!r} s after the start; median interval "
                 f"{median:g} s): a clock reset, a repeated hour of naive local time at a "
                 "daylight-saving change, or data pasted twice? Sorting would interleave two "
                 "stretches of time; give timestamps with a zone offset or split the file there")
@@ -392,10 +393,6 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, unit: str, gaps: str) -> 
         nan_v += vb.size - int(np.count_nonzero(finite))
         impossible += int(np.count_nonzero(finite & ~ok))
         keep[a:a + _BLOCK] = ok
-    if impossible > 0.5 * (t.size - nan_v):
-        raise ScenarioError(f"{what}: {impossible} of {t.size - nan_v} values are outside "
-                            f"{nominal:g} ± {IMPOSSIBLE_BAND_HZ:g} Hz (as {unit!r}): wrong unit or "
-                            "nominal frequency? (options unit=, nominal_hz=; CLI --unit, --nominal)")
     if nan_v or impossible:
         t, v = _compact(t, v, keep)
     del keep
@@ -467,28 +464,33 @@ def _nan_bounds(t) -> tuple[float, float]:
 # ---------------------------------------------------------------------------------------
 
 def _classify(v: np.ndarray, nominals) -> tuple[str | None, float]:
-    """Likely unit of raw values (an even sample of at most _CLASSIFY_SAMPLES) and their median."""
+    """Likely unit of raw values (an even sample of at most _CLASSIFY_SAMPLES) and their median.
+
+    Absolute values sit far from zero with a small relative spread (median of |x - median|
+    at most 10 % of |median|, robust to glitches): mHz when median/1000 is within 1 Hz of a
+    nominal frequency, otherwise Hz (the nominal check then names the problem). Otherwise a deviation:
+    Hz when |median| <= 1 and the 99th percentile of |x| <= 5, else mHz when that is <= 5000.
+    """
     sample = v[::max(1, v.size // _CLASSIFY_SAMPLES)]
     sample = sample[np.isfinite(sample)]
     if sample.size == 0:
         return None, math.nan
     m = float(np.median(sample))
-    if any(abs(m - n) <= NOMINAL_BAND_HZ for n in nominals):
+    if abs(m) > IMPOSSIBLE_BAND_HZ and np.median(np.abs(sample - m)) <= 0.1 * abs(m):
+        if any(abs(m / 1000.0 - n) <= NOMINAL_BAND_HZ for n in nominals):
+            return "mhz", m
         return "hz", m
-    if any(abs(m / 1000.0 - n) <= NOMINAL_BAND_HZ for n in nominals):
-        return "mhz", m
-    if abs(m) <= 1000.0 * NOMINAL_BAND_HZ:
-        spread = float(np.quantile(np.abs(sample), 0.99))
-        if abs(m) <= NOMINAL_BAND_HZ and spread <= IMPOSSIBLE_BAND_HZ:
-            return "hz-deviation", m
-        if spread <= 1000.0 * IMPOSSIBLE_BAND_HZ:
-            return "mhz-deviation", m
+    spread = float(np.quantile(np.abs(sample), 0.99))
+    if abs(m) <= NOMINAL_BAND_HZ and spread <= IMPOSSIBLE_BAND_HZ:
+        return "hz-deviation", m
+    if spread <= 1000.0 * IMPOSSIBLE_BAND_HZ:
+        return "mhz-deviation", m
     return None, m
 
 
 def _convert_unit(path, v: np.ndarray, unit: str, nominal_hz: float | None) -> tuple[float, str]:
     """Check the values against ``unit``, convert them in place to absolute Hz; the nominal."""
-    nominals = (nominal_hz,) if nominal_hz is not None else DETECTABLE_NOMINALS_HZ
+    nominals = DETECTABLE_NOMINALS_HZ + (() if nominal_hz is None else (float(nominal_hz),))
     detected, m = _classify(v, nominals)
     if detected is None:
         if math.isnan(m):
