@@ -341,6 +341,7 @@ def test_bad_files_refused_with_file_reason_and_what_is_accepted(tmp_path, name,
 
 def test_missing_file_and_bad_options(tmp_path):
     assert "accepted:" in raises(r"no such file", read_frequency, tmp_path / "none.csv")
+    raises(r"not a file", read_frequency, tmp_path)
     raises(r"not a readable Parquet file", read_frequency, write(tmp_path, "x.parquet", b"PAR1garbage"))
     path = series_csv(tmp_path, "f.csv", *wave(10))
     raises(r"unit = 'khz'", read_frequency, path, unit="khz")
@@ -422,6 +423,10 @@ def test_real_one_day_recording():
     np.testing.assert_array_equal(rec.time_s, independent["time"].to_numpy(dtype=float))
     assert (rec.nan_samples, rec.duplicate_timestamps, rec.out_of_order_samples,
             rec.impossible_samples) == (0, 0, 0, 0)
+    summary = json.loads(json.dumps(rec.summary()))
+    assert summary["samples"] == 86_400 and summary["gaps"] == [] and summary["start"] is None
+    assert summary["sources"][0]["sha256"] == (
+        "1456223b0140a7c7d23c58d53d15933e7d33773d38f7d3fa26ee38dd20c45ad4")   # SOURCE.md
     # time-weighted share outside ±15 mHz, holding each sample for 1 s (the provider's method)
     grid = np.arange(0.0, 86_400.0, 0.25)
     grid = grid[grid <= rec.duration_s]

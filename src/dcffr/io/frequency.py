@@ -148,7 +148,8 @@ class FrequencyRecording:
     conflicting_duplicates: int = 0
     impossible_samples: int = 0
     sources: tuple[SourceFile, ...] = ()
-    gap_index: np.ndarray = field(default=None, repr=False)  #: int64, sample before each gap
+    #: int64 index of the last sample before each gap (gap k starts at time_s[gap_index[k]])
+    gap_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
 
     @property
     def samples(self) -> int:
@@ -196,9 +197,11 @@ class FrequencyRecording:
                                 + ", ".join(repr(i) for i in INTERPOLATIONS))
         t = np.asarray(time_s, dtype=np.float64)
         tol = 1e-6 * self.sampling_interval_s
-        if t.size and (not np.all(np.isfinite(t)) or t.min() < -tol or t.max() > self.duration_s + tol):
-            raise ScenarioError(f"frequency times from {float(t.min())!r} s to {float(t.max())!r} s: the "
-                                f"recording covers only [0, {self.duration_s!r}] s")
+        if t.size and (not np.all(np.isfinite(t)) or t.min() < -tol
+                       or t.max() > self.duration_s + tol):
+            raise ScenarioError(f"frequency times from {float(t.min())!r} s to "
+                                f"{float(t.max())!r} s: the recording covers only "
+                                f"[0, {self.duration_s!r}] s")
         idx = np.clip(np.searchsorted(self.time_s, t + tol, side="right") - 1, 0, self.samples - 1)
         held = self.frequency_hz[idx]
         if interpolation == "hold":
@@ -228,7 +231,8 @@ class FrequencyRecording:
 # public constructors
 # ---------------------------------------------------------------------------------------
 
-def frequency_profile(time_s, frequency_hz, *, nominal_hz: float | None = None) -> FrequencyRecording:
+def frequency_profile(time_s, frequency_hz, *,
+                      nominal_hz: float | None = None) -> FrequencyRecording:
     """A prescribed frequency given as breakpoints (tests, prequalification profiles).
 
     ``time_s`` [s] must start at 0 and increase strictly, ``frequency_hz`` is absolute [Hz]; at
@@ -249,13 +253,13 @@ def frequency_profile(time_s, frequency_hz, *, nominal_hz: float | None = None) 
     nominal, source = _nominal("frequency profile", float(np.median(f)), nominal_hz, "hz")
     bad = np.abs(f - nominal) > IMPOSSIBLE_BAND_HZ
     if bad.any():
-        raise ScenarioError(f"frequency profile: frequency_hz = {float(f[bad][0])!r} at time_s = "
-                            f"{float(t[bad][0])!r}: must be within {nominal:g} ± {IMPOSSIBLE_BAND_HZ:g} Hz")
+        raise ScenarioError(f"frequency profile: frequency_hz = {float(f[bad][0])!r} at "
+                            f"time_s = {float(t[bad][0])!r}: must be within {nominal:g} ± "
+                            f"{IMPOSSIBLE_BAND_HZ:g} Hz")
     t.flags.writeable = f.flags.writeable = False
     return FrequencyRecording(time_s=t, frequency_hz=f, nominal_hz=nominal, nominal_source=source,
                               unit="hz", sampling_interval_s=float(np.median(np.diff(t))),
-                              gaps=(), gap_policy="hold", rows_read=int(t.size),
-                              gap_index=np.zeros(0, dtype=np.int64))
+                              gaps=(), gap_policy="hold", rows_read=int(t.size))
 
 
 def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
@@ -276,8 +280,10 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
     if unit not in UNITS:
         raise ScenarioError(f"unit = {unit!r}: must be one of " + ", ".join(map(repr, UNITS)))
     if gaps not in GAP_POLICIES:
-        raise ScenarioError(f"gaps = {gaps!r}: must be one of " + ", ".join(map(repr, GAP_POLICIES)))
-    if nominal_hz is not None and not (isinstance(nominal_hz, (int, float)) and 5.0 < nominal_hz <= 1000.0):
+        raise ScenarioError(f"gaps = {gaps!r}: must be one of "
+                            + ", ".join(map(repr, GAP_POLICIES)))
+    if nominal_hz is not None and not (isinstance(nominal_hz, (int, float))
+                                       and 5.0 < nominal_hz <= 1000.0):
         raise ScenarioError(f"nominal_hz = {nominal_hz!r}: must be a number in (5, 1000]")
     if unit.endswith("deviation") and nominal_hz is None:
         raise ScenarioError(f"unit = {unit!r}: a deviation does not tell the nominal frequency; "
@@ -286,8 +292,9 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
     readers = [_open(p, time_column, frequency_column) for p in paths]
     kinds = {r.kind for r in readers}
     if len(kinds) > 1:
-        raise ScenarioError("frequency files: " + "; ".join(f"{r.path}: {_KIND_TEXT[r.kind]}" for r in readers)
-                            + ": one recording needs one kind of time in all files")
+        listed = "; ".join(f"{r.path}: {_KIND_TEXT[r.kind]}" for r in readers)
+        raise ScenarioError(f"frequency files: {listed}: one recording needs one kind of time "
+                            "in all files")
     readers.sort(key=lambda r: r.first)
     origin = readers[0].first
     buf = _Buffer(sum(r.rows_estimate for r in readers))
@@ -306,14 +313,16 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
         nominal, nominal_source = nom, nom_src
         lo, hi = _nan_bounds(t)
         if math.isnan(lo):
-            raise ScenarioError(f"{r.path}: time column {r.time_column!r} holds no value; {ACCEPTED}")
-        if previous is not None and lo < previous[2]:
+            raise ScenarioError(f"{r.path}: time column {r.time_column!r} holds no value; "
+                                f"{ACCEPTED}")
+        if previous is not None and lo < previous[1]:
+            hint = (" (seconds restarted at 0 in each file cannot be joined: give ISO timestamps)"
+                    if r.kind == "seconds" else "")
             raise ScenarioError(
-                f"{r.path} overlaps {previous[0]}: it starts at {_when(lo, origin, r.kind)}, before "
-                f"the other ends at {_when(previous[2], origin, r.kind)}; files of one recording "
-                "must follow each other" + (" (seconds restarted at 0 in each file cannot be "
-                                            "joined: give ISO timestamps)" if r.kind == "seconds" else ""))
-        previous = (r.path, lo, hi)
+                f"{r.path} overlaps {previous[0]}: it starts at {_when(lo, origin, r.kind)}, "
+                f"before the other ends at {_when(previous[1], origin, r.kind)}; files of one "
+                f"recording must follow each other{hint}")
+        previous = (r.path, hi)
         sources.append(SourceFile(str(r.path), _sha256(r.path), int(t.size)))
 
     what = readers[0].path if len(readers) == 1 else f"{len(readers)} files from {readers[0].path}"
@@ -342,7 +351,8 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         t, v = _compact(t, v, keep)
     del keep
     if t.size < 2:
-        raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; {ACCEPTED}")
+        raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; "
+                            f"{ACCEPTED}")
     # rule 2: out of order
     dt32 = _intervals32(t)
     backward = int(np.count_nonzero(dt32 < 0))
@@ -352,8 +362,8 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         if -float(dt32[worst]) > GAP_FACTOR * median * (1 + _REL_TOL):
             raise ScenarioError(
                 f"{what}: the time goes back by {-float(dt32[worst]):g} s at data row {worst + 2} "
-                f"(from {float(t[worst])!r} to {float(t[worst + 1])!r} s after the start; median interval "
-                f"{median:g} s): a clock reset, a repeated hour of naive local time at a "
+                f"(from {float(t[worst])!r} to {float(t[worst + 1])!r} s after the start; median "
+                f"interval {median:g} s): a clock reset, a repeated hour of naive local time at a "
                 "daylight-saving change, or data pasted twice? Sorting would interleave two "
                 "stretches of time; give timestamps with a zone offset or split the file there")
         order = np.argsort(t, kind="stable")
@@ -397,7 +407,8 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         t, v = _compact(t, v, keep)
     del keep
     if t.size < 2:
-        raise ScenarioError(f"{what}: {t.size} valid sample(s): at least two are needed; {ACCEPTED}")
+        raise ScenarioError(f"{what}: {t.size} valid sample(s): at least two are needed; "
+                            f"{ACCEPTED}")
     shift = float(t[0])
     if shift != 0.0:
         t -= shift
@@ -410,9 +421,10 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
     gap_list = tuple(FrequencyGap(float(t[i]), float(t[i + 1] - t[i])) for i in gap_idx)
     if gaps == "fail" and gap_list:
         shown = ", ".join(f"{g.duration_s:g} s at {g.start_s:g} s" for g in gap_list[:5])
-        raise ScenarioError(f"{what}: {len(gap_list)} gap(s) longer than {GAP_FACTOR:g} × the median "
-                            f"interval {median:g} s ({shown}{', ...' if len(gap_list) > 5 else ''}) "
-                            "with gaps='fail'; gaps='skip' leaves them out, 'hold' holds the last value")
+        more = ", ..." if len(gap_list) > 5 else ""
+        raise ScenarioError(f"{what}: {len(gap_list)} gap(s) longer than {GAP_FACTOR:g} × the "
+                            f"median interval {median:g} s ({shown}{more}) with gaps='fail'; "
+                            "gaps='skip' leaves them out, 'hold' holds the last value")
     if buf.t.size > 1.25 * t.size:       # do not keep a mostly empty buffer alive
         t, v = t.copy(), v.copy()
     return dict(t=t, v=v, shift_s=shift, sampling_interval_s=median, gaps=gap_list,
@@ -468,8 +480,9 @@ def _classify(v: np.ndarray, nominals) -> tuple[str | None, float]:
 
     Absolute values sit far from zero with a small relative spread (median of |x - median|
     at most 10 % of |median|, robust to glitches): mHz when median/1000 is within 1 Hz of a
-    nominal frequency, otherwise Hz (the nominal check then names the problem). Otherwise a deviation:
-    Hz when |median| <= 1 and the 99th percentile of |x| <= 5, else mHz when that is <= 5000.
+    nominal frequency, otherwise Hz (the nominal check then names the problem). Otherwise a
+    deviation: Hz when |median| <= 1 and the 99th percentile of |x| <= 5, else mHz when that
+    is <= 5000.
     """
     sample = v[::max(1, v.size // _CLASSIFY_SAMPLES)]
     sample = sample[np.isfinite(sample)]
@@ -505,7 +518,8 @@ def _convert_unit(path, v: np.ndarray, unit: str, nominal_hz: float | None) -> t
                  "hz-deviation": "a deviation from nominal in Hz",
                  "mhz-deviation": "a deviation from nominal in mHz"}[detected]
         hint = f"unit={detected!r} (CLI: --unit {detected}"
-        hint += ", with --nominal)" if detected.endswith("deviation") and nominal_hz is None else ")"
+        needs_nominal = detected.endswith("deviation") and nominal_hz is None
+        hint += ", with --nominal)" if needs_nominal else ")"
         raise ScenarioError(f"{path}: the frequency column looks like {looks} (median {m:g}), "
                             f"not {unit!r}: to read it so, pass {hint}")
     if unit in ("mhz", "mhz-deviation"):
@@ -525,9 +539,10 @@ def _nominal(where, median_hz: float, nominal_hz: float | None, unit: str) -> tu
     for n in DETECTABLE_NOMINALS_HZ:
         if abs(median_hz - n) <= NOMINAL_BAND_HZ:
             return n, "detected"
-    raise ScenarioError(f"{where}: median frequency {median_hz:g} Hz is within {NOMINAL_BAND_HZ:g} Hz "
-                        "of neither 50 nor 60 Hz: give nominal_hz (CLI --nominal), or check the "
-                        "unit (a deviation needs unit='hz-deviation' or 'mhz-deviation')")
+    raise ScenarioError(f"{where}: median frequency {median_hz:g} Hz is within "
+                        f"{NOMINAL_BAND_HZ:g} Hz of neither 50 nor 60 Hz: give nominal_hz "
+                        "(CLI --nominal), or check the unit (a deviation needs "
+                        "unit='hz-deviation' or 'mhz-deviation')")
 
 
 def _scale_inplace(v, k):
@@ -600,7 +615,8 @@ def _normalise(name: str) -> str:
     return name.strip("_")
 
 
-def _pick_column(path, names: list[str], given: str | None, candidates, what: str, option: str) -> str:
+def _pick_column(path, names: list[str], given: str | None, candidates, what: str,
+                 option: str) -> str:
     flag = f"{option}=NAME (CLI --{option.replace('_', '-')} NAME)"
     if given is not None:
         if given in names:
@@ -696,9 +712,10 @@ class _CsvReader(_Reader):
         if not lines or not lines[0].strip():
             raise ScenarioError(f"{path}: empty (no header line); {ACCEPTED}")
         header = lines[0].lstrip("\ufeff")
-        self.delimiter = max((",", ";", "\t"), key=header.count) if any(d in header for d in ",;\t") else ","
+        self.delimiter = max((",", ";", "\t"), key=header.count)     # ',' when there is none
         self.names = next(csv.reader([header], delimiter=self.delimiter))
-        self.time_column = _pick_column(path, self.names, time_column, TIME_NAMES, "time", "time_column")
+        self.time_column = _pick_column(path, self.names, time_column, TIME_NAMES, "time",
+                                        "time_column")
         self.frequency_column = _pick_column(path, self.names, frequency_column, FREQUENCY_NAMES,
                                              "frequency", "frequency_column")
         if len(set(self.names)) != len(self.names):
@@ -713,7 +730,8 @@ class _CsvReader(_Reader):
         self.kind = self._time_kind(tcol.type, tcol.combine_chunks())
         self.first = _first_finite(self._time_native(tcol), self.kind, path, self.time_column)
         size = path.stat().st_size * (4 if self.compression else 1)
-        self.rows_estimate = int(size / max((end - start) / max(first.num_rows, 1), 1.0) * 1.05) + 1024
+        bytes_per_row = max((end - start) / max(first.num_rows, 1), 1.0)
+        self.rows_estimate = int(size / bytes_per_row * 1.05) + 1024
 
     def _head(self) -> bytes:
         try:
@@ -742,7 +760,8 @@ class _CsvReader(_Reader):
     def _error(self, exc) -> ScenarioError:
         msg = str(exc).strip()
         column = re.search(r"column #(\d+)", msg)
-        column = self.names[int(column.group(1))] if column and int(column.group(1)) < len(self.names) else None
+        index = int(column.group(1)) if column else len(self.names)
+        column = self.names[index] if index < len(self.names) else None
         if column == self.time_column:
             return ScenarioError(f"{self.path}: time column {self.time_column!r}: {msg}; "
                                  f"{ACCEPTED} (one kind of time in the whole file)")
@@ -810,15 +829,18 @@ class _ParquetReader(_Reader):
         try:
             self.file = pq.ParquetFile(str(path))
         except (OSError, pa.ArrowException) as exc:
-            raise ScenarioError(f"{path}: not a readable Parquet file ({exc}); {ACCEPTED}") from None
+            raise ScenarioError(f"{path}: not a readable Parquet file ({exc}); "
+                                f"{ACCEPTED}") from None
         schema = self.file.schema_arrow
         names = list(schema.names)
         self.time_column = _pick_column(path, names, time_column, TIME_NAMES, "time", "time_column")
         self.frequency_column = _pick_column(path, names, frequency_column, FREQUENCY_NAMES,
                                              "frequency", "frequency_column")
         ftype = schema.field(self.frequency_column).type
-        if not (pa.types.is_integer(ftype) or pa.types.is_floating(ftype) or pa.types.is_decimal(ftype)):
-            raise ScenarioError(f"{path}: frequency column {self.frequency_column!r} is not numeric "
+        if not (pa.types.is_integer(ftype) or pa.types.is_floating(ftype)
+                or pa.types.is_decimal(ftype)):
+            raise ScenarioError(f"{path}: frequency column {self.frequency_column!r} is not "
+                                f"numeric "
                                 f"(type {ftype}); {ACCEPTED}")
         self.rows_estimate = self.file.metadata.num_rows
         if self.rows_estimate == 0:
@@ -837,7 +859,8 @@ class _ParquetReader(_Reader):
 
 def _open(path: Path, time_column, frequency_column) -> _Reader:
     if not path.is_file():
-        raise ScenarioError(f"{path}: no such file; {ACCEPTED}")
+        what = "not a file" if path.exists() else "no such file"
+        raise ScenarioError(f"{path}: {what}; {ACCEPTED}")
     if _magic(path, 4) == b"PAR1":
         return _ParquetReader(path, time_column, frequency_column)
     return _CsvReader(path, time_column, frequency_column)
@@ -883,4 +906,5 @@ def _first_finite(native, kind: str, path, column) -> float | int:
         ok = ns if missing is None else ns[~missing]
         if ok.size:
             return int(ok[0])
-    raise ScenarioError(f"{path}: time column {column!r} has no value in its first block; {ACCEPTED}")
+    raise ScenarioError(f"{path}: time column {column!r} has no value in its first block; "
+                        f"{ACCEPTED}")
