@@ -3,7 +3,9 @@
 Writes the year to a temporary folder as CSV (ISO-8601 timestamps with ``Z``; and seconds)
 and as Parquet (UTC timestamps, row groups of 1 M rows), then reads each one with
 :func:`dcffr.io.frequency.read_frequency` in a fresh process (the file is in the page cache
-after writing) and prints the wall time and the peak resident memory of that process.
+after writing) and prints the wall time, the resident memory after the imports and the peak
+resident memory of that process (VmHWM), and the host's load average (the figures are only
+comparable on an idle host).
 Run: .venv/bin/python benchmarks/bench_frequency_io.py [--days 365] [--keep DIR]
 """
 
@@ -24,15 +26,21 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 from scipy.signal import lfilter
 
+# peak RSS from VmHWM (reset at exec; ru_maxrss would carry over the parent's high-water mark)
 _READ = """
-import json, resource, sys, time
+import json, sys, time
+def status_mb(key):
+    text = open("/proc/self/status").read()
+    return int(text.split(key + ":")[1].split()[0]) / 1024
 t0 = time.perf_counter()
 from dcffr.io.frequency import read_frequency
 t1 = time.perf_counter()
+after_import = status_mb("VmRSS")
 rec = read_frequency(sys.argv[1])
 t2 = time.perf_counter()
 print(json.dumps({"read_s": t2 - t1, "import_s": t1 - t0, "samples": rec.samples,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "rss_after_import_mb": after_import, "peak_rss_mb": status_mb("VmHWM"),
+                  "result_mb": (rec.time_s.nbytes + rec.frequency_hz.nbytes) / 1e6}))
 """
 
 
@@ -48,14 +56,18 @@ def write_files(folder: Path, days: int) -> dict[str, Path]:
     seconds, freq = synthetic_year(days)
     ts = pa.array(seconds * 1_000_000_000 + 1_704_067_200 * 1_000_000_000,
                   type=pa.timestamp("ns", "UTC"))
-    files = {"csv_iso": folder / "year_iso.csv", "csv_seconds": folder / "year_seconds.csv",
-             "parquet": folder / "year.parquet"}
+    files = _names(folder)
     iso = pa.compute.strftime(ts.cast(pa.timestamp("s", "UTC")), format="%Y-%m-%dT%H:%M:%SZ")
     pacsv.write_csv(pa.table({"time": iso, "frequency_hz": freq}), files["csv_iso"])
     pacsv.write_csv(pa.table({"time_s": seconds, "frequency_hz": freq}), files["csv_seconds"])
     pq.write_table(pa.table({"time": ts, "frequency_hz": freq}), files["parquet"],
                    row_group_size=1 << 20)
     return files
+
+
+def _names(folder: Path) -> dict[str, Path]:
+    return {"parquet": folder / "year.parquet", "csv_iso": folder / "year_iso.csv",
+            "csv_seconds": folder / "year_seconds.csv"}
 
 
 def read_in_fresh_process(path: Path) -> dict:
@@ -71,14 +83,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--days", type=int, default=365)
     parser.add_argument("--keep", type=Path, help="write the files here and keep them")
+    parser.add_argument("--reuse", action="store_true",
+                        help="with --keep: read the files already there instead of writing them")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         t = time.perf_counter()
-        files = write_files(folder, args.days)
-        report = {"days": args.days, "samples": args.days * 86_400,
-                  "write_s": time.perf_counter() - t, "cpus": os.cpu_count()}
+        files = _names(folder) if args.reuse else write_files(folder, args.days)
+        report = {"days": args.days, "samples": args.days * 86_400, "reused": args.reuse,
+                  "write_s": time.perf_counter() - t, "cpus": os.cpu_count(),
+                  "load_average_1min": os.getloadavg()[0]}
         for name, path in files.items():
             result = read_in_fresh_process(path)
             result["file_mb"] = path.stat().st_size / 1e6

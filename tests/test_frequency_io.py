@@ -353,10 +353,12 @@ def test_missing_file_and_bad_options(tmp_path):
 # --------------------------------------------------------------------------- scale
 
 _MEMORY_PROBE = """
-import json, resource, sys, tracemalloc
+import json, sys, tracemalloc
 import numpy as np, pandas as pd, pyarrow as pa
 from dcffr.io import frequency as fr
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+def status_bytes(key):      # VmHWM is per process image (reset at exec), unlike ru_maxrss
+    return int(open("/proc/self/status").read().split(key + ":")[1].split()[0]) * 1024
+before = status_bytes("VmRSS")
 if sys.argv[2] == "naive":                 # the whole file at once, with pandas
     frame = pd.read_csv(sys.argv[1])
     t = pd.to_datetime(frame["time"], format="ISO8601").to_numpy()
@@ -369,7 +371,7 @@ else:
            "peak_arrow": pa.default_memory_pool().max_memory(),
            "first": rec.frequency_hz[0], "last": rec.frequency_hz[-1],
            "end": rec.time_s[-1], "start": rec.start.isoformat()}
-out["rss_bytes"] = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024
+out["rss_bytes"] = status_bytes("VmHWM") - before
 print(json.dumps(out))
 """
 
@@ -401,6 +403,7 @@ def test_long_file_read_in_chunks_with_bounded_memory(tmp_path):
     assert got["peak_arrow"] < 16e6                           # a few 1 MB chunks in flight
     assert got["peak_numpy"] < 1.1 * 16 * n + 4 * n + 24e6
     naive = _probe(path, "naive")
+    assert naive["rss_bytes"] > 16 * n                         # the probe sees the memory
     assert got["rss_bytes"] < 0.5 * naive["rss_bytes"], (got["rss_bytes"], naive["rss_bytes"])
 
 

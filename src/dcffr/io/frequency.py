@@ -827,7 +827,8 @@ class _ParquetReader(_Reader):
     def __init__(self, path: Path, time_column, frequency_column):
         self.path, self.string_time = path, False
         try:
-            self.file = pq.ParquetFile(str(path))
+            # no pre-buffering: Arrow would otherwise cache every column chunk it has read
+            self.file = pq.ParquetFile(str(path), pre_buffer=False, buffer_size=1 << 20)
         except (OSError, pa.ArrowException) as exc:
             raise ScenarioError(f"{path}: not a readable Parquet file ({exc}); "
                                 f"{ACCEPTED}") from None
