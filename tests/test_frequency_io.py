@@ -69,7 +69,8 @@ def test_nominal_given_must_match_the_data(tmp_path):
     raises(r"median frequency 50.* not within 1 Hz of nominal_hz = 60", read_frequency, path,
            nominal_hz=60)
     raises(r"neither 50 nor 60", read_frequency, series_csv(tmp_path, "g.csv", *wave(50, 55.0)))
-    assert read_frequency(series_csv(tmp_path, "h.csv", *wave(50, 55.0)), nominal_hz=55).nominal_hz == 55
+    odd = series_csv(tmp_path, "h.csv", *wave(50, 55.0))
+    assert read_frequency(odd, nominal_hz=55).nominal_hz == 55
 
 
 def test_mhz_column_refused_with_the_option_named(tmp_path):
@@ -115,7 +116,8 @@ def test_gaps_listed_and_policies(tmp_path):
     rec = read_frequency(path)
     assert rec.sampling_interval_s == 1.0
     assert rec.gaps == (FrequencyGap(start_s=99.0, duration_s=12.0),)
-    assert rec.gap_time_s == 12.0 and rec.summary()["gaps"] == [{"start_s": 99.0, "duration_s": 12.0}]
+    assert rec.gap_time_s == 12.0
+    assert rec.summary()["gaps"] == [{"start_s": 99.0, "duration_s": 12.0}]
     assert rec.segments == (slice(0, 99), slice(99, len(t)))
     assert rec.time_s[rec.segments[1]][0] == 111.0
     np.testing.assert_array_equal(rec.in_gap([98.0, 99.0, 99.5, 105.0, 111.0, 112.0]),
@@ -324,12 +326,15 @@ def test_gzip_bom_and_crlf(tmp_path):
     ("one.csv", "time,frequency_hz\n0,50\n", r"single sample|at least two"),
     ("latin1.csv", "Zeit,Frequenz_ä\n0,50\n".encode("latin-1"), r"not UTF-8 text \(byte 0xe4"),
     ("utf16.csv", "time,f\n0,50\n".encode("utf-16"), r"UTF-16"),
-    ("nofreq.csv", "time,power_mw\n0,5\n1,5\n", r"no frequency column among \['time', 'power_mw'\]"),
-    ("text.csv", "time,frequency_hz\n0,50.0\n1,abc\n", r"frequency column 'frequency_hz' is not numeric"),
+    ("nofreq.csv", "time,power_mw\n0,5\n1,5\n",
+     r"no frequency column among \['time', 'power_mw'\]"),
+    ("text.csv", "time,frequency_hz\n0,50.0\n1,abc\n",
+     r"frequency column 'frequency_hz' is not numeric"),
     ("comma.csv", "time;frequency_hz\n0;50,003\n1;50,004\n", r"not numeric.*'\.' point"),
     ("badtime.csv", "time,f\n14.09.2024 00:00:00,50\n14.09.2024 00:00:01,50\n",
      r"neither seconds nor ISO-8601 \(first value '14.09.2024 00:00:00'\)"),
-    ("slow.csv", "time,f\n0,50\n120,50\n240,50\n", r"median sampling interval 120 s: must be within \[0.01, 60\]"),
+    ("slow.csv", "time,f\n0,50\n120,50\n240,50\n",
+     r"median sampling interval 120 s: must be within \[0.01, 60\]"),
     ("fast.csv", "time,f\n0,50\n0.001,50\n0.002,50\n", r"median sampling interval 0.001 s"),
     ("nan.csv", "time,f\n0,\n1,\n", r"holds no number"),
 ])
@@ -342,7 +347,8 @@ def test_bad_files_refused_with_file_reason_and_what_is_accepted(tmp_path, name,
 def test_missing_file_and_bad_options(tmp_path):
     assert "accepted:" in raises(r"no such file", read_frequency, tmp_path / "none.csv")
     raises(r"not a file", read_frequency, tmp_path)
-    raises(r"not a readable Parquet file", read_frequency, write(tmp_path, "x.parquet", b"PAR1garbage"))
+    raises(r"not a readable Parquet file", read_frequency,
+           write(tmp_path, "x.parquet", b"PAR1garbage"))
     path = series_csv(tmp_path, "f.csv", *wave(10))
     raises(r"unit = 'khz'", read_frequency, path, unit="khz")
     raises(r"gaps = 'drop'", read_frequency, path, gaps="drop")

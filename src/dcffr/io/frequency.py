@@ -302,7 +302,7 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
     for r in readers:
         a = buf.n
         for t_native, v in r.batches():
-            buf.append(_relative(t_native, origin, r.kind), v)
+            buf.append(t_native, v, origin, r.kind)
         t, v = buf.t[a:buf.n], buf.v[a:buf.n]
         if t.size == 0:
             raise ScenarioError(f"{r.path}: empty (no data rows); {ACCEPTED}")
@@ -362,6 +362,7 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         if -float(dt32[worst]) > GAP_FACTOR * median * (1 + _REL_TOL):
             raise ScenarioError(
                 f"{what}: the time goes back by {-float(dt32[worst]):g} s at data row {worst + 2} "
+                f"{'' if isinstance(what, Path) else '(of the files joined) '}"
                 f"(from {float(t[worst])!r} to {float(t[worst + 1])!r} s after the start; median "
                 f"interval {median:g} s): a clock reset, a repeated hour of naive local time at a "
                 "daylight-saving change, or data pasted twice? Sorting would interleave two "
@@ -572,25 +573,25 @@ class _Buffer:
         self.v = np.empty(capacity, dtype=np.float64)
         self.n = 0
 
-    def append(self, t: np.ndarray, v: np.ndarray) -> None:
-        end = self.n + t.size
+    def append(self, t_native, v: np.ndarray, origin, kind: str) -> None:
+        """Append one batch: native time (float seconds, or int64 ns and a missing mask) is
+        written as float64 seconds from ``origin`` straight into the buffer."""
+        end = self.n + v.size
         if end > self.t.size:
             capacity = max(end, int(self.t.size * 1.5))
             self.t = np.resize(self.t, capacity)       # one array at a time: bounded peak
             self.v = np.resize(self.v, capacity)
-        self.t[self.n:end], self.v[self.n:end] = t, v
+        t_out = self.t[self.n:end]
+        if kind == "seconds":
+            np.subtract(t_native, origin, out=t_out)
+        else:
+            ns, missing = t_native
+            np.subtract(ns, origin, out=t_out, casting="unsafe")   # exact int64, then float
+            t_out /= _NS
+            if missing is not None:
+                t_out[missing] = np.nan
+        self.v[self.n:end] = v
         self.n = end
-
-
-def _relative(t_native: np.ndarray, origin, kind: str) -> np.ndarray:
-    """Native time (float seconds, or int64 ns with a NaN mask) → float64 s from the origin."""
-    if kind == "seconds":
-        return t_native - origin
-    ns, missing = t_native
-    out = (ns - origin).astype(np.float64) / _NS
-    if missing is not None:
-        out[missing] = np.nan
-    return out
 
 
 def _when(t_rel: float, origin, kind: str) -> str:
@@ -672,8 +673,10 @@ class _Reader:
         if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
             col = self._parse_strings(col, kind)
         missing = col.is_null().to_numpy(zero_copy_only=False) if col.null_count else None
-        ns = col.cast(pa.timestamp("ns", col.type.tz)).cast(pa.int64()).fill_null(0)
-        return ns.to_numpy(zero_copy_only=False), missing
+        ns = col.cast(pa.timestamp("ns", col.type.tz)).cast(pa.int64())
+        if missing is not None:
+            ns = ns.fill_null(0)
+        return ns.to_numpy(), missing
 
     def _parse_strings(self, col: pa.Array, kind: str) -> pa.Array:
         """ISO-8601 strings that Arrow's own parser did not take (pandas' ISO8601 parser)."""
