@@ -128,6 +128,27 @@ def test_gaps_listed_and_policies(tmp_path):
     assert "'skip'" in msg and "'hold'" in msg
 
 
+@pytest.mark.parametrize("dt", [0.01, 0.1, 60.0])
+def test_sampling_interval_range_ends_and_float_rounding(tmp_path, dt):
+    """k × dt written as decimals: intervals differ from dt by rounding only, so no gaps."""
+    t = np.arange(3000) * dt
+    rec = read_frequency(series_csv(tmp_path, "f.csv", t, np.full(t.size, 50.0)))
+    assert rec.sampling_interval_s == dt and rec.gaps == ()
+
+
+def test_irregular_sampling(tmp_path):
+    """Per-cycle timestamps (20 ms ± 10 % jitter): the median interval, no gaps; one lost
+    stretch of 0.2 s is a gap."""
+    rng = np.random.default_rng(1)
+    dt = 0.02 * (1.0 + rng.uniform(-0.1, 0.1, 5000))
+    dt[2500] = 0.2
+    t = np.concatenate(([0.0], np.cumsum(dt)))
+    rec = read_frequency(series_csv(tmp_path, "f.csv", t, np.full(t.size, 50.0)))
+    assert rec.sampling_interval_s == pytest.approx(float(np.median(dt)), rel=1e-6)
+    assert len(rec.gaps) == 1 and rec.gaps[0].start_s == pytest.approx(t[2500], abs=1e-9)
+    assert rec.gaps[0].duration_s == pytest.approx(0.2, abs=1e-9)
+
+
 def test_duplicates_dropped_keeping_the_first(tmp_path):
     t = [0, 1, 1, 2, 3, 3, 3, 4, 5]
     f = [50.0, 50.01, 50.01, 50.02, 50.03, 50.05, 50.03, 50.04, 50.05]
@@ -259,6 +280,11 @@ def test_overlapping_files_refused(tmp_path):
     raises(r"restarted at 0 in each file", read_frequency, restarted)
     mixed = series_csv(tmp_path, "secs.csv", *wave(10))
     raises(r"one kind of time", read_frequency, [paths[0], mixed])
+    other = tmp_path / "us.csv"
+    frame = pd.read_csv(paths[1])
+    frame["frequency_hz"] += 10.0
+    frame.to_csv(other, index=False)
+    raises(r"nominal frequency 60 Hz, but .*day0.csv has 50 Hz", read_frequency, [paths[0], other])
 
 
 # --------------------------------------------------------------------------- interpolation
