@@ -3,7 +3,8 @@
 Writes the year to a temporary folder as CSV (ISO-8601 timestamps with ``Z``; and seconds)
 and as Parquet (UTC timestamps, row groups of 1 M rows), then reads each one with
 :func:`dcffr.io.frequency.read_frequency` in a fresh process (the file is in the page cache
-after writing) and prints the wall time, the resident memory after the imports and the peak
+after writing) and prints the wall and CPU time (user + system, all threads; less sensitive
+to other jobs on the host than the wall time), the resident memory after the imports and the peak
 resident memory of that process (VmHWM), and the host's load average (the figures are only
 comparable on an idle host).
 Run: .venv/bin/python benchmarks/bench_frequency_io.py [--days 365] [--keep DIR]
@@ -28,7 +29,7 @@ from scipy.signal import lfilter
 
 # peak RSS from VmHWM (reset at exec; ru_maxrss would carry over the parent's high-water mark)
 _READ = """
-import json, sys, time
+import json, resource, sys, time
 def status_mb(key):
     text = open("/proc/self/status").read()
     return int(text.split(key + ":")[1].split()[0]) / 1024
@@ -36,9 +37,12 @@ t0 = time.perf_counter()
 from dcffr.io.frequency import read_frequency
 t1 = time.perf_counter()
 after_import = status_mb("VmRSS")
+cpu = lambda: sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
+c1 = cpu()
 rec = read_frequency(sys.argv[1])
 t2 = time.perf_counter()
-print(json.dumps({"read_s": t2 - t1, "import_s": t1 - t0, "samples": rec.samples,
+print(json.dumps({"read_s": t2 - t1, "cpu_s": cpu() - c1, "import_s": t1 - t0,
+                  "samples": rec.samples,
                   "rss_after_import_mb": after_import, "peak_rss_mb": status_mb("VmHWM"),
                   "result_mb": (rec.time_s.nbytes + rec.frequency_hz.nbytes) / 1e6}))
 """

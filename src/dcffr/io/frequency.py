@@ -13,16 +13,18 @@ Input
     or ISO-8601 timestamps, with a zone offset / ``Z`` (converted to UTC) or naive (taken as
     written: a uniform clock, no zone). Columns are found by name (:data:`TIME_NAMES`,
     :data:`FREQUENCY_NAMES`, compared lower-case with spaces, ``-`` and brackets as ``_``) or
-    given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: pyarrow's
-    streaming reader; Parquet: by row group), so only float64 time and frequency are held.
+    given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: 32 MB
+    chunks cut at line ends, each parsed by ``pyarrow.csv.read_csv``; Parquet: by row group),
+    so only float64 time and frequency (16 B/sample) and float32 intervals (4 B/sample) are
+    held, never a column of timestamp strings.
 
 Unit (``unit = "hz" | "mhz" | "hz-deviation" | "mhz-deviation"``, default ``"hz"``)
     The unit is detected from the values of each file and must agree with ``unit``: absolute
     values lie far from zero with a small relative spread (median of |x - median| at most
     10 % of the median) and are mHz when median/1000 is within 1 Hz of 50/60 Hz (or
     ``nominal_hz``), otherwise Hz; any other series is a deviation, in Hz if |median| <= 1 and
-    the 99th percentile of |value| is at most 5, otherwise in mHz (up to 5000). A mismatch raises,
-    naming the likely unit and the option (``unit="mhz-deviation"``, CLI ``--unit
+    the 99th percentile of |value| is at most 5, otherwise in mHz (up to 5000). A mismatch
+    raises, naming the likely unit and the option (``unit="mhz-deviation"``, CLI ``--unit
     mhz-deviation``). Between the two deviation units only an impossible choice (a spread above
     5 Hz read as Hz) is refused: a quiet mHz deviation cannot be told from a Hz deviation.
 
@@ -34,26 +36,28 @@ Rules per sample (counts in the result and in :meth:`FrequencyRecording.summary`
     1. *NaN*: a row whose time or frequency is empty/NaN/inf is dropped and counted
        (``nan_samples``). Its timestamp still counts for the sampling interval (rule 4).
     2. *Out of order*: a row whose timestamp is earlier than the previous row's is counted
-       (``out_of_order_samples``) and the recording is stably sorted — but only when every such
-       backward step is at most twice the median sampling interval (a late-logged sample). A
-       longer step back (a clock reset, a repeated hour of naive local time at a daylight-saving
-       change, a file pasted twice) raises: sorting would interleave two stretches of time.
-    3. *Duplicate timestamps*: after sorting, of rows with equal timestamps the first is kept and
-       the others dropped and counted (``duplicate_timestamps``); those whose frequency differs
-       from the kept one are also counted in ``conflicting_duplicates``. Two files that share
-       only their boundary timestamp are one such duplicate.
-    4. *Sampling interval*: the median of the intervals between the timestamps left after rule 3
-       (computed in single precision and rounded to 7 significant digits); it must be within
-       [10 ms, 60 s].
+       (``out_of_order_samples``) and the recording is stably sorted — but only when every
+       such backward step is at most twice the median sampling interval (a late-logged
+       sample). A longer step back (a clock reset, a repeated hour of naive local time at a
+       daylight-saving change, a file pasted twice) raises: sorting would interleave two
+       stretches of time.
+    3. *Duplicate timestamps*: after sorting, of rows with equal timestamps the first is kept
+       and the others dropped and counted (``duplicate_timestamps``); those whose frequency
+       differs from the kept one are also counted in ``conflicting_duplicates``. Two files
+       that share only their boundary timestamp are one such duplicate.
+    4. *Sampling interval*: the median of the intervals between the timestamps left after
+       rule 3 (computed in single precision and rounded to 7 significant digits); it must be
+       within [10 ms, 60 s].
     5. *Impossible values*: a frequency outside nominal ± 5 Hz (:data:`IMPOSSIBLE_BAND_HZ`) is
        dropped and counted (``impossible_samples``). (A wrong unit or nominal moves the median
        and is refused by the unit check before this rule.)
     6. *Gaps*: after rules 1–5, every interval longer than twice the median sampling interval
-       is a gap, listed with ``start_s`` (time of the last sample before it) and ``duration_s``
-       (the whole interval to the next sample). ``gaps="skip"`` (default): the recording is cut
-       into segments at the gaps; the consumer carries its state across a gap unchanged and
-       leaves the gap's time out of every statistic. ``"hold"``: the gaps are listed but the
-       recording is one segment, the last value held across each gap. ``"fail"``: a gap raises.
+       (relative tolerance 1e-6 for float rounding) is a gap, listed with ``start_s`` (time of
+       the last sample before it) and ``duration_s`` (the whole interval to the next sample).
+       ``gaps="skip"`` (default): the recording is cut into segments at the gaps; the consumer
+       carries its state across a gap unchanged and leaves the gap's time out of every
+       statistic. ``"hold"``: the gaps are listed but the recording is one segment, the last
+       value held across each gap. ``"fail"``: a gap raises.
 
 Several files are one recording: ordered by their first timestamp, each must start at or after
 the previous one's last timestamp (equal = a boundary duplicate, rule 3; earlier = overlap,
@@ -426,7 +430,9 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         raise ScenarioError(f"{what}: {len(gap_list)} gap(s) longer than {GAP_FACTOR:g} × the "
                             f"median interval {median:g} s ({shown}{more}) with gaps='fail'; "
                             "gaps='skip' leaves them out, 'hold' holds the last value")
-    if buf.t.size > 1.25 * t.size:       # do not keep a mostly empty buffer alive
+    # the buffer may be larger than the rows read (an estimate): its untouched tail is never
+    # paged in, so the result stays a view; copy only when many rows read were dropped
+    if buf.n > 1.25 * t.size:
         t, v = t.copy(), v.copy()
     return dict(t=t, v=v, shift_s=shift, sampling_interval_s=median, gaps=gap_list,
                 rows_read=rows, nan_samples=nan_samples + nan_v, out_of_order_samples=backward,
