@@ -3,11 +3,11 @@
 Writes the year to a temporary folder as CSV (ISO-8601 timestamps with ``Z``; and seconds)
 and as Parquet (UTC timestamps, row groups of 1 M rows), then reads each one with
 :func:`dcffr.io.frequency.read_frequency` in a fresh process (the file is in the page cache
-after writing) and prints the wall and CPU time (user + system, all threads; less sensitive
-to other jobs on the host than the wall time), the resident memory after the imports and the peak
-resident memory of that process (VmHWM), and the host's load average (the figures are only
-comparable on an idle host).
-Run: .venv/bin/python benchmarks/bench_frequency_io.py [--days 365] [--keep DIR]
+after writing). It prints the wall time and the CPU time (user + system, all threads; less
+sensitive to other jobs on the host), the resident memory after the imports, the peak resident
+memory of that process (VmHWM) and the host's load average: wall times are only comparable on
+an idle host.
+Run: .venv/bin/python benchmarks/bench_frequency_io.py [--days 365] [--keep DIR [--reuse]]
 """
 
 from __future__ import annotations
