@@ -90,8 +90,8 @@ import pyarrow.parquet as pq
 
 from ..params import ScenarioError
 
-#: Column names recognised as time / frequency (normalised, first match wins; a second match
-#: in the same file is an ambiguity that asks for ``time_column=`` / ``frequency_column=``).
+#: Column names recognised as time / frequency (after :func:`_normalise`); two matching
+#: columns in one file are an ambiguity that asks for ``time_column=`` / ``frequency_column=``.
 TIME_NAMES = ("time_s", "time", "timestamp", "datetime", "date_time", "time_utc", "utc",
               "dtm", "t_s", "t", "seconds", "ts")
 FREQUENCY_NAMES = ("frequency_hz", "frequency", "freq_hz", "freq", "f_hz", "f", "frequency_mhz",
@@ -364,9 +364,13 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         median = _median_interval(dt32[dt32 > 0])
         worst = int(np.argmin(dt32))
         if -float(dt32[worst]) > GAP_FACTOR * median * (1 + _REL_TOL):
+            where = f"data row {worst + 2}"
+            if nan_samples:
+                where += " (counting only rows with a time)"
+            if not isinstance(what, Path):
+                where += " of the files joined in time order"
             raise ScenarioError(
-                f"{what}: the time goes back by {-float(dt32[worst]):g} s at data row {worst + 2} "
-                f"{'' if isinstance(what, Path) else '(of the files joined) '}"
+                f"{what}: the time goes back by {-float(dt32[worst]):g} s at {where} "
                 f"(from {float(t[worst])!r} to {float(t[worst + 1])!r} s after the start; median "
                 f"interval {median:g} s): a clock reset, a repeated hour of naive local time at a "
                 "daylight-saving change, or data pasted twice? Sorting would interleave two "
