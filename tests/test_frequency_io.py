@@ -270,6 +270,16 @@ def test_several_files_form_one_recording(tmp_path):
     np.testing.assert_array_equal(rec.time_s, t)
 
 
+def test_files_with_seconds_on_one_origin_join(tmp_path):
+    t, f = wave(200, 60.0)
+    first = series_csv(tmp_path, "a.csv", t[:100] + 1e9, f[:100])
+    second = series_csv(tmp_path, "b.csv", t[100:] + 1e9, f[100:])
+    rec = read_frequency([second, first])
+    np.testing.assert_array_equal(rec.time_s, t)
+    np.testing.assert_array_equal(rec.frequency_hz, f)
+    assert rec.start is None and rec.gaps == () and rec.nominal_hz == 60.0
+
+
 def test_overlapping_files_refused(tmp_path):
     paths, _, _ = _day_files(tmp_path, days=2)
     day1 = pd.read_csv(paths[1])
