@@ -383,6 +383,10 @@ def test_bad_files_refused_with_file_reason_and_what_is_accepted(tmp_path, name,
 def test_missing_file_and_bad_options(tmp_path):
     assert "accepted:" in raises(r"no such file", read_frequency, tmp_path / "none.csv")
     raises(r"not a file", read_frequency, tmp_path)
+    import zipfile
+    with zipfile.ZipFile(tmp_path / "month.zip", "w") as archive:
+        archive.writestr("day.csv", "time,f\n0,50\n1,50\n")
+    raises(r"a ZIP archive .*unpack it", read_frequency, tmp_path / "month.zip")
     raises(r"not a readable Parquet file", read_frequency,
            write(tmp_path, "x.parquet", b"PAR1garbage"))
     path = series_csv(tmp_path, "f.csv", *wave(10))

@@ -875,8 +875,12 @@ def _open(path: Path, time_column, frequency_column) -> _Reader:
     if not path.is_file():
         what = "not a file" if path.exists() else "no such file"
         raise ScenarioError(f"{path}: {what}; {ACCEPTED}")
-    if _magic(path, 4) == b"PAR1":
+    magic = _magic(path, 4)
+    if magic == b"PAR1":
         return _ParquetReader(path, time_column, frequency_column)
+    if magic == b"PK\x03\x04":
+        raise ScenarioError(f"{path}: a ZIP archive (e.g. Fingrid's monthly files): unpack it "
+                            f"and give the CSV files inside; {ACCEPTED}")
     return _CsvReader(path, time_column, frequency_column)
 
 
