@@ -13,7 +13,7 @@ Input
     or ISO-8601 timestamps, with a zone offset / ``Z`` (converted to UTC) or naive (taken as
     written: a uniform clock, no zone). Columns are found by name (:data:`TIME_NAMES`,
     :data:`FREQUENCY_NAMES`, compared lower-case with spaces, ``-`` and brackets as ``_``) or
-    given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: 32 MB
+    given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: 16 MB
     chunks cut at line ends, each parsed by ``pyarrow.csv.read_csv``; Parquet: by row group),
     so only float64 time and frequency (16 B/sample) and float32 intervals (4 B/sample) are
     held, never a column of timestamp strings.
@@ -109,7 +109,7 @@ ACCEPTED = ("accepted: a CSV (UTF-8; ',', ';' or tab separated; may be gzip-comp
             "zone offset) and a numeric frequency column, at least two samples")
 
 _BLOCK = 1 << 20               # samples per block in the whole-array passes (bounded temporaries)
-_CSV_CHUNK_BYTES = 32 << 20   # bytes of CSV parsed at once
+_CSV_CHUNK_BYTES = 16 << 20   # bytes of CSV parsed at once (8–32 MB: same speed)
 _HEAD_BYTES = 1 << 18         # bytes read to find the header, the delimiter and the time type
 _CLASSIFY_SAMPLES = 1 << 18    # values used to classify the unit (an even stride over the file)
 _OFFSET_RE = r"(Z|z|[+-]\d\d(:?\d\d)?)$"
@@ -329,6 +329,7 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
         previous = (r.path, hi)
         sources.append(SourceFile(str(r.path), _sha256(r.path), int(t.size)))
 
+    pa.default_memory_pool().release_unused()    # Arrow's cached chunks, before the rules' arrays
     what = readers[0].path if len(readers) == 1 else f"{len(readers)} files from {readers[0].path}"
     rec = _apply_rules(what, buf, nominal, gaps)
     shift = rec.pop("shift_s")
