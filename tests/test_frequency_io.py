@@ -7,10 +7,12 @@ checked against the statistics its provider computed independently (manifest.jso
 from __future__ import annotations
 
 import gzip
+import hashlib
 import json
 import os
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -258,7 +260,6 @@ def test_several_files_form_one_recording(tmp_path):
     assert rec.start == pd.Timestamp("2024-09-14T00:00:00Z") and rec.gaps == ()
     assert [Path(s.path).name for s in rec.sources] == ["day0.csv", "day1.csv", "day2.csv"]
     assert all(len(s.sha256) == 64 for s in rec.sources)
-    import hashlib
     assert rec.sources[0].sha256 == hashlib.sha256(paths[0].read_bytes()).hexdigest()
     # a missing day between two files is a gap; a shared boundary sample is a duplicate
     rec = read_frequency([paths[0], paths[2]])
@@ -383,7 +384,6 @@ def test_bad_files_refused_with_file_reason_and_what_is_accepted(tmp_path, name,
 def test_missing_file_and_bad_options(tmp_path):
     assert "accepted:" in raises(r"no such file", read_frequency, tmp_path / "none.csv")
     raises(r"not a file", read_frequency, tmp_path)
-    import zipfile
     with zipfile.ZipFile(tmp_path / "month.zip", "w") as archive:
         archive.writestr("day.csv", "time,f\n0,50\n1,50\n")
     raises(r"a ZIP archive .*unpack it", read_frequency, tmp_path / "month.zip")
