@@ -7,10 +7,14 @@ try:
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
-from .params import ScenarioError
-from .results import BatchResult
-from .scenario import Scenario, load_scenario, scenario_from_dict
-from .solver import simulate
+from .io.files import ensure_numba_cache_dir
+
+ensure_numba_cache_dir()               # before numba is first imported (no writable HOME)
+
+from .params import ScenarioError  # noqa: E402
+from .results import BatchResult  # noqa: E402
+from .scenario import Scenario, load_scenario, scenario_from_dict  # noqa: E402
+from .solver import simulate  # noqa: E402
 
 __all__ = ["BatchResult", "Scenario", "ScenarioError", "load_scenario", "scenario_from_dict",
            "simulate", "__version__"]

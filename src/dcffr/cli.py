@@ -1,6 +1,8 @@
 """Command-line interface: a thin shell over the Python API (no physics here).
 
-Exit codes: 0 success, 2 bad input (nothing written), 3 simulation diverged (nothing written).
+Exit codes: 0 success, 1 could not finish writing (e.g. disk full; the output folder is left
+as it was), 2 bad input (nothing written), 3 simulation diverged (nothing written),
+130 interrupted (Ctrl-C). README "Exit codes and safety".
 """
 
 from __future__ import annotations
@@ -13,38 +15,72 @@ from pathlib import Path
 from . import __version__
 from .params import ScenarioError
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 2, 3
+EXIT_OK, EXIT_WRITE_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+OUT_RULE = ("DIR must be new, empty, or an earlier output of the same command, which is "
+            "replaced as a whole{resume}; anything else needs --force")
 
 
 def _metrics_document(scenario, result) -> dict:
-    return {"dcffr_version": __version__, "scenario": scenario.name,
-            "scenario_hash": scenario.hash(), "status": result.status[0],
-            "metrics": result.metrics(0)}
+    doc = {"dcffr_version": __version__, "scenario": scenario.name,
+           "scenario_hash": scenario.hash(), "status": result.status[0],
+           "metrics": result.metrics(0)}
+    if scenario.notes:
+        doc["notes"] = list(scenario.notes)
+    return doc
+
+
+def _print_notes(scenario) -> None:
+    for note in scenario.notes:
+        print(f"note: {note}", file=sys.stderr)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .results import write_run_outputs
+    from .io.files import check_output_dir, remove_output_dir, staged_output_dir
+    from .results import is_run_output, write_run_outputs
     from .scenario import load_scenario
     from .solver import simulate
+    from .sweep.runner import estimate_run
 
     scenario = load_scenario(args.scenario)
+    out = check_output_dir(args.out, "run", is_run_output, args.force)
+    estimate_run(scenario, out, args.allow_large)
+    _print_notes(scenario)
     result = simulate(scenario, record=True)
     if not result.ok(0):
-        print(f"error: simulation {result.status[0]}; no output written", file=sys.stderr)
+        earlier = out.is_dir() and any(out.iterdir())
+        remove_output_dir(out)
+        print(f"error: simulation {result.status[0]}; no output written"
+              + ("; the earlier output in --out was removed" if earlier else ""), file=sys.stderr)
         return EXIT_DIVERGED
     doc = _metrics_document(scenario, result)
-    write_run_outputs(Path(args.out), result, doc)
+    with staged_output_dir(out) as tmp:
+        write_run_outputs(tmp, result, doc)
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
-        print(f"wrote {Path(args.out) / 'timeseries.csv'} and {Path(args.out) / 'metrics.json'}")
+        print(f"wrote {out / 'timeseries.csv'} and {out / 'metrics.json'}")
     return EXIT_OK
 
 
+def is_reproduce_output(folder: Path) -> bool:
+    """Whether ``folder`` holds a report written by ``dcffr reproduce`` and nothing else."""
+    try:
+        man = json.loads((folder / "manifest.json").read_text())
+        files = set(man["files"]) if "scenario_hashes" in man else set()
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return bool(files) and all(p.name in files for p in folder.iterdir())
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .io.files import check_output_dir, staged_output_dir
     from .report import reproduce
 
-    reproduce(Path(args.out), model=args.model)
+    out = check_output_dir(args.out, "reproduce", is_reproduce_output, args.force)
+    with staged_output_dir(out) as tmp:
+        reproduce(tmp, model=args.model)
+    print(f"report in {out / 'report.html'}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -52,8 +88,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep_file
 
     run_sweep_file(Path(args.sweep), Path(args.out), scheduler=args.scheduler,
-                   workers=args.workers, chunk_size=args.chunk_size)
+                   workers=args.workers, chunk_size=args.chunk_size, force=args.force,
+                   allow_large=args.allow_large)
     return EXIT_OK
+
+
+def _out_options(p: argparse.ArgumentParser, what: str, resume: str = "", **kw) -> None:
+    p.add_argument("--out", help=f"output folder ({what}); " + OUT_RULE.format(resume=resume), **kw)
+    p.add_argument("--force", action="store_true",
+                   help="replace --out as a whole whatever it holds (its content is deleted)")
+
+
+def _large_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--allow-large", action="store_true",
+                   help="run although the estimate is above 1 GiB of memory or disk or 1 h of "
+                        "compute (what cannot fit in free memory or disk is refused anyway)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,32 +112,44 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="simulate one scenario file")
     run.add_argument("scenario", help="scenario TOML file")
-    run.add_argument("--out", required=True, help="output folder (timeseries.csv, metrics.json)")
+    _out_options(run, "timeseries.csv, metrics.json", required=True)
     run.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    _large_option(run)
     run.set_defaults(func=cmd_run)
 
     rep = sub.add_parser("reproduce", help="redo the paper's case study and write the report")
-    rep.add_argument("--out", default="out/reproduce", help="output folder")
+    _out_options(rep, "report.html, report.md, tables, figures", default="out/reproduce")
     rep.add_argument("--model", choices=("aggregate", "network", "both"), default="both")
     rep.set_defaults(func=cmd_reproduce)
 
     sw = sub.add_parser("sweep", help="run a parameter sweep (resumable)")
     sw.add_argument("sweep", help="sweep TOML file")
-    sw.add_argument("--out", required=True, help="output folder")
+    _out_options(sw, "metrics.parquet, metrics.csv, chunks/, manifest.json",
+                 resume=" (the same sweep: resumed)", required=True)
     sw.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
     sw.add_argument("--workers", type=int, default=None, help="start a local Dask cluster with N workers")
-    sw.add_argument("--chunk-size", type=int, default=None, help="scenarios per chunk (default: automatic)")
+    sw.add_argument("--chunk-size", type=int, default=None,
+                    help="scenarios per chunk (default: automatic; at most 256 MB per chunk)")
+    _large_option(sw)
     sw.set_defaults(func=cmd_sweep)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         return args.func(args)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("dcffr: interrupted; the output folder is left as it was (a sweep resumes "
+              "where it stopped)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except OSError as exc:
+        print(f"error: could not finish writing ({exc}); --out keeps its earlier content "
+              "(a sweep: its finished chunks)", file=sys.stderr)
+        return EXIT_WRITE_FAILED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 import types
 import typing
 from typing import Any, Mapping
@@ -21,16 +22,21 @@ class ScenarioError(ValueError):
 
 def meta(unit: str, description: str, low: float | None = None, high: float | None = None,
          *, low_open: bool = False, high_open: bool = False, choices: tuple | None = None,
-         source: str = "") -> dict:
-    """Field metadata: ``unit`` ("1" for dimensionless), description, valid range, source."""
+         pattern: tuple[str, str] | None = None, source: str = "") -> dict:
+    """Field metadata: ``unit`` ("1" for dimensionless), description, valid range, source.
+
+    ``pattern`` = (regular expression, its description) for strings, e.g. names."""
     return {"unit": unit, "description": description, "low": low, "high": high,
-            "low_open": low_open, "high_open": high_open, "choices": choices, "source": source}
+            "low_open": low_open, "high_open": high_open, "choices": choices,
+            "pattern": pattern, "source": source}
 
 
 def range_text(m: Mapping[str, Any]) -> str:
-    """Human-readable valid range of a field, e.g. ``(0, 1]``."""
+    """Human-readable valid range of a numeric field, e.g. ``(0, 1]``, or its choices or pattern."""
     if m.get("choices"):
         return "one of " + ", ".join(repr(c) for c in m["choices"])
+    if m.get("pattern"):
+        return m["pattern"][1]
     lo, hi = m.get("low"), m.get("high")
     left = "(" if (lo is None or m.get("low_open")) else "["
     right = ")" if (hi is None or m.get("high_open")) else "]"
@@ -41,6 +47,10 @@ def check_value(path: str, value: Any, m: Mapping[str, Any]) -> None:
     """Raise :class:`ScenarioError` if ``value`` is outside the declared range/choices."""
     if m.get("choices") is not None:
         if value not in m["choices"]:
+            raise ScenarioError(f"{path} = {value!r}: must be {range_text(m)}")
+        return
+    if m.get("pattern") is not None and isinstance(value, str):
+        if not re.fullmatch(m["pattern"][0], value):
             raise ScenarioError(f"{path} = {value!r}: must be {range_text(m)}")
         return
     if isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -106,10 +116,13 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str,
     Unknown keys, wrong types and out-of-range values raise :class:`ScenarioError` naming
     ``path.key``. ``nested`` maps field names to already-built sub-objects (sub-tables).
     """
-    data = dict(data or {})
-    nested = dict(nested or {})
+    if data is None:
+        data = {}
     if not isinstance(data, Mapping):
-        raise ScenarioError(f"{path}: must be a table")
+        raise ScenarioError(f"{path} = {data!r}: must be a table ([{path}]), not a "
+                            f"{type(data).__name__}")
+    data = dict(data)
+    nested = dict(nested or {})
     # fields without metadata are internal (filled by the loader), not user-settable
     fields = {f.name: f for f in dataclasses.fields(cls) if f.metadata or f.name in nested}
     hints = _type_hints(cls)
@@ -133,6 +146,32 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str,
     return cls(**kwargs)
 
 
+def _value_kind(annotation: Any) -> Any:
+    """The non-None type of a field annotation (``float | None`` -> float)."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        return args[0] if len(args) == 1 else annotation
+    return annotation
+
+
+def valid_values_text(cls: type, f: dataclasses.Field) -> str:
+    """What a field accepts, for the docs: a numeric range, choices, a pattern, or its type."""
+    m = f.metadata
+    if m.get("choices") or m.get("pattern"):
+        return range_text(m)
+    kind = _value_kind(_type_hints(cls)[f.name])
+    if kind is bool:
+        return "true or false"
+    if kind is str:
+        return "a string"
+    if typing.get_origin(kind) is tuple:
+        item = _value_kind(typing.get_args(kind)[0])
+        return "a list of integers" if item is int else "a list"
+    if m.get("low") is None and m.get("high") is None:
+        return "any finite number"
+    return range_text(m)
+
+
 def parameter_table(cls: type) -> list[dict]:
     """Rows (name, unit, default, range, description, source) for the docs."""
     rows = []
@@ -141,6 +180,6 @@ def parameter_table(cls: type) -> list[dict]:
             continue
         default = "required" if f.default is dataclasses.MISSING else f.default
         rows.append({"name": f.name, "unit": f.metadata["unit"], "default": default,
-                     "range": range_text(f.metadata), "description": f.metadata["description"],
+                     "range": valid_values_text(cls, f), "description": f.metadata["description"],
                      "source": f.metadata.get("source", "")})
     return rows

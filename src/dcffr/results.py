@@ -118,8 +118,22 @@ class BatchResult:
         return metrics_frame(self.metrics_grid, self.metrics_dc, self.dc_names, self.status)
 
 
+RUN_FILES = ("timeseries.csv", "metrics.json")
+
+
+def is_run_output(folder: Path) -> bool:
+    """Whether ``folder`` holds what :func:`write_run_outputs` writes and nothing else."""
+    try:
+        doc = json.loads((Path(folder) / "metrics.json").read_text())
+        ok = isinstance(doc, dict) and "dcffr_version" in doc and "scenario_hash" in doc
+    except (OSError, ValueError):
+        return False
+    return ok and all(p.name in RUN_FILES for p in Path(folder).iterdir())
+
+
 def write_run_outputs(out_dir: Path, result: BatchResult, metrics_doc: dict, i: int = 0) -> None:
-    """Write ``timeseries.csv`` and ``metrics.json`` of scenario i, each atomically."""
+    """Write ``timeseries.csv`` and ``metrics.json`` of scenario i, each atomically (the CLI
+    writes them into a staging folder that replaces ``--out`` as a whole)."""
     out_dir = Path(out_dir)
     table = result.timeseries(i)
     atomic_write_text(out_dir / "timeseries.csv", table.to_csv(index=False, float_format="%.9g"))

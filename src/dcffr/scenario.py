@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import json
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +44,17 @@ class Simulation:
     def n_steps(self) -> int:
         return int(round(self.duration_s / self.step_s))
 
+    def check_whole_steps(self) -> None:
+        """duration_s must be a whole number of steps (else the run would silently be shorter
+        or longer than asked)."""
+        n = self.duration_s / self.step_s
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            lo = max(1, math.floor(n)) * self.step_s
+            hi = math.ceil(n) * self.step_s
+            raise ScenarioError(f"simulation.duration_s = {self.duration_s}: not a whole number of "
+                                f"steps of step_s = {self.step_s} ({n:.6g} steps); use "
+                                f"{lo:.10g} or {hi:.10g}")
+
 
 @dataclass(frozen=True)
 class Event:
@@ -53,7 +66,8 @@ class Event:
     size_mw: float | None = field(default=None, metadata=meta(
         "MW", "lost generation or added load (> 0: worse for the grid)", None, None))
     file: str | None = field(default=None, metadata=meta(
-        "-", "power_profile: CSV with columns time_s, power_mw (relative to the scenario)"))
+        "-", "power_profile: CSV with columns time_s (after the event's time_s), power_mw; "
+        "path relative to the scenario file"))
     bus: int | None = field(default=None, metadata=meta("-", "network model: bus number", 1, None))
     id: str | None = field(default=None, metadata=meta(
         "-", "network model: unit id on the bus (line_trip: circuit id)"))
@@ -76,27 +90,56 @@ class Scenario:
     datacenters: tuple[DataCenter, ...]
     output: Output = Output()
     name: str = "scenario"
+    #: what the loader filled in that the file did not say (printed and written by the CLI)
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     def first_event_time_s(self) -> float:
         return min((e.time_s for e in self.events), default=0.0)
 
     def resolved(self) -> dict:
         """Plain-data form of the fully resolved scenario (defaults filled in)."""
-        return dataclasses.asdict(self)
+        data = dataclasses.asdict(self)
+        data.pop("notes")
+        return data
 
     def hash(self) -> str:
-        """SHA-256 of the resolved scenario (stable JSON)."""
-        text = json.dumps(self.resolved(), sort_keys=True, default=str)
+        """SHA-256 of the resolved scenario (stable JSON); a referenced file (profile, RAW,
+        DYR) counts by its content, not by how its path was typed."""
+        data = self.resolved()
+        for ev in data["events"]:
+            if ev.get("file"):
+                ev["file"] = _file_digest(ev["file"])
+        for key in ("raw", "dyr"):
+            if data["grid"].get(key):
+                data["grid"][key] = _file_digest(data["grid"][key])
+        text = json.dumps(data, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _file_digest(path: str) -> str:
+    return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _regular_file(path: Path, label: str) -> None:
+    """Raise :class:`ScenarioError` unless ``path`` is an existing regular file."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ScenarioError(f"{label}: file not found") from None
+    except OSError as exc:
+        raise ScenarioError(f"{label}: cannot read ({exc.strerror or exc})") from None
+    if stat.S_ISDIR(mode):
+        raise ScenarioError(f"{label}: is a folder, not a file")
+    if not stat.S_ISREG(mode):
+        raise ScenarioError(f"{label}: is not a regular file (a device, pipe or socket)")
 
 
 def _read_profile(path: Path, where: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     import pandas as pd
 
-    if not path.is_file():
-        raise ScenarioError(f"{where}.file = {str(path)!r}: file not found")
+    _regular_file(path, f"{where}.file = {str(path)!r}")
     try:
-        table = pd.read_csv(path)
+        table = pd.read_csv(path, encoding="utf-8-sig")
     except Exception as exc:  # pandas raises many types for malformed CSV
         raise ScenarioError(f"{where}.file = {str(path)!r}: cannot read CSV ({exc})") from None
     missing = {"time_s", "power_mw"} - set(table.columns)
@@ -112,19 +155,48 @@ def _read_profile(path: Path, where: str) -> tuple[tuple[float, ...], tuple[floa
     return tuple(t.tolist()), tuple(p.tolist())
 
 
-def _build_event(data: Mapping[str, Any], where: str, base_dir: Path, network: bool) -> Event:
-    data = dict(data)
+def _table(value: Any, where: str, what: str) -> dict:
+    """``value`` as a dict, or a :class:`ScenarioError` saying a table was expected."""
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"{where} = {value!r}: must be a table ({what}), not a "
+                            f"{type(value).__name__}")
+    return dict(value)
+
+
+def _tables(value: Any, where: str, what: str) -> list[dict]:
+    """A single table or a list of tables as a list of dicts."""
+    if isinstance(value, Mapping):
+        return [dict(value)]
+    if not isinstance(value, list):
+        raise ScenarioError(f"{where} = {value!r}: must be one or more {what} tables")
+    return [_table(v, f"{where}[{i}]", what) for i, v in enumerate(value)]
+
+
+def _build_event(data: Mapping[str, Any], where: str, base_dir: Path, network: bool,
+                 duration_s: float) -> Event:
+    data = _table(data, where, "[[event]]")
     if "kind" not in data:
         raise ScenarioError(f"{where}.kind: missing required key (one of {', '.join(EVENT_KINDS)})")
     ev = build(Event, data, where)
     kind = ev.kind
+    if ev.time_s >= duration_s:
+        raise ScenarioError(f"{where}.time_s = {ev.time_s}: at or after the end of the run "
+                            f"(simulation.duration_s = {duration_s} s)")
     if kind in NETWORK_ONLY_EVENTS and not network:
         raise ScenarioError(f"{where}.kind = {kind!r}: only for grid.model = 'network' "
                             "(aggregate grid: generation_loss, load_step, power_profile)")
     if kind == "power_profile":
         if ev.file is None:
             raise ScenarioError(f"{where}.file: required for kind = 'power_profile'")
+        if ev.size_mw is not None:
+            raise ScenarioError(f"{where}.size_mw = {ev.size_mw}: not used by a power_profile "
+                                "(its size is the file's power_mw column); remove it")
         t, p = _read_profile((base_dir / ev.file), where)
+        if p[0] != 0.0 and ev.time_s + t[0] > 0.0:
+            raise ScenarioError(f"{where}.file = {str(base_dir / ev.file)!r}: the profile starts at "
+                                f"power_mw = {p[0]:g} MW; it would act from t = 0 s, before the "
+                                f"event (time_s = {ev.time_s} s + its first time_s {t[0]:g} s); "
+                                "start it with a row at 0 MW")
         return dataclasses.replace(ev, file=str(base_dir / ev.file), profile_time_s=t, profile_mw=p)
     if kind == "generator_trip":
         if ev.bus is None:
@@ -144,7 +216,7 @@ def _build_event(data: Mapping[str, Any], where: str, base_dir: Path, network: b
 
 
 def _build_datacenter(data: Mapping[str, Any], where: str, default_name: str) -> DataCenter:
-    data = dict(data)
+    data = _table(data, where, "[datacenter]")
     subs = {"it": ItParams, "cooling": CoolingParams, "ups": UpsParams,
             "measurement": MeasurementParams, "control": ControlParams}
     nested = {key: build(cls, data.pop(key, None), f"{where}.{key}") for key, cls in subs.items()}
@@ -195,20 +267,29 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
                        name: str = "scenario") -> Scenario:
     """Validate a parsed TOML mapping into a :class:`Scenario`."""
     base_dir = Path(base_dir)
-    data = dict(data)
+    data = _table(data, "scenario", "a TOML document")
+    if not data:
+        raise ScenarioError("scenario: empty (no section); give at least [simulation], [grid] or "
+                            "[[event]] (README \"Scenario format\")")
     allowed = {"simulation", "grid", "event", "datacenter", "output", "name", "description"}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ScenarioError(f"{unknown[0]}: unknown section (valid: {', '.join(sorted(allowed))})")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise ScenarioError(f"{key} = {data[key]!r}: must be a string")
     sim = build(Simulation, data.get("simulation"), "simulation")
+    sim.check_whole_steps()
+    notes: list[str] = []
 
-    grid_data = dict(data.get("grid") or {})
+    grid_data = _table(data.get("grid", {}), "grid", "[grid]")
     model = grid_data.get("model", "aggregate")
     if model == "aggregate":
-        govs = grid_data.pop("governor", [{}])
-        if isinstance(govs, Mapping):
-            govs = [govs]
-        if not isinstance(govs, list) or not govs:
+        if "governor" not in grid_data:
+            notes.append("grid.governor: none given, one default [[grid.governor]] is used "
+                         "(tgov1, share 1, droop_pu 0.05, loading_pu 0.8; docs/model.md)")
+        govs = _tables(grid_data.pop("governor", [{}]), "grid.governor", "[[grid.governor]]")
+        if not govs:
             raise ScenarioError("grid.governor: must be one or more [[grid.governor]] tables")
         governors = tuple(build(GovernorGroup, g, f"grid.governor[{i}]") for i, g in enumerate(govs))
         agc_data = grid_data.pop("agc", None)
@@ -221,18 +302,16 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
             value = getattr(grid, key)
             if value is not None:
                 path = (base_dir / value)
-                if not path.is_file():
-                    raise ScenarioError(f"grid.{key} = {value!r}: file not found ({path})")
+                _regular_file(path, f"grid.{key} = {value!r} ({path})")
                 paths[key] = str(path)
         grid = dataclasses.replace(grid, **paths)
     else:
         raise ScenarioError(f"grid.model = {model!r}: must be one of 'aggregate', 'network'")
     network = model == "network"
 
-    events_data = data.get("event", [])
-    if isinstance(events_data, Mapping):
-        events_data = [events_data]
-    events = tuple(_build_event(e, f"event[{i}]", base_dir, network) for i, e in enumerate(events_data))
+    events_data = _tables(data.get("event", []), "event", "[[event]]")
+    events = tuple(_build_event(e, f"event[{i}]", base_dir, network, sim.duration_s)
+                   for i, e in enumerate(events_data))
 
     dc_data = data.get("datacenter")
     if dc_data is None:
@@ -240,7 +319,8 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     elif isinstance(dc_data, Mapping):
         dcs = (_build_datacenter(dc_data, "datacenter", "dc"),)
     else:
-        dcs = tuple(_build_datacenter(d, f"datacenter[{i}]", f"dc{i + 1}") for i, d in enumerate(dc_data))
+        dc_list = _tables(dc_data, "datacenter", "[[datacenter]]")
+        dcs = tuple(_build_datacenter(d, f"datacenter[{i}]", f"dc{i + 1}") for i, d in enumerate(dc_list))
         names = [d.name for d in dcs]
         if len(set(names)) != len(names):
             raise ScenarioError(f"datacenter.name: names must be unique, got {names}")
@@ -249,18 +329,31 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     output = build(Output, data.get("output"), "output")
     _check_steps(sim, grid, dcs)
     return Scenario(simulation=sim, grid=grid, events=events, datacenters=dcs, output=output,
-                    name=str(data.get("name", name)))
+                    name=str(data.get("name", name)), notes=tuple(notes))
 
 
 def read_toml(path: str | Path, what: str) -> dict:
-    """Parse a TOML file; a missing file or bad TOML is a :class:`ScenarioError` naming ``what``."""
+    """Parse a TOML file (UTF-8, a byte-order mark allowed). A missing, unreadable, non-regular,
+    non-UTF-8, empty or invalid file is a :class:`ScenarioError` naming ``what`` and the path."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"{what} file {str(path)!r}: not found")
+    label = f"{what} file {str(path)!r}"
+    _regular_file(path, label)
     try:
-        return tomllib.loads(path.read_text())
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{label}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{label}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                            f"{exc.start}); save it as UTF-8") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{what} file {str(path)!r}: invalid TOML ({exc})") from None
+        raise ScenarioError(f"{label}: invalid TOML ({exc})") from None
+    if not data:
+        raise ScenarioError(f"{label}: empty (no table or key)")
+    return data
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -38,14 +38,16 @@ class PackedBatch:
 
 
 def _merged_profile(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """Sum of all power_profile events on the union of their breakpoints [s], [MW]."""
+    """Sum of all power_profile events on the union of their breakpoints [s], [MW]; a
+    profile's times are relative to its event's ``time_s``."""
     profiles = [e for e in scenario.events if e.kind == "power_profile"]
     if not profiles:
         return np.zeros(0), np.zeros(0)
-    times = np.unique(np.concatenate([np.asarray(e.profile_time_s) for e in profiles]))
+    shifted = [e.time_s + np.asarray(e.profile_time_s) for e in profiles]
+    times = np.unique(np.concatenate(shifted))
     total = np.zeros_like(times)
-    for e in profiles:
-        total += np.interp(times, np.asarray(e.profile_time_s), np.asarray(e.profile_mw))
+    for e, t in zip(profiles, shifted):
+        total += np.interp(times, t, np.asarray(e.profile_mw))
     return times, total
 
 

@@ -127,7 +127,9 @@ class ControlParams:
 class DataCenter:
     """One data center; ``power_mw`` is its pre-event grid draw (IT + cooling, UPS idle)."""
 
-    name: str = field(default="dc", metadata=meta("-", "name; outputs are prefixed <name>_"))
+    name: str = field(default="dc", metadata=meta("-", "name; outputs are prefixed <name>_",
+                                                  pattern=(r"[A-Za-z0-9_-]+",
+                                                           "letters, digits, _ and -")))
     power_mw: float = field(default=20.0, metadata=meta(
         "MW", "pre-event grid draw P_dc0", 0.0, None, low_open=True, source="paper Table 1"))
     pue: float = field(default=1.2, metadata=meta(

@@ -223,6 +223,15 @@ def build_case(raw: RawCase, dyr: DyrData, *, name: str, genrou_as_classical: bo
     if not any(index[g.bus] == slack for g in gens):
         raise CaseFormatError(raw.path, raw.buses[slack].line, f"swing bus {nums[slack]} has no "
                               "in-service generator")
+    islands = islands_without(slack, nb, np.array(bf, dtype=np.int64), np.array(bt, dtype=np.int64),
+                              np.array(st, dtype=bool))
+    if islands:
+        buses = ", ".join(str(int(nums[i])) for i in islands[0])
+        raise CaseDataError(f"case {name!r}: buses {buses} form an island that no in-service "
+                            f"branch connects to the swing bus {int(nums[slack])} (its power flow "
+                            "has no solution); put a branch back in service or mark the buses "
+                            "isolated (IDE = 4)" + (f"; {len(islands) - 1} more island(s)"
+                                                    if len(islands) > 1 else ""))
     machines, governors = [], []
     machine_of = {}
     for rec in dyr.machines():
@@ -315,6 +324,22 @@ def build_case(raw: RawCase, dyr: DyrData, *, name: str, genrou_as_classical: bo
         gen_pmax_pu=np.array([g.pt_mw / sb for g in gens]),
         machines=tuple(machines), governors=tuple(governors), notes=tuple(notes),
         source=(raw.path, dyr.path))
+
+
+def islands_without(root: int, n_bus: int, br_from: np.ndarray, br_to: np.ndarray,
+                    in_service: np.ndarray) -> list[list[int]]:
+    """Groups of bus indices that in-service branches do not connect to bus ``root``, sorted."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    on = np.asarray(in_service, dtype=bool)
+    graph = coo_matrix((np.ones(int(on.sum())), (br_from[on], br_to[on])), shape=(n_bus, n_bus))
+    _, label = connected_components(graph, directed=False)
+    groups: dict[int, list[int]] = {}
+    for i, lab in enumerate(label):
+        if lab != label[root]:
+            groups.setdefault(int(lab), []).append(i)
+    return sorted(groups.values())
 
 
 # ---------------------------------------------------------------------------------------

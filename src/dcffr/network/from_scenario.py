@@ -56,6 +56,31 @@ def _network_events(scenario: Scenario) -> tuple:
     return tuple(out)
 
 
+def check_network_scenario(s: Scenario) -> None:
+    """Raise :class:`ScenarioError` unless every bus, unit and branch that ``s`` names is in its
+    case (what :func:`simulate_network` would refuse, checked without simulating)."""
+    from .simulate import _resolve_events
+
+    case = _case(s.grid.raw, s.grid.dyr)
+    gen_machine = {m.gen: k for k, m in enumerate(case.machines)}
+    try:
+        for d, dc in enumerate(s.datacenters):
+            where = "datacenter" if len(s.datacenters) == 1 else f"datacenter[{d}]"
+            try:
+                case.bus_index(dc.bus)
+            except ValueError as exc:
+                raise ValueError(f"{where}.{exc}") from None
+        for b in s.output.buses:
+            try:
+                case.bus_index(b)
+            except ValueError as exc:
+                raise ValueError(f"output.buses: {exc}") from None
+        _resolve_events(case, _network_events(s), 0, gen_machine, s.simulation.n_steps(),
+                        s.simulation.step_s)
+    except ValueError as exc:
+        raise ScenarioError(str(exc).replace("scenarios[0].events[", "event[")) from None
+
+
 def _group_key(s: Scenario) -> tuple:
     g: NetworkGrid = s.grid
     return (g.raw, g.dyr, g.load_model, s.simulation.step_s, s.simulation.n_steps(),

@@ -96,7 +96,12 @@ def solve_power_flow(case: NetworkCase, *, tol_pu: float = 1e-12, max_iter: int 
                         (ds_dvm.real + np.diag(dpl))[np.ix_(pvq, pq)]])
         jq = np.hstack([ds_dva.imag[np.ix_(pq, pvq)],
                         (ds_dvm.imag + np.diag(dql))[np.ix_(pq, pq)]])
-        dx = np.linalg.solve(np.vstack([jp, jq]), -f)
+        try:
+            dx = np.linalg.solve(np.vstack([jp, jq]), -f)
+        except np.linalg.LinAlgError:
+            raise CaseDataError(f"power flow of case {case.name!r}: singular Jacobian after {it} "
+                                "iterations (a bus or island without a path to the swing bus, "
+                                "or a voltage collapse)") from None
         va[pvq] += dx[:npv]
         vm[pq] += dx[npv:]
         it += 1

@@ -32,6 +32,7 @@ from ..aggregate.pack import PackedBatch, pack
 from ..aggregate.simulate import simulate_packed
 from ..kernels import aggregate as aggregate_kernel
 from ..models.grid import AggregateGrid
+from ..network.from_scenario import check_network_scenario
 from ..params import ScenarioError
 from ..results import BatchResult
 from ..scenario import Scenario, scenario_from_dict
@@ -83,12 +84,16 @@ class SweepPlan:
         sub = self._sub_indices(np.asarray([i]))
         return tuple(_py(self.axis_arrays[j][sub[j][0]]) for j in range(len(self.spec.axes)))
 
-    def build_scenario(self, i: int) -> Scenario:
-        """Fully built and validated scenario i (raises ScenarioError)."""
+    def build_scenario(self, i: int, check_case: bool = False) -> Scenario:
+        """Fully built and validated scenario i (raises ScenarioError); ``check_case``: also
+        check its buses, units and branches against its network case."""
         values = self.scenario_values(i)
         try:
             data = scenario_data(self.spec.base_data, self.spec.axes, values)
-            return scenario_from_dict(data, self.spec.base_dir, name=f"{self.spec.base_name}_{i}")
+            s = scenario_from_dict(data, self.spec.base_dir, name=f"{self.spec.base_name}_{i}")
+            if check_case and not isinstance(s.grid, AggregateGrid):
+                check_network_scenario(s)
+            return s
         except ScenarioError as exc:
             desc = ", ".join(f"{a.name} = {v!r}" for a, v in zip(self.spec.axes, values))
             raise ScenarioError(f"sweep scenario {i} ({desc}): {exc}") from None
@@ -155,6 +160,11 @@ def build_plan(spec: SweepSpec) -> SweepPlan:
     except ScenarioError as exc:
         raise ScenarioError(f"sweep base scenario {str(spec.base_path)!r}: {exc}") from None
     aggregate = isinstance(base.grid, AggregateGrid)
+    if not aggregate:
+        try:
+            check_network_scenario(base)
+        except ScenarioError as exc:
+            raise ScenarioError(f"sweep base scenario {str(spec.base_path)!r}: {exc}") from None
 
     # one base run: metric columns and signal names, and warms the compiled-code cache
     try:
@@ -211,7 +221,7 @@ def build_plan(spec: SweepSpec) -> SweepPlan:
     elif spec.method == "grid":
         # full path: every scenario is validated now (not kept), and again in its chunk
         for i in range(plan.n):
-            plan.build_scenario(i)
+            plan.build_scenario(i, check_case=True)
     else:
         # samples: each axis alone at its bounds (or each discrete value) now; every sample
         # is validated in its chunk (an invalid sample gets status "invalid: ...")
@@ -220,7 +230,9 @@ def build_plan(spec: SweepSpec) -> SweepPlan:
             for v in probe:
                 try:
                     data = scenario_data(spec.base_data, (a,), (v,))
-                    scenario_from_dict(data, spec.base_dir, name=spec.base_name)
+                    s = scenario_from_dict(data, spec.base_dir, name=spec.base_name)
+                    if not aggregate:
+                        check_network_scenario(s)
                 except ScenarioError as exc:
                     # reject what is wrong with the parameter itself (unknown key, out of
                     # range); a conflict with another base value may be resolved by the other
@@ -273,7 +285,7 @@ def _compute_full(plan: SweepPlan, idx: np.ndarray, record: bool):
     scenarios: dict[int, Scenario] = {}
     for k, i in enumerate(idx):
         try:
-            scenarios[k] = plan.build_scenario(int(i))
+            scenarios[k] = plan.build_scenario(int(i), check_case=plan.spec.method != "grid")
         except ScenarioError as exc:
             status[k] = f"invalid: {exc}"
     batches: dict[tuple, list[int]] = {}
@@ -309,7 +321,7 @@ def _compute_full(plan: SweepPlan, idx: np.ndarray, record: bool):
                 try:
                     store([k], simulate([scenarios[k]], record=record))
                 except ScenarioError as exc:
-                    status[k] = f"error: {exc}"
+                    status[k] = f"invalid: {exc}"
     table = pd.DataFrame([r if r is not None else {} for r in rows],
                          columns=["status", *plan.metric_columns])
     table["status"] = status

@@ -28,26 +28,139 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..io.files import FILE_MODE, atomic_write
+from ..io.files import (FILE_MODE, atomic_write, check_budget, check_output_dir,
+                        remove_output_dir)
+from ..kernels.datacenter import OUTPUT_NAMES
+from ..kernels.metrics import DC_METRICS, GRID_METRICS
+from ..models.grid import AggregateGrid
 from ..params import ScenarioError
-from .plan import SweepPlan, build_plan, chunk_bounds, compute_chunk, n_chunks
+from ..scenario import Scenario, scenario_from_dict
+from .plan import FAST_GROUPS, SweepPlan, build_plan, chunk_bounds, compute_chunk, n_chunks, path_group
 from .spec import SweepSpec, load_sweep
 
 MANIFEST = "manifest.json"
 FORMAT = "dcffr-sweep/1"
 CHUNK_WORK_STEPS = 2.5e7          # scenario-steps per chunk (~2-5 s of kernel time)
 RECORD_BYTES_PER_CHUNK = 256e6    # trajectory memory per chunk while it runs
+CHUNK_BYTES = 256e6               # and the rest of a chunk's memory (inputs, tables)
+#: memory of one scenario in a chunk besides its trajectories [bytes]: packed rows and table
+#: rows on the fast path; a built Scenario and its TOML copy on the full path (order of magnitude)
+SCENARIO_BYTES = {"fast": 2048, "full": 16384}
+SCHEDULER_TIMEOUT_S = 20.0        # connect + handshake with a Dask scheduler
+#: throughput for the time estimates [scenario-steps/s], from the slower 2-core host of
+#: 2026-12-16 (README "Performance"): batched sweeps, and one scenario alone
+BATCH_STEPS_PER_S = {"aggregate": 1.0e7, "network": 2.3e5}
+SINGLE_STEPS_PER_S = {"aggregate": 4.0e5, "network": 1.9e5}
+VALIDATE_S = 5e-4                 # build + validate one scenario (full path)
+CSV_BYTES_PER_VALUE = 16
 _KERNEL_LOCK = threading.Lock()
+_SWEEP_ENTRIES = {MANIFEST, "chunks", "trajectories", "metrics.parquet", "metrics.csv", "summary.png"}
+
+
+def _n_signals(s: Scenario) -> int:
+    """Trajectories a run of ``s`` records (grid signals, data-center outputs, metered buses)."""
+    return 5 + len(OUTPUT_NAMES) * max(1, len(s.datacenters)) + len(s.output.buses)
+
+
+def estimate_run(scenario: Scenario, out: Path, allow_large: bool = False) -> str:
+    """Memory, disk and time of ``dcffr run`` (all trajectories kept, written as CSV);
+    refuses what cannot fit (:func:`dcffr.io.files.check_budget`)."""
+    sim = scenario.simulation
+    n_steps = sim.n_steps()
+    n_rec = n_steps // sim.record_every + 1
+    n_sig = _n_signals(scenario)
+    memory = n_rec * n_sig * (3 * 8 + CSV_BYTES_PER_VALUE)   # kernel, result, table, CSV text
+    disk = n_rec * (n_sig + 1) * CSV_BYTES_PER_VALUE
+    time_s = n_steps / SINGLE_STEPS_PER_S[scenario.grid.model]
+    return check_budget(f"dcffr run ({n_steps:,} steps of {sim.step_s:g} s, {n_sig} signals)",
+                        memory, disk, time_s, out, allow_large)
+
+
+def _chunk_limits(spec: SweepSpec, base: Scenario, fast: bool,
+                  n_signals: int | None = None) -> tuple[int, float]:
+    """Largest chunk size under the memory caps, and the bytes of one scenario in a chunk.
+
+    n_signals: trajectories the kernel records (default: an upper bound from the scenario)."""
+    sim = base.simulation
+    traj = 0.0
+    if spec.signals:
+        n_sig = _n_signals(base) if n_signals is None else n_signals
+        traj = 8.0 * (max(1, sim.n_steps()) // sim.record_every + 1) * max(1, n_sig)
+    other = SCENARIO_BYTES["fast" if fast else "full"]
+    limit = int(CHUNK_BYTES // other)
+    if traj:
+        limit = min(limit, int(RECORD_BYTES_PER_CHUNK // traj))
+    return max(1, limit), traj + other
+
+
+def check_chunk_size(plan: SweepPlan, chunk_size: int) -> None:
+    """An explicit ``--chunk-size`` must keep a chunk within the memory caps."""
+    limit, per = _chunk_limits(plan.spec, plan.base, plan.fast, len(plan.signal_names))
+    if chunk_size > limit:
+        raise ScenarioError(f"--chunk-size {chunk_size}: a chunk would need "
+                            f"{chunk_size * per / 2 ** 20:,.0f} MiB, above the "
+                            f"{CHUNK_BYTES / 2 ** 20:.0f} MiB cap; at most {limit} for this sweep")
+
+
+def _is_fast(spec: SweepSpec, base: Scenario) -> bool:
+    aggregate = isinstance(base.grid, AggregateGrid)
+    return spec.method == "grid" and all(path_group(p, aggregate) is not None
+                                         for a in spec.axes for p in a.paths) and \
+        all(len({path_group(p, aggregate) for p in a.paths}) == 1 for a in spec.axes)
+
+
+def estimate_sweep(spec: SweepSpec, out: Path, chunk_size: int | None, workers: int | None,
+                   allow_large: bool = False) -> str:
+    """Check the size of a sweep before anything is validated or allocated: an explicit
+    ``chunk_size`` within the memory caps, and memory, disk and time that fit
+    (:func:`dcffr.io.files.check_budget`). Returns the estimate."""
+    try:
+        base = scenario_from_dict(spec.base_data, spec.base_dir, name=spec.base_name)
+    except ScenarioError as exc:
+        raise ScenarioError(f"sweep base scenario {str(spec.base_path)!r}: {exc}") from None
+    n, fast = spec.n_scenarios, _is_fast(spec, base)
+    limit, per_scenario = _chunk_limits(spec, base, fast)
+    size = min(chunk_size or limit, n)
+    sim = base.simulation
+    n_cols = len(spec.axes) + 1 + len(GRID_METRICS) + len(DC_METRICS) * max(1, len(base.datacenters))
+    in_flight = 2 * max(1, workers or 1)          # chunks computed and being written at once
+    memory = size * per_scenario * min(in_flight, n_chunks(n, size))
+    if spec.method != "grid":
+        memory += 32.0 * n * len(spec.axes)       # sampled values and their temporaries
+    aggregate = isinstance(base.grid, AggregateGrid)
+    if fast:
+        validations = 0
+        for g in FAST_GROUPS:
+            lens = [len(a.values) for a in spec.axes if path_group(a.paths[0], aggregate) == g]
+            validations += math.prod(lens) if lens else 0
+        memory += validations * SCENARIO_BYTES["fast"]
+    else:
+        validations = 2 * n if spec.method == "grid" else n
+    disk = n * n_cols * (2 * 8 + CSV_BYTES_PER_VALUE)   # chunk + final parquet, csv
+    if spec.signals:
+        item = 4 if spec.dtype == "float32" else 8
+        disk += n * (sim.n_steps() // sim.record_every + 1) * len(spec.signals) * item
+    time_s = n * sim.n_steps() / BATCH_STEPS_PER_S[base.grid.model] + validations * VALIDATE_S
+    return check_budget(f"dcffr sweep ({n:,} scenarios of {sim.n_steps():,} steps)",
+                        memory, disk, time_s, out, allow_large)
+
+
+def is_sweep_output(folder: Path) -> bool:
+    """Whether ``folder`` holds a sweep (its manifest) and nothing but what a sweep writes."""
+    try:
+        man = json.loads((folder / MANIFEST).read_text())
+        ok = isinstance(man, dict) and man.get("format") == FORMAT
+    except (OSError, ValueError):
+        return False
+    return ok and all(p.name in _SWEEP_ENTRIES or (p.name.startswith(".") and p.name.endswith(".tmp"))
+                      for p in folder.iterdir())
 
 
 def auto_chunk_size(plan: SweepPlan, workers: int | None) -> int:
-    """Scenarios per chunk: ~2.5e7 scenario-steps, trajectory memory <= 256 MB, >= 8 chunks per worker."""
+    """Scenarios per chunk: ~2.5e7 scenario-steps, memory within the caps, >= 8 chunks per worker."""
     n_steps = max(1, plan.base.simulation.n_steps())
     cap = max(16, int(CHUNK_WORK_STEPS // n_steps))
-    if plan.spec.signals:
-        n_rec = n_steps // plan.base.simulation.record_every + 1
-        per = 8.0 * n_rec * max(1, len(plan.signal_names))
-        cap = min(cap, max(1, int(RECORD_BYTES_PER_CHUNK // per)))
+    cap = min(cap, _chunk_limits(plan.spec, plan.base, plan.fast, len(plan.signal_names))[0])
     want = math.ceil(plan.n / (8 * max(1, workers or 1)))
     return max(1, min(cap, max(64, want)))
 
@@ -60,34 +173,55 @@ def _traj_path(out: Path, cid: int) -> Path:
     return out / "trajectories" / f"chunk_{cid:06d}.npz"
 
 
-def _open_manifest(out: Path, plan: SweepPlan, chunk_size: int | None, workers: int | None) -> dict:
+def _new_manifest(plan: SweepPlan, size: int) -> dict:
+    return {"format": FORMAT, "dcffr_version": __version__, "input_hash": plan.input_hash,
+            "sweep_file": str(plan.spec.sweep_path), "base_scenario": str(plan.spec.base_path),
+            "method": plan.spec.method, "n_scenarios": plan.n, "chunk_size": size,
+            "n_chunks": n_chunks(plan.n, size), "axes": [a.name for a in plan.spec.axes],
+            "columns": [a.name for a in plan.spec.axes] + ["status"] + plan.metric_columns,
+            "fast_path": plan.fast, "complete": False}
+
+
+def _plan_manifest(out: Path, plan: SweepPlan, chunk_size: int | None, workers: int | None,
+                   force: bool) -> tuple[dict, bool, bool]:
+    """The manifest this run works with, whether to write it, whether to clear ``out`` first.
+
+    Reads only (nothing is written before the cluster is reached). A folder holding another
+    sweep is refused unless ``force`` (then cleared); a different ``chunk_size`` is accepted
+    while no chunk is finished (the manifest never locks a folder).
+    """
+    if chunk_size is not None:
+        check_chunk_size(plan, chunk_size)
     path = out / MANIFEST
-    if path.is_file():
-        try:
-            man = json.loads(path.read_text())
-        except json.JSONDecodeError:
-            raise ScenarioError(f"{path}: unreadable manifest; use another --out folder") from None
-        if man.get("input_hash") != plan.input_hash:
-            raise ScenarioError(
-                f"--out {str(out)!r} holds a different sweep (its sweep file or base scenario "
-                f"changed: input hash {str(man.get('input_hash'))[:12]}..., now "
-                f"{plan.input_hash[:12]}...); use a new --out folder or delete the old one")
-        if chunk_size is not None and chunk_size != man["chunk_size"]:
-            raise ScenarioError(f"--chunk-size {chunk_size}: this folder was started with "
-                                f"{man['chunk_size']}; resume without --chunk-size or with the same value")
-        return man
-    if out.exists() and any(not p.name.startswith(".") for p in out.iterdir()):
-        raise ScenarioError(f"--out {str(out)!r}: folder is not empty and holds no sweep "
-                            f"({MANIFEST} missing); use a new folder")
-    size = chunk_size if chunk_size is not None else auto_chunk_size(plan, workers)
-    man = {"format": FORMAT, "dcffr_version": __version__, "input_hash": plan.input_hash,
-           "sweep_file": str(plan.spec.sweep_path), "base_scenario": str(plan.spec.base_path),
-           "method": plan.spec.method, "n_scenarios": plan.n, "chunk_size": size,
-           "n_chunks": n_chunks(plan.n, size), "axes": [a.name for a in plan.spec.axes],
-           "columns": [a.name for a in plan.spec.axes] + ["status"] + plan.metric_columns,
-           "fast_path": plan.fast, "complete": False}
-    atomic_write(path, lambda fh: fh.write(json.dumps(man, indent=2) + "\n"), binary=False)
-    return man
+    fresh = _new_manifest(plan, chunk_size if chunk_size is not None else auto_chunk_size(plan, workers))
+    if not path.is_file():
+        return fresh, True, out.exists() and any(out.iterdir())   # (check_output_dir: force)
+    try:
+        man = json.loads(path.read_text())
+        man["input_hash"], man["chunk_size"], man["n_chunks"]
+    except (ValueError, KeyError, TypeError):
+        if force:
+            return fresh, True, True
+        raise ScenarioError(f"{path}: unreadable manifest; use another --out folder, or --force "
+                            "to replace it as a whole") from None
+    if man["input_hash"] != plan.input_hash:
+        if force:
+            return fresh, True, True
+        raise ScenarioError(
+            f"--out {str(out)!r} holds a different sweep (its sweep file or base scenario "
+            f"changed: input hash {str(man.get('input_hash'))[:12]}..., now "
+            f"{plan.input_hash[:12]}...); use a new --out folder, or --force to replace it")
+    started = any(_chunk_path(out, cid).is_file() for cid in range(man["n_chunks"]))
+    if chunk_size is not None and chunk_size != man["chunk_size"]:
+        if not started:
+            return fresh, True, False
+        raise ScenarioError(f"--chunk-size {chunk_size}: this folder was started with "
+                            f"{man['chunk_size']} and holds finished chunks; resume without "
+                            "--chunk-size or with the same value")
+    if not started and man["chunk_size"] > _chunk_limits(plan.spec, plan.base, plan.fast,
+                                                         len(plan.signal_names))[0]:
+        return fresh, True, False                # an unusable size never sticks
+    return man, False, False
 
 
 def _worker_chunk(plan: SweepPlan, cid: int, chunk_size: int, n_threads: int | None,
@@ -162,11 +296,14 @@ def _clean_temp(out: Path) -> None:
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None,
               workers: int | None = None, chunk_size: int | None = None, progress: bool = True,
-              verbose: bool = True, _chunk_hook: Callable[[int], None] | None = None) -> dict:
+              verbose: bool = True, _chunk_hook: Callable[[int], None] | None = None,
+              force: bool = False, allow_large: bool = False) -> dict:
     """Run (or resume) a sweep into ``out_dir``; returns a summary dict.
 
     scheduler: address of a running Dask scheduler (``tcp://HOST:PORT``); workers: start a
     loopback LocalCluster with that many worker processes; neither: run in this process.
+    force: replace a folder holding anything but this sweep; allow_large: run a sweep above
+    the size limits of :func:`dcffr.io.files.check_budget`.
     """
     if scheduler is not None and workers is not None:
         raise ScenarioError("--scheduler and --workers: give one or the other")
@@ -174,29 +311,48 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None
         raise ScenarioError(f"--workers {workers}: must be >= 1")
     if chunk_size is not None and chunk_size < 1:
         raise ScenarioError(f"--chunk-size {chunk_size}: must be >= 1")
+    out = check_output_dir(out_dir, "sweep", is_sweep_output, force)
+    estimate = estimate_sweep(spec, out, chunk_size, workers, allow_large)
     plan = build_plan(spec)                       # every input is checked here
-    out = Path(out_dir)
-    man = _open_manifest(out, plan, chunk_size, workers)
-    _clean_temp(out)
+    man, write, clear = _plan_manifest(out, plan, chunk_size, workers, force)
     size, n_ch = man["chunk_size"], man["n_chunks"]
-    done = [cid for cid in range(n_ch) if _chunk_path(out, cid).is_file()]
-    todo = [cid for cid in range(n_ch) if not _chunk_path(out, cid).is_file()]
-    n_done = sum(chunk_bounds(plan.n, size, c)[1] - chunk_bounds(plan.n, size, c)[0] for c in done)
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=plan.n, initial=n_done, unit="scn", desc="sweep", disable=not progress,
-               file=sys.stderr, smoothing=0.1)
+    done = [] if clear else [cid for cid in range(n_ch) if _chunk_path(out, cid).is_file()]
+    todo = [cid for cid in range(n_ch) if cid not in set(done)]
+    if verbose:
+        for note in plan.base.notes:
+            print(f"note: base scenario: {note}", file=sys.stderr)
+        print(estimate, file=sys.stderr)
+    client = cluster = None
+    if todo and (scheduler is not None or workers is not None):
+        client, cluster = _connect(scheduler, workers)   # before anything is written
     try:
-        if todo:
-            if scheduler is None and workers is None:
+        if clear:
+            remove_output_dir(out)
+        if write:
+            atomic_write(out / MANIFEST, lambda fh: fh.write(json.dumps(man, indent=2) + "\n"),
+                         binary=False)
+        _clean_temp(out)
+        n_done = sum(chunk_bounds(plan.n, size, c)[1] - chunk_bounds(plan.n, size, c)[0] for c in done)
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=plan.n, initial=n_done, unit="scn", desc="sweep", disable=not progress,
+                   file=sys.stderr, smoothing=0.1)
+        try:
+            if todo and client is None:
                 for cid in todo:
                     _, table, traj = _worker_chunk(plan, cid, size, None, _chunk_hook)
                     _write_chunk(out, cid, table, traj)
                     bar.update(len(table))
-            else:
-                _run_dask(plan, out, todo, size, scheduler, workers, bar, _chunk_hook)
+            elif todo:
+                n_threads = max(1, (os.cpu_count() or 1) // workers) if workers else None
+                _run_dask(plan, out, todo, size, client, n_threads, bar, _chunk_hook)
+        finally:
+            bar.close()
     finally:
-        bar.close()
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
     finished = (not todo and man.get("complete") and (out / "metrics.parquet").is_file()
                 and (out / "metrics.csv").is_file())
     if finished:                                  # nothing to do: keep the assembled files
@@ -219,41 +375,62 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None
     return summary
 
 
-def _run_dask(plan, out, todo, size, scheduler, workers, bar, hook) -> None:
-    from dask.distributed import Client, LocalCluster, as_completed
+def _probe_scheduler(address: str, timeout_s: float) -> None:
+    """Connect to ``address`` and ask for its identity, all within ``timeout_s``: a peer that
+    accepts TCP but never answers makes ``Client()`` wait forever (its timeout covers the
+    connection, not the handshake)."""
+    import asyncio
 
-    cluster = None
-    n_threads = None
+    from distributed.comm import connect
+
+    async def identity():
+        comm = await connect(address, timeout=timeout_s)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            reply = await comm.read()
+        finally:
+            comm.abort()
+        if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+            raise OSError(f"the peer is not a Dask scheduler (it answered {str(reply)[:60]!r})")
+
+    asyncio.run(asyncio.wait_for(identity(), timeout_s))
+
+
+def _connect(scheduler: str | None, workers: int | None):
+    """A Dask client (and the LocalCluster it owns, if ``workers``)."""
+    from dask.distributed import Client, LocalCluster
+
     if workers is not None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None)
-        n_threads = max(1, (os.cpu_count() or 1) // workers)
-        client = Client(cluster)
-    else:
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ScenarioError(f"--scheduler {scheduler!r}: cannot connect to a Dask scheduler "
-                                f"({exc}); finished chunks are kept, re-run to resume") from None
+        return Client(cluster), cluster
     try:
-        plan_f = client.scatter(plan, broadcast=True, hash=False)
-        futures = [client.submit(_worker_chunk, plan_f, cid, size, n_threads, hook,
-                                 key=f"dcffr-chunk-{plan.input_hash[:12]}-{cid}", retries=2,
-                                 pure=False) for cid in todo]
-        for fut in as_completed(futures):
-            cid, table, traj = fut.result()
-            _write_chunk(out, cid, table, traj)
-            bar.update(len(table))
-            fut.release()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        _probe_scheduler(scheduler, SCHEDULER_TIMEOUT_S)
+        return Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s"), None
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        why = str(exc) or f"no answer within {SCHEDULER_TIMEOUT_S:g} s"
+        raise ScenarioError(f"--scheduler {scheduler!r}: cannot reach a Dask scheduler ({why}); "
+                            "nothing was written") from None
+
+
+def _run_dask(plan, out, todo, size, client, n_threads, bar, hook) -> None:
+    from dask.distributed import as_completed
+
+    plan_f = client.scatter(plan, broadcast=True, hash=False)
+    futures = [client.submit(_worker_chunk, plan_f, cid, size, n_threads, hook,
+                             key=f"dcffr-chunk-{plan.input_hash[:12]}-{cid}", retries=2,
+                             pure=False) for cid in todo]
+    for fut in as_completed(futures):
+        cid, table, traj = fut.result()
+        _write_chunk(out, cid, table, traj)
+        bar.update(len(table))
+        fut.release()
 
 
 def run_sweep_file(sweep_path: str | Path, out_dir: str | Path, scheduler: str | None = None,
                    workers: int | None = None, chunk_size: int | None = None,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, force: bool = False, allow_large: bool = False) -> dict:
     """``dcffr sweep SWEEP.toml --out DIR``: load the sweep file and run or resume it."""
     return run_sweep(load_sweep(sweep_path), out_dir, scheduler=scheduler, workers=workers,
-                     chunk_size=chunk_size, progress=progress)
+                     chunk_size=chunk_size, progress=progress, force=force,
+                     allow_large=allow_large)

@@ -30,7 +30,6 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -114,6 +113,24 @@ def split_path(path: str) -> list[str | int]:
     if not isinstance(path, str) or not path or any(not s for s in path.split(".")):
         raise ScenarioError(f"axis path {path!r}: must be a dotted path such as 'grid.inertia_h_s'")
     return [int(s) if _INDEX.match(s) else s for s in path.split(".")]
+
+
+def canonical_path(data: dict, path: str) -> str:
+    """One spelling per parameter: index 0 of a single table (or of a missing one) dropped,
+    as :func:`apply_override` treats ``datacenter.0.x`` and ``datacenter.x`` alike there."""
+    keys = split_path(path)
+    node: Any = data
+    out: list[str] = []
+    for key in keys:
+        if isinstance(key, int):
+            if key == 0 and not isinstance(node, list):
+                continue
+            out.append(str(key))
+            node = node[key] if isinstance(node, list) and key < len(node) else None
+            continue
+        out.append(key)
+        node = node.get(key) if isinstance(node, dict) else None
+    return ".".join(out)
 
 
 def apply_override(data: dict, path: str, value: Any) -> None:
@@ -256,9 +273,13 @@ def _parse_axis(i: int, raw: Any, mode: str) -> Axis:
         if mode == "grid":
             raise ScenarioError(f"{where}.range: only with a [sample] section; use values or linspace")
         r = raw["range"]
-        if not (isinstance(r, list) and len(r) == 2 and all(_number(v) and math.isfinite(v) for v in r)
-                and r[0] <= r[1]):
-            raise ScenarioError(f"{where}.range = {r!r}: must be [low, high] with low <= high")
+        if not (isinstance(r, list) and len(r) == 2 and all(_number(v) for v in r)):
+            raise ScenarioError(f"{where}.range = {r!r}: must be two numbers [low, high]")
+        if not all(math.isfinite(v) for v in r):
+            raise ScenarioError(f"{where}.range = {r!r}: low and high must be finite numbers "
+                                "(a sample is drawn uniformly between them)")
+        if r[0] > r[1]:
+            raise ScenarioError(f"{where}.range = {r!r}: low must be <= high")
         rng = (float(r[0]), float(r[1]))
     if weights is not None and values is not None and not all(_number(v) for v in values):
         raise ScenarioError(f"{where}.weights: only for numeric values")
@@ -274,12 +295,7 @@ def parse_sweep(data: dict, sweep_path: Path) -> SweepSpec:
     if not isinstance(data.get("base"), str):
         raise ScenarioError("sweep base: required, the base scenario file (relative to the sweep file)")
     base_path = (sweep_path.parent / data["base"]).resolve()
-    if not base_path.is_file():
-        raise ScenarioError(f"sweep base = {data['base']!r}: file not found ({base_path})")
-    try:
-        base_data = tomllib.loads(base_path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"sweep base = {data['base']!r}: invalid TOML ({exc})") from None
+    base_data = read_toml(base_path, f"sweep base = {data['base']!r}: scenario")
 
     method, n, seed = "grid", 0, 0
     sample = data.get("sample")
@@ -312,10 +328,14 @@ def parse_sweep(data: dict, sweep_path: Path) -> SweepSpec:
     for nm in names:
         if nm in reserved or names.count(nm) > 1:
             raise ScenarioError(f"axis name {nm!r}: must be unique and not 'status' or a metric name")
-    all_paths = [p for a in axes for p in a.paths]
-    dup = sorted({p for p in all_paths if all_paths.count(p) > 1})
-    if dup:
-        raise ScenarioError(f"axis path {dup[0]!r}: moved by more than one axis")
+    seen: dict[str, str] = {}
+    for a in axes:
+        for p in a.paths:
+            key = canonical_path(base_data, p)
+            if key in seen:
+                same = "" if seen[key] == p else f" (as {seen[key]!r}: the same parameter)"
+                raise ScenarioError(f"axis path {p!r}: moved by more than one axis{same}")
+            seen[key] = p
 
     out = data.get("output", {})
     if not isinstance(out, dict):
