@@ -54,7 +54,8 @@ def _sweep(tmp_path: Path, body: str, base: str = SHORT, name: str = "sweep.toml
 
 # -- 1. one rule for --out --------------------------------------------------------------------
 
-def test_run_replaces_an_earlier_run_as_a_whole_and_refuses_foreign_folders(tmp_path, capsys):
+def test_run_replaces_an_earlier_run_as_a_whole_and_refuses_foreign_folders(tmp_path, capsys,
+                                                                           monkeypatch):
     a = _write(tmp_path / "a.toml", SHORT)
     b = _write(tmp_path / "b.toml", SHORT.replace("100.0", "50.0"))
     out = tmp_path / "out"
@@ -71,6 +72,10 @@ def test_run_replaces_an_earlier_run_as_a_whole_and_refuses_foreign_folders(tmp_
     assert (out / "notes.txt").read_text() == "mine"
     assert main(["run", str(a), "--out", str(out), "--force"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "timeseries.csv"]
+    (tmp_path / "mine.txt").write_text("x")
+    monkeypatch.chdir(out)
+    assert main(["run", str(a), "--out", str(tmp_path), "--force"]) == 2   # never a parent
+    assert "--force never replaces the current folder" in capsys.readouterr().err
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".dcffr-")]
 
 
@@ -94,6 +99,10 @@ def test_run_that_cannot_finish_writing_leaves_the_earlier_output(tmp_path, monk
     assert "No space left" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before   # not half-new
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".dcffr-")]
+    odd = tmp_path / "odd"
+    (odd / "metrics.json").mkdir(parents=True)            # the issue's `mkdir -p p/metrics.json`
+    assert main(["run", str(a), "--out", str(odd)]) == 2
+    assert [p.name for p in odd.iterdir()] == ["metrics.json"]
 
 
 def test_sweep_and_reproduce_follow_the_same_rule(tmp_path, monkeypatch, capsys):

@@ -48,8 +48,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     _print_notes(scenario)
     result = simulate(scenario, record=True)
     if not result.ok(0):
-        earlier = out.is_dir() and any(out.iterdir())
-        remove_output_dir(out)
+        earlier = out.is_dir() and is_run_output(out)
+        if earlier:
+            remove_output_dir(out)
         print(f"error: simulation {result.status[0]}; no output written"
               + ("; the earlier output in --out was removed" if earlier else ""), file=sys.stderr)
         return EXIT_DIVERGED

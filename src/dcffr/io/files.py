@@ -82,10 +82,15 @@ def check_output_dir(out: str | os.PathLike, command: str, is_own_output: Callab
         if out.exists() or out.is_symlink():
             if not out.is_dir():
                 raise _out_error(out, "exists and is not a folder")
-            if any(out.iterdir()) and not force and not is_own_output(out):
-                raise _out_error(out, f"holds files that are not the output of a `dcffr {command}`"
-                                      "; give a new or empty folder, or --force to replace it as "
-                                      "a whole (its content is deleted)")
+            if any(out.iterdir()) and not is_own_output(out):
+                if not force:
+                    raise _out_error(out, f"holds files that are not the output of a `dcffr "
+                                          f"{command}`; give a new or empty folder, or --force to "
+                                          "replace it as a whole (its content is deleted)")
+                here = Path.cwd().resolve()
+                if out.resolve() in (here, *here.parents, Path.home().resolve()):
+                    raise _out_error(out, "--force never replaces the current folder, one of "
+                                          "its parents or the home folder; give a subfolder")
             _probe_writable(out)
         else:
             parent = out.parent

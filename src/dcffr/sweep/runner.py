@@ -213,14 +213,14 @@ def _plan_manifest(out: Path, plan: SweepPlan, chunk_size: int | None, workers: 
             f"{plan.input_hash[:12]}...); use a new --out folder, or --force to replace it")
     started = any(_chunk_path(out, cid).is_file() for cid in range(man["n_chunks"]))
     if chunk_size is not None and chunk_size != man["chunk_size"]:
-        if not started:
-            return fresh, True, False
+        if not started:                          # nothing finished: start afresh
+            return fresh, True, True
         raise ScenarioError(f"--chunk-size {chunk_size}: this folder was started with "
                             f"{man['chunk_size']} and holds finished chunks; resume without "
                             "--chunk-size or with the same value")
     if not started and man["chunk_size"] > _chunk_limits(plan.spec, plan.base, plan.fast,
                                                          len(plan.signal_names))[0]:
-        return fresh, True, False                # an unusable size never sticks
+        return fresh, True, True                 # an unusable size never sticks
     return man, False, False
 
 
@@ -317,7 +317,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None
     man, write, clear = _plan_manifest(out, plan, chunk_size, workers, force)
     size, n_ch = man["chunk_size"], man["n_chunks"]
     done = [] if clear else [cid for cid in range(n_ch) if _chunk_path(out, cid).is_file()]
-    todo = [cid for cid in range(n_ch) if cid not in set(done)]
+    done_set = set(done)
+    todo = [cid for cid in range(n_ch) if cid not in done_set]
     if verbose:
         for note in plan.base.notes:
             print(f"note: base scenario: {note}", file=sys.stderr)
