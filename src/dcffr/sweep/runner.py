@@ -43,8 +43,9 @@ FORMAT = "dcffr-sweep/1"
 CHUNK_WORK_STEPS = 2.5e7          # scenario-steps per chunk (~2-5 s of kernel time)
 RECORD_BYTES_PER_CHUNK = 256e6    # trajectory memory per chunk while it runs
 CHUNK_BYTES = 256e6               # and the rest of a chunk's memory (inputs, tables)
-#: memory of one scenario in a chunk besides its trajectories [bytes]: packed rows and table
-#: rows on the fast path; a built Scenario and its TOML copy on the full path (order of magnitude)
+#: memory of one scenario in a chunk besides its trajectories [bytes], with room for the table
+#: rows and kernel outputs: measured (tracemalloc, paper Scenario A case 3) 0.7 kB of packed rows
+#: on the fast path, 4.5 kB for a built Scenario and its TOML copy on the full path
 SCENARIO_BYTES = {"fast": 2048, "full": 16384}
 SCHEDULER_TIMEOUT_S = 20.0        # connect + handshake with a Dask scheduler
 #: throughput for the time estimates [scenario-steps/s], from the slower 2-core host of
