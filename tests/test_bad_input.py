@@ -191,8 +191,9 @@ def test_run_too_large_to_fit_is_refused_with_the_numbers(tmp_path, monkeypatch,
 def test_large_run_needs_allow_large(tmp_path, monkeypatch, capsys):
     _no_simulation(monkeypatch)
     sc = _write(tmp_path / "long.toml", "[simulation]\nduration_s = 36000.0\nstep_s = 0.01\n")
-    assert main(["run", str(sc), "--out", str(tmp_path / "o")]) == 2
+    assert main(["run", str(sc), "--out", str(tmp_path / "deep" / "o")]) == 2
     assert "--allow-large" in capsys.readouterr().err
+    assert not (tmp_path / "deep").exists()                   # not even the parent folder
 
 
 def test_sweep_size_is_checked_before_validation_or_allocation(tmp_path, monkeypatch):

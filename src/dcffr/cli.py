@@ -17,8 +17,11 @@ from .params import ScenarioError
 
 EXIT_OK, EXIT_WRITE_FAILED, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
-OUT_RULE = ("DIR must be new, empty, or an earlier output of the same command, which is "
-            "replaced as a whole{resume}; anything else needs --force")
+OUT_REPLACED = ("DIR must be new, empty, or an earlier output of `dcffr {command}`, which is "
+                "replaced as a whole (written in a temporary folder, renamed when complete); "
+                "anything else needs --force")
+OUT_RESUMED = ("DIR must be new, empty, or this same sweep (resumed); anything else, a "
+               "different sweep included, needs --force")
 
 
 def _metrics_document(scenario, result) -> dict:
@@ -94,8 +97,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _out_options(p: argparse.ArgumentParser, what: str, resume: str = "", **kw) -> None:
-    p.add_argument("--out", help=f"output folder ({what}); " + OUT_RULE.format(resume=resume), **kw)
+def _out_options(p: argparse.ArgumentParser, what: str, rule: str, **kw) -> None:
+    p.add_argument("--out", metavar="DIR", help=f"output folder ({what}); {rule}", **kw)
     p.add_argument("--force", action="store_true",
                    help="replace --out as a whole whatever it holds (its content is deleted)")
 
@@ -113,20 +116,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="simulate one scenario file")
     run.add_argument("scenario", help="scenario TOML file")
-    _out_options(run, "timeseries.csv, metrics.json", required=True)
+    _out_options(run, "timeseries.csv, metrics.json", OUT_REPLACED.format(command="run"),
+                 required=True)
     run.add_argument("--json", action="store_true", help="print the metrics as JSON")
     _large_option(run)
     run.set_defaults(func=cmd_run)
 
     rep = sub.add_parser("reproduce", help="redo the paper's case study and write the report")
-    _out_options(rep, "report.html, report.md, tables, figures", default="out/reproduce")
+    _out_options(rep, "report.html, report.md, tables, figures; default out/reproduce",
+                 OUT_REPLACED.format(command="reproduce"), default="out/reproduce")
     rep.add_argument("--model", choices=("aggregate", "network", "both"), default="both")
     rep.set_defaults(func=cmd_reproduce)
 
     sw = sub.add_parser("sweep", help="run a parameter sweep (resumable)")
     sw.add_argument("sweep", help="sweep TOML file")
-    _out_options(sw, "metrics.parquet, metrics.csv, chunks/, manifest.json",
-                 resume=" (the same sweep: resumed)", required=True)
+    _out_options(sw, "metrics.parquet, metrics.csv, chunks/, manifest.json", OUT_RESUMED,
+                 required=True)
     sw.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
     sw.add_argument("--workers", type=int, default=None, help="start a local Dask cluster with N workers")
     sw.add_argument("--chunk-size", type=int, default=None,

@@ -87,24 +87,38 @@ def check_output_dir(out: str | os.PathLike, command: str, is_own_output: Callab
                     raise _out_error(out, f"holds files that are not the output of a `dcffr "
                                           f"{command}`; give a new or empty folder, or --force to "
                                           "replace it as a whole (its content is deleted)")
-                here = Path.cwd().resolve()
-                if out.resolve() in (here, *here.parents, Path.home().resolve()):
+                if out.resolve() in _never_replaced():
                     raise _out_error(out, "--force never replaces the current folder, one of "
                                           "its parents or the home folder; give a subfolder")
             _probe_writable(out)
-        else:
-            parent = out.parent
-            for p in (parent, *parent.parents):
-                if p.exists() and not p.is_dir():
-                    raise _out_error(out, f"{str(p)!r} is a file, not a folder")
-            parent.mkdir(parents=True, exist_ok=True)
-            name_max = os.pathconf(parent, "PC_NAME_MAX")
-            if len(os.fsencode(out.name)) > name_max:
-                raise _out_error(out, f"the name is longer than {name_max} bytes")
-        _probe_writable(out.parent)
+            _probe_writable(out.parent)
+        else:                                 # nothing is created before the run writes
+            missing = [out]
+            while not missing[-1].parent.exists():
+                missing.append(missing[-1].parent)
+            ancestor = missing[-1].parent
+            if not ancestor.is_dir():
+                raise _out_error(out, f"{str(ancestor)!r} is a file, not a folder")
+            name_max = os.pathconf(ancestor, "PC_NAME_MAX")
+            for m in missing:
+                if len(os.fsencode(m.name)) > name_max:
+                    raise _out_error(out, f"the name {m.name[:20]!r}... is longer than "
+                                          f"{name_max} bytes")
+            _probe_writable(ancestor)
     except OSError as exc:
         raise _out_error(out, f"cannot write there ({exc.strerror or exc})") from None
     return out
+
+
+def _never_replaced() -> set[Path]:
+    """Folders --force must not replace: the current one, its parents, the home folder."""
+    here = Path.cwd().resolve()
+    folders = {here, *here.parents}
+    try:
+        folders.add(Path.home().resolve())
+    except RuntimeError:                      # no HOME and no passwd entry
+        pass
+    return folders
 
 
 def _remove_tree(path: Path) -> None:
