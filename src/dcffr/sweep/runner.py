@@ -121,7 +121,8 @@ def estimate_sweep(spec: SweepSpec, out: Path, chunk_size: int | None, workers: 
         raise ScenarioError(f"sweep base scenario {str(spec.base_path)!r}: {exc}") from None
     n, fast = spec.n_scenarios, _is_fast(spec, base)
     limit, per_scenario = _chunk_limits(spec, base, fast)
-    size = min(chunk_size or limit, n)
+    work_cap = max(16, int(CHUNK_WORK_STEPS // max(1, base.simulation.n_steps())))
+    size = min(chunk_size or min(limit, work_cap), n)      # as auto_chunk_size, at most
     sim = base.simulation
     n_cols = len(spec.axes) + 1 + len(GRID_METRICS) + len(DC_METRICS) * max(1, len(base.datacenters))
     in_flight = 2 * max(1, workers or 1)          # chunks computed and being written at once
@@ -314,6 +315,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None
         raise ScenarioError(f"--chunk-size {chunk_size}: must be >= 1")
     out = check_output_dir(out_dir, "sweep", is_sweep_output, force)
     estimate = estimate_sweep(spec, out, chunk_size, workers, allow_large)
+    if verbose:
+        print(estimate, file=sys.stderr)
     plan = build_plan(spec)                       # every input is checked here
     man, write, clear = _plan_manifest(out, plan, chunk_size, workers, force)
     size, n_ch = man["chunk_size"], man["n_chunks"]
@@ -323,7 +326,6 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str | None = None
     if verbose:
         for note in plan.base.notes:
             print(f"note: base scenario: {note}", file=sys.stderr)
-        print(estimate, file=sys.stderr)
     client = cluster = None
     if todo and (scheduler is not None or workers is not None):
         client, cluster = _connect(scheduler, workers)   # before anything is written
