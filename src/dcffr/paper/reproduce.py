@@ -219,5 +219,4 @@ def reproduce(out_dir: Path | str, model: str = "both", quick: bool = False) -> 
                     "scenario_hashes": {n: s.hash() for n, s in scenarios.items()}}
         out.json("manifest.json", manifest)
     stages.bar.close()
-    print(f"wrote {out.path / 'report.html'} ({manifest['runtime_s']:.1f} s)", file=sys.stderr)
     return manifest

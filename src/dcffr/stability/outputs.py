@@ -14,6 +14,10 @@ from .analysis import OMEGA_RAD_S, StabilityResult
 from .linear import LoopModel
 
 
+OUTPUT_FILES = ("stability.json", "max_stable_gain.csv", "gain_vs_delay.png", "bode.png",
+                "nyquist.png")
+
+
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
