@@ -114,13 +114,13 @@ def test_sweep_and_reproduce_follow_the_same_rule(tmp_path, monkeypatch, capsys)
     assert main(["reproduce", "--out", str(foreign)]) == 2
     assert (foreign / "thesis.tex").exists()
     # reproduce writes into a staging folder: a failure half-way leaves --out as it was
-    import dcffr.report
+    import dcffr.paper.reproduce
 
     def half_then_fail(out, model):
         (Path(out) / "table3.csv").write_text("partial")
         raise OSError(5, "Input/output error")
 
-    monkeypatch.setattr(dcffr.report, "reproduce", half_then_fail)
+    monkeypatch.setattr(dcffr.paper.reproduce, "reproduce", half_then_fail)
     empty = tmp_path / "rep"
     assert main(["reproduce", "--out", str(empty)]) == 1
     assert not empty.exists()
@@ -293,9 +293,9 @@ def test_a_file_without_read_permission_is_named(tmp_path, capsys):
 @pytest.mark.parametrize("command", ["run", "sweep", "reproduce"])
 def test_unusable_out_is_refused_before_simulating(tmp_path, monkeypatch, capsys, kind, command):
     _no_simulation(monkeypatch)
-    import dcffr.report
+    import dcffr.paper.reproduce
 
-    monkeypatch.setattr(dcffr.report, "reproduce", lambda *a, **k: pytest.fail("reproduce ran"))
+    monkeypatch.setattr(dcffr.paper.reproduce, "reproduce", lambda *a, **k: pytest.fail("reproduce ran"))
     (tmp_path / "f").write_text("x")
     out = {"file": tmp_path / "f", "below_file": tmp_path / "f" / "sub",
            "too_long": tmp_path / ("x" * 300), "proc": Path("/proc/dcffr-out")}[kind]

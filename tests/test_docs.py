@@ -33,9 +33,15 @@ def test_errata_in_docs_are_current():
     assert block.count("\n| ") >= 9                      # the nine errata, not an empty table
 
 
+def _from_file(node: ast.AST) -> bool:
+    """Whether an expression is computed from ``__file__``."""
+    return any(isinstance(n, ast.Name) and n.id == "__file__" for n in ast.walk(node))
+
+
 def _reaches_for_docs(source: str) -> list[str]:
     """Code (not docstrings) that could read the docs/ folder: a path component "docs", a bare
-    path "docs/…", or a walk out of the package (``parents[k]``, ``.parent.parent``)."""
+    path "docs/…", or a walk out of the package from ``__file__`` (``parents[k]``,
+    ``.parent.parent``)."""
     found = []
     tree = ast.parse(source)
     docstrings = {id(n.body[0].value) for n in ast.walk(tree)
@@ -47,10 +53,11 @@ def _reaches_for_docs(source: str) -> list[str]:
             v = node.value
             if v == "docs" or re.fullmatch(r"(\.{1,2}/)*docs/\S*", v):
                 found.append(f"line {node.lineno}: {v!r}")
-        elif isinstance(node, ast.Attribute) and node.attr == "parents":
+        elif isinstance(node, ast.Attribute) and node.attr == "parents" and _from_file(node):
             found.append(f"line {node.lineno}: .parents")
         elif (isinstance(node, ast.Attribute) and node.attr == "parent"
-              and isinstance(node.value, ast.Attribute) and node.value.attr == "parent"):
+              and isinstance(node.value, ast.Attribute) and node.value.attr == "parent"
+              and _from_file(node)):
             found.append(f"line {node.lineno}: .parent.parent")
     return found
 
@@ -60,6 +67,7 @@ def test_no_module_reads_the_docs_folder():
     bad = 'doc = Path(__file__).resolve().parents[2] / "docs" / "model.md"'
     assert len(_reaches_for_docs(bad)) == 2               # the check itself can fail
     assert _reaches_for_docs('p = Path("docs/model.md")') and not _reaches_for_docs('"""docs/x.md"""')
+    assert not _reaches_for_docs("folders = set(Path.cwd().parents)")
     for path in (ROOT / "src" / "dcffr").rglob("*.py"):
         assert not _reaches_for_docs(path.read_text()), (path, _reaches_for_docs(path.read_text()))
 
@@ -76,7 +84,7 @@ LAYERS = [
     ("dcffr.solver", "dcffr.replay"),
     ("dcffr.sweep", "dcffr.stability"),
     ("dcffr.plotting", "dcffr.docs_tables"),
-    ("dcffr.report", "dcffr.paper"),
+    ("dcffr.paper",),
     ("dcffr.cli",),
 ]
 

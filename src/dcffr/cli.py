@@ -83,8 +83,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     out = check_output_dir(args.out, "reproduce", is_reproduce_output, args.force)
     with staged_output_dir(out) as tmp:
-        manifest = reproduce(tmp, model=args.model)
-    print(f"wrote {out / 'report.html'} ({manifest['runtime_s']:.1f} s)", file=sys.stderr)
+        reproduce(tmp, model=args.model)
+    print(f"wrote {out / 'report.html'}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -16,6 +16,7 @@ import os
 import shutil
 import tempfile
 from contextlib import contextmanager
+from importlib.util import find_spec
 from pathlib import Path
 from typing import IO, Callable, Iterator
 
@@ -190,7 +191,7 @@ def ensure_numba_cache_dir() -> None:
     """
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
-    kernels = Path(__file__).resolve().parents[1] / "kernels" / "__pycache__"
+    kernels = Path(find_spec("dcffr.kernels").submodule_search_locations[0]) / "__pycache__"
     user = Path(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")) / "numba"
     if _writable_dir(kernels) or _writable_dir(user):
         return
