@@ -20,7 +20,7 @@ import pytest
 
 from dcffr import ScenarioError, load_scenario, scenario_from_dict, simulate
 from dcffr.cli import main
-from dcffr.scenario import read_toml
+from dcffr.io.toml import read_toml
 from dcffr.sweep import load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -76,9 +76,9 @@ def test_no_module_reads_the_docs_folder():
 #: below (longest dotted prefix wins). A new module or package must be placed here.
 LAYERS = [
     ("dcffr.params", "dcffr.io", "dcffr.kernels.common"),
-    ("dcffr.models",),
+    ("dcffr.models", "dcffr.products"),
     ("dcffr.kernels",),
-    ("dcffr.scenario", "dcffr.products"),
+    ("dcffr.scenario",),
     ("dcffr.outputs", "dcffr.results"),
     ("dcffr.aggregate", "dcffr.network"),
     ("dcffr.solver", "dcffr.replay"),

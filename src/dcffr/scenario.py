@@ -12,8 +12,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import stat
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -23,6 +21,7 @@ import numpy as np
 from .models.datacenter import (ControlParams, CoolingParams, DataCenter, ItParams,
                                 MeasurementParams, UpsParams)
 from .models.grid import Agc, AggregateGrid, GovernorGroup, NetworkGrid
+from .io.toml import read_toml, require_regular_file
 from .params import ScenarioError, build, meta
 
 EVENT_KINDS = ("generation_loss", "load_step", "power_profile", "generator_trip",
@@ -120,24 +119,10 @@ def _file_digest(path: str) -> str:
     return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _regular_file(path: Path, label: str) -> None:
-    """Raise :class:`ScenarioError` unless ``path`` is an existing regular file."""
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise ScenarioError(f"{label}: file not found") from None
-    except OSError as exc:
-        raise ScenarioError(f"{label}: cannot read ({exc.strerror or exc})") from None
-    if stat.S_ISDIR(mode):
-        raise ScenarioError(f"{label}: is a folder, not a file")
-    if not stat.S_ISREG(mode):
-        raise ScenarioError(f"{label}: is not a regular file (a device, pipe or socket)")
-
-
 def _read_profile(path: Path, where: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     import pandas as pd
 
-    _regular_file(path, f"{where}.file = {str(path)!r}")
+    require_regular_file(path, f"{where}.file = {str(path)!r}")
     try:
         table = pd.read_csv(path, encoding="utf-8-sig")
     except Exception as exc:  # pandas raises many types for malformed CSV
@@ -302,7 +287,7 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
             value = getattr(grid, key)
             if value is not None:
                 path = (base_dir / value)
-                _regular_file(path, f"grid.{key} = {value!r} ({path})")
+                require_regular_file(path, f"grid.{key} = {value!r} ({path})")
                 paths[key] = str(path)
         grid = dataclasses.replace(grid, **paths)
     else:
@@ -330,30 +315,6 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     _check_steps(sim, grid, dcs)
     return Scenario(simulation=sim, grid=grid, events=events, datacenters=dcs, output=output,
                     name=str(data.get("name", name)), notes=tuple(notes))
-
-
-def read_toml(path: str | Path, what: str) -> dict:
-    """Parse a TOML file (UTF-8, a byte-order mark allowed). A missing, unreadable, non-regular,
-    non-UTF-8, empty or invalid file is a :class:`ScenarioError` naming ``what`` and the path."""
-    path = Path(path)
-    label = f"{what} file {str(path)!r}"
-    _regular_file(path, label)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(f"{label}: cannot read ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{label}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
-                            f"{exc.start}); save it as UTF-8") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{label}: invalid TOML ({exc})") from None
-    if not data:
-        raise ScenarioError(f"{label}: empty (no table or key)")
-    return data
 
 
 def load_scenario(path: str | Path) -> Scenario:

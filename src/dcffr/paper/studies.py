@@ -19,7 +19,8 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
-from ..scenario import Scenario, load_scenario, read_toml, scenario_from_dict
+from ..io.toml import read_toml
+from ..scenario import Scenario, load_scenario, scenario_from_dict
 from ..solver import simulate
 from ..sweep import apply_override, build_plan, compute_chunk, parse_sweep
 from .data import (CASES, F0_HZ, FIG10_H, FIG10_K, IT_SHARE, NETWORK_DIR, PAPER_DIR,

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..params import ScenarioError, build, meta
-from ..scenario import read_toml
+from ..io.toml import read_toml
 
 PRODUCT_DIR = Path(__file__).resolve().parent
 DEFAULT_TOLERANCE = 0.05

@@ -38,7 +38,7 @@ import numpy as np
 
 from ..params import ScenarioError
 from ..results import METRIC_NAMES
-from ..scenario import read_toml
+from ..io.toml import read_toml
 
 SAMPLE_METHODS = ("random", "lhs")
 TRAJECTORY_DTYPES = ("float32", "float64")
