@@ -49,9 +49,15 @@ def run_packed(pb: system.PackedBatch, record: bool):
     md = np.full((n, nd, len(DC_METRICS)), np.nan)
     status = np.zeros(n, dtype=np.int64)
     fail_t = np.full(n, np.nan)
-    K.simulate_batch(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw, pb.prof_t,
-                     pb.prof_mw, pb.n_prof, pb.step_s, pb.n_steps, pb.method, pb.record_every,
-                     record, rocof_lag_steps(pb.step_s), rec, mg, md, status, fail_t)
+    inputs = K.Inputs(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw, pb.prof_t,
+                      pb.prof_mw, pb.n_prof)
+    run = K.Run(float(pb.step_s), int(pb.n_steps), int(pb.method), int(pb.record_every),
+                bool(record), rocof_lag_steps(pb.step_s))
+    outputs = K.Outputs(rec, mg, md, status, fail_t)
+    if n <= K.LANES:       # one block: no thread pool (nor its compilation) needed
+        K.simulate_block(0, inputs, run, outputs)
+    else:
+        K.simulate_batch(inputs, run, outputs)
     return rec, mg, md, status, fail_t
 
 

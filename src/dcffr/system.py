@@ -115,6 +115,6 @@ def pack(scenarios: list[Scenario]) -> PackedBatch:
         n_prof[i] = len(t)
         prof_t[i, :len(t)] = t
         prof_mw[i, :len(t)] = p
-    method = 0 if sim.method == "rk4" else 1
+    method = K.METHODS.index(sim.method)
     return PackedBatch(grid, gov, dc, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
                        sim.step_s, sim.n_steps(), method, sim.record_every)

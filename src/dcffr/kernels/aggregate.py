@@ -8,10 +8,10 @@ rows of a scenario::
 
     [omega, p_agc_pu, (valve_g, leadlag_g) for g < G, dc states (N_STATES each) for d < ND]
 
-Parameter arrays (built by :mod:`dcffr.system`):
-    grid[n, N_GRID]; gov[n, G, N_GOV]; dc[n, ND, N_PARAMS]; n_dc[n];
-    step_t[n, S], step_mw[n, S] (step disturbances, MW of extra load, t = inf padding);
-    prof_t[n, K], prof_mw[n, K], n_prof[n] (piecewise-linear extra load [MW]).
+Arguments come in three named groups: :class:`Inputs` (parameter arrays built by
+:mod:`dcffr.system`), :class:`Run` (settings) and :class:`Outputs` (arrays the kernel fills).
+:func:`simulate_batch` runs the blocks on numba's threads; :func:`simulate_block` runs one
+block without the thread pool (and without compiling it: a single scenario needs only this).
 
 Unused governor groups (padding: share 0, T1 = 0, limits 0) and data centers (all
 parameters 0) contribute exactly zero, so a block may mix scenarios of different sizes; a
@@ -20,10 +20,13 @@ short last block repeats its last scenario in the spare lanes.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit, prange
 
-from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0,
+from .blocks import FASTMATH, clip, flush_tiny, nonwindup_lag, nonwindup_rate
+from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_P_DC, P_DELAY_STEPS, P_P0,
                          dc_clamp, dc_eval, dc_initial_state, measured_hz)
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
@@ -36,12 +39,50 @@ N_GRID = 15
 N_GOV = 14
 
 GRID_SIGNALS = ("frequency_hz", "p_mech_mw", "p_disturbance_mw", "p_agc_mw")
-N_GRID_SIG = 4
+N_GRID_SIG = len(GRID_SIGNALS)
 MAX_DEVIATION_PU = 0.25      # |omega| beyond this (15 Hz at 60 Hz) is reported as divergence
 STATUS_OK, STATUS_DIVERGED = 0, 1
 # Scenarios stepped together. A compile-time constant: LLVM then groups each array's rows into
 # one alias check and vectorises the lane loops; 16 is also above its full-unroll limit.
 LANES = 16
+METHODS = ("rk4", "trapezoidal")     # Run.method indexes this
+TRAPEZOID_TOL = 1e-13                # fixed point of the trapezoidal rule: relative change
+TRAPEZOID_MAX_ITER = 50
+
+
+class Inputs(NamedTuple):
+    """Per-scenario kernel inputs (built by :mod:`dcffr.system`)."""
+
+    grid: np.ndarray      # (n, N_GRID) rows GR_*
+    gov: np.ndarray       # (n, G, N_GOV) rows GV_*
+    dc: np.ndarray        # (n, ND, N_PARAMS) rows datacenter.P_*
+    n_dc: np.ndarray      # (n,) int64 data centers in use
+    step_t: np.ndarray    # (n, S) step-event times [s] (inf: padding)
+    step_mw: np.ndarray   # (n, S) step sizes [MW of extra load]
+    prof_t: np.ndarray    # (n, K) power-profile breakpoints [s]
+    prof_mw: np.ndarray   # (n, K) extra load [MW], piecewise linear
+    n_prof: np.ndarray    # (n,) int64 breakpoints in use
+
+
+class Run(NamedTuple):
+    """Settings shared by the batch."""
+
+    step_s: float         # fixed step [s]
+    n_steps: int
+    method: int           # index into METHODS
+    record_every: int     # record every k-th sample
+    record: bool          # fill Outputs.rec
+    rocof_lag: int        # samples of the RoCoF window
+
+
+class Outputs(NamedTuple):
+    """Arrays the kernel fills."""
+
+    rec: np.ndarray           # (n, n_rec, N_GRID_SIG + ND * N_OUT) if Run.record
+    metrics_grid: np.ndarray  # (n, len(GRID_METRICS))
+    metrics_dc: np.ndarray    # (n, ND, len(DC_METRICS))
+    status: np.ndarray        # (n,) STATUS_*
+    fail_time: np.ndarray     # (n,) [s], NaN if ok
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -81,8 +122,7 @@ def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, pr
         d_agc = d_agc if gr[GR_AGC_ON * L + b] > 0.0 else 0.0
         a_max = gr[GR_AGC_MAX * L + b]
         a_min = gr[GR_AGC_MIN * L + b]
-        windup = ((p_agc >= a_max) & (d_agc > 0.0)) | ((p_agc <= a_min) & (d_agc < 0.0))
-        dx[L + b] = 0.0 if windup else d_agc      # AGC: integral of ACE, non-windup limited
+        dx[L + b] = nonwindup_rate(d_agc, p_agc, a_min, a_max)   # AGC: integral of ACE
         acc[b] = 0.0
         acc[L + b] = 0.0
         acc[2 * L + b] = 0.0
@@ -98,11 +138,9 @@ def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, pr
             v_state = x[iv * L + b]
             v_max = gv[(o + GV_VMAX) * L + b]
             v_min = gv[(o + GV_VMIN) * L + b]
-            dv = (u - v_state) * gv[(o + GV_INV_T1) * L + b]
-            windup = ((v_state >= v_max) & (dv > 0.0)) | ((v_state <= v_min) & (dv < 0.0))
+            dv = nonwindup_lag(v_state, u, gv[(o + GV_INV_T1) * L + b], v_min, v_max)
             has_lag = gv[(o + GV_T1) * L + b] > 0.0
-            v = v_state if has_lag else min(max(u, v_min), v_max)
-            dv = 0.0 if windup else dv
+            v = v_state if has_lag else clip(u, v_min, v_max)
             dx[iv * L + b] = dv if has_lag else 0.0
             z = x[(iv + 1) * L + b]
             dx[(iv + 1) * L + b] = (v - z) * gv[(o + GV_INV_T3) * L + b]
@@ -137,30 +175,30 @@ def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, pr
         sig[3 * L + b] = x[L + b] * base
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _clamp(x, gr, gv, n_gov, pb, n_dcs, lanes):
     """Limits after a step (AGC, governor valves, data centers) and the subnormal flush."""
     L = lanes
     for b in range(L):
-        x[L + b] = min(max(x[L + b], gr[GR_AGC_MIN * L + b]), gr[GR_AGC_MAX * L + b])
+        x[L + b] = clip(x[L + b], gr[GR_AGC_MIN * L + b], gr[GR_AGC_MAX * L + b])
     for g in range(n_gov):
         o = _row(g * N_GOV)
         iv = _row(2 + 2 * g)
         for b in range(L):
             v = x[iv * L + b]
-            v_lim = min(max(v, gv[(o + GV_VMIN) * L + b]), gv[(o + GV_VMAX) * L + b])
+            v_lim = clip(v, gv[(o + GV_VMIN) * L + b], gv[(o + GV_VMAX) * L + b])
             x[iv * L + b] = v_lim if gv[(o + GV_T1) * L + b] > 0.0 else v
     for d in range(n_dcs):
         dc_clamp(x, _row(2 + 2 * n_gov + d * N_STATES), pb, _row(d * N_PARAMS), L)
     for b in range(L):
-        x[b] = 0.0 if abs(x[b]) < 1e-150 else x[b]
+        x[b] = flush_tiny(x[b])
 
 
-@njit(parallel=True, cache=True, error_model="numpy", fastmath=FASTMATH)
-def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
-                   step_s, n_steps, method, record_every, record, rocof_lag,
-                   rec, metrics_grid, metrics_dc, status, fail_time):
-    """Simulate all scenarios; fill ``rec`` (if record), metrics, status and failure time."""
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _simulate_block(i0, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
+                    step_s, n_steps, method, record_every, record, rocof_lag,
+                    rec, metrics_grid, metrics_dc, status, fail_time):
+    """Simulate the block of scenarios from i0 (the fields of the groups, unpacked)."""
     n = grid.shape[0]
     n_gov = gov.shape[1]
     nd = dcp.shape[1]
@@ -168,161 +206,184 @@ def simulate_batch(grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_pro
     ns = 2 + 2 * n_gov + nd * N_STATES
     L = LANES
     gsz = G_HEADER + rocof_lag
-    n_blocks = (n + L - 1) // L
-    for blk in prange(n_blocks):
-        i0 = blk * L
-        nl = min(L, n - i0)
-        scen = np.empty(L, dtype=np.int64)
-        for b in range(L):
-            scen[b] = i0 + min(b, nl - 1)
-        # the block's inputs, transposed to lanes
-        gr = np.empty(N_GRID * L)
-        gv = np.empty(n_gov * N_GOV * L)
-        pb = np.empty(nd * N_PARAMS * L)
-        stt = np.empty(n_stp * L)
-        stm = np.empty(n_stp * L)
-        any_prof = False
-        max_delay = 0
-        for b in range(L):
-            i = scen[b]
-            for j in range(N_GRID):
-                gr[j * L + b] = grid[i, j]
-            for g in range(n_gov):
-                for j in range(N_GOV):
-                    gv[(g * N_GOV + j) * L + b] = gov[i, g, j]
-            for d in range(nd):
-                for j in range(N_PARAMS):
-                    pb[(d * N_PARAMS + j) * L + b] = dcp[i, d, j]
-                max_delay = max(max_delay, int(dcp[i, d, P_DELAY_STEPS]))
-            for j in range(n_stp):
-                stt[j * L + b] = step_t[i, j]
-                stm[j * L + b] = step_mw[i, j]
-            any_prof = any_prof or n_prof[i] > 0
-        x = np.zeros(ns * L)
-        xs = np.zeros(ns * L)
-        x_new = np.zeros(ns * L)
-        k2 = np.zeros(ns * L)
-        kst = np.zeros((4, ns * L))                # stage derivatives (row 0: step start)
-        out = np.zeros(nd * N_OUT * L)
-        out_tmp = np.zeros(nd * N_OUT * L)
-        sig = np.zeros(N_GRID_SIG * L)
-        sig_tmp = np.zeros(N_GRID_SIG * L)
-        acc = np.zeros(4 * L)
-        total = np.zeros(L)
-        held = np.zeros(nd * L)
-        ring = np.zeros((nd * L, max_delay + 1))
-        gm2 = np.zeros((L, gsz))
-        gm = gm2.reshape(-1)
-        dm3 = np.zeros((L, nd, D_SIZE))
-        dm = dm3.reshape(-1)
-        alive = np.ones(L, dtype=np.bool_)
-        ftime = np.full(L, np.nan)
-        off = 2 + 2 * n_gov
-        for b in range(L):
-            for g in range(int(gr[GR_N_GOV * L + b])):
-                x[(2 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
-                x[(3 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
-            for d in range(nd):
-                dc_initial_state(x, off + d * N_STATES, pb, d * N_PARAMS, L, b)
-                dc_metrics_init(dm, (b * nd + d) * D_SIZE, gr[GR_T_EVENT * L + b])
-            grid_metrics_init(gm, b * gsz, gr[GR_T_EVENT * L + b])
-        h = step_s
-        n_eval = 3 if method == 0 else 50
-        for k in range(n_steps + 1):
-            t = k * h
-            if max_delay > 0:                        # delayed controller inputs, held over the step
-                for b in range(L):
-                    for d in range(n_dc[scen[b]]):
-                        dd = int(pb[(d * N_PARAMS + P_DELAY_STEPS) * L + b])
-                        if dd > 0:
-                            r = d * L + b
-                            ring[r, k % (dd + 1)] = measured_hz(
-                                x, off + d * N_STATES, pb, d * N_PARAMS,
-                                x[b] * gr[GR_F0 * L + b], L, b)
-                            held[r] = ring[r, (k + 1) % (dd + 1)] if k >= dd else 0.0
-            # all stage evaluations share one call site (each call site inlines the whole
-            # model, and compilation time grows with it): it = -1 is the step start
-            for it in range(-1, n_eval):
-                if it < 0:
-                    for j in range(ns * L):
-                        xs[j] = x[j]
-                    t_s = t
-                elif method == 0:                    # classical RK4 stages 2..4
-                    a_s = 1.0 if it == 2 else 0.5
-                    for j in range(ns * L):
-                        xs[j] = x[j] + a_s * h * kst[it, j]
-                    t_s = t + a_s * h
-                else:                                # implicit trapezoidal, fixed point
-                    for j in range(ns * L):
-                        xs[j] = x_new[j]
-                    t_s = t + h
-                _rhs(t_s, t, xs, gr, gv, n_gov, pb, nd, held, stt, stm, n_stp, scen, prof_t,
-                     prof_mw, n_prof, any_prof, k2, out_tmp, sig_tmp, acc, L)
-                if it < 0:
-                    for j in range(ns * L):
-                        kst[0, j] = k2[j]
-                        x_new[j] = x[j] + h * k2[j]  # trapezoidal predictor (explicit Euler)
-                    for j in range(nd * N_OUT * L):
-                        out[j] = out_tmp[j]
-                    for j in range(N_GRID_SIG * L):
-                        sig[j] = sig_tmp[j]
-                    # sample k: metrics and recording (scalar over the live lanes)
-                    for b in range(nl):
-                        if not alive[b]:
-                            continue
-                        grid_metrics_update(gm, b * gsz, k, t, sig[b], gr[GR_F0 * L + b],
-                                            rocof_lag, h)
-                        for d in range(n_dc[scen[b]]):
-                            dc_metrics_update(dm, (b * nd + d) * D_SIZE, t, h, out, d * N_OUT,
-                                              pb, d * N_PARAMS, L, b)
-                        if record and k % record_every == 0:
-                            r = k // record_every
-                            for j in range(N_GRID_SIG):
-                                rec[i0 + b, r, j] = sig[j * L + b]
-                            for d in range(n_dc[scen[b]]):
-                                for j in range(N_OUT):
-                                    rec[i0 + b, r, N_GRID_SIG + d * N_OUT + j] = \
-                                        out[(d * N_OUT + j) * L + b]
-                    if k == n_steps:
-                        break
-                elif method == 0:
-                    for j in range(ns * L):
-                        kst[it + 1, j] = k2[j]
-                else:
-                    change = 0.0
-                    for j in range(ns * L):
-                        v = x[j] + 0.5 * h * (kst[0, j] + k2[j])
-                        change = max(change, abs(v - x_new[j]) / (1.0 + abs(v)))
-                        x_new[j] = v
-                    if change < 1e-13:
-                        break
-            if k == n_steps:
-                break
-            if method == 0:
-                for j in range(ns * L):
-                    x[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
-            else:
-                for j in range(ns * L):
-                    x[j] = x_new[j]
-            _clamp(x, gr, gv, n_gov, pb, nd, L)
+    nl = min(L, n - i0)
+    scen = np.empty(L, dtype=np.int64)
+    for b in range(L):
+        scen[b] = i0 + min(b, nl - 1)
+    # the block's inputs, transposed to lanes
+    gr = np.empty(N_GRID * L)
+    gv = np.empty(n_gov * N_GOV * L)
+    pb = np.empty(nd * N_PARAMS * L)
+    stt = np.empty(n_stp * L)
+    stm = np.empty(n_stp * L)
+    any_prof = False
+    max_delay = 0
+    for b in range(L):
+        i = scen[b]
+        for j in range(N_GRID):
+            gr[j * L + b] = grid[i, j]
+        for g in range(n_gov):
+            for j in range(N_GOV):
+                gv[(g * N_GOV + j) * L + b] = gov[i, g, j]
+        for d in range(nd):
+            for j in range(N_PARAMS):
+                pb[(d * N_PARAMS + j) * L + b] = dcp[i, d, j]
+            max_delay = max(max_delay, int(dcp[i, d, P_DELAY_STEPS]))
+        for j in range(n_stp):
+            stt[j * L + b] = step_t[i, j]
+            stm[j * L + b] = step_mw[i, j]
+        any_prof = any_prof or n_prof[i] > 0
+    x = np.zeros(ns * L)
+    xs = np.zeros(ns * L)
+    x_new = np.zeros(ns * L)
+    k2 = np.zeros(ns * L)
+    kst = np.zeros((4, ns * L))                # stage derivatives (row 0: step start)
+    out = np.zeros(nd * N_OUT * L)
+    out_tmp = np.zeros(nd * N_OUT * L)
+    sig = np.zeros(N_GRID_SIG * L)
+    sig_tmp = np.zeros(N_GRID_SIG * L)
+    acc = np.zeros(4 * L)
+    total = np.zeros(L)
+    held = np.zeros(nd * L)
+    ring = np.zeros((nd * L, max_delay + 1))
+    gm2 = np.zeros((L, gsz))
+    gm = gm2.reshape(-1)
+    dm3 = np.zeros((L, nd, D_SIZE))
+    dm = dm3.reshape(-1)
+    alive = np.ones(L, dtype=np.bool_)
+    ftime = np.full(L, np.nan)
+    off = 2 + 2 * n_gov
+    for b in range(L):
+        for g in range(int(gr[GR_N_GOV * L + b])):
+            x[(2 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
+            x[(3 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
+        for d in range(nd):
+            dc_initial_state(x, off + d * N_STATES, pb, d * N_PARAMS, L, b)
+            dc_metrics_init(dm, (b * nd + d) * D_SIZE, gr[GR_T_EVENT * L + b])
+        grid_metrics_init(gm, b * gsz, gr[GR_T_EVENT * L + b])
+    h = step_s
+    n_eval = 3 if method == 0 else TRAPEZOID_MAX_ITER
+    for k in range(n_steps + 1):
+        t = k * h
+        if max_delay > 0:                        # delayed controller inputs, held over the step
             for b in range(L):
-                total[b] = 0.0
-            for j in range(ns):
-                for b in range(L):
-                    total[b] += x[j * L + b]
-            n_alive = 0
-            for b in range(L):                       # spare lanes too: keep every lane finite
-                if alive[b] and not (abs(x[b]) < MAX_DEVIATION_PU and total[b] - total[b] == 0.0):
-                    alive[b] = False                 # NaN/inf anywhere, or a runaway frequency
-                    ftime[b] = t + h
-                    for j in range(ns):
-                        x[j * L + b] = 0.0
-                n_alive += 1 if (alive[b] and b < nl) else 0
-            if n_alive == 0:
-                break
-        for b in range(nl):
-            i = i0 + b
-            status[i] = STATUS_OK if alive[b] else STATUS_DIVERGED
-            fail_time[i] = ftime[b]
-            write_scenario_metrics(gm2[b], dm3[b], n_dc[i], dcp[i], h, alive[b], i, metrics_grid,
-                                   metrics_dc)
+                for d in range(n_dc[scen[b]]):
+                    dd = int(pb[(d * N_PARAMS + P_DELAY_STEPS) * L + b])
+                    if dd > 0:
+                        r = d * L + b
+                        ring[r, k % (dd + 1)] = measured_hz(
+                            x, off + d * N_STATES, pb, d * N_PARAMS,
+                            x[b] * gr[GR_F0 * L + b], L, b)
+                        held[r] = ring[r, (k + 1) % (dd + 1)] if k >= dd else 0.0
+        # all stage evaluations share one call site (each call site inlines the whole
+        # model, and compilation time grows with it): it = -1 is the step start
+        for it in range(-1, n_eval):
+            if it < 0:
+                for j in range(ns * L):
+                    xs[j] = x[j]
+                t_s = t
+            elif method == 0:                    # classical RK4 stages 2..4
+                a_s = 1.0 if it == 2 else 0.5
+                for j in range(ns * L):
+                    xs[j] = x[j] + a_s * h * kst[it, j]
+                t_s = t + a_s * h
+            else:                                # implicit trapezoidal, fixed point
+                for j in range(ns * L):
+                    xs[j] = x_new[j]
+                t_s = t + h
+            _rhs(t_s, t, xs, gr, gv, n_gov, pb, nd, held, stt, stm, n_stp, scen, prof_t,
+                 prof_mw, n_prof, any_prof, k2, out_tmp, sig_tmp, acc, L)
+            if it < 0:
+                for j in range(ns * L):
+                    kst[0, j] = k2[j]
+                    x_new[j] = x[j] + h * k2[j]  # trapezoidal predictor (explicit Euler)
+                for j in range(nd * N_OUT * L):
+                    out[j] = out_tmp[j]
+                for j in range(N_GRID_SIG * L):
+                    sig[j] = sig_tmp[j]
+                # sample k: metrics and recording (scalar over the live lanes)
+                for b in range(nl):
+                    if not alive[b]:
+                        continue
+                    grid_metrics_update(gm, b * gsz, k, t, sig[b], gr[GR_F0 * L + b],
+                                        rocof_lag, h)
+                    for d in range(n_dc[scen[b]]):
+                        dc_metrics_update(dm, (b * nd + d) * D_SIZE, t, h, out, d * N_OUT,
+                                          pb, d * N_PARAMS, L, b)
+                    if record and k % record_every == 0:
+                        r = k // record_every
+                        for j in range(N_GRID_SIG):
+                            rec[i0 + b, r, j] = sig[j * L + b]
+                        for d in range(n_dc[scen[b]]):
+                            for j in range(N_OUT):
+                                rec[i0 + b, r, N_GRID_SIG + d * N_OUT + j] = \
+                                    out[(d * N_OUT + j) * L + b]
+                if k == n_steps:
+                    break
+            elif method == 0:
+                for j in range(ns * L):
+                    kst[it + 1, j] = k2[j]
+            else:
+                change = 0.0
+                for j in range(ns * L):
+                    v = x[j] + 0.5 * h * (kst[0, j] + k2[j])
+                    change = max(change, abs(v - x_new[j]) / (1.0 + abs(v)))
+                    x_new[j] = v
+                if change < TRAPEZOID_TOL:
+                    break
+        if k == n_steps:
+            break
+        if method == 0:
+            for j in range(ns * L):
+                x[j] += h / 6.0 * (kst[0, j] + 2.0 * kst[1, j] + 2.0 * kst[2, j] + kst[3, j])
+        else:
+            for j in range(ns * L):
+                x[j] = x_new[j]
+        _clamp(x, gr, gv, n_gov, pb, nd, L)
+        for b in range(L):
+            total[b] = 0.0
+        for j in range(ns):
+            for b in range(L):
+                total[b] += x[j * L + b]
+        n_alive = 0
+        for b in range(L):                       # spare lanes too: keep every lane finite
+            if alive[b] and not (abs(x[b]) < MAX_DEVIATION_PU and total[b] - total[b] == 0.0):
+                alive[b] = False                 # NaN/inf anywhere, or a runaway frequency
+                ftime[b] = t + h
+                for j in range(ns):
+                    x[j * L + b] = 0.0
+            n_alive += 1 if (alive[b] and b < nl) else 0
+        if n_alive == 0:
+            break
+    for b in range(nl):
+        i = i0 + b
+        status[i] = STATUS_OK if alive[b] else STATUS_DIVERGED
+        fail_time[i] = ftime[b]
+        write_scenario_metrics(gm2[b], dm3[b], n_dc[i], dcp[i], h, alive[b], i, metrics_grid,
+                               metrics_dc)
+
+
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FASTMATH)
+def simulate_batch(inputs, run, outputs):
+    """Simulate all scenarios of ``inputs`` (:class:`Inputs`, :class:`Run`), the blocks on
+    numba's threads; fill ``outputs`` (:class:`Outputs`: recording if ``run.record``,
+    metrics, status and failure time)."""
+    grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof = inputs
+    step_s, n_steps, method, record_every, record, rocof_lag = run
+    rec, metrics_grid, metrics_dc, status, fail_time = outputs
+    n_blocks = (grid.shape[0] + LANES - 1) // LANES
+    for blk in prange(n_blocks):
+        _simulate_block(blk * LANES, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw,
+                        n_prof, step_s, n_steps, method, record_every, record, rocof_lag,
+                        rec, metrics_grid, metrics_dc, status, fail_time)
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def simulate_block(i0, inputs, run, outputs):
+    """Simulate the one block of scenarios from i0 (at most LANES) on this thread."""
+    grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof = inputs
+    step_s, n_steps, method, record_every, record, rocof_lag = run
+    rec, metrics_grid, metrics_dc, status, fail_time = outputs
+    _simulate_block(i0, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
+                    step_s, n_steps, method, record_every, record, rocof_lag,
+                    rec, metrics_grid, metrics_dc, status, fail_time)

@@ -28,9 +28,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-FASTMATH = {"contract", "arcp", "nsz", "reassoc", "afn"}   # not nnan/ninf: NaN checks stay valid
-
 from ..models.datacenter import DataCenter
+from .blocks import (FASTMATH, clip, deadband_continuous, deadband_step, flush_tiny, lane,
+                     nonwindup_lag, set_lane, soc_taper, ups_limits)
 
 # --- packed parameter row -------------------------------------------------------------
 (P_P0, P_IT0, P_COOL0, P_PUE, P_IT_PEAK, P_IT_IDLE, P_CURTAIL, P_K_IT, P_TAU_IT,
@@ -109,42 +109,138 @@ def pack_datacenter(dc: DataCenter, step_s: float) -> np.ndarray:
     return p
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _clip(v, lo, hi):
-    return min(max(v, lo), hi)
+_JIT = dict(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(**_JIT)
 def dc_initial_state(x, xo, p, po, lanes, b):
     """Steady pre-event state of lane b: no reduction, UPS idle, SOC at soc_initial, empty queue."""
     for j in range(N_STATES):
-        x[(xo + j) * lanes + b] = 0.0
-    x[(xo + S_P_COOL) * lanes + b] = p[(po + P_COOL0) * lanes + b]
-    x[(xo + S_E_BATT) * lanes + b] = p[(po + P_SOC0) * lanes + b] * p[(po + P_E_UPS) * lanes + b]
+        set_lane(x, xo + j, lanes, b, 0.0)
+    set_lane(x, xo + S_P_COOL, lanes, b, lane(p, po + P_COOL0, lanes, b))
+    set_lane(x, xo + S_E_BATT, lanes, b,
+             lane(p, po + P_SOC0, lanes, b) * lane(p, po + P_E_UPS, lanes, b))
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(**_JIT)
 def measured_hz(x, xo, p, po, df_raw_hz, lanes, b):
     """Frequency deviation of lane b after the measurement filter (before any delay) [Hz]."""
-    if p[(po + P_TAU_MEAS) * lanes + b] > 0.0:
-        return x[(xo + S_FMEAS) * lanes + b]
+    if lane(p, po + P_TAU_MEAS, lanes, b) > 0.0:
+        return lane(x, xo + S_FMEAS, lanes, b)
     return df_raw_hz
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(**_JIT)
 def _ups_limits(soc, facility_load_mw, p, po, lanes, b):
-    """(lower, upper) UPS power limits of lane b [MW]: inverter rating, BMS taper at the SOC
-    limits, no-export (the facility's own load caps the discharge)."""
-    inv_taper = p[(po + P_INV_TAPER) * lanes + b]
-    room_down = _clip((soc - p[(po + P_SOC_FLOOR) * lanes + b]) * inv_taper, 0.0, 1.0)
-    room_up = _clip((p[(po + P_SOC_MAX) * lanes + b] - soc) * inv_taper, 0.0, 1.0)
-    hi = p[(po + P_UPS_MAX) * lanes + b] * room_down
-    lo = -p[(po + P_UPS_CH_MAX) * lanes + b] * room_up
-    hi_no_export = min(hi, max(facility_load_mw, 0.0))
-    return lo, (hi if p[(po + P_EXPORT) * lanes + b] > 0.0 else hi_no_export)
+    """UPS power limits of lane b [MW] from its parameter rows (:func:`blocks.ups_limits`)."""
+    return ups_limits(soc, facility_load_mw, lane(p, po + P_UPS_MAX, lanes, b),
+                      lane(p, po + P_UPS_CH_MAX, lanes, b), lane(p, po + P_SOC_FLOOR, lanes, b),
+                      lane(p, po + P_SOC_MAX, lanes, b), lane(p, po + P_INV_TAPER, lanes, b),
+                      lane(p, po + P_EXPORT, lanes, b) > 0.0)
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(**_JIT)
+def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride, n_lanes):
+    """Derivatives and outputs of one data center for lanes ``b < n_lanes`` of rows ``stride``
+    wide; state rows from ``xo`` of ``x``, derivative rows from ``do`` of ``dx`` (see
+    :func:`dc_eval`, which is this with ``do = xo`` and ``n_lanes = stride = lanes``)."""
+    L = stride
+    for b in range(n_lanes):
+        strategy = lane(p, po + P_STRATEGY, L, b)
+        delayed = lane(p, po + P_DELAY_STEPS, L, b) > 0.0
+        db = lane(p, po + P_DEADBAND, L, b)
+        db_cont = lane(p, po + P_DB_CONT, L, b) > 0.0
+        it0 = lane(p, po + P_IT0, L, b)
+        curtail = lane(p, po + P_CURTAIL, L, b)
+        inv_taper = lane(p, po + P_INV_TAPER, L, b)
+        f_meas = lane(x, xo + S_FMEAS, L, b)
+        r_fast = lane(x, xo + S_R_FAST, L, b)
+        r_sched = lane(x, xo + S_R_SCHED, L, b)
+        x_ups = lane(x, xo + S_P_UPS, L, b)
+        x_cool = lane(x, xo + S_P_COOL, L, b)
+        backlog = lane(x, xo + S_BACKLOG, L, b)
+        raw = df_raw_hz[np.uint64(ro + b)]
+
+        # measurement
+        filtered = lane(p, po + P_TAU_MEAS, L, b) > 0.0
+        d_meas = (raw - f_meas) * lane(p, po + P_INV_TAU_MEAS, L, b)
+        set_lane(dx, do + S_FMEAS, L, b, d_meas if filtered else 0.0)
+        measured = f_meas if filtered else raw
+        df = df_held_hz[np.uint64(ho + b)] if delayed else measured
+
+        # deadband (Fig. 4): e is the deviation the droop acts on
+        active = (abs(df) > db) & (strategy > 0.0)
+        e_band = deadband_continuous(df, db) if db_cont else deadband_step(df, db)
+        e = e_band if strategy > 0.0 else 0.0
+        coordinated = strategy == 2.0
+        s_ups = -lane(p, po + P_K_UPS, L, b) * e          # UPS support demand [MW], + = discharge
+        s_it = -lane(p, po + P_K_IT, L, b) * e if coordinated else 0.0
+
+        # power above nominal IT load available to catch up deferred work [MW]
+        headroom = min(lane(p, po + P_IT_PEAK, L, b) - it0, lane(p, po + P_CATCHUP, L, b))
+        resume = headroom * clip(backlog * lane(p, po + P_INV_BACKLOG_TAPER, L, b), 0.0, 1.0)
+
+        # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
+        fast_on = coordinated & active
+        c_fast = clip(s_it, -resume, curtail) if fast_on else 0.0
+        inv_tau_fast = lane(p, po + P_INV_TAU_IT, L, b) if fast_on else \
+            lane(p, po + P_INV_TAU_RESTORE, L, b)
+        set_lane(dx, do + S_R_FAST, L, b, (c_fast - r_fast) * inv_tau_fast)
+
+        # slow scheduler: takes over the UPS share by deferring work; catches up when in band
+        lo_s = -resume - r_fast
+        hi_s = curtail - r_fast
+        c_sched_band = clip(s_ups, min(lo_s, 0.0), max(hi_s, 0.0)) if active else -resume
+        sched_on = lane(p, po + P_SCHED_ON, L, b) > 0.0
+        c_sched = c_sched_band if (coordinated & sched_on) else 0.0
+        set_lane(dx, do + S_R_SCHED, L, b,
+                 (c_sched - r_sched) * lane(p, po + P_INV_TAU_SCHED, L, b))
+
+        # IT and cooling power; catch-up (r < 0) never exceeds what the queue holds, so the
+        # work done later equals the work deferred (the lag states may still be restoring)
+        r_it = max(r_fast + r_sched, -resume)
+        p_it = it0 - r_it
+        cool_target = (lane(p, po + P_PUE, L, b) - 1.0) * p_it
+        cool_lag = lane(p, po + P_TAU_COOL, L, b) > 0.0
+        p_cool = x_cool if cool_lag else cool_target
+        d_cool = (cool_target - x_cool) * lane(p, po + P_INV_TAU_COOL, L, b)
+        set_lane(dx, do + S_P_COOL, L, b, d_cool if cool_lag else 0.0)
+
+        # UPS: droop minus what the scheduler has taken over; recharge only inside the band
+        soc = lane(x, xo + S_E_BATT, L, b) * lane(p, po + P_INV_E, L, b)
+        c_droop = s_ups - r_sched if coordinated else s_ups
+        c_recharge = -lane(p, po + P_RECHARGE_MW, L, b) * soc_taper(
+            lane(p, po + P_RECHARGE_TARGET, L, b) - soc, inv_taper)
+        c_ups = c_droop if active else c_recharge
+        c_ups = c_ups if strategy != 0.0 else 0.0
+        lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, L, b)
+        c_ups = clip(c_ups, lo_u, hi_u)
+        p_ups = clip(x_ups, lo_u, hi_u)
+        set_lane(dx, do + S_P_UPS, L, b,
+                 nonwindup_lag(x_ups, c_ups, lane(p, po + P_INV_TAU_UPS, L, b), lo_u, hi_u))
+
+        # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
+        eff = lane(p, po + P_INV_ETA_DIS, L, b) if p_ups > 0.0 else lane(p, po + P_ETA_CH, L, b)
+        set_lane(dx, do + S_E_BATT, L, b, -p_ups * eff * (1.0 / 3600.0))
+
+        # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up
+        d_backlog = r_it * (1.0 / 3600.0)
+        empty = (backlog <= 0.0) & (d_backlog < 0.0)
+        set_lane(dx, do + S_BACKLOG, L, b, 0.0 if empty else d_backlog)
+
+        set_lane(out, oo + O_P_DC, L, b, p_it + p_cool - p_ups)
+        set_lane(out, oo + O_P_IT, L, b, p_it)
+        set_lane(out, oo + O_P_COOL, L, b, p_cool)
+        set_lane(out, oo + O_P_UPS, L, b, p_ups)
+        set_lane(out, oo + O_SOC, L, b, soc)
+        set_lane(out, oo + O_BACKLOG, L, b, backlog)
+        set_lane(out, oo + O_CMD, L, b, c_fast + r_sched + c_ups if active else 0.0)
+        set_lane(out, oo + O_ACTIVE, L, b, 1.0 if active else 0.0)
+        set_lane(out, oo + O_F_MEAS, L, b, df)
+        set_lane(out, oo + O_DEFER, L, b, r_it)
+
+
+@njit(**_JIT)
 def dc_eval(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, out, oo, lanes):
     """Derivatives ``dx`` [state units/s] and outputs ``out`` of one data center, all lanes.
 
@@ -152,142 +248,46 @@ def dc_eval(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, out, oo, lanes):
     df_held_hz[ho + b]: delayed controller input held over the step [Hz] (used if a delay is set).
     The lane loop is branch-free (selects of values already loaded), so that LLVM vectorises it.
     """
-    for b in range(lanes):
-        strategy = p[(po + P_STRATEGY) * lanes + b]
-        tau_meas = p[(po + P_TAU_MEAS) * lanes + b]
-        delayed = p[(po + P_DELAY_STEPS) * lanes + b] > 0.0
-        db = p[(po + P_DEADBAND) * lanes + b]
-        db_cont = p[(po + P_DB_CONT) * lanes + b] > 0.0
-        k_ups = p[(po + P_K_UPS) * lanes + b]
-        k_it = p[(po + P_K_IT) * lanes + b]
-        it0 = p[(po + P_IT0) * lanes + b]
-        curtail = p[(po + P_CURTAIL) * lanes + b]
-        inv_tau_it = p[(po + P_INV_TAU_IT) * lanes + b]
-        inv_tau_restore = p[(po + P_INV_TAU_RESTORE) * lanes + b]
-        inv_tau_sched = p[(po + P_INV_TAU_SCHED) * lanes + b]
-        sched_on = p[(po + P_SCHED_ON) * lanes + b] > 0.0
-        tau_cool = p[(po + P_TAU_COOL) * lanes + b]
-        pue = p[(po + P_PUE) * lanes + b]
-        inv_taper = p[(po + P_INV_TAPER) * lanes + b]
-        inv_eta_dis = p[(po + P_INV_ETA_DIS) * lanes + b]
-        eta_ch = p[(po + P_ETA_CH) * lanes + b]
-        recharge_mw = p[(po + P_RECHARGE_MW) * lanes + b]
-        recharge_target = p[(po + P_RECHARGE_TARGET) * lanes + b]
-        f_meas = x[(xo + S_FMEAS) * lanes + b]
-        r_fast = x[(xo + S_R_FAST) * lanes + b]
-        r_sched = x[(xo + S_R_SCHED) * lanes + b]
-        x_ups = x[(xo + S_P_UPS) * lanes + b]
-        x_cool = x[(xo + S_P_COOL) * lanes + b]
-        backlog = x[(xo + S_BACKLOG) * lanes + b]
-        raw = df_raw_hz[ro + b]
-        held = df_held_hz[ho + b]
-
-        # measurement
-        filtered = tau_meas > 0.0
-        d_meas = (raw - f_meas) * p[(po + P_INV_TAU_MEAS) * lanes + b]
-        dx[(xo + S_FMEAS) * lanes + b] = d_meas if filtered else 0.0
-        measured = f_meas if filtered else raw
-        df = held if delayed else measured
-
-        # deadband (Fig. 4): e is the deviation the droop acts on
-        active = (abs(df) > db) & (strategy > 0.0)
-        e_band = df - np.sign(df) * db if db_cont else df
-        e = e_band if active else 0.0
-        coordinated = strategy == 2.0
-        s_ups = -k_ups * e                         # UPS support demand [MW], + = discharge
-        s_it = -k_it * e if coordinated else 0.0
-
-        # power above nominal IT load available to catch up deferred work [MW]
-        headroom = min(p[(po + P_IT_PEAK) * lanes + b] - it0, p[(po + P_CATCHUP) * lanes + b])
-        resume = headroom * _clip(backlog * p[(po + P_INV_BACKLOG_TAPER) * lanes + b], 0.0, 1.0)
-
-        # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
-        fast_on = coordinated & active
-        c_fast = _clip(s_it, -resume, curtail) if fast_on else 0.0
-        inv_tau_fast = inv_tau_it if fast_on else inv_tau_restore
-        dx[(xo + S_R_FAST) * lanes + b] = (c_fast - r_fast) * inv_tau_fast
-
-        # slow scheduler: takes over the UPS share by deferring work; catches up when in band
-        lo_s = -resume - r_fast
-        hi_s = curtail - r_fast
-        c_sched_band = _clip(s_ups, min(lo_s, 0.0), max(hi_s, 0.0)) if active else -resume
-        c_sched = c_sched_band if (coordinated & sched_on) else 0.0
-        dx[(xo + S_R_SCHED) * lanes + b] = (c_sched - r_sched) * inv_tau_sched
-
-        # IT and cooling power; catch-up (r < 0) never exceeds what the queue holds, so the
-        # work done later equals the work deferred (the lag states may still be restoring)
-        r_it = max(r_fast + r_sched, -resume)
-        p_it = it0 - r_it
-        cool_target = (pue - 1.0) * p_it
-        cool_lag = tau_cool > 0.0
-        p_cool = x_cool if cool_lag else cool_target
-        d_cool = (cool_target - x_cool) * p[(po + P_INV_TAU_COOL) * lanes + b]
-        dx[(xo + S_P_COOL) * lanes + b] = d_cool if cool_lag else 0.0
-
-        # UPS: droop minus what the scheduler has taken over; recharge only inside the band
-        soc = x[(xo + S_E_BATT) * lanes + b] * p[(po + P_INV_E) * lanes + b]
-        c_droop = s_ups - r_sched if coordinated else s_ups
-        c_recharge = -recharge_mw * _clip((recharge_target - soc) * inv_taper, 0.0, 1.0)
-        c_ups = c_droop if active else c_recharge
-        c_ups = c_ups if strategy != 0.0 else 0.0
-        lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, lanes, b)
-        c_ups = _clip(c_ups, lo_u, hi_u)
-        p_ups = _clip(x_ups, lo_u, hi_u)
-        d_ups = (c_ups - x_ups) * p[(po + P_INV_TAU_UPS) * lanes + b]
-        windup = ((x_ups >= hi_u) & (d_ups > 0.0)) | ((x_ups <= lo_u) & (d_ups < 0.0))
-        dx[(xo + S_P_UPS) * lanes + b] = 0.0 if windup else d_ups     # non-windup limiter
-
-        # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
-        eff = inv_eta_dis if p_ups > 0.0 else eta_ch
-        dx[(xo + S_E_BATT) * lanes + b] = -p_ups * eff * (1.0 / 3600.0)
-
-        # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up
-        d_backlog = r_it * (1.0 / 3600.0)
-        empty = (backlog <= 0.0) & (d_backlog < 0.0)
-        dx[(xo + S_BACKLOG) * lanes + b] = 0.0 if empty else d_backlog
-
-        out[(oo + O_P_DC) * lanes + b] = p_it + p_cool - p_ups
-        out[(oo + O_P_IT) * lanes + b] = p_it
-        out[(oo + O_P_COOL) * lanes + b] = p_cool
-        out[(oo + O_P_UPS) * lanes + b] = p_ups
-        out[(oo + O_SOC) * lanes + b] = soc
-        out[(oo + O_BACKLOG) * lanes + b] = backlog
-        out[(oo + O_CMD) * lanes + b] = c_fast + r_sched + c_ups if active else 0.0
-        out[(oo + O_ACTIVE) * lanes + b] = 1.0 if active else 0.0
-        out[(oo + O_F_MEAS) * lanes + b] = df
-        out[(oo + O_DEFER) * lanes + b] = r_it
+    dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, xo, out, oo, lanes, lanes)
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def dc_clamp(x, xo, p, po, lanes):
-    """After a step: enforce the limits exactly and flush tiny values (avoid subnormals)."""
-    for b in range(lanes):
-        e_ups = p[(po + P_E_UPS) * lanes + b]
-        e_lo = min(p[(po + P_SOC_FLOOR) * lanes + b] * e_ups, p[(po + P_SOC0) * lanes + b] * e_ups)
-        e_hi = p[(po + P_SOC_MAX) * lanes + b] * e_ups
-        e_batt = _clip(x[(xo + S_E_BATT) * lanes + b], e_lo, e_hi)
-        backlog = x[(xo + S_BACKLOG) * lanes + b]
+@njit(**_JIT)
+def dc_limit(x, xo, p, po, stride, n_lanes):
+    """After a step: enforce the limits exactly and flush tiny values (avoid subnormals);
+    lanes ``b < n_lanes`` of rows ``stride`` wide (:func:`dc_clamp`: all ``lanes``)."""
+    L = stride
+    for b in range(n_lanes):
+        e_ups = lane(p, po + P_E_UPS, L, b)
+        e_lo = min(lane(p, po + P_SOC_FLOOR, L, b) * e_ups, lane(p, po + P_SOC0, L, b) * e_ups)
+        e_hi = lane(p, po + P_SOC_MAX, L, b) * e_ups
+        e_batt = clip(lane(x, xo + S_E_BATT, L, b), e_lo, e_hi)
+        backlog = lane(x, xo + S_BACKLOG, L, b)
         backlog = 0.0 if backlog < 0.0 else backlog
-        r_fast = x[(xo + S_R_FAST) * lanes + b]
-        r_sched = x[(xo + S_R_SCHED) * lanes + b]
-        it0 = p[(po + P_IT0) * lanes + b]
-        hi_r = p[(po + P_CURTAIL) * lanes + b]
-        lo_r = -(p[(po + P_IT_PEAK) * lanes + b] - it0)
+        r_fast = lane(x, xo + S_R_FAST, L, b)
+        r_sched = lane(x, xo + S_R_SCHED, L, b)
+        it0 = lane(p, po + P_IT0, L, b)
+        hi_r = lane(p, po + P_CURTAIL, L, b)
+        lo_r = -(lane(p, po + P_IT_PEAK, L, b) - it0)
         r_total = r_fast + r_sched
         r_low = r_sched + (lo_r - r_total) if r_total < lo_r else r_sched
         r_sched = r_sched - (r_total - hi_r) if r_total > hi_r else r_low
         p_it = it0 - (r_fast + r_sched)
-        x_cool = x[(xo + S_P_COOL) * lanes + b]
-        p_cool = x_cool if p[(po + P_TAU_COOL) * lanes + b] > 0.0 else \
-            (p[(po + P_PUE) * lanes + b] - 1.0) * p_it
-        soc = e_batt * p[(po + P_INV_E) * lanes + b]
-        lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, lanes, b)
-        x_ups = _clip(x[(xo + S_P_UPS) * lanes + b], lo_u, hi_u)
-        f_meas = x[(xo + S_FMEAS) * lanes + b]
-        x[(xo + S_FMEAS) * lanes + b] = 0.0 if abs(f_meas) < 1e-150 else f_meas
-        x[(xo + S_R_FAST) * lanes + b] = 0.0 if abs(r_fast) < 1e-150 else r_fast
-        x[(xo + S_R_SCHED) * lanes + b] = 0.0 if abs(r_sched) < 1e-150 else r_sched
-        x[(xo + S_P_UPS) * lanes + b] = 0.0 if abs(x_ups) < 1e-150 else x_ups
-        x[(xo + S_P_COOL) * lanes + b] = 0.0 if abs(x_cool) < 1e-150 else x_cool
-        x[(xo + S_E_BATT) * lanes + b] = 0.0 if abs(e_batt) < 1e-150 else e_batt
-        x[(xo + S_BACKLOG) * lanes + b] = 0.0 if abs(backlog) < 1e-150 else backlog
+        x_cool = lane(x, xo + S_P_COOL, L, b)
+        p_cool = x_cool if lane(p, po + P_TAU_COOL, L, b) > 0.0 else \
+            (lane(p, po + P_PUE, L, b) - 1.0) * p_it
+        soc = e_batt * lane(p, po + P_INV_E, L, b)
+        lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, L, b)
+        x_ups = clip(lane(x, xo + S_P_UPS, L, b), lo_u, hi_u)
+        set_lane(x, xo + S_FMEAS, L, b, flush_tiny(lane(x, xo + S_FMEAS, L, b)))
+        set_lane(x, xo + S_R_FAST, L, b, flush_tiny(r_fast))
+        set_lane(x, xo + S_R_SCHED, L, b, flush_tiny(r_sched))
+        set_lane(x, xo + S_P_UPS, L, b, flush_tiny(x_ups))
+        set_lane(x, xo + S_P_COOL, L, b, flush_tiny(x_cool))
+        set_lane(x, xo + S_E_BATT, L, b, flush_tiny(e_batt))
+        set_lane(x, xo + S_BACKLOG, L, b, flush_tiny(backlog))
+
+
+@njit(**_JIT)
+def dc_clamp(x, xo, p, po, lanes):
+    """After a step: enforce the limits exactly and flush tiny values (avoid subnormals)."""
+    dc_limit(x, xo, p, po, lanes, lanes)

@@ -13,7 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .datacenter import (FASTMATH, O_ACTIVE, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_IT0, P_P0)
+from .blocks import FASTMATH
+from .datacenter import O_ACTIVE, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_IT0, P_P0
 
 RECOVERY_BAND_HZ = 0.02
 ROCOF_WINDOW_S = 0.1
@@ -22,6 +23,15 @@ GRID_METRICS = ("nadir_hz", "nadir_time_s", "zenith_hz", "rocof_max_hz_per_s",
                 "recovery_time_s", "frequency_final_hz")
 DC_METRICS = ("dc_energy_mwh", "ups_energy_mwh", "ups_power_peak_mw", "ups_power_mean_mw",
               "it_reduction_peak_mw", "task_delay_ratio", "soc_min", "response_latency_s")
+# columns of metrics_grid / metrics_dc, looked up by name (the tuples above are the order)
+(MG_NADIR, MG_NADIR_T, MG_ZENITH, MG_ROCOF, MG_RECOVERY, MG_FINAL) = (
+    GRID_METRICS.index(name) for name in ("nadir_hz", "nadir_time_s", "zenith_hz",
+                                          "rocof_max_hz_per_s", "recovery_time_s",
+                                          "frequency_final_hz"))
+(MD_ENERGY, MD_UPS_E, MD_UPS_PEAK, MD_UPS_MEAN, MD_IT_PEAK, MD_DELAY, MD_SOC_MIN, MD_LATENCY) = (
+    DC_METRICS.index(name) for name in ("dc_energy_mwh", "ups_energy_mwh", "ups_power_peak_mw",
+                                        "ups_power_mean_mw", "it_reduction_peak_mw",
+                                        "task_delay_ratio", "soc_min", "response_latency_s"))
 
 # grid accumulator slots (the rocof ring buffer follows)
 (G_NADIR, G_NADIR_T, G_ZENITH, G_ROCOF, G_LAST_OUT, G_FINAL, G_COUNT, G_T_EVENT,
@@ -38,7 +48,7 @@ def rocof_lag_steps(step_s: float) -> int:
     return max(1, int(round(ROCOF_WINDOW_S / step_s)))
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def grid_metrics_init(g, go, t_event_s):
     """Reset the grid accumulator at offset ``go`` of ``g`` (G_HEADER slots + the ring)."""
     for j in range(G_HEADER):
@@ -76,23 +86,23 @@ def grid_metrics_update(g, go, k, t_s, f_hz, f0_hz, lag, step_s):
     g[go + G_T_LAST] = t_s
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def grid_metrics_finish(g, step_s, res):
     """Write the GRID_METRICS values into ``res``."""
-    res[0] = g[G_NADIR]
-    res[1] = g[G_NADIR_T]
-    res[2] = g[G_ZENITH]
-    res[3] = g[G_ROCOF]
+    res[MG_NADIR] = g[G_NADIR]
+    res[MG_NADIR_T] = g[G_NADIR_T]
+    res[MG_ZENITH] = g[G_ZENITH]
+    res[MG_ROCOF] = g[G_ROCOF]
     if g[G_LAST_OUT] == -np.inf:
-        res[4] = 0.0
+        res[MG_RECOVERY] = 0.0
     elif g[G_LAST_OUT] >= g[G_T_LAST] - 1e-9:
-        res[4] = np.nan                       # out of band at the end: never recovered
+        res[MG_RECOVERY] = np.nan             # out of band at the end: never recovered
     else:
-        res[4] = g[G_LAST_OUT] + step_s - g[G_T_EVENT]
-    res[5] = g[G_FINAL]
+        res[MG_RECOVERY] = g[G_LAST_OUT] + step_s - g[G_T_EVENT]
+    res[MG_FINAL] = g[G_FINAL]
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def dc_metrics_init(m, mo, t_event_s):
     """Reset one data center's accumulator: the D_SIZE slots from offset ``mo`` of ``m``."""
     for j in range(D_SIZE):
@@ -141,21 +151,21 @@ def dc_metrics_update(m, mo, t_s, dt_s, out, oo, p, po, lanes, b):
     m[mo + D_PREV_DEF] = defer
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def dc_metrics_finish(m, d, p, res):
     """Write the DC_METRICS values into ``res`` (energies in MWh)."""
     window_s = m[d, D_T_LAST] - m[d, D_T_EVENT]
-    res[0] = m[d, D_ENERGY] / 3600.0
-    res[1] = m[d, D_UPS_E] / 3600.0
-    res[2] = m[d, D_UPS_PEAK]
-    res[3] = m[d, D_UPS_ACT_SUM] / m[d, D_ACT_N] if m[d, D_ACT_N] > 0 else np.nan
-    res[4] = m[d, D_IT_PEAK]
-    res[5] = m[d, D_DEFER] / (p[d, P_IT0] * window_s) if window_s > 0 else 0.0
-    res[6] = m[d, D_SOC_MIN]
-    res[7] = m[d, D_LAT]
+    res[MD_ENERGY] = m[d, D_ENERGY] / 3600.0
+    res[MD_UPS_E] = m[d, D_UPS_E] / 3600.0
+    res[MD_UPS_PEAK] = m[d, D_UPS_PEAK]
+    res[MD_UPS_MEAN] = m[d, D_UPS_ACT_SUM] / m[d, D_ACT_N] if m[d, D_ACT_N] > 0 else np.nan
+    res[MD_IT_PEAK] = m[d, D_IT_PEAK]
+    res[MD_DELAY] = m[d, D_DEFER] / (p[d, P_IT0] * window_s) if window_s > 0 else 0.0
+    res[MD_SOC_MIN] = m[d, D_SOC_MIN]
+    res[MD_LATENCY] = m[d, D_LAT]
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def write_scenario_metrics(g, m, n_dc, p, step_s, ok, row, metrics_grid, metrics_dc):
     """Finish the accumulators of one scenario into row ``row`` of the metric arrays
     (NaN everywhere when the run failed, ``ok`` False)."""
