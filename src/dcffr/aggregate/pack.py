@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kernels import aggregate as K
+from ..kernels import aggregate as aggregate_kernel
+from ..kernels.common import METHODS
 from ..kernels.datacenter import N_PARAMS, pack_datacenter
 from ..models.grid import AggregateGrid
 from ..params import ScenarioError
@@ -71,11 +72,11 @@ def pack(scenarios: list[Scenario]) -> PackedBatch:
     profiles = [_merged_profile(s) for s in scenarios]
     n_prof_max = max(1, max(len(t) for t, _ in profiles))
 
-    grid = np.zeros((n, K.N_GRID))
-    gov = np.zeros((n, n_gov, K.N_GOV))
-    gov[:, :, K.GV_R] = 1.0          # padding rows (unused groups) stay well defined
-    gov[:, :, K.GV_T3] = 1.0
-    gov[:, :, K.GV_INV_T3] = 1.0
+    grid = np.zeros((n, aggregate_kernel.N_GRID))
+    gov = np.zeros((n, n_gov, aggregate_kernel.N_GOV))
+    gov[:, :, aggregate_kernel.GV_R] = 1.0   # padding rows (unused groups) stay well defined
+    gov[:, :, aggregate_kernel.GV_T3] = 1.0
+    gov[:, :, aggregate_kernel.GV_INV_T3] = 1.0
     dc = np.zeros((n, n_dc_max, N_PARAMS))
     n_dc = np.zeros(n, dtype=np.int64)
     step_t = np.full((n, n_step), np.inf)
@@ -86,22 +87,22 @@ def pack(scenarios: list[Scenario]) -> PackedBatch:
     for i, s in enumerate(scenarios):
         g = s.grid
         base = g.base_mw
-        grid[i, K.GR_F0] = g.f_nominal_hz
-        grid[i, K.GR_BASE] = base
-        grid[i, K.GR_H] = g.inertia_h_s
-        grid[i, K.GR_D] = g.damping_pu
-        grid[i, K.GR_SUM_SHARE] = sum(x.share for x in g.governor)
-        grid[i, K.GR_N_GOV] = len(g.governor)
-        grid[i, K.GR_T_EVENT] = s.first_event_time_s()
-        grid[i, K.GR_INV_2H] = 1.0 / (2.0 * g.inertia_h_s)
-        grid[i, K.GR_INV_BASE] = 1.0 / base
-        grid[i, K.GR_INV_SUM_SHARE] = 1.0 / grid[i, K.GR_SUM_SHARE]
+        grid[i, aggregate_kernel.GR_F0] = g.f_nominal_hz
+        grid[i, aggregate_kernel.GR_BASE] = base
+        grid[i, aggregate_kernel.GR_H] = g.inertia_h_s
+        grid[i, aggregate_kernel.GR_D] = g.damping_pu
+        grid[i, aggregate_kernel.GR_SUM_SHARE] = sum(x.share for x in g.governor)
+        grid[i, aggregate_kernel.GR_N_GOV] = len(g.governor)
+        grid[i, aggregate_kernel.GR_T_EVENT] = s.first_event_time_s()
+        grid[i, aggregate_kernel.GR_INV_2H] = 1.0 / (2.0 * g.inertia_h_s)
+        grid[i, aggregate_kernel.GR_INV_BASE] = 1.0 / base
+        grid[i, aggregate_kernel.GR_INV_SUM_SHARE] = 1.0 / grid[i, aggregate_kernel.GR_SUM_SHARE]
         if g.agc is not None:
-            grid[i, K.GR_AGC_ON] = 1.0
-            grid[i, K.GR_AGC_KI] = g.agc.ki_per_s
-            grid[i, K.GR_AGC_BETA] = g.agc_bias_pu()
-            grid[i, K.GR_AGC_MIN] = g.agc.p_min_mw / base
-            grid[i, K.GR_AGC_MAX] = g.agc.p_max_mw / base
+            grid[i, aggregate_kernel.GR_AGC_ON] = 1.0
+            grid[i, aggregate_kernel.GR_AGC_KI] = g.agc.ki_per_s
+            grid[i, aggregate_kernel.GR_AGC_BETA] = g.agc_bias_pu()
+            grid[i, aggregate_kernel.GR_AGC_MIN] = g.agc.p_min_mw / base
+            grid[i, aggregate_kernel.GR_AGC_MAX] = g.agc.p_max_mw / base
         for j, x in enumerate(g.governor):
             t2, t3 = x.lead_lag_s()
             t1 = x.governor_lag_s()
@@ -118,6 +119,6 @@ def pack(scenarios: list[Scenario]) -> PackedBatch:
         n_prof[i] = len(t)
         prof_t[i, :len(t)] = t
         prof_mw[i, :len(t)] = p
-    method = 0 if sim.method == "rk4" else 1
+    method = METHODS.index(sim.method)
     return PackedBatch(grid, gov, dc, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
                        sim.step_s, sim.n_steps(), method, sim.record_every)

@@ -15,8 +15,9 @@ MAX_DEVIATION_PU = 0.25
 #: per-scenario status codes written by the kernels (network: the network solve failed)
 STATUS_OK, STATUS_DIVERGED, STATUS_NETWORK = 0, 1, 2
 
-#: integration methods (``simulation.method`` = "rk4" | "trapezoidal")
-METHOD_RK4, METHOD_TRAPEZOIDAL = 0, 1
+#: integration methods (``simulation.method``); a kernel's method code indexes this
+METHODS = ("rk4", "trapezoidal")
+METHOD_RK4, METHOD_TRAPEZOIDAL = range(len(METHODS))
 
 #: governor kinds of the network model
 GOV_NONE, GOV_TGOV1, GOV_IEEEG1 = 0, 1, 2
