@@ -17,8 +17,11 @@ What is read (PSS/E v33 field order, program operation manual, "Power Flow Raw D
 * two-terminal / VSC / multi-terminal DC lines, FACTS devices, GNE devices, induction
   machines and three-winding transformers are *unsupported*: a non-empty section raises.
 
-DYR: ``GENCLS``, ``GENROU``, ``TGOV1``, ``IEEEG1`` records (``BUS 'MODEL' ID p1 p2 ... /``,
-records may span lines). Any other model name raises.
+DYR: ``GENCLS``, ``GENROU`` (machines), ``IEEEX1``, ``SEXS`` (exciters), ``IEEEST``
+(stabiliser), ``TGOV1``, ``IEEEG1`` (governors) records (``BUS 'MODEL' ID p1 p2 ... /``, records
+may span lines), each with its PSS/E parameter list (:data:`DYR_MODELS`) and range checks
+(:func:`_check_dyr_record`). Any other model name raises. Formats and conventions:
+``docs/machines.md``.
 
 All returned values are in the file's own units (MW, Mvar, kV, per unit on the stated
 bases); conversion to a common base is done in :mod:`dcffr.network.case`.
@@ -549,16 +552,30 @@ def read_raw(path: str | os.PathLike) -> RawCase:
 # ---------------------------------------------------------------------------------------
 
 #: parameter names per supported DYR model (after ``BUS 'MODEL' ID``), PSS/E order
+#: (program operation manual / model library; the meaning and unit of each field is given in
+#: the dataclasses of :mod:`dcffr.network.case` and in ``docs/machines.md``)
 DYR_MODELS: dict[str, tuple[str, ...]] = {
     "GENCLS": ("H", "D"),
     "GENROU": ("Td0p", "Td0pp", "Tq0p", "Tq0pp", "H", "D", "Xd", "Xq", "Xdp", "Xqp", "Xdpp",
                "Xl", "S10", "S12"),
+    "IEEEX1": ("TR", "KA", "TA", "TB", "TC", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF1",
+               "SWITCH", "E1", "SE1", "E2", "SE2"),
+    "SEXS": ("TA/TB", "TB", "K", "TE", "EMIN", "EMAX"),
+    "IEEEST": ("IC", "IB", "A1", "A2", "A3", "A4", "A5", "A6", "T1", "T2", "T3", "T4", "T5",
+               "T6", "KS", "LSMAX", "LSMIN", "VCU", "VCL"),
     "TGOV1": ("R", "T1", "VMAX", "VMIN", "T2", "T3", "Dt"),
     "IEEEG1": ("JBUS", "M", "K", "T1", "T2", "T3", "UO", "UC", "PMAX", "PMIN", "T4", "K1", "K2",
                "T5", "K3", "K4", "T6", "K5", "K6", "T7", "K7", "K8"),
 }
+#: fields that are not real numbers: integer codes and a machine identifier
+_DYR_KINDS = {("IEEEST", "IC"): _INT, ("IEEEST", "IB"): _INT, ("IEEEG1", "M"): _STR}
 MACHINE_MODELS = ("GENCLS", "GENROU")
+EXCITER_MODELS = ("IEEEX1", "SEXS")
+STABILISER_MODELS = ("IEEEST",)
 GOVERNOR_MODELS = ("TGOV1", "IEEEG1")
+_DYR_CLASS = {**{m: "machine" for m in MACHINE_MODELS}, **{m: "exciter" for m in EXCITER_MODELS},
+              **{m: "stabiliser" for m in STABILISER_MODELS},
+              **{m: "governor" for m in GOVERNOR_MODELS}}
 
 
 @dataclass(frozen=True)
@@ -569,6 +586,11 @@ class DyrRecord:
     params: dict = field(hash=False)
     line: int
 
+    @property
+    def label(self) -> str:
+        """``"<MODEL> at bus <bus> '<id>'"``, the prefix of every message about the record."""
+        return f"{self.model} at bus {self.bus} '{self.id}'"
+
 
 @dataclass(frozen=True)
 class DyrData:
@@ -578,8 +600,133 @@ class DyrData:
     def machines(self) -> tuple[DyrRecord, ...]:
         return tuple(r for r in self.records if r.model in MACHINE_MODELS)
 
+    def exciters(self) -> tuple[DyrRecord, ...]:
+        return tuple(r for r in self.records if r.model in EXCITER_MODELS)
+
+    def stabilisers(self) -> tuple[DyrRecord, ...]:
+        return tuple(r for r in self.records if r.model in STABILISER_MODELS)
+
     def governors(self) -> tuple[DyrRecord, ...]:
         return tuple(r for r in self.records if r.model in GOVERNOR_MODELS)
+
+
+def _check_saturation(bad, x1: tuple, s1: tuple, x2: tuple, s2: tuple) -> None:
+    """Two-point quadratic saturation data, each argument ``(name, value)``: none (both
+    factors 0) or a rising curve.
+
+    The quadratic ``S(x) = B (x - A)^2 / x`` passes through ``(x1, s1)`` and ``(x2, s2)`` with
+    ``A < x1`` only if ``0 < x1 s1 < x2 s2``. ``s1 = 0 < s2`` is refused: the quadratic would
+    start at ``x1`` while ANDES reads it as "no saturation" (its ``B`` is 0 when ``s1 = 0``).
+    """
+    (nx1, vx1), (ns1, vs1), (nx2, vx2), (ns2, vs2) = x1, s1, x2, s2
+    if vs1 == 0.0 and vs2 == 0.0:
+        return
+    if vs1 <= 0.0 or vs2 <= 0.0:
+        bad(f"{ns1} = {vs1}, {ns2} = {vs2}: give both saturation factors > 0, or both = 0 "
+            "(no saturation)")
+    if not 0.0 < vx1 < vx2:
+        bad(f"saturation points {nx1} = {vx1}, {nx2} = {vx2} must satisfy 0 < {nx1} < {nx2}")
+    if not vx1 * vs1 < vx2 * vs2:
+        bad(f"{ns1} = {vs1}, {ns2} = {vs2} at {nx1} = {vx1}, {nx2} = {vx2}: the quadratic "
+            f"saturation B (x - A)^2 / x needs {nx1}*{ns1} < {nx2}*{ns2}")
+
+
+def _check_dyr_record(rec: DyrRecord, path) -> None:
+    """Range checks that need no RAW data (the RAW cross-checks are in
+    :func:`dcffr.network.case.build_case`). Raises :class:`CaseFormatError` at the record's
+    line naming the field, its value and the valid range."""
+    p, m = rec.params, rec.model
+
+    def bad(msg):
+        raise CaseFormatError(path, rec.line, f"{rec.label}: {msg}")
+
+    def positive(*names, unit=" s"):
+        for n in names:
+            if not p[n] > 0:
+                bad(f"{n} = {p[n]} must be > 0{unit}")
+
+    def non_negative(*names, unit=" s"):
+        for n in names:
+            if not p[n] >= 0:
+                bad(f"{n} = {p[n]} must be >= 0{unit}")
+
+    def below(lo, hi, strict=True):
+        if not (p[lo] < p[hi] if strict else p[lo] <= p[hi]):
+            bad(f"{lo} = {p[lo]} must be {'<' if strict else '<='} {hi} = {p[hi]}")
+
+    def lead_lag(lead, lag):
+        # (1 + s lead) / (1 + s lag): a lead without a lag is an improper transfer function
+        if p[lag] == 0 and p[lead] > 0:
+            bad(f"{lead} = {p[lead]} with {lag} = 0: (1 + s{lead})/(1 + s{lag}) is improper; "
+                f"{lag} must be > 0 s when {lead} > 0 (both 0 bypasses the block)")
+
+    if m in MACHINE_MODELS:
+        positive("H")
+    if m == "GENROU":
+        positive("Td0p", "Td0pp", "Tq0p", "Tq0pp")
+        below("Td0pp", "Td0p")
+        below("Tq0pp", "Tq0p")
+        non_negative("D", unit=" pu")
+        positive("Xdpp", unit=" pu")
+        non_negative("Xl", unit=" pu")
+        for lo, hi in (("Xdpp", "Xdp"), ("Xdp", "Xd"), ("Xdpp", "Xqp"), ("Xqp", "Xq")):
+            below(lo, hi, strict=False)
+        below("Xl", "Xdp")          # (X''d - Xl)/(X'd - Xl) and its q-axis twin are used
+        below("Xl", "Xqp")
+        _check_saturation(bad, ("x1", 1.0), ("S10", p["S10"]), ("x2", 1.2), ("S12", p["S12"]))
+    elif m == "IEEEX1":
+        non_negative("TR", "TB", "TC")
+        positive("KA", unit="")
+        positive("TA", "TE", "TF1")
+        non_negative("KF", unit="")
+        lead_lag("TC", "TB")
+        below("VRMIN", "VRMAX")
+        if p["SWITCH"] not in (0.0, 1.0):
+            bad(f"SWITCH = {p['SWITCH']} must be 0 or 1 (it is not used: PSS/E does not "
+                "implement it)")
+        _check_saturation(bad, ("E1", p["E1"]), ("SE1", p["SE1"]), ("E2", p["E2"]),
+                          ("SE2", p["SE2"]))
+    elif m == "SEXS":
+        non_negative("TA/TB", unit="")
+        positive("TB")
+        positive("K", unit=" pu")
+        non_negative("TE")
+        below("EMIN", "EMAX")
+    elif m == "IEEEST":
+        if p["IC"] not in range(1, 7):
+            bad(f"IC = {p['IC']} must be an input signal code 1..6 (1 speed, 2 bus frequency, "
+                "3 electrical power, 4 accelerating power, 5 bus voltage, 6 dV/dt)")
+        if p["IB"] < 0:
+            bad(f"IB = {p['IB']} must be a bus number, or 0 for the unit's own terminal")
+        non_negative("A1", "A3", "A5", unit=" s")
+        non_negative("A2", "A4", "A6", unit=" s^2")
+        order = lambda a, b: 2 if p[b] > 0 else (1 if p[a] > 0 else 0)  # noqa: E731
+        if order("A5", "A6") > order("A1", "A2") + order("A3", "A4"):
+            bad(f"filter (1 + A5 s + A6 s^2)/((1 + A1 s + A2 s^2)(1 + A3 s + A4 s^2)) with "
+                f"A1..A6 = {tuple(p[f'A{k}'] for k in range(1, 7))} is improper")
+        non_negative("T1", "T2", "T3", "T4", "T5")
+        lead_lag("T1", "T2")
+        lead_lag("T3", "T4")
+        positive("T6")
+        below("LSMIN", "LSMAX")
+        non_negative("VCU", "VCL", unit=" pu (0: no cutoff)")
+        if p["VCU"] > 0 and p["VCL"] > 0:
+            below("VCL", "VCU")
+    elif m == "TGOV1":
+        positive("R", unit="")
+        positive("T3")
+        non_negative("T1", "T2")
+        below("VMIN", "VMAX", strict=False)
+    elif m == "IEEEG1":
+        if int(p["JBUS"]) != 0:
+            bad(f"a cross-compound unit (second machine JBUS = {int(p['JBUS'])}) is not "
+                "supported")
+        positive("T3")
+        non_negative("T1", "T2", "T4", "T5", "T6", "T7")
+        if sum(p[f"K{i}"] for i in range(1, 9)) <= 0:
+            bad("K1..K8 sum to <= 0")
+        if p["UC"] > 0 or p["UO"] < 0:
+            bad(f"need UC <= 0 <= UO (UC = {p['UC']}, UO = {p['UO']})")
 
 
 def _dyr_tokens(text: str) -> list[str]:
@@ -601,11 +748,12 @@ def _dyr_tokens(text: str) -> list[str]:
 
 
 def read_dyr(path: str | os.PathLike) -> DyrData:
-    """Read a DYR file with GENCLS, GENROU, TGOV1 and IEEEG1 records.
+    """Read a DYR file with GENCLS, GENROU, IEEEX1, SEXS, IEEEST, TGOV1 and IEEEG1 records.
 
     Raises :class:`CaseFormatError` (file:line of the record's first line) for an unknown
-    model, a wrong number of parameters, a non-numeric value, a record without its closing
-    ``/`` or a duplicate (model class, bus, id).
+    model, a wrong number of parameters, a non-numeric value, a parameter out of its range
+    (see :func:`_check_dyr_record`), a record without its closing ``/`` or a duplicate
+    (model class, bus, id).
     """
     lines = _logical_lines(path)
     records: list[DyrRecord] = []
@@ -649,17 +797,17 @@ def read_dyr(path: str | os.PathLike) -> DyrData:
         if len(vals) != len(names):
             raise CaseFormatError(path, ln, f"{model} at bus {bus} id '{ident}': expected "
                                   f"{len(names)} parameters ({' '.join(names)}), got {len(vals)}")
-        params = {}
-        for name, tok in zip(names, vals):
-            kind = _STR if (model == "IEEEG1" and name == "M") else _FLOAT
-            params[name] = _convert(tok, kind, name, path, ln)
-        cls = "machine" if model in MACHINE_MODELS else "governor"
+        params = {name: _convert(tok, _DYR_KINDS.get((model, name), _FLOAT), name, path, ln)
+                  for name, tok in zip(names, vals)}
+        cls = _DYR_CLASS[model]
         key = (cls, bus, ident)
         if key in seen:
             raise CaseFormatError(path, ln, f"second {cls} record for generator {bus} '{ident}' "
                                   f"(first on line {seen[key]})")
         seen[key] = ln
-        records.append(DyrRecord(model, bus, ident, params, ln))
+        rec = DyrRecord(model, bus, ident, params, ln)
+        _check_dyr_record(rec, path)
+        records.append(rec)
     if pending and " ".join(pending).strip():
         raise CaseFormatError(path, start, "DYR record is not terminated by '/'")
     return DyrData(str(path), tuple(records))

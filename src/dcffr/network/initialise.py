@@ -24,7 +24,15 @@ class MachineInit:
 
 
 def init_machines(case: NetworkCase, pf: PowerFlowResult) -> MachineInit:
-    """E' = V + (ra + jX'd)·I with I = conj(S/V) from the power flow (ANDES GENCLS init)."""
+    """E' = V + (ra + jX'd)·I with I = conj(S/V) from the power flow (ANDES GENCLS init).
+
+    Raises :class:`CaseDataError` for a case loaded with ``detailed_machines=True``: the
+    network kernel does not simulate GENROU, exciters or stabilisers yet.
+    """
+    if case.genrou or case.exciters or case.stabilisers:
+        raise CaseDataError(f"case {case.name!r} has detailed machine data (GENROU, exciters, "
+                            "stabilisers) that the network kernel does not simulate yet; load "
+                            "it with genrou_as_classical=True")
     nm = len(case.machines)
     e = np.zeros(nm); d = np.zeros(nm); pm = np.zeros(nm); yn = np.zeros(nm, complex)
     pt = np.zeros(nm); qt = np.zeros(nm)
