@@ -309,7 +309,7 @@ def test_sexs_ieeeg1_dyr():
     e = case.exciters[0]
     assert (e.ta_over_tb, e.tb_s, e.k_pu, e.te_s, e.emin_pu, e.emax_pu) == (0.1, 10, 100, 0.1, 0, 6)
     assert e.ta_s == pytest.approx(1.0)
-    assert _records(SEXS_G1)[(30, "GENROU")] [1] == _records(FULL)[(30, "GENROU")][1]
+    assert _records(SEXS_G1)[(30, "GENROU")][1] == _records(FULL)[(30, "GENROU")][1]
 
 
 @pytest.mark.parametrize("x1, s1, x2, s2", [(1.0, 0.1, 1.2, 0.4), (1.7, 0.5, 3.0, 2.0),
