@@ -55,7 +55,7 @@ def run_packed(pb: system.PackedBatch, record: bool):
                 bool(record), rocof_lag_steps(pb.step_s))
     outputs = K.Outputs(rec, mg, md, status, fail_t)
     if n <= K.LANES:       # one block: no thread pool (nor its compilation) needed
-        K.simulate_block(0, inputs, run, outputs)
+        K.simulate_block(0, *inputs, *run, *outputs)
     else:
         K.simulate_batch(inputs, run, outputs)
     return rec, mg, md, status, fail_t

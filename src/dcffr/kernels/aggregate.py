@@ -85,7 +85,7 @@ class Outputs(NamedTuple):
     fail_time: np.ndarray     # (n,) [s], NaN if ok
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _row(i):
     """Row offset i, visibly non-negative to LLVM: numba wraps negative indices, and that
     select makes the addresses of a lane loop non-affine, which stops vectorisation."""
@@ -195,10 +195,15 @@ def _clamp(x, gr, gv, n_gov, pb, n_dcs, lanes):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _simulate_block(i0, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
-                    step_s, n_steps, method, record_every, record, rocof_lag,
-                    rec, metrics_grid, metrics_dc, status, fail_time):
-    """Simulate the block of scenarios from i0 (the fields of the groups, unpacked)."""
+def simulate_block(i0, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
+                   step_s, n_steps, method, record_every, record, rocof_lag,
+                   rec, metrics_grid, metrics_dc, status, fail_time):
+    """Simulate the block of scenarios from i0 (at most LANES of them); the arguments are
+    the fields of :class:`Inputs`, :class:`Run` and :class:`Outputs`, in order.
+
+    Inlined into the parallel loop of :func:`simulate_batch`; called directly (from Python)
+    for a single block, it compiles without the thread pool and its passes.
+    """
     n = grid.shape[0]
     n_gov = gov.shape[1]
     nd = dcp.shape[1]
@@ -373,17 +378,7 @@ def simulate_batch(inputs, run, outputs):
     rec, metrics_grid, metrics_dc, status, fail_time = outputs
     n_blocks = (grid.shape[0] + LANES - 1) // LANES
     for blk in prange(n_blocks):
-        _simulate_block(blk * LANES, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw,
-                        n_prof, step_s, n_steps, method, record_every, record, rocof_lag,
-                        rec, metrics_grid, metrics_dc, status, fail_time)
+        simulate_block(blk * LANES, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw,
+                       n_prof, step_s, n_steps, method, record_every, record, rocof_lag,
+                       rec, metrics_grid, metrics_dc, status, fail_time)
 
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def simulate_block(i0, inputs, run, outputs):
-    """Simulate the one block of scenarios from i0 (at most LANES) on this thread."""
-    grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof = inputs
-    step_s, n_steps, method, record_every, record, rocof_lag = run
-    rec, metrics_grid, metrics_dc, status, fail_time = outputs
-    _simulate_block(i0, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof,
-                    step_s, n_steps, method, record_every, record, rocof_lag,
-                    rec, metrics_grid, metrics_dc, status, fail_time)

@@ -110,9 +110,10 @@ def pack_datacenter(dc: DataCenter, step_s: float) -> np.ndarray:
 
 
 _JIT = dict(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+_JIT_LLVM_INLINED = dict(cache=True, error_model="numpy", fastmath=FASTMATH)  # small: LLVM inlines
 
 
-@njit(**_JIT)
+@njit(**_JIT_LLVM_INLINED)
 def dc_initial_state(x, xo, p, po, lanes, b):
     """Steady pre-event state of lane b: no reduction, UPS idle, SOC at soc_initial, empty queue."""
     for j in range(N_STATES):
@@ -122,7 +123,7 @@ def dc_initial_state(x, xo, p, po, lanes, b):
              lane(p, po + P_SOC0, lanes, b) * lane(p, po + P_E_UPS, lanes, b))
 
 
-@njit(**_JIT)
+@njit(**_JIT_LLVM_INLINED)
 def measured_hz(x, xo, p, po, df_raw_hz, lanes, b):
     """Frequency deviation of lane b after the measurement filter (before any delay) [Hz]."""
     if lane(p, po + P_TAU_MEAS, lanes, b) > 0.0:
@@ -130,7 +131,7 @@ def measured_hz(x, xo, p, po, df_raw_hz, lanes, b):
     return df_raw_hz
 
 
-@njit(**_JIT)
+@njit(**_JIT_LLVM_INLINED)
 def _ups_limits(soc, facility_load_mw, p, po, lanes, b):
     """UPS power limits of lane b [MW] from its parameter rows (:func:`blocks.ups_limits`)."""
     return ups_limits(soc, facility_load_mw, lane(p, po + P_UPS_MAX, lanes, b),
