@@ -34,7 +34,7 @@ def run_packed(pb: PackedBatch, record: bool):
                                int(pb.record_every), bool(record), rocof_lag_steps(pb.step_s))
     outputs = aggregate_kernel.Outputs(rec, mg, md, status, fail_t)
     if n <= aggregate_kernel.LANES:       # one block: no thread pool (nor its compilation) needed
-        aggregate_kernel.simulate_block(0, inputs, run, outputs)
+        aggregate_kernel.simulate_block(0, *inputs, *run, *outputs)
     else:
         aggregate_kernel.simulate_batch(inputs, run, outputs)
     return rec, mg, md, status, fail_t
