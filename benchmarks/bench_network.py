@@ -104,29 +104,35 @@ def bench_batch(method):
 
 
 def _kernel_args(case, scenarios):
-    """The arguments ``simulate_network`` passes to the compiled batch kernel."""
+    """The named argument groups ``simulate_network`` passes to the compiled batch kernel."""
     from dcffr.kernels import network as network_kernel
     captured = {}
     orig = network_kernel.simulate_network_batch
 
-    def capture(*args):
-        captured["args"] = args
-        return orig(*args)
+    def capture(*groups):
+        captured["groups"] = groups
+        return orig(*groups)
     network_kernel.simulate_network_batch = capture
     try:
         simulate_network(case, scenarios, buses=(18,))
     finally:
         network_kernel.simulate_network_batch = orig
-    return captured["args"]
+    return captured["groups"]
 
 
-def _best_kernel_time(args, repeat):
+def _fresh_copy(groups):
+    """The argument groups with every array copied (the kernel writes some in place)."""
+    return tuple(type(g)(*(v.copy() if isinstance(v, np.ndarray) else v for v in g))
+                 for g in groups)
+
+
+def _best_kernel_time(groups, repeat):
     from dcffr.kernels import network as network_kernel
     best = float("inf")
     for _ in range(repeat + 1):           # the first call only warms up
-        a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
+        fresh = _fresh_copy(groups)
         t0 = time.perf_counter()
-        network_kernel.simulate_network_batch(*a)
+        network_kernel.simulate_network_batch(*fresh)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -134,20 +140,16 @@ def _best_kernel_time(args, repeat):
 def bench_kernel(repeat):
     """Kernel alone on one thread: (single run best [s], batch of 100 best [s], n_steps,
     single run with the Jacobian refreshed only at events and slow solves [s])."""
-    import inspect
-
     import numba
-    from dcffr.kernels import network as network_kernel
-    names = list(inspect.signature(network_kernel.simulate_network_batch.py_func).parameters)
     case = load_ieee39()
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
-        args = _kernel_args(case, [NetworkScenario(events=(GeneratorTrip(5.0, 37),))])
-        n_steps = args[names.index("n_steps")]
-        single = _best_kernel_time(args, repeat)
-        rare = list(args)
-        rare[names.index("refresh_every")] = n_steps + 1
+        groups = _kernel_args(case, [NetworkScenario(events=(GeneratorTrip(5.0, 37),))])
+        *rest, settings, out = groups
+        n_steps = settings.n_steps
+        single = _best_kernel_time(groups, repeat)
+        rare = (*rest, settings._replace(refresh_every=n_steps + 1), out)
         single_rare = _best_kernel_time(rare, repeat)
         batch = _best_kernel_time(_kernel_args(case, batch_scenarios()), max(1, repeat // 4))
     finally:

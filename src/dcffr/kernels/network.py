@@ -46,6 +46,7 @@ State of one scenario (``omega`` stored as ``dw = omega - 1``)::
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -67,6 +68,106 @@ N_GOV_STATES = 6
 INCREMENT_FACTOR = 100.0
 # solver statistics columns
 ST_NEWTON, ST_REFRESH, ST_MAXIT = 0, 1, 2
+
+
+# ---------------------------------------------------------------------------------------
+# the kernel's arguments: a few named groups of arrays and numbers (numba typed tuples)
+# ---------------------------------------------------------------------------------------
+
+class NetworkArrays(NamedTuple):
+    """The Kron-reduced network, shared by the batch; per unit on ``base_mva``.
+
+    Nodes of the reduced matrices: the ``n_bus`` retained buses, then the ``n_mach`` machine
+    EMF nodes; one matrix per topology the batch's events reach (0: the intact network).
+    """
+
+    y_cfg: np.ndarray       #: (n_topology, n_node, n_node) complex reduced admittance [pu]
+    g_cfg: np.ndarray       #: (n_topology, n_node, n_node) its real part, C-contiguous [pu]
+    b_cfg: np.ndarray       #: (n_topology, n_node, n_node) its imaginary part [pu]
+    y0: np.ndarray          #: (2 n_bus) initial network unknowns [angle (rad), |V| (pu)]
+    load_zip: np.ndarray    #: (n_scen, n_bus, 6) load polynomial P0, P1, P2, Q0, Q1, Q2 [pu]
+    p_gen: np.ndarray       #: (n_bus) injection of the units without a machine [pu]
+    q_gen: np.ndarray       #: (n_bus) their reactive injection (0 at PV buses) [pu]
+    pv_units: np.ndarray    #: (n_bus) int, number of voltage-controlling units at the bus
+    v_set: np.ndarray       #: (n_bus) voltage set point of PV buses [pu]
+    v0: np.ndarray          #: (n_bus) power-flow |V| (load-step conversion) [pu]
+    load_model: int         #: LM_POWER | LM_CURRENT | LM_IMPEDANCE
+    base_mva: float         #: system base [MVA]
+    f0_hz: float            #: nominal frequency [Hz]
+
+
+class MachineArrays(NamedTuple):
+    """Classical machines and their governors (machine base unless stated)."""
+
+    emf: np.ndarray         #: (n_mach) internal EMF magnitude [pu]
+    delta0: np.ndarray      #: (n_mach) initial rotor angle [rad]
+    inertia_h_s: np.ndarray  #: (n_scen, n_mach) inertia constant H [s]
+    mbase: np.ndarray       #: (n_mach) machine base / system base [1]
+    damping: np.ndarray     #: (n_mach) damping D [pu power / pu speed]
+    pm0: np.ndarray         #: (n_mach) initial mechanical power [pu machine base]
+    gov_kind: np.ndarray    #: (n_mach) int, GOV_NONE | GOV_TGOV1 | GOV_IEEEG1
+    gov_par: np.ndarray     #: (n_mach, N_GOV_PAR) governor parameters (kernels.common slots)
+
+
+class MeterArrays(NamedTuple):
+    """Bus-frequency meters (ANDES BusFreq)."""
+
+    bus_pos: np.ndarray     #: (n_meter) int, position of the metered bus among retained buses
+    tf_s: float             #: angle filter time constant Tf [s]
+    tw_s: float             #: washout time constant Tw [s]
+
+
+class DataCenterArrays(NamedTuple):
+    """Data centers of each scenario (rows past ``count`` are unused)."""
+
+    params: np.ndarray      #: (n_scen, n_dc_max, N_PARAMS) packed rows (kernels.datacenter)
+    bus_pos: np.ndarray     #: (n_scen, n_dc_max) int, position of the bus among retained buses
+    meter: np.ndarray       #: (n_scen, n_dc_max) int, meter driving it, -1: the COI
+    count: np.ndarray       #: (n_scen) int, data centers in the scenario
+
+
+class EventArrays(NamedTuple):
+    """Events of each scenario, sorted by step (rows past ``count`` are unused)."""
+
+    step: np.ndarray        #: (n_scen, n_ev_max) int, step at whose start the event acts
+    kind: np.ndarray        #: (n_scen, n_ev_max) int, EV_* kind
+    target: np.ndarray      #: (n_scen, n_ev_max) int, machine, or retained-bus position
+    value: np.ndarray       #: (n_scen, n_ev_max) size [pu]: load step (system base),
+    #: mechanical step (machine base), static unit's P (system base)
+    value2: np.ndarray      #: (n_scen, n_ev_max) static unit's Q [pu system base]
+    topology: np.ndarray    #: (n_scen, n_ev_max) int, network topology after a trip
+    count: np.ndarray       #: (n_scen) int, events in the scenario
+    first_s: np.ndarray     #: (n_scen) time of the first event, start of the metrics [s]
+
+
+class RunSettings(NamedTuple):
+    """Integration, network solve, recording and metric settings of the batch."""
+
+    step_s: float           #: fixed step h [s]
+    n_steps: int            #: steps to run
+    method: int             #: METHOD_RK4 | METHOD_TRAPEZOIDAL
+    tol_pu: float           #: Newton tolerance on the mismatch [pu]
+    max_iter: int           #: Newton iterations before the Jacobian is refreshed
+    refresh_every: int      #: steps between periodic Jacobian refreshes
+    record: bool            #: record trajectories at all
+    record_every: int       #: record every this many steps
+    record_machines: bool   #: record P_e and P_m per machine
+    record_datacenters: bool  #: record the data-center outputs
+    metrics_meter: int      #: meter the event metrics are taken on, -1: the COI
+    rocof_lag: int          #: samples of the RoCoF window
+
+
+class OutputArrays(NamedTuple):
+    """Arrays the kernel writes (allocated by the caller)."""
+
+    frequency_hz: np.ndarray  #: (n_scen, n_rec, 1 + n_meter) COI, then each meter [Hz]
+    machines_mw: np.ndarray   #: (n_scen, n_rec, 2 n_mach) P_e, then P_m, per machine [MW]
+    datacenter: np.ndarray    #: (n_scen, n_rec, n_dc_max, N_OUT) kernels.datacenter outputs
+    metrics_grid: np.ndarray  #: (n_scen, len(GRID_METRICS))
+    metrics_dc: np.ndarray    #: (n_scen, n_dc_max, len(DC_METRICS))
+    status: np.ndarray        #: (n_scen) int, STATUS_*
+    fail_time_s: np.ndarray   #: (n_scen) time of a failure [s], NaN if none
+    solver_stats: np.ndarray  #: (n_scen, 3) Newton iterations, refreshes, max iterations
 
 
 # ---------------------------------------------------------------------------------------
@@ -522,17 +623,27 @@ def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
 # ---------------------------------------------------------------------------------------
 
 @njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def _simulate_one(
-        si, Ycfg, Gcfg, Bcfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
-        emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
-        mon_pos, tf, tw, f0,
-        dcp, dc_bus, dc_mon, n_dc,
-        ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
-        step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
-        rec_f, rec_m, record_machines, rec_dc, record_dc, record,
-        t_event, metrics_mon, rocof_lag, metrics_grid, metrics_dc,
-        status, fail_time, stats):
+def _simulate_one(si, network, machines, meters, datacenters, events, settings, out):
     """One scenario of :func:`simulate_network_batch` (serial; compiled once)."""
+    Ycfg, Gcfg, Bcfg = network.y_cfg, network.g_cfg, network.b_cfg
+    y0, zip0, pgen0, qgen0 = network.y0, network.load_zip, network.p_gen, network.q_gen
+    pv0, vset, v0, load_model = network.pv_units, network.v_set, network.v0, network.load_model
+    base_mva, f0 = network.base_mva, network.f0_hz
+    emf, delta0, h_mach, sn_pu = machines.emf, machines.delta0, machines.inertia_h_s, machines.mbase
+    damp, pm0, gov_kind, gov_par = machines.damping, machines.pm0, machines.gov_kind, machines.gov_par
+    mon_pos, tf, tw = meters.bus_pos, meters.tf_s, meters.tw_s
+    dcp, dc_bus, dc_mon, n_dc = (datacenters.params, datacenters.bus_pos, datacenters.meter,
+                                 datacenters.count)
+    ev_step, ev_kind, ev_target, ev_value = events.step, events.kind, events.target, events.value
+    ev_value2, ev_cfg, n_ev, t_event = events.value2, events.topology, events.count, events.first_s
+    step_s, n_steps, method = settings.step_s, settings.n_steps, settings.method
+    tol, max_iter, refresh_every = settings.tol_pu, settings.max_iter, settings.refresh_every
+    record, record_every = settings.record, settings.record_every
+    record_machines, record_dc = settings.record_machines, settings.record_datacenters
+    metrics_mon, rocof_lag = settings.metrics_meter, settings.rocof_lag
+    rec_f, rec_m, rec_dc = out.frequency_hz, out.machines_mw, out.datacenter
+    metrics_grid, metrics_dc = out.metrics_grid, out.metrics_dc
+    status, fail_time, stats = out.status, out.fail_time_s, out.solver_stats
     nn = pv0.shape[0]
     nm = emf.shape[0]
     n_mon = mon_pos.shape[0]
@@ -977,31 +1088,12 @@ def _simulate_one(
 
 
 @njit(parallel=True, cache=True, error_model='numpy')
-def simulate_network_batch(
-        Ycfg, Gcfg, Bcfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
-        emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
-        mon_pos, tf, tw, f0,
-        dcp, dc_bus, dc_mon, n_dc,
-        ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
-        step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
-        rec_f, rec_m, record_machines, rec_dc, record_dc, record,
-        t_event, metrics_mon, rocof_lag, metrics_grid, metrics_dc,
-        status, fail_time, stats):
-    """Simulate every scenario of a batch (``prange`` over scenarios).
+def simulate_network_batch(network, machines, meters, datacenters, events, settings, out):
+    """Simulate every scenario of a batch (``prange`` over scenarios) into ``out``.
 
-    Shapes: ``Ycfg (n_cfg, nn+nm, nn+nm)`` complex; ``y0 (2nn)``; ``zip0 (ns, nn, 6)``;
-    ``pgen0, qgen0, vset, v0 (nn)``; ``pv0 (nn)`` int (PV units per bus); machine arrays
-    ``(nm)`` except ``h_mach (ns, nm)``; ``gov_par (nm, 24)``; ``mon_pos (n_mon)``;
-    ``dcp (ns, nd, N_PARAMS)``, ``dc_bus, dc_mon (ns, nd)``, ``n_dc (ns)``; event arrays
-    ``(ns, n_ev_max)``, ``n_ev (ns)``. Records: ``rec_f (ns, n_rec, 1 + n_mon)`` [Hz] (COI,
-    then meters), ``rec_m (ns, n_rec, 2 nm)`` [MW] (P_e, P_m), ``rec_dc (ns, n_rec, nd, N_OUT)``.
+    The arguments are the named groups above (:class:`NetworkArrays`, :class:`MachineArrays`,
+    :class:`MeterArrays`, :class:`DataCenterArrays`, :class:`EventArrays`,
+    :class:`RunSettings`, :class:`OutputArrays`); their docstrings give shapes and units.
     """
-    for si in prange(zip0.shape[0]):
-        _simulate_one(si, Ycfg, Gcfg, Bcfg, y0, zip0, pgen0, qgen0, pv0, vset, v0, base_mva,
-                      emf, delta0, h_mach, sn_pu, damp, pm0, gov_kind, gov_par,
-                      mon_pos, tf, tw, f0, dcp, dc_bus, dc_mon, n_dc,
-                      ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, load_model,
-                      step_s, n_steps, method, record_every, tol, max_iter, refresh_every,
-                      rec_f, rec_m, record_machines, rec_dc, record_dc, record,
-                      t_event, metrics_mon, rocof_lag, metrics_grid, metrics_dc,
-                      status, fail_time, stats)
+    for si in prange(network.load_zip.shape[0]):
+        _simulate_one(si, network, machines, meters, datacenters, events, settings, out)

@@ -21,11 +21,13 @@ from ..kernels import network as network_kernel
 from ..kernels.common import METHOD_RK4, METHOD_TRAPEZOIDAL, STATUS_OK
 from ..kernels.datacenter import N_OUT, N_PARAMS, OUTPUT_NAMES, P_P0
 from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
-from .case import LOAD_MODELS, STATIC_GEN_MODES, CaseDataError, NetworkCase, bus_load_zip, scale_inertia
+from .case import (LOAD_MODELS, STATIC_GEN_MODES, CaseDataError, NetworkCase, bus_load_zip,
+                   scale_inertia)
 from .events import GeneratorTrip, LineTrip, LoadStep, MechanicalPowerStep
 from .initialise import governor_arrays, init_machines
 from .kron import kron_reduce, machine_norton_ybus
 from .powerflow import solve_power_flow
+
 
 @dataclass(frozen=True)
 class NetworkDataCenter:
@@ -101,14 +103,8 @@ class NetworkResult:
 
 
 # ---------------------------------------------------------------------------------------
-# assembly
+# simulate_network = validate -> assemble -> pack -> run -> unpack
 # ---------------------------------------------------------------------------------------
-
-def _as_int_bus(name, b):
-    if isinstance(b, bool) or not isinstance(b, (int, np.integer)):
-        raise ValueError(f"{name} = {b!r}: must be an integer bus number")
-    return int(b)
-
 
 def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | NetworkScenario,
                      *, duration_s: float = 60.0, step_s: float = 0.01,
@@ -135,6 +131,46 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     ``max_iter`` iterations without convergence or a solve needing more than 3, and every
     ``refresh_every`` steps (``docs/network.md`` §3).
     """
+    scenarios, opts = _validate(
+        scenarios, duration_s=duration_s, step_s=step_s, load_model=load_model,
+        static_gen_mode=static_gen_mode, buses=tuple(buses), meter_tf_s=meter_tf_s,
+        meter_tw_s=meter_tw_s, record_every=record_every, record_machines=record_machines,
+        record_datacenters=record_datacenters, record=record, metrics_bus=metrics_bus,
+        method=method, tol_pu=tol_pu, max_iter=max_iter, refresh_every=refresh_every)
+    assembly = _assemble(case, scenarios, opts)
+    kernel_args = _pack(assembly, scenarios, opts)
+    _run(kernel_args)
+    return _unpack(assembly, kernel_args, opts)
+
+
+@dataclass(frozen=True)
+class _Options:
+    """The checked keyword arguments of :func:`simulate_network` (units there), plus the
+    step count and the kernel's method code they imply."""
+
+    duration_s: float
+    step_s: float
+    load_model: str
+    static_gen_mode: str
+    buses: tuple
+    meter_tf_s: float
+    meter_tw_s: float
+    record_every: int
+    record_machines: bool           #: already False when ``record`` is False
+    record_datacenters: bool        #: already False when ``record`` is False
+    record: bool
+    metrics_bus: int | None
+    method: str
+    tol_pu: float
+    max_iter: int
+    refresh_every: int
+    n_steps: int = 0                #: duration_s / step_s
+    method_code: int = METHOD_RK4   #: kernels.common.METHOD_*
+
+
+def _validate(scenarios, **kw) -> tuple[list[NetworkScenario], _Options]:
+    """Check the scenario list and the options (``ValueError`` naming the argument, its value
+    and the valid range); return the scenarios as a list and the options."""
     if isinstance(scenarios, NetworkScenario):
         scenarios = [scenarios]
     scenarios = list(scenarios)
@@ -143,39 +179,70 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
     for i, sc in enumerate(scenarios):
         if not isinstance(sc, NetworkScenario):
             raise ValueError(f"scenarios[{i}] = {type(sc).__name__}: must be a NetworkScenario")
-    if load_model not in LOAD_MODELS:
-        raise ValueError(f"load_model = {load_model!r}: must be one of {', '.join(LOAD_MODELS)}")
-    if static_gen_mode not in STATIC_GEN_MODES:
-        raise ValueError(f"static_gen_mode = {static_gen_mode!r}: must be one of "
+    if kw["load_model"] not in LOAD_MODELS:
+        raise ValueError(f"load_model = {kw['load_model']!r}: must be one of "
+                         f"{', '.join(LOAD_MODELS)}")
+    if kw["static_gen_mode"] not in STATIC_GEN_MODES:
+        raise ValueError(f"static_gen_mode = {kw['static_gen_mode']!r}: must be one of "
                          f"{', '.join(STATIC_GEN_MODES)}")
-    for name, val, lo, hi in (("step_s", step_s, 1e-4, 0.1), ("duration_s", duration_s, 0.0, 1e5),
-                              ("meter_tf_s", meter_tf_s, 1e-4, 10.0),
-                              ("meter_tw_s", meter_tw_s, 1e-4, 10.0),
-                              ("tol_pu", tol_pu, 1e-14, 1e-3)):
+    for name, lo, hi in (("step_s", 1e-4, 0.1), ("duration_s", 0.0, 1e5),
+                         ("meter_tf_s", 1e-4, 10.0), ("meter_tw_s", 1e-4, 10.0),
+                         ("tol_pu", 1e-14, 1e-3)):
+        val = kw[name]
         if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) \
                 or not (lo <= val <= hi) or (name == "duration_s" and val <= 0):
             raise ValueError(f"{name} = {val!r}: must be a number in [{lo}, {hi}]")
-    if method not in ("rk4", "trapezoidal"):
-        raise ValueError(f"method = {method!r}: must be 'rk4' or 'trapezoidal'")
-    meth = METHOD_RK4 if method == "rk4" else METHOD_TRAPEZOIDAL
-    for name, val, lo, hi in (("record_every", record_every, 1, None),
-                              ("max_iter", max_iter, 1, 100),
-                              ("refresh_every", refresh_every, 1, None)):
+    if kw["method"] not in ("rk4", "trapezoidal"):
+        raise ValueError(f"method = {kw['method']!r}: must be 'rk4' or 'trapezoidal'")
+    for name, lo, hi in (("record_every", 1, None), ("max_iter", 1, 100),
+                         ("refresh_every", 1, None)):
+        val = kw[name]
         if isinstance(val, bool) or not isinstance(val, int) or val < lo \
                 or (hi is not None and val > hi):
             valid = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
             raise ValueError(f"{name} = {val!r}: must be {valid}")
+    duration_s, step_s = kw["duration_s"], kw["step_s"]
     n_steps = int(round(duration_s / step_s))
     if abs(n_steps * step_s - duration_s) > 1e-9 * max(1.0, duration_s):
         raise ValueError(f"duration_s = {duration_s}: must be a whole number of steps of "
                          f"step_s = {step_s}")
+    record = bool(kw.pop("record"))
+    return scenarios, _Options(
+        **{**kw, "record_machines": bool(kw["record_machines"] and record),
+           "record_datacenters": bool(kw["record_datacenters"] and record)},
+        record=record, n_steps=n_steps,
+        method_code=METHOD_RK4 if kw["method"] == "rk4" else METHOD_TRAPEZOIDAL)
 
-    sb = case.base_mva
+
+@dataclass
+class _Assembly:
+    """What the scenarios of one call need of the case: its power flow and machines, the
+    retained buses, the data centers and events resolved to indices, the topologies and their
+    Kron-reduced admittance matrices. Bus indices are the case's (0-based), retained positions
+    index :attr:`retained`."""
+
+    case: NetworkCase
+    pf: object                      #: powerflow.PowerFlowResult
+    machines: object                #: initialise.MachineInit
+    gov_kind: np.ndarray            #: (n_mach) GOV_*
+    gov_par: np.ndarray             #: (n_mach, N_GOV_PAR)
+    static_gens: list               #: generators without a machine
+    retained: list                  #: bus indices kept in the reduced network, sorted
+    position: dict                  #: bus index -> retained position
+    metered: list                   #: bus indices of the meters, in meter order
+    datacenters: list               #: per scenario: [(bus index, packed row, signal)]
+    events: list                    #: per scenario: [(step, kind, target, value_pu, extra)]
+    event_topology: list            #: per scenario and event: topology index, -1 if none
+    y_reduced: np.ndarray           #: (n_topology, n_node, n_node) Kron-reduced matrices [pu]
+
+
+def _assemble(case: NetworkCase, scenarios: list[NetworkScenario], opts: _Options) -> _Assembly:
+    """Solve the power flow, initialise the machines, resolve the data centers and events,
+    choose the retained buses and Kron-reduce every topology the events reach."""
     pf = solve_power_flow(case)
     mi = init_machines(case, pf)
     gov_kind, gov_par = governor_arrays(case, mi)
-    nm = len(case.machines)
-    if nm == 0:
+    if len(case.machines) == 0:
         raise CaseDataError(f"case {case.name!r} has no dynamic machine records")
     gen_machine = {m.gen: k for k, m in enumerate(case.machines)}
     slack_gens = [g for g in range(len(case.gen_bus)) if case.gen_bus[g] == case.slack]
@@ -183,215 +250,299 @@ def simulate_network(case: NetworkCase, scenarios: Sequence[NetworkScenario] | N
         raise CaseDataError(f"swing bus {case.bus_numbers[case.slack]}: its generator has no "
                             "dynamic record (ANDES would hold it as an infinite bus; this "
                             "simulator needs a machine there)")
-
-    # ---- retained buses: loads, static units, data centers, meters, load steps
-    zip_bus = bus_load_zip(case)
     static_gens = [g for g in range(len(case.gen_bus)) if g not in gen_machine]
-    load_buses = set(int(b) for b in np.nonzero(np.abs(zip_bus).sum(axis=1) > 0)[0])
+    metered = _metered_buses(case, opts)
+    datacenters = [_resolve_datacenters(case, sc, i, opts.step_s, metered)
+                   for i, sc in enumerate(scenarios)]
+    events = [_resolve_events(case, sc.events, i, gen_machine, opts.n_steps, opts.step_s)
+              for i, sc in enumerate(scenarios)]
+
+    # retained buses: loads, static units, data centers, meters, load steps
+    load_buses = set(int(b) for b in np.nonzero(np.abs(bus_load_zip(case)).sum(axis=1) > 0)[0])
     # constant-impedance loads are linear: they go into the admittance matrix and their buses
     # are eliminated unless something else needs them (a much smaller network to solve)
-    keep = set() if load_model == "constant_impedance" else set(load_buses)
+    keep = set() if opts.load_model == "constant_impedance" else set(load_buses)
     keep |= set(int(case.gen_bus[g]) for g in static_gens)
+    keep |= set(metered)
+    keep |= {ev[2] for evs in events for ev in evs if ev[1] == network_kernel.EV_LOAD_STEP}
+    retained = sorted(keep)
+
+    topologies, event_topology = _topologies(events)
+    keep_nodes = np.array(retained + [case.n_bus + k for k in range(len(case.machines))],
+                          dtype=np.int64)
+    y_reduced = np.zeros((len(topologies), len(keep_nodes), len(keep_nodes)),
+                         dtype=np.complex128)
+    for (tripped_machines, tripped_branches), c in topologies.items():
+        y_full = machine_norton_ybus(case, mi, tripped_machines, tripped_branches)
+        for b in sorted(load_buses - keep):     # eliminated loads as admittances
+            y_full[b, b] += (pf.load_p_pu[b] - 1j * pf.load_q_pu[b]) / pf.vm_pu[b] ** 2
+        y_reduced[c] = kron_reduce(y_full, keep_nodes)
+    return _Assembly(case=case, pf=pf, machines=mi, gov_kind=gov_kind, gov_par=gov_par,
+                     static_gens=static_gens, retained=retained,
+                     position={b: p for p, b in enumerate(retained)}, metered=metered,
+                     datacenters=datacenters, events=events, event_topology=event_topology,
+                     y_reduced=y_reduced)
+
+
+def _metered_buses(case: NetworkCase, opts: _Options) -> list[int]:
+    """Bus indices of the meters asked for (``buses``, then ``metrics_bus``), without repeats;
+    :func:`_resolve_datacenters` appends the data-center buses."""
     metered = []
-    for b in buses:
+    for b in opts.buses:
         bi = case.bus_index(_as_int_bus("buses[...]", b))
         if bi not in metered:
             metered.append(bi)
-    if metrics_bus is not None:
-        mb = case.bus_index(_as_int_bus("metrics_bus", metrics_bus))
+    if opts.metrics_bus is not None:
+        mb = case.bus_index(_as_int_bus("metrics_bus", opts.metrics_bus))
         if mb not in metered:
             metered.append(mb)
-    dc_rows = []
-    for i, sc in enumerate(scenarios):
-        rows = []
-        for j, dc in enumerate(sc.datacenters):
-            if not isinstance(dc, NetworkDataCenter) and hasattr(dc, "measurement") \
-                    and hasattr(dc, "bus"):
-                # a dcffr.models.datacenter.DataCenter carries its bus and signal source
-                dc = NetworkDataCenter(bus=dc.bus, model=dc, signal=dc.measurement.source)
-            if not isinstance(dc, NetworkDataCenter):
-                raise ValueError(f"scenarios[{i}].datacenters[{j}]: must be a NetworkDataCenter "
-                                 "or a dcffr.models.datacenter.DataCenter")
-            bi = case.bus_index(_as_int_bus(f"scenarios[{i}].datacenters[{j}].bus", dc.bus))
-            rows.append((bi, dc.packed(step_s), dc.signal))
-            if dc.signal == "bus" and bi not in metered:
-                metered.append(bi)
-        dc_rows.append(rows)
-    keep |= set(metered)
-    resolved = [_resolve_events(case, sc.events, i, gen_machine, n_steps, step_s)
-                for i, sc in enumerate(scenarios)]
-    for evs in resolved:
-        for ev in evs:
-            if ev[1] == network_kernel.EV_LOAD_STEP:
-                keep.add(ev[2])
-    n_list = sorted(keep)
-    eliminated_loads = sorted(load_buses - keep)
-    pos = {b: p for p, b in enumerate(n_list)}
-    nn = len(n_list)
+    return metered
 
-    # ---- network configurations (topology after trips)
-    cfg_keys = {(frozenset(), frozenset()): 0}
-    ev_arrays = []
-    for evs in resolved:
-        tm, tb = set(), set()
-        rows = []
-        for step, kind, target, value, extra in evs:
-            cfg = -1
+
+def _resolve_datacenters(case: NetworkCase, sc: NetworkScenario, i: int, step_s: float,
+                         metered: list[int]) -> list[tuple]:
+    """Data centers of scenario ``i`` as (bus index, packed row, signal); the bus of one
+    driven by its own meter is appended to ``metered``."""
+    rows = []
+    for j, dc in enumerate(sc.datacenters):
+        if not isinstance(dc, NetworkDataCenter) and hasattr(dc, "measurement") \
+                and hasattr(dc, "bus"):
+            # a dcffr.models.datacenter.DataCenter carries its bus and signal source
+            dc = NetworkDataCenter(bus=dc.bus, model=dc, signal=dc.measurement.source)
+        if not isinstance(dc, NetworkDataCenter):
+            raise ValueError(f"scenarios[{i}].datacenters[{j}]: must be a NetworkDataCenter "
+                             "or a dcffr.models.datacenter.DataCenter")
+        bi = case.bus_index(_as_int_bus(f"scenarios[{i}].datacenters[{j}].bus", dc.bus))
+        rows.append((bi, dc.packed(step_s), dc.signal))
+        if dc.signal == "bus" and bi not in metered:
+            metered.append(bi)
+    return rows
+
+
+def _topologies(events: list[list[tuple]]) -> tuple[dict, list[list[int]]]:
+    """The network topologies the events reach: {(tripped machines, tripped branches):
+    index}, 0 the intact network; and per scenario and event the topology after it (-1 for
+    events that do not change the topology)."""
+    topologies = {(frozenset(), frozenset()): 0}
+    after = []
+    for evs in events:
+        tripped_machines, tripped_branches = set(), set()
+        row = []
+        for _step, kind, target, _value, _extra in evs:
             if kind == network_kernel.EV_MACHINE_TRIP:
-                tm.add(target)
+                tripped_machines.add(target)
             elif kind == network_kernel.EV_LINE_TRIP:
-                tb.add(target)
+                tripped_branches.add(target)
             if kind in (network_kernel.EV_MACHINE_TRIP, network_kernel.EV_LINE_TRIP):
-                key = (frozenset(tm), frozenset(tb))
-                cfg = cfg_keys.setdefault(key, len(cfg_keys))
-            tgt = pos[target] if kind in (network_kernel.EV_LOAD_STEP, network_kernel.EV_STATIC_TRIP) else target
-            rows.append((step, kind, tgt, value, cfg))
-        ev_arrays.append(rows)
-    nk = nn + nm
-    keep_nodes = np.array(n_list + [case.n_bus + k for k in range(nm)], dtype=np.int64)
-    ycfg = np.zeros((len(cfg_keys), nk, nk), dtype=np.complex128)
-    for (tm, tb), c in cfg_keys.items():
-        y_full = machine_norton_ybus(case, mi, tm, tb)
-        for b in eliminated_loads:
-            y_full[b, b] += (pf.load_p_pu[b] - 1j * pf.load_q_pu[b]) / pf.vm_pu[b] ** 2
-        ycfg[c] = kron_reduce(y_full, keep_nodes)
+                key = (frozenset(tripped_machines), frozenset(tripped_branches))
+                row.append(topologies.setdefault(key, len(topologies)))
+            else:
+                row.append(-1)
+        after.append(row)
+    return topologies, after
 
-    # ---- retained-bus data
-    n_arr = np.array(n_list, dtype=np.int64)
-    v0 = pf.vm_pu[n_arr].copy()
-    y0 = np.concatenate([pf.va_rad[n_arr], v0])
-    pgen = np.zeros(nn); qgen = np.zeros(nn); pv = np.zeros(nn, dtype=np.int64)
-    vset = v0.copy()
-    for g in static_gens:
-        p = pos[int(case.gen_bus[g])]
-        pgen[p] += pf.gen_p_pu[g]
+
+def _pack(net: _Assembly, scenarios: list[NetworkScenario], opts: _Options) -> tuple:
+    """The kernel's argument groups (:mod:`dcffr.kernels.network`), outputs allocated; per
+    unit on the system base (machine quantities on the machine base)."""
+    network, zip_converted_col = _pack_network(net, len(scenarios), opts.load_model,
+                                               opts.static_gen_mode)
+    datacenters = _pack_datacenters(net, network, zip_converted_col)
+    machines = _pack_machines(net, scenarios)
+    meters = network_kernel.MeterArrays(
+        np.array([net.position[b] for b in net.metered], dtype=np.int64),
+        float(opts.meter_tf_s), float(opts.meter_tw_s))
+    events = _pack_events(net, scenarios, opts)
+    metrics_meter = (-1 if opts.metrics_bus is None
+                     else net.metered.index(net.case.bus_index(opts.metrics_bus)))
+    settings = network_kernel.RunSettings(
+        float(opts.step_s), opts.n_steps, opts.method_code, float(opts.tol_pu),
+        int(opts.max_iter), int(opts.refresh_every), opts.record, opts.record_every,
+        opts.record_machines, opts.record_datacenters, int(metrics_meter),
+        int(rocof_lag_steps(opts.step_s)))
+    n_scen, n_dc_max = datacenters.params.shape[:2]
+    n_mach = len(net.case.machines)
+    n_rec = opts.n_steps // opts.record_every + 1 if opts.record else 1
+    outputs = network_kernel.OutputArrays(
+        frequency_hz=np.zeros((n_scen, n_rec, 1 + len(net.metered))),
+        machines_mw=np.zeros((n_scen, n_rec if opts.record_machines else 1, 2 * n_mach)),
+        datacenter=np.zeros((n_scen, n_rec if opts.record_datacenters else 1, n_dc_max, N_OUT)),
+        metrics_grid=np.zeros((n_scen, len(GRID_METRICS))),
+        metrics_dc=np.full((n_scen, n_dc_max, len(DC_METRICS)), np.nan),
+        status=np.zeros(n_scen, dtype=np.int64), fail_time_s=np.zeros(n_scen),
+        solver_stats=np.zeros((n_scen, 3)))
+    return network, machines, meters, datacenters, events, settings, outputs
+
+
+def _pack_network(net: _Assembly, n_scen: int, load_model: str, static_gen_mode: str):
+    """:class:`~dcffr.kernels.network.NetworkArrays` and the load-polynomial column of the
+    load model (0 P, 1 I, 2 Z); the loads are converted at the power-flow voltage (as ANDES'
+    PQ p2p/p2i/p2z)."""
+    case, pf = net.case, net.pf
+    retained = np.array(net.retained, dtype=np.int64)
+    n_bus = len(retained)
+    v0 = pf.vm_pu[retained].copy()
+    p_gen = np.zeros(n_bus)
+    q_gen = np.zeros(n_bus)
+    pv_units = np.zeros(n_bus, dtype=np.int64)
+    for g in net.static_gens:
+        p = net.position[int(case.gen_bus[g])]
+        p_gen[p] += pf.gen_p_pu[g]
         if static_gen_mode == "pv":
-            pv[p] += 1
+            pv_units[p] += 1
         else:
-            qgen[p] += pf.gen_q_pu[g]
-    # load conversion at the power-flow voltage (as ANDES' PQ p2p/p2i/p2z)
-    pl0 = pf.load_p_pu[n_arr]; ql0 = pf.load_q_pu[n_arr]
-    zip_conv = np.zeros((nn, 6))
-    col = {"constant_power": 0, "constant_current": 1, "constant_impedance": 2}[load_model]
-    zip_conv[:, col] = pl0 / v0 ** col
-    zip_conv[:, 3 + col] = ql0 / v0 ** col
-    ns = len(scenarios)
-    nd_max = max(1, max(len(r) for r in dc_rows))
-    zip0 = np.repeat(zip_conv[None], ns, axis=0)
-    dcp = np.zeros((ns, nd_max, N_PARAMS))
-    dc_bus = np.zeros((ns, nd_max), dtype=np.int64)
-    dc_mon = np.full((ns, nd_max), -1, dtype=np.int64)
-    n_dc = np.zeros(ns, dtype=np.int64)
-    mon_pos_list = [pos[b] for b in metered]
-    for i, rows in enumerate(dc_rows):
-        n_dc[i] = len(rows)
-        replaced = np.zeros(nn)
+            q_gen[p] += pf.gen_q_pu[g]
+    col = LOAD_MODELS.index(load_model)
+    zip_converted = np.zeros((n_bus, 6))
+    zip_converted[:, col] = pf.load_p_pu[retained] / v0 ** col
+    zip_converted[:, 3 + col] = pf.load_q_pu[retained] / v0 ** col
+    y = net.y_reduced
+    network = network_kernel.NetworkArrays(
+        y_cfg=y, g_cfg=np.ascontiguousarray(y.real), b_cfg=np.ascontiguousarray(y.imag),
+        y0=np.concatenate([pf.va_rad[retained], v0]),
+        load_zip=np.repeat(zip_converted[None], n_scen, axis=0),
+        p_gen=p_gen, q_gen=q_gen, pv_units=pv_units, v_set=v0.copy(), v0=v0,
+        load_model=_LOAD_MODEL_CODES[load_model], base_mva=float(case.base_mva),
+        f0_hz=float(case.f0_hz))
+    return network, col
+
+
+def _pack_datacenters(net: _Assembly, network, col: int):
+    """:class:`~dcffr.kernels.network.DataCenterArrays`. Each data center's nominal draw
+    replaces that much of its bus's load (``network.load_zip`` is changed in place): the
+    replaced share becomes constant power, the rest keeps the load model, so the draw at the
+    pre-event voltage is unchanged."""
+    case, sb = net.case, net.case.base_mva
+    n_scen = len(net.datacenters)
+    n_bus = len(net.retained)
+    n_dc_max = max(1, max(len(rows) for rows in net.datacenters))
+    params = np.zeros((n_scen, n_dc_max, N_PARAMS))
+    bus_pos = np.zeros((n_scen, n_dc_max), dtype=np.int64)
+    meter = np.full((n_scen, n_dc_max), -1, dtype=np.int64)
+    count = np.zeros(n_scen, dtype=np.int64)
+    load_p = net.pf.load_p_pu[np.array(net.retained, dtype=np.int64)]
+    v0 = network.v0
+    for i, rows in enumerate(net.datacenters):
+        count[i] = len(rows)
+        replaced = np.zeros(n_bus)
         for d, (bi, row, signal) in enumerate(rows):
-            p = pos[bi]
-            dcp[i, d] = row
-            dc_bus[i, d] = p
-            dc_mon[i, d] = metered.index(bi) if signal == "bus" else -1
+            p = net.position[bi]
+            params[i, d] = row
+            bus_pos[i, d] = p
+            meter[i, d] = net.metered.index(bi) if signal == "bus" else -1
             replaced[p] += row[P_P0] / sb
         for p in np.nonzero(replaced)[0]:
-            if replaced[p] > pl0[p] + 1e-12:
+            if replaced[p] > load_p[p] + 1e-12:
                 raise CaseDataError(
-                    f"scenarios[{i}]: data centers at bus {case.bus_numbers[n_list[p]]} draw "
-                    f"{replaced[p] * sb:.6g} MW, more than the bus's load "
-                    f"({pl0[p] * sb:.6g} MW) that they replace")
-            # the replaced share becomes constant power (the data center), the rest keeps
-            # the load model; same total draw at the pre-event voltage
-            zip0[i, p, col] -= replaced[p] / v0[p] ** col
-            zip0[i, p, 0] += replaced[p]
-    # ---- machines
-    sn_pu = np.array([case.gen_mbase_mva[m.gen] / sb for m in case.machines])
-    damp = np.array([m.damping_pu for m in case.machines])
-    h_mach = np.zeros((ns, nm))
-    notes = list(case.notes)
+                    f"scenarios[{i}]: data centers at bus {case.bus_numbers[net.retained[p]]} "
+                    f"draw {replaced[p] * sb:.6g} MW, more than the bus's load "
+                    f"({load_p[p] * sb:.6g} MW) that they replace")
+            network.load_zip[i, p, col] -= replaced[p] / v0[p] ** col
+            network.load_zip[i, p, 0] += replaced[p]
+    return network_kernel.DataCenterArrays(params, bus_pos, meter, count)
+
+
+def _pack_machines(net: _Assembly, scenarios: list[NetworkScenario]):
+    """:class:`~dcffr.kernels.network.MachineArrays`; each scenario's inertia scaled to its
+    ``inertia_h_s`` [s] (or the case's)."""
+    case, mi = net.case, net.machines
+    inertia = np.zeros((len(scenarios), len(case.machines)))
     for i, sc in enumerate(scenarios):
         c = case if sc.inertia_h_s is None else scale_inertia(case, sc.inertia_h_s)
-        h_mach[i] = [m.inertia_h_s for m in c.machines]
-    # ---- events to arrays
-    ne_max = max(1, max(len(r) for r in ev_arrays))
-    ev_step = np.full((ns, ne_max), n_steps + 10, dtype=np.int64)
-    ev_kind = np.zeros((ns, ne_max), dtype=np.int64)
-    ev_target = np.zeros((ns, ne_max), dtype=np.int64)
-    ev_value = np.zeros((ns, ne_max))
-    ev_value2 = np.zeros((ns, ne_max))
-    ev_cfg = np.zeros((ns, ne_max), dtype=np.int64)
-    n_ev = np.zeros(ns, dtype=np.int64)
-    for i, (rows, evs) in enumerate(zip(ev_arrays, resolved)):
-        n_ev[i] = len(rows)
-        for j, ((step, kind, tgt, value, cfg), ev) in enumerate(zip(rows, evs)):
-            ev_step[i, j] = step; ev_kind[i, j] = kind; ev_target[i, j] = tgt
-            ev_value[i, j] = value; ev_cfg[i, j] = cfg
-            if kind == network_kernel.EV_STATIC_TRIP:       # the unit's power-flow P (and Q if not PV)
-                g = ev[4]
-                ev_value[i, j] = pf.gen_p_pu[g]
-                ev_value2[i, j] = 0.0 if static_gen_mode == "pv" else pf.gen_q_pu[g]
-    # ---- consistency of the initial point
-    e0 = mi.emf_pu * np.exp(1j * mi.delta0_rad)
-    f = np.zeros(2 * nn)
-    err = network_kernel.network_mismatch(ycfg[0], y0.copy(), e0, zip0[0], pgen, qgen, pv, vset,
-                              np.zeros(nn), np.zeros(nn, complex), np.zeros(nn, complex), f)
-    if err > 1e-6:
-        raise CaseDataError(f"initialisation is inconsistent: network mismatch {err:.3g} pu at t = 0")
+        inertia[i] = [m.inertia_h_s for m in c.machines]
+    return network_kernel.MachineArrays(
+        emf=mi.emf_pu.copy(), delta0=mi.delta0_rad.copy(), inertia_h_s=inertia,
+        mbase=np.array([case.gen_mbase_mva[m.gen] / case.base_mva for m in case.machines]),
+        damping=np.array([m.damping_pu for m in case.machines]),
+        pm0=mi.pm0_pu_mach.copy(), gov_kind=net.gov_kind, gov_par=net.gov_par)
 
-    record_machines = bool(record_machines and record)
-    record_datacenters = bool(record_datacenters and record)
-    n_rec = n_steps // record_every + 1 if record else 1
-    n_mon = len(mon_pos_list)
-    rec_f = np.zeros((ns, n_rec, 1 + n_mon))
-    rec_m = np.zeros((ns, n_rec, 2 * nm)) if record_machines else np.zeros((ns, 1, 2 * nm))
-    rec_dc = (np.zeros((ns, n_rec, nd_max, N_OUT)) if record_datacenters
-              else np.zeros((ns, 1, nd_max, N_OUT)))
-    t_event = np.array([min((ev.time_s for ev in sc.events), default=0.0) for sc in scenarios])
-    metrics_mon = -1 if metrics_bus is None else metered.index(case.bus_index(metrics_bus))
-    rocof_lag = rocof_lag_steps(step_s)
-    metrics_grid = np.zeros((ns, len(GRID_METRICS)))
-    metrics_dc = np.full((ns, nd_max, len(DC_METRICS)), np.nan)
-    status = np.zeros(ns, dtype=np.int64)
-    fail = np.zeros(ns)
-    stats = np.zeros((ns, 3))
-    lm = {"constant_power": network_kernel.LM_POWER, "constant_current": network_kernel.LM_CURRENT,
-          "constant_impedance": network_kernel.LM_IMPEDANCE}[load_model]
-    network_kernel.simulate_network_batch(
-        ycfg, np.ascontiguousarray(ycfg.real), np.ascontiguousarray(ycfg.imag), y0, zip0, pgen, qgen, pv, vset, v0, float(sb),
-        mi.emf_pu.copy(), mi.delta0_rad.copy(), h_mach, sn_pu, damp, mi.pm0_pu_mach.copy(),
-        gov_kind, gov_par, np.array(mon_pos_list, dtype=np.int64), float(meter_tf_s),
-        float(meter_tw_s), float(case.f0_hz),
-        dcp, dc_bus, dc_mon, n_dc,
-        ev_step, ev_kind, ev_target, ev_value, ev_value2, ev_cfg, n_ev, lm,
-        float(step_s), n_steps, meth, record_every, float(tol_pu), int(max_iter), int(refresh_every),
-        rec_f, rec_m, record_machines, rec_dc, record_datacenters, bool(record),
-        t_event, int(metrics_mon), int(rocof_lag), metrics_grid, metrics_dc,
-        status, fail, stats)
-    time_s = np.arange(n_rec) * step_s * record_every if record else np.zeros(0)
-    for i in np.nonzero(status != STATUS_OK)[0]:      # no data after a failure
-        if not record:
-            break
-        after = time_s > fail[i] - 1e-12
-        rec_f[i, after] = np.nan
-        if record_machines:
-            rec_m[i, after] = np.nan
-        if record_datacenters:
-            rec_dc[i, after] = np.nan
-    if record:
-        bus_f = {int(case.bus_numbers[b]): rec_f[:, :, 1 + k] for k, b in enumerate(metered)}
-        freq = rec_f[:, :, 0]
+
+def _pack_events(net: _Assembly, scenarios: list[NetworkScenario], opts: _Options):
+    """:class:`~dcffr.kernels.network.EventArrays`: bus targets as retained positions, a
+    static unit's trip carries its power-flow P (and Q unless it is a PV unit) [pu]."""
+    n_scen = len(net.events)
+    n_ev_max = max(1, max(len(evs) for evs in net.events))
+    shape = (n_scen, n_ev_max)
+    step = np.full(shape, opts.n_steps + 10, dtype=np.int64)     # beyond the end: never due
+    kind = np.zeros(shape, dtype=np.int64)
+    target = np.zeros(shape, dtype=np.int64)
+    value = np.zeros(shape)
+    value2 = np.zeros(shape)
+    topology = np.zeros(shape, dtype=np.int64)
+    count = np.zeros(n_scen, dtype=np.int64)
+    bus_targets = (network_kernel.EV_LOAD_STEP, network_kernel.EV_STATIC_TRIP)
+    for i, (evs, after) in enumerate(zip(net.events, net.event_topology)):
+        count[i] = len(evs)
+        for j, ((ev_step, ev_kind, ev_target, ev_value, extra), cfg) in enumerate(zip(evs, after)):
+            step[i, j] = ev_step
+            kind[i, j] = ev_kind
+            target[i, j] = net.position[ev_target] if ev_kind in bus_targets else ev_target
+            value[i, j] = ev_value
+            topology[i, j] = cfg
+            if ev_kind == network_kernel.EV_STATIC_TRIP:
+                value[i, j] = net.pf.gen_p_pu[extra]
+                value2[i, j] = 0.0 if opts.static_gen_mode == "pv" else net.pf.gen_q_pu[extra]
+    first_s = np.array([min((ev.time_s for ev in sc.events), default=0.0) for sc in scenarios])
+    return network_kernel.EventArrays(step, kind, target, value, value2, topology, count,
+                                      first_s)
+
+
+def _run(kernel_args: tuple) -> None:
+    """Check that the packed initial point solves the network equations, then run the
+    compiled batch (it fills the output group in place)."""
+    network, machines = kernel_args[0], kernel_args[1]
+    n_bus = network.p_gen.shape[0]
+    emf = machines.emf * np.exp(1j * machines.delta0)
+    err = network_kernel.network_mismatch(
+        network.y_cfg[0], network.y0.copy(), emf, network.load_zip[0], network.p_gen,
+        network.q_gen, network.pv_units, network.v_set, np.zeros(n_bus),
+        np.zeros(n_bus, complex), np.zeros(n_bus, complex), np.zeros(2 * n_bus))
+    if err > 1e-6:
+        raise CaseDataError(f"initialisation is inconsistent: network mismatch {err:.3g} pu "
+                            "at t = 0")
+    network_kernel.simulate_network_batch(*kernel_args)
+
+
+def _unpack(net: _Assembly, kernel_args: tuple, opts: _Options) -> NetworkResult:
+    """:class:`NetworkResult` from the filled output group: time axis, NaN from a failure
+    on, the meters by PSS/E bus number, MW machine powers, metrics by name."""
+    case = net.case
+    datacenters, out = kernel_args[3], kernel_args[-1]
+    n_mach = len(case.machines)
+    n_rec = out.frequency_hz.shape[1]
+    time_s = (np.arange(n_rec) * opts.step_s * opts.record_every if opts.record
+              else np.zeros(0))
+    if opts.record:
+        for i in np.nonzero(out.status != STATUS_OK)[0]:      # no data after a failure
+            after = time_s > out.fail_time_s[i] - 1e-12
+            out.frequency_hz[i, after] = np.nan
+            if opts.record_machines:
+                out.machines_mw[i, after] = np.nan
+            if opts.record_datacenters:
+                out.datacenter[i, after] = np.nan
+        bus_f = {int(case.bus_numbers[b]): out.frequency_hz[:, :, 1 + k]
+                 for k, b in enumerate(net.metered)}
+        freq = out.frequency_hz[:, :, 0]
     else:
         bus_f, freq = {}, None
-    nm_ = rec_m if record_machines else None
-    for i in range(ns):
-        metrics_dc[i, n_dc[i]:] = np.nan
+    machines_mw = out.machines_mw if opts.record_machines else None
+    for i, n_dc in enumerate(datacenters.count):
+        out.metrics_dc[i, n_dc:] = np.nan
     return NetworkResult(
-        metrics={name: metrics_grid[:, j] for j, name in enumerate(GRID_METRICS)},
-        datacenter_metrics=metrics_dc, datacenter_metric_names=DC_METRICS,
+        metrics={name: out.metrics_grid[:, j] for j, name in enumerate(GRID_METRICS)},
+        datacenter_metrics=out.metrics_dc, datacenter_metric_names=DC_METRICS,
         time_s=time_s, frequency_hz=freq, bus_frequency_hz=bus_f,
         machine_buses=tuple(int(case.bus_numbers[case.gen_bus[m.gen]]) for m in case.machines),
-        machine_pe_mw=None if nm_ is None else nm_[:, :, :nm],
-        machine_pm_mw=None if nm_ is None else nm_[:, :, nm:],
-        datacenter=rec_dc if record_datacenters else None,
-        status=status, fail_time_s=fail, solver_stats=stats, notes=tuple(notes))
+        machine_pe_mw=None if machines_mw is None else machines_mw[:, :, :n_mach],
+        machine_pm_mw=None if machines_mw is None else machines_mw[:, :, n_mach:],
+        datacenter=out.datacenter if opts.record_datacenters else None,
+        status=out.status, fail_time_s=out.fail_time_s, solver_stats=out.solver_stats,
+        notes=tuple(case.notes))
+
+
+_LOAD_MODEL_CODES = {"constant_power": network_kernel.LM_POWER,
+                     "constant_current": network_kernel.LM_CURRENT,
+                     "constant_impedance": network_kernel.LM_IMPEDANCE}
 
 
 def _resolve_events(case, events, i, gen_machine, n_steps, step_s):
@@ -437,3 +588,9 @@ def _resolve_events(case, events, i, gen_machine, n_steps, step_s):
             raise ValueError(f"{where}: {exc}") from None
     out.sort(key=lambda r: r[0])
     return out
+
+
+def _as_int_bus(name, b):
+    if isinstance(b, bool) or not isinstance(b, (int, np.integer)):
+        raise ValueError(f"{name} = {b!r}: must be an integer bus number")
+    return int(b)
