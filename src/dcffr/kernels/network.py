@@ -29,9 +29,16 @@ Data centers (:mod:`dcffr.kernels.datacenter`)
     COI) in Hz and returns its draw ``out[d, O_P_DC]`` [MW], which enters the network as a
     constant-power load at its bus; ``dc_clamp`` after each step; delays by a ring buffer.
 
-Layout: :func:`simulate_network_batch` is a small ``prange`` over scenarios calling the
-serial :func:`_simulate_one` (one compiled body; parfors over the whole body compile slowly).
-Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the COI or one meter.
+Layout: :func:`simulate_network_batch` takes seven named groups (:class:`NetworkArrays`,
+:class:`MachineArrays`, :class:`MeterArrays`, :class:`DataCenterArrays`, :class:`EventArrays`,
+:class:`RunSettings`, :class:`OutputArrays`) and is a small ``prange`` over scenarios calling
+the serial :func:`_simulate_one` (one compiled body; parfors over the whole body compile
+slowly). Its steps are small functions: ``_apply_event`` and ``_initial_state`` are calls
+(rare); ``_newton_solve``, ``_stage_derivatives`` and ``_limits_and_divergence`` are
+inlined (``inline='always'``: a call with many array arguments costs more than the work;
+Python passes more than 30 arguments as ``*args``, which numba cannot inline, hence
+:class:`_Linearisation`). Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the
+COI or one meter.
 
 Machines (ANDES GENCLS/GENBase form, machine base)::
 
@@ -40,7 +47,8 @@ Machines (ANDES GENCLS/GENBase form, machine base)::
 
 State of one scenario (``omega`` stored as ``dw = omega - 1``)::
 
-    [delta (nm), dw (nm), governor (nm x 6), meter (n_mon x 2), data center (nd x N_STATES)]
+    [delta (n_mach), dw (n_mach), governor (n_mach x 6), meter (n_meter x 2),
+     data center (n_dc_max x N_STATES)]
 """
 
 from __future__ import annotations
@@ -255,39 +263,39 @@ def matvec(a, x, out):
 # ---------------------------------------------------------------------------------------
 
 @njit(cache=True, error_model='numpy')
-def _voltages(y, nn, v):
-    for i in range(nn):
-        v[i] = y[nn + i] * complex(math.cos(y[i]), math.sin(y[i]))
+def _voltages(y, n_bus, v):
+    for i in range(n_bus):
+        v[i] = y[n_bus + i] * complex(math.cos(y[i]), math.sin(y[i]))
 
 
 @njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def network_mismatch(Y, y, e, zip_, pgen, qgen, pv, vset, pdc, v, cur, f):
-    """Mismatch ``f`` (2 nn) at ``y``; also fills bus voltages ``v`` and injections ``cur``.
+def network_mismatch(Y, y, e, load_zip, p_gen, q_gen, pv_units, v_set, p_draw, v, i_bus, f):
+    """Mismatch ``f`` (2 n_bus) at ``y``; also fills bus voltages ``v`` and injections ``i_bus``.
 
     Returns max |f|.
     """
-    nn = pv.shape[0]
-    nm = e.shape[0]
-    _voltages(y, nn, v)
+    n_bus = pv_units.shape[0]
+    n_mach = e.shape[0]
+    _voltages(y, n_bus, v)
     err = 0.0
-    for i in range(nn):
+    for i in range(n_bus):
         acc = 0j
-        for j in range(nn):
+        for j in range(n_bus):
             acc += Y[i, j] * v[j]
-        for g in range(nm):
-            acc += Y[i, nn + g] * e[g]
-        cur[i] = acc
+        for g in range(n_mach):
+            acc += Y[i, n_bus + g] * e[g]
+        i_bus[i] = acc
         s = v[i] * acc.conjugate()
-        vm = y[nn + i]
-        pl = zip_[i, 0] + zip_[i, 1] * vm + zip_[i, 2] * vm * vm
-        fp = s.real - (pgen[i] - pl - pdc[i])
-        if pv[i] > 0:
-            fq = vm - vset[i]
+        vm = y[n_bus + i]
+        pl = load_zip[i, 0] + load_zip[i, 1] * vm + load_zip[i, 2] * vm * vm
+        fp = s.real - (p_gen[i] - pl - p_draw[i])
+        if pv_units[i] > 0:
+            fq = vm - v_set[i]
         else:
-            ql = zip_[i, 3] + zip_[i, 4] * vm + zip_[i, 5] * vm * vm
-            fq = s.imag - (qgen[i] - ql)
+            ql = load_zip[i, 3] + load_zip[i, 4] * vm + load_zip[i, 5] * vm * vm
+            fq = s.imag - (q_gen[i] - ql)
         f[i] = fp
-        f[nn + i] = fq
+        f[n_bus + i] = fq
         err = max(err, abs(fp), abs(fq))
     return err
 
@@ -336,166 +344,167 @@ def _rotate_all(c, s, d, sign, n):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _bus_voltages(y, nn, bc, bs, vr, vi):
-    """Rectangular bus voltages from |V| = y[nn:] and the kept (cos, sin) of the angles."""
-    for i in range(nn):
-        vr[i] = y[nn + i] * bc[i]
-        vi[i] = y[nn + i] * bs[i]
+def _bus_voltages(y, n_bus, bc, bs, vr, vi):
+    """Rectangular bus voltages from |V| = y[n_bus:] and the kept (cos, sin) of the angles."""
+    for i in range(n_bus):
+        vr[i] = y[n_bus + i] * bc[i]
+        vi[i] = y[n_bus + i] * bs[i]
 
 
 @njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def network_mismatch_re(G, B, y, zip_, pgen, qgen, pv, vset, pdc, vr, vi, f):
+def network_mismatch_re(G, B, y, load_zip, p_gen, q_gen, pv_units, v_set, p_draw, vr, vi, f):
     """:func:`network_mismatch` in real arithmetic (the hot path; vectorises).
 
-    ``vr, vi`` (nn + nm): node voltages (buses, then the machine EMFs) consistent with ``y``,
+    ``vr, vi`` (n_bus + n_mach): node voltages (buses, then the machine EMFs) consistent with ``y``,
     set by the caller. ``G, B``: real and imaginary parts of ``Y``.
     """
-    nn = pv.shape[0]
-    nk = vr.shape[0]
+    n_bus = pv_units.shape[0]
+    n_node = vr.shape[0]
     err = 0.0
-    for i in range(nn):
+    for i in range(n_bus):
         ir = 0.0
         ii = 0.0
-        for j in range(nk):
+        for j in range(n_node):
             g = G[i, j]
             b = B[i, j]
             ir += g * vr[j] - b * vi[j]
             ii += g * vi[j] + b * vr[j]
         p = vr[i] * ir + vi[i] * ii
         q = vi[i] * ir - vr[i] * ii
-        vm = y[nn + i]
-        pl = zip_[i, 0] + zip_[i, 1] * vm + zip_[i, 2] * vm * vm
-        fp = p - (pgen[i] - pl - pdc[i])
-        if pv[i] > 0:
-            fq = vm - vset[i]
+        vm = y[n_bus + i]
+        pl = load_zip[i, 0] + load_zip[i, 1] * vm + load_zip[i, 2] * vm * vm
+        fp = p - (p_gen[i] - pl - p_draw[i])
+        if pv_units[i] > 0:
+            fq = vm - v_set[i]
         else:
-            ql = zip_[i, 3] + zip_[i, 4] * vm + zip_[i, 5] * vm * vm
-            fq = q - (qgen[i] - ql)
+            ql = load_zip[i, 3] + load_zip[i, 4] * vm + load_zip[i, 5] * vm * vm
+            fq = q - (q_gen[i] - ql)
         f[i] = fp
-        f[nn + i] = fq
+        f[n_bus + i] = fq
         err = max(err, abs(fp), abs(fq))
     return err
 
 
 @njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def machine_power_re(G, B, vr, vi, alive, nn, pe):
+def machine_power_re(G, B, vr, vi, in_service, n_bus, pe):
     """Air-gap power of each machine [pu system base], real arithmetic."""
-    nk = vr.shape[0]
-    nm = alive.shape[0]
-    for g in range(nm):
-        if alive[g] == 0:
+    n_node = vr.shape[0]
+    n_mach = in_service.shape[0]
+    for g in range(n_mach):
+        if in_service[g] == 0:
             pe[g] = 0.0
             continue
-        r = nn + g
+        r = n_bus + g
         ir = 0.0
         ii = 0.0
-        for j in range(nk):
+        for j in range(n_node):
             ir += G[r, j] * vr[j] - B[r, j] * vi[j]
             ii += G[r, j] * vi[j] + B[r, j] * vr[j]
         pe[g] = vr[r] * ir + vi[r] * ii
 
 
 @njit(cache=True, error_model='numpy')
-def network_jacobian(Y, y, e, zip_, pv, v, cur, jac, fu):
-    """Jacobian ``jac = dF/dy`` (2nn x 2nn) and ``fu = dF/d[delta, P_bus]`` (2nn x (nm+nn)).
+def network_jacobian(Y, y, e, load_zip, pv_units, v, i_bus, jac, jac_u):
+    """Jacobian ``jac = dF/dy`` (n_y x n_y, n_y = 2 n_bus) and ``jac_u = dF/d[delta, P_bus]``
+    (n_y x (n_mach + n_bus)).
 
-    Needs ``v``, ``cur`` from :func:`network_mismatch` at the same ``y``.
+    Needs ``v``, ``i_bus`` from :func:`network_mismatch` at the same ``y``.
     """
-    nn = pv.shape[0]
-    nm = e.shape[0]
+    n_bus = pv_units.shape[0]
+    n_mach = e.shape[0]
     jac[:, :] = 0.0
-    fu[:, :] = 0.0
-    for i in range(nn):
+    jac_u[:, :] = 0.0
+    for i in range(n_bus):
         vi = v[i]
-        vm_i = y[nn + i]
-        si = vi * cur[i].conjugate()
-        for k in range(nn):
+        vm_i = y[n_bus + i]
+        si = vi * i_bus[i].conjugate()
+        for k in range(n_bus):
             vk = v[k]
             if k == i:
                 dsa = 1j * si - 1j * vm_i * vm_i * Y[i, i].conjugate()
                 dsm = si / vm_i + vm_i * Y[i, i].conjugate()
             else:
                 dsa = -1j * vi * (Y[i, k] * vk).conjugate()
-                dsm = vi * (Y[i, k] * vk / y[nn + k]).conjugate()
+                dsm = vi * (Y[i, k] * vk / y[n_bus + k]).conjugate()
             jac[i, k] = dsa.real
-            jac[i, nn + k] = dsm.real
-            if pv[i] == 0:
-                jac[nn + i, k] = dsa.imag
-                jac[nn + i, nn + k] = dsm.imag
-        jac[i, nn + i] += zip_[i, 1] + 2.0 * zip_[i, 2] * vm_i
-        if pv[i] > 0:
-            jac[nn + i, nn + i] = 1.0
+            jac[i, n_bus + k] = dsm.real
+            if pv_units[i] == 0:
+                jac[n_bus + i, k] = dsa.imag
+                jac[n_bus + i, n_bus + k] = dsm.imag
+        jac[i, n_bus + i] += load_zip[i, 1] + 2.0 * load_zip[i, 2] * vm_i
+        if pv_units[i] > 0:
+            jac[n_bus + i, n_bus + i] = 1.0
         else:
-            jac[nn + i, nn + i] += zip_[i, 4] + 2.0 * zip_[i, 5] * vm_i
-        for g in range(nm):
-            dsd = -1j * vi * (Y[i, nn + g] * e[g]).conjugate()
-            fu[i, g] = dsd.real
-            if pv[i] == 0:
-                fu[nn + i, g] = dsd.imag
-        fu[i, nm + i] = 1.0     # dF_P,i / dP_draw,i  (extra load at bus i, pu)
+            jac[n_bus + i, n_bus + i] += load_zip[i, 4] + 2.0 * load_zip[i, 5] * vm_i
+        for g in range(n_mach):
+            dsd = -1j * vi * (Y[i, n_bus + g] * e[g]).conjugate()
+            jac_u[i, g] = dsd.real
+            if pv_units[i] == 0:
+                jac_u[n_bus + i, g] = dsd.imag
+        jac_u[i, n_mach + i] = 1.0     # dF_P,i / dP_draw,i  (extra load at bus i, pu)
 
 
 @njit(cache=True, error_model='numpy')
-def machine_power_partials(Y, v, y, e, alive, pey, ped):
-    """dPe/dy (nm x 2nn) and explicit dPe/ddelta (nm x nm)."""
-    nn = v.shape[0]
-    nm = e.shape[0]
-    pey[:, :] = 0.0
-    ped[:, :] = 0.0
-    for g in range(nm):
-        if alive[g] == 0:
+def machine_power_partials(Y, v, y, e, in_service, dpe_dy, dpe_ddelta):
+    """dPe/dy (n_mach x 2 n_bus) and explicit dPe/ddelta (n_mach x n_mach)."""
+    n_bus = v.shape[0]
+    n_mach = e.shape[0]
+    dpe_dy[:, :] = 0.0
+    dpe_ddelta[:, :] = 0.0
+    for g in range(n_mach):
+        if in_service[g] == 0:
             continue
         eg = e[g]
         acc = 0j
-        for j in range(nn):
-            acc += Y[nn + g, j] * v[j]
-            pey[g, j] = (eg * (Y[nn + g, j] * 1j * v[j]).conjugate()).real
-            pey[g, nn + j] = (eg * (Y[nn + g, j] * v[j] / y[nn + j]).conjugate()).real
-        for h in range(nm):
-            acc += Y[nn + g, nn + h] * e[h]
-            ped[g, h] = (eg * (Y[nn + g, nn + h] * 1j * e[h]).conjugate()).real
-        ped[g, g] += (1j * eg * acc.conjugate()).real
+        for j in range(n_bus):
+            acc += Y[n_bus + g, j] * v[j]
+            dpe_dy[g, j] = (eg * (Y[n_bus + g, j] * 1j * v[j]).conjugate()).real
+            dpe_dy[g, n_bus + j] = (eg * (Y[n_bus + g, j] * v[j] / y[n_bus + j]).conjugate()).real
+        for h in range(n_mach):
+            acc += Y[n_bus + g, n_bus + h] * e[h]
+            dpe_ddelta[g, h] = (eg * (Y[n_bus + g, n_bus + h] * 1j * e[h]).conjugate()).real
+        dpe_ddelta[g, g] += (1j * eg * acc.conjugate()).real
 
 
 @njit(cache=True, error_model='numpy')
-def refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu, pey, ped,
-                          sens, kpe, ucols):
-    """Factor the Jacobian at ``y`` (fills ``v``, ``cur`` there) and fill columns ``ucols``
-    of ``sens = dy/du`` and ``kpe = dPe/du`` for
-    ``u = [delta (nm), P_draw at each retained bus (nn)]``.
+def refresh_linearisation(Y, y, e, load_zip, pv_units, in_service, v, i_bus, jac, pivots,
+                          jac_inv, jac_u, dpe_dy, dpe_ddelta, dy_du, dpe_du, u_cols):
+    """Factor the Jacobian at ``y`` (fills ``v``, ``i_bus`` there) and fill columns ``u_cols``
+    of ``dy_du = dy/du`` and ``dpe_du = dPe/du`` for
+    ``u = [delta (n_mach), P_draw at each retained bus (n_bus)]``.
 
     Returns False if the Jacobian is singular.
     """
-    nn = pv.shape[0]
-    nm = e.shape[0]
-    nx = 2 * nn
-    _voltages(y, nn, v)
-    for i in range(nn):
+    n_bus = pv_units.shape[0]
+    n_mach = e.shape[0]
+    n_y = 2 * n_bus
+    _voltages(y, n_bus, v)
+    for i in range(n_bus):
         acc = 0j
-        for j in range(nn):
+        for j in range(n_bus):
             acc += Y[i, j] * v[j]
-        for g in range(nm):
-            acc += Y[i, nn + g] * e[g]
-        cur[i] = acc
-    network_jacobian(Y, y, e, zip_, pv, v, cur, jac, fu)
-    if not lu_factor(jac, piv):
+        for g in range(n_mach):
+            acc += Y[i, n_bus + g] * e[g]
+        i_bus[i] = acc
+    network_jacobian(Y, y, e, load_zip, pv_units, v, i_bus, jac, jac_u)
+    if not lu_factor(jac, pivots):
         return False
-    lu_inverse(jac, piv, jinv)
-    for ci in range(ucols.shape[0]):
-        c = ucols[ci]
-        for r in range(nx):
+    lu_inverse(jac, pivots, jac_inv)
+    for ci in range(u_cols.shape[0]):
+        c = u_cols[ci]
+        for r in range(n_y):
             acc = 0.0
-            for q in range(nx):
-                acc -= jinv[r, q] * fu[q, c]
-            sens[r, c] = acc
-    machine_power_partials(Y, v, y, e, alive, pey, ped)
-    for g in range(nm):
-        for ci in range(ucols.shape[0]):
-            c = ucols[ci]
-            acc = ped[g, c] if c < nm else 0.0
-            for r in range(nx):
-                acc += pey[g, r] * sens[r, c]
-            kpe[g, c] = acc
+            for q in range(n_y):
+                acc -= jac_inv[r, q] * jac_u[q, c]
+            dy_du[r, c] = acc
+    machine_power_partials(Y, v, y, e, in_service, dpe_dy, dpe_ddelta)
+    for g in range(n_mach):
+        for ci in range(u_cols.shape[0]):
+            c = u_cols[ci]
+            acc = dpe_ddelta[g, c] if c < n_mach else 0.0
+            for r in range(n_y):
+                acc += dpe_dy[g, r] * dy_du[r, c]
+            dpe_du[g, c] = acc
     return True
 
 
@@ -511,111 +520,303 @@ N_GR = 12
 
 
 @njit(cache=True, error_model='numpy')
-def _governor_recip(gov_kind, gp):
+def _governor_recip(gov_kind, par):
     """Reciprocals and ratios of the governor time constants, once per run, so that the
-    derivatives in the hot loop multiply instead of divide (``(nm, N_GR)``)."""
-    nm = gov_kind.shape[0]
-    gr = np.zeros((nm, N_GR))
-    for g in range(nm):
+    derivatives in the hot loop multiply instead of divide (``(n_mach, N_GR)``)."""
+    n_mach = gov_kind.shape[0]
+    recip = np.zeros((n_mach, N_GR))
+    for g in range(n_mach):
         if gov_kind[g] == GOV_TGOV1:
-            gr[g, GR_INV_R] = 1.0 / gp[g, TG_R]
-            if gp[g, TG_T1] > 0.0:
-                gr[g, GR_INV_T1] = 1.0 / gp[g, TG_T1]
-            gr[g, GR_INV_T3] = 1.0 / gp[g, TG_T3]
-            gr[g, GR_T2_T3] = gp[g, TG_T2] / gp[g, TG_T3]
+            recip[g, GR_INV_R] = 1.0 / par[g, TG_R]
+            if par[g, TG_T1] > 0.0:
+                recip[g, GR_INV_T1] = 1.0 / par[g, TG_T1]
+            recip[g, GR_INV_T3] = 1.0 / par[g, TG_T3]
+            recip[g, GR_T2_T3] = par[g, TG_T2] / par[g, TG_T3]
         elif gov_kind[g] == GOV_IEEEG1:
-            if gp[g, IG_T1] > 0.0:
-                gr[g, GR_INV_IT1] = 1.0 / gp[g, IG_T1]
-                gr[g, GR_IT2_IT1] = gp[g, IG_T2] / gp[g, IG_T1]
-            gr[g, GR_INV_IT3] = 1.0 / gp[g, IG_T3]
+            if par[g, IG_T1] > 0.0:
+                recip[g, GR_INV_IT1] = 1.0 / par[g, IG_T1]
+                recip[g, GR_IT2_IT1] = par[g, IG_T2] / par[g, IG_T1]
+            recip[g, GR_INV_IT3] = 1.0 / par[g, IG_T3]
             for s in range(4):
-                t = gp[g, IG_T4 + s]
+                t = par[g, IG_T4 + s]
                 if t > 0.0:
-                    gr[g, GR_INV_T4 + s] = 1.0 / t
-                gr[g, GR_KSUM + s] = gp[g, IG_KN + 2 * s] + gp[g, IG_KN + 2 * s + 1]
-    return gr
+                    recip[g, GR_INV_T4 + s] = 1.0 / t
+                recip[g, GR_KSUM + s] = par[g, IG_KN + 2 * s] + par[g, IG_KN + 2 * s + 1]
+    return recip
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _governor(kind, gp, gr, g, x, dx, o, dw, pm0):
-    """Mechanical power [pu machine base] of machine ``g``; governor states at ``x[o:o+6]``,
-    derivatives written to the used slots of ``dx[o:o+6]`` (the caller keeps the unused
-    slots at 0). ``gp`` is the (nm, 24) parameter array, ``gr`` its
-    :func:`_governor_recip`."""
+def _governor(kind, par, recip, g, x, dx, s0, dw, pm0):
+    """Mechanical power [pu machine base] of machine ``g`` at speed deviation ``dw`` [pu];
+    governor states at ``x[s0:s0+6]``, derivatives written to the used slots of
+    ``dx[s0:s0+6]`` (the caller keeps the unused slots at 0). ``par`` is the
+    (n_mach, N_GOV_PAR) parameter array, ``recip`` its :func:`_governor_recip`."""
     if kind == GOV_TGOV1:
-        pd = pm0 - dw * gr[g, GR_INV_R]
-        if gp[g, TG_T1] > 0.0:
-            x1 = x[o]
-            d1 = (pd - x1) * gr[g, GR_INV_T1]
-            if (x1 >= gp[g, TG_VMAX] and d1 > 0.0) or (x1 <= gp[g, TG_VMIN] and d1 < 0.0):
-                d1 = 0.0
-            dx[o] = d1
+        valve_demand = pm0 - dw * recip[g, GR_INV_R]
+        if par[g, TG_T1] > 0.0:
+            valve = x[s0]
+            d_valve = (valve_demand - valve) * recip[g, GR_INV_T1]
+            if (valve >= par[g, TG_VMAX] and d_valve > 0.0) \
+                    or (valve <= par[g, TG_VMIN] and d_valve < 0.0):
+                d_valve = 0.0
+            dx[s0] = d_valve
         else:
-            x1 = min(max(pd, gp[g, TG_VMIN]), gp[g, TG_VMAX])
-        x2 = x[o + 1]
-        dx[o + 1] = (x1 - x2) * gr[g, GR_INV_T3]
-        return gr[g, GR_T2_T3] * (x1 - x2) + x2 - gp[g, TG_DT] * dw
+            valve = min(max(valve_demand, par[g, TG_VMIN]), par[g, TG_VMAX])
+        turbine = x[s0 + 1]
+        dx[s0 + 1] = (valve - turbine) * recip[g, GR_INV_T3]
+        return recip[g, GR_T2_T3] * (valve - turbine) + turbine - par[g, TG_DT] * dw
     if kind == GOV_IEEEG1:
-        wd = -dw
-        if gp[g, IG_T1] > 0.0:
-            xl = x[o]
-            dx[o] = (wd - xl) * gr[g, GR_INV_IT1]
-            ll = gp[g, IG_K] * (gr[g, GR_IT2_IT1] * (wd - xl) + xl)
+        speed_error = -dw
+        if par[g, IG_T1] > 0.0:
+            lag = x[s0]
+            dx[s0] = (speed_error - lag) * recip[g, GR_INV_IT1]
+            lead_lag = par[g, IG_K] * (recip[g, GR_IT2_IT1] * (speed_error - lag) + lag)
         else:
-            ll = gp[g, IG_K] * wd
-        pv_ = x[o + 1]
-        vs = (ll + pm0 - pv_) * gr[g, GR_INV_IT3]
-        vs = min(max(vs, gp[g, IG_UC]), gp[g, IG_UO])
-        if (pv_ >= gp[g, IG_PMAX] and vs > 0.0) or (pv_ <= gp[g, IG_PMIN] and vs < 0.0):
-            vs = 0.0
-        dx[o + 1] = vs
-        u = pv_
-        out = 0.0
-        for s in range(4):
-            if gp[g, IG_T4 + s] > 0.0:
-                ys = x[o + 2 + s]
-                dx[o + 2 + s] = (u - ys) * gr[g, GR_INV_T4 + s]
+            lead_lag = par[g, IG_K] * speed_error
+        valve = x[s0 + 1]
+        valve_speed = (lead_lag + pm0 - valve) * recip[g, GR_INV_IT3]
+        valve_speed = min(max(valve_speed, par[g, IG_UC]), par[g, IG_UO])
+        if (valve >= par[g, IG_PMAX] and valve_speed > 0.0) \
+                or (valve <= par[g, IG_PMIN] and valve_speed < 0.0):
+            valve_speed = 0.0
+        dx[s0 + 1] = valve_speed
+        upstream = valve
+        power = 0.0
+        for s in range(4):                 # the four turbine sections T4..T7
+            if par[g, IG_T4 + s] > 0.0:
+                section = x[s0 + 2 + s]
+                dx[s0 + 2 + s] = (upstream - section) * recip[g, GR_INV_T4 + s]
             else:
-                ys = u
-            out += gr[g, GR_KSUM + s] * ys
-            u = ys
-        return out
+                section = upstream
+            power += recip[g, GR_KSUM + s] * section
+            upstream = section
+        return power
     return pm0
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _clamp_governor(kind, gp, g, x, o):
-    if kind == GOV_TGOV1 and gp[g, TG_T1] > 0.0:
-        x[o] = min(max(x[o], gp[g, TG_VMIN]), gp[g, TG_VMAX])
+def _clamp_governor(kind, par, g, x, s0):
+    """Non-windup limits of the governor states of machine ``g`` after a step."""
+    if kind == GOV_TGOV1 and par[g, TG_T1] > 0.0:
+        x[s0] = min(max(x[s0], par[g, TG_VMIN]), par[g, TG_VMAX])
     elif kind == GOV_IEEEG1:
-        x[o + 1] = min(max(x[o + 1], gp[g, IG_PMIN]), gp[g, IG_PMAX])
+        x[s0 + 1] = min(max(x[s0 + 1], par[g, IG_PMIN]), par[g, IG_PMAX])
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _meter_dev_pu(x, o, tw, f0):
-    """BusFreq output at state offset ``o``: deviation [pu] = (x_L - x_W) / (Tw 2 pi f0)."""
-    return (x[o] - x[o + 1]) / (tw * 2.0 * math.pi * f0)
+def _meter_dev_pu(x, s0, tw_s, f0_hz):
+    """BusFreq output at state offset ``s0``: deviation [pu] = (x_L - x_W) / (Tw 2 pi f0)."""
+    return (x[s0] - x[s0 + 1]) / (tw_s * 2.0 * math.pi * f0_hz)
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _coi_dev_pu(x, nm, alive, hsn):
+def _coi_dev_pu(x, n_mach, in_service, inertia_weight):
     """Centre-of-inertia speed deviation [pu], weights H*S of the machines in service."""
     hs = 0.0
     acc = 0.0
-    for g in range(nm):
-        if alive[g] > 0:
-            hs += hsn[g]
-            acc += hsn[g] * x[nm + g]
+    for g in range(n_mach):
+        if in_service[g] > 0:
+            hs += inertia_weight[g]
+            acc += inertia_weight[g] * x[n_mach + g]
     return acc / hs if hs > 0.0 else 0.0
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
+def _dc_signal_hz(x, d, dc_meter, n_mach, meter_off, in_service, inertia_weight, tw_s, f0_hz):
     """Frequency deviation seen by data center ``d`` [Hz]: its meter, or the COI if -1."""
-    m = dc_mon[d]
+    m = dc_meter[d]
     if m >= 0:
-        return _meter_dev_pu(x, om + 2 * m, tw, f0) * f0
-    return _coi_dev_pu(x, nm, alive, hsn) * f0
+        return _meter_dev_pu(x, meter_off + 2 * m, tw_s, f0_hz) * f0_hz
+    return _coi_dev_pu(x, n_mach, in_service, inertia_weight) * f0_hz
+
+
+# ---------------------------------------------------------------------------------------
+# the steps of one scenario (inlined into _simulate_one, or rare enough to be calls)
+# ---------------------------------------------------------------------------------------
+
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
+def _apply_event(kind, target, value, value2, load_model, v0, in_service, p_gen, q_gen,
+                 pv_units, load_zip, pm_step):
+    """Apply one event to the scenario's copies of the network and machine data (values in
+    pu as :class:`EventArrays`); True if the network Jacobian must be refreshed."""
+    if kind == EV_MACHINE_TRIP:
+        in_service[target] = 0
+        return True
+    if kind == EV_LINE_TRIP:
+        return True
+    if kind == EV_STATIC_TRIP:
+        p_gen[target] -= value
+        q_gen[target] -= value2
+        if pv_units[target] > 0:
+            pv_units[target] -= 1
+        return True
+    if kind == EV_LOAD_STEP:
+        if load_model == LM_POWER:
+            load_zip[target, 0] += value
+        elif load_model == LM_CURRENT:
+            load_zip[target, 1] += value / v0[target]
+        else:
+            load_zip[target, 2] += value / (v0[target] * v0[target])
+        return load_model != LM_POWER
+    if kind == EV_MECH_STEP:
+        pm_step[target] += value
+    return False
+
+
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
+def _initial_state(x, machines, gov_off, meters, y0, theta0_meter, dc_params_flat, n_dc,
+                   dc_off):
+    """The pre-event steady state: rotor angles, zero speed deviation, governors at P_m0,
+    meters at rest, data centers idle (:func:`dc_initial_state`)."""
+    n_mach = machines.emf.shape[0]
+    for g in range(n_mach):
+        x[g] = machines.delta0[g]
+        x[n_mach + g] = 0.0
+        s0 = gov_off + g * N_GOV_STATES
+        pm0 = machines.pm0[g]
+        if machines.gov_kind[g] == GOV_TGOV1:
+            x[s0] = pm0
+            x[s0 + 1] = pm0
+        elif machines.gov_kind[g] == GOV_IEEEG1:
+            x[s0] = 0.0
+            for j in range(1, N_GOV_STATES):
+                x[s0 + j] = pm0
+    for m in range(meters.bus_pos.shape[0]):
+        theta0_meter[m] = y0[meters.bus_pos[m]]
+    for d in range(n_dc):
+        dc_initial_state(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, 1, 0)
+
+
+class _Linearisation(NamedTuple):
+    """Work arrays of :func:`refresh_linearisation` for one scenario (built in the kernel)."""
+
+    v_bus: np.ndarray        #: (n_bus) complex bus voltages at the last refresh [pu]
+    i_bus: np.ndarray        #: (n_bus) complex injections there [pu]
+    jac: np.ndarray          #: (n_y, n_y) Jacobian, then its LU factors
+    pivots: np.ndarray       #: (n_y) int, LU row interchanges
+    jac_inv: np.ndarray      #: (n_y, n_y) inverse Jacobian (the Newton corrections)
+    jac_u: np.ndarray        #: (n_y, n_u) dF/du
+    dpe_dy: np.ndarray       #: (n_mach, n_y) dP_e/dy
+    dpe_ddelta: np.ndarray   #: (n_mach, n_mach) explicit dP_e/d delta
+    dy_du: np.ndarray        #: (n_y, n_u) sensitivities of the network unknowns
+    dpe_du: np.ndarray       #: (n_mach, n_u) sensitivities of the machine powers
+    u_cols: np.ndarray       #: columns of u that can change (rotor angles, data-center buses)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _refresh(y_red, y, e_mach, load_zip, pv_units, in_service, lin):
+    """:func:`refresh_linearisation` on the arrays of ``lin``; False if the Jacobian is
+    singular."""
+    return refresh_linearisation(y_red, y, e_mach, load_zip, pv_units, in_service, lin.v_bus,
+                                 lin.i_bus, lin.jac, lin.pivots, lin.jac_inv, lin.jac_u,
+                                 lin.dpe_dy, lin.dpe_ddelta, lin.dy_du, lin.dpe_du, lin.u_cols)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _newton_solve(y, g_red, b_red, y_red, e_mach, load_zip, p_gen, q_gen, pv_units, v_set,
+                  p_dc_bus, v_re, v_im, bus_cos, bus_sin, mismatch, y_step, in_service, lin,
+                  tol_pu, max_iter):
+    """Newton's method on the network equations from ``y`` with the kept Jacobian inverse
+    (refreshed once if ``max_iter`` iterations do not converge); ``y``, the kept
+    (cos, sin) of the bus angles and the node voltages ``v_re, v_im`` end at the solution.
+
+    Returns (converged, iterations of the last attempt, iterations in all, refreshed).
+    """
+    n_bus = pv_units.shape[0]
+    n_y = 2 * n_bus
+    iterations = 0
+    total = 0
+    refreshed = False
+    while True:
+        err = network_mismatch_re(g_red, b_red, y, load_zip, p_gen, q_gen, pv_units, v_set,
+                                  p_dc_bus, v_re, v_im, mismatch)
+        if err < tol_pu:
+            return True, iterations, total, refreshed
+        if not math.isfinite(err):
+            return False, iterations, total, refreshed
+        if iterations >= max_iter:
+            if refreshed:
+                return False, iterations, total, refreshed
+            if not _refresh(y_red, y, e_mach, load_zip, pv_units, in_service, lin):
+                return False, iterations, total, False
+            refreshed = True
+            iterations = 0
+        matvec(lin.jac_inv, mismatch, y_step)
+        step_max = 0.0
+        for r in range(n_y):
+            y[r] -= y_step[r]
+            step_max = max(step_max, abs(y_step[r]))
+        _rotate_all(bus_cos, bus_sin, y_step, -1.0, n_bus)
+        _bus_voltages(y, n_bus, bus_cos, bus_sin, v_re, v_im)
+        iterations += 1
+        total += 1
+        if step_max < INCREMENT_FACTOR * tol_pu:
+            # converged on the increment: with a Jacobian this close the residual
+            # after the update is ~ (contraction < 1e-2) * increment < tol
+            return True, iterations, total, refreshed
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _stage_derivatives(x_stage, dx_stage, du, n_mach, n_dc, gov_off, meter_off, in_service,
+                       pe_step, dpe_du, dy_du, dc_bus, gov_kind, gov_par, gov_recip, pm0,
+                       pm_step, damping, inv_2h, inv_mbase, omega0, meter_bus_pos,
+                       theta_meter_step, theta0_meter, inv_tf, inv_tw):
+    """Derivatives of the machines, governors and meters at one integrator stage, on the
+    network linearised about the step start: ``du`` = change of [delta, P_dc (pu)] since
+    then, ``pe_step``/``theta_meter_step`` the step-start machine powers and meter angles."""
+    for g in range(n_mach):
+        s0 = gov_off + g * N_GOV_STATES
+        if in_service[g] == 0:
+            dx_stage[g] = 0.0
+            dx_stage[n_mach + g] = 0.0
+            for j in range(N_GOV_STATES):
+                dx_stage[s0 + j] = 0.0
+            continue
+        # electrical power from u = [delta, P_draw at retained buses]
+        pe = pe_step[g]
+        for h in range(n_mach):
+            pe += dpe_du[g, h] * du[h]
+        for d in range(n_dc):
+            pe += dpe_du[g, n_mach + dc_bus[d]] * du[n_mach + d]
+        dw = x_stage[n_mach + g]
+        pm = (_governor(gov_kind[g], gov_par, gov_recip, g, x_stage, dx_stage, s0, dw, pm0[g])
+              - pm_step[g])
+        dx_stage[g] = omega0 * dw
+        dx_stage[n_mach + g] = (pm - pe * inv_mbase[g] - damping[g] * dw) * inv_2h[g]
+    # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
+    for m in range(meter_bus_pos.shape[0]):
+        row = meter_bus_pos[m]
+        theta = theta_meter_step[m]
+        for h in range(n_mach):
+            theta += dy_du[row, h] * du[h]
+        for d in range(n_dc):
+            theta += dy_du[row, n_mach + dc_bus[d]] * du[n_mach + d]
+        s0 = meter_off + 2 * m
+        dx_stage[s0] = ((theta - theta0_meter[m]) - x_stage[s0]) * inv_tf
+        dx_stage[s0 + 1] = (x_stage[s0] - x_stage[s0 + 1]) * inv_tw
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _limits_and_divergence(x, n_states, n_mach, n_dc, gov_off, dc_off, gov_kind, gov_par,
+                           dc_params_flat, in_service):
+    """After a step: governor and data-center limits, tiny values flushed to 0; True if a
+    state is not finite or a machine in service is beyond ``MAX_DEVIATION_PU``."""
+    for g in range(n_mach):
+        _clamp_governor(gov_kind[g], gov_par, g, x, gov_off + g * N_GOV_STATES)
+    for d in range(n_dc):
+        dc_clamp(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, 1)
+    # flush tiny values: decaying filter states otherwise become subnormal numbers,
+    # which slow the floating-point unit down by two orders of magnitude
+    bad = False
+    for j in range(n_states):
+        if abs(x[j]) < 1e-150:
+            x[j] = 0.0
+        if not math.isfinite(x[j]):
+            bad = True
+    for g in range(n_mach):
+        if in_service[g] > 0 and abs(x[n_mach + g]) > MAX_DEVIATION_PU:
+            bad = True
+    return bad
 
 
 # ---------------------------------------------------------------------------------------
@@ -624,467 +825,376 @@ def _dc_signal_hz(x, d, dc_mon, nm, om, alive, hsn, tw, f0):
 
 @njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def _simulate_one(si, network, machines, meters, datacenters, events, settings, out):
-    """One scenario of :func:`simulate_network_batch` (serial; compiled once)."""
-    Ycfg, Gcfg, Bcfg = network.y_cfg, network.g_cfg, network.b_cfg
-    y0, zip0, pgen0, qgen0 = network.y0, network.load_zip, network.p_gen, network.q_gen
-    pv0, vset, v0, load_model = network.pv_units, network.v_set, network.v0, network.load_model
-    base_mva, f0 = network.base_mva, network.f0_hz
-    emf, delta0, h_mach, sn_pu = machines.emf, machines.delta0, machines.inertia_h_s, machines.mbase
-    damp, pm0, gov_kind, gov_par = machines.damping, machines.pm0, machines.gov_kind, machines.gov_par
-    mon_pos, tf, tw = meters.bus_pos, meters.tf_s, meters.tw_s
-    dcp, dc_bus, dc_mon, n_dc = (datacenters.params, datacenters.bus_pos, datacenters.meter,
-                                 datacenters.count)
-    ev_step, ev_kind, ev_target, ev_value = events.step, events.kind, events.target, events.value
-    ev_value2, ev_cfg, n_ev, t_event = events.value2, events.topology, events.count, events.first_s
-    step_s, n_steps, method = settings.step_s, settings.n_steps, settings.method
-    tol, max_iter, refresh_every = settings.tol_pu, settings.max_iter, settings.refresh_every
-    record, record_every = settings.record, settings.record_every
-    record_machines, record_dc = settings.record_machines, settings.record_datacenters
-    metrics_mon, rocof_lag = settings.metrics_meter, settings.rocof_lag
-    rec_f, rec_m, rec_dc = out.frequency_hz, out.machines_mw, out.datacenter
-    metrics_grid, metrics_dc = out.metrics_grid, out.metrics_dc
-    status, fail_time, stats = out.status, out.fail_time_s, out.solver_stats
-    nn = pv0.shape[0]
-    nm = emf.shape[0]
-    n_mon = mon_pos.shape[0]
-    nd_max = dcp.shape[1]
-    nx = 2 * nn
-    nu = nm + nn
-    n_states = 2 * nm + nm * N_GOV_STATES + 2 * n_mon + nd_max * N_STATES
-    n_rec = rec_f.shape[1]
-    nd = n_dc[si]
-    # ---- per-scenario work arrays
+    """Scenario ``si`` of :func:`simulate_network_batch` (serial; compiled once).
+
+    Sizes: ``n_bus`` retained buses, ``n_mach`` machines, ``n_meter`` meters, ``n_dc`` data
+    centers; network unknowns ``y = [angle (n_bus), |V| (n_bus)]`` (``n_y``); linearisation
+    inputs ``u = [delta (n_mach), P_draw at each retained bus (n_bus)]`` (``n_u``).
+    """
+    n_bus = network.pv_units.shape[0]
+    n_mach = machines.emf.shape[0]
+    n_meter = meters.bus_pos.shape[0]
+    n_dc_max = datacenters.params.shape[1]
+    n_dc = datacenters.count[si]
+    n_y = 2 * n_bus
+    n_u = n_mach + n_bus
+    n_states = 2 * n_mach + n_mach * N_GOV_STATES + 2 * n_meter + n_dc_max * N_STATES
+    gov_off = 2 * n_mach                        # state offsets: governors, meters, data centers
+    meter_off = gov_off + n_mach * N_GOV_STATES
+    dc_off = meter_off + 2 * n_meter
+    f0_hz = network.f0_hz
+    h = settings.step_s
+    n_steps = settings.n_steps
+    tol_pu = settings.tol_pu
+    max_iter = settings.max_iter
+    tw_s = meters.tw_s
+    delta0 = machines.delta0
+    gov_kind = machines.gov_kind
+    gov_par = machines.gov_par
+    pm0 = machines.pm0
+    damping = machines.damping
+    meter_bus_pos = meters.bus_pos
+    n_rec = out.frequency_hz.shape[1]
+    # ---- states: x, an integrator stage, derivatives (the *_unused ones are written by
+    # evaluations that only need the outputs: data centers at the step start, governors
+    # when recording)
     x = np.zeros(n_states)
-    xs = np.zeros(n_states)
-    k1 = np.zeros(n_states)
-    k2 = np.zeros(n_states)
-    kc = np.zeros(n_states)
-    ksum = np.zeros(n_states)
-    wn = 2.0 * math.pi * f0
-    zip_ = zip0[si].copy()
-    pgen = pgen0.copy()
-    qgen = qgen0.copy()
-    pv = pv0.copy()
-    alive = np.ones(nm, dtype=np.int64)
-    pm_step = np.zeros(nm)
-    y = y0.copy()
-    v = np.zeros(nn, dtype=np.complex128)
-    cur = np.zeros(nn, dtype=np.complex128)
-    e = np.zeros(nm, dtype=np.complex128)
+    x_stage = np.zeros(n_states)
+    dx_stage = np.zeros(n_states)
+    dx_sum = np.zeros(n_states)
+    dx_dc_unused = np.zeros(n_states)
+    dx_gov_unused = np.zeros(n_states)
+    omega0 = 2.0 * math.pi * f0_hz
+    # ---- the scenario's copies of what events change
+    load_zip = network.load_zip[si].copy()
+    p_gen = network.p_gen.copy()
+    q_gen = network.q_gen.copy()
+    pv_units = network.pv_units.copy()
+    in_service = np.ones(n_mach, dtype=np.int64)
+    pm_step = np.zeros(n_mach)                  # mechanical-power steps [pu machine base]
+    # ---- the network: unknowns, complex bus voltages and injections, machine EMFs
+    y = network.y0.copy()
+    v_bus = np.zeros(n_bus, dtype=np.complex128)
+    i_bus = np.zeros(n_bus, dtype=np.complex128)
+    e_mach = np.zeros(n_mach, dtype=np.complex128)
     # node voltages and the real/imaginary reduced matrices with the node index padded with
     # zeros to a multiple of 16: the vectorised row loops of the mismatch and the machine
     # powers then have no scalar remainder (31 nodes left 7 scalar iterations per row)
-    nk = nn + nm
-    nkp = (nk + 15) // 16 * 16
-    vr = np.zeros(nkp)
-    vi = np.zeros(nkp)
-    n_cfg = Gcfg.shape[0]
-    Gp = np.zeros((n_cfg, nk, nkp))
-    Bp = np.zeros((n_cfg, nk, nkp))
-    for c in range(n_cfg):
-        for i in range(nk):
-            for j in range(nk):
-                Gp[c, i, j] = Gcfg[c, i, j]
-                Bp[c, i, j] = Bcfg[c, i, j]
-    bc = np.zeros(nn)          # cos / sin of the bus angles, kept by small rotations
-    bs = np.zeros(nn)
-    mc = np.zeros(nm)          # cos / sin of the rotor angles
-    ms = np.zeros(nm)
-    d_trig = np.zeros(nm)      # rotor angles at which mc, ms are valid
-    f = np.zeros(nx)
-    jac = np.zeros((nx, nx))
-    piv = np.zeros(nx, dtype=np.int64)
-    jinv = np.zeros((nx, nx))
-    fu = np.zeros((nx, nu))
-    pey = np.zeros((nm, nx))
-    ped = np.zeros((nm, nm))
-    sens = np.zeros((nx, nu))
-    kpe = np.zeros((nm, nu))
-    col = np.zeros(nx)
-    pdc_bus = np.zeros(nn)
-    pe_n = np.zeros(nm)
-    delta_n = np.zeros(nm)
-    delta_prev = delta0.copy()
-    pdc = np.zeros(nd_max)
-    pdc_s = np.zeros(nd_max)
-    pdc_n = np.zeros(nd_max)
-    pdc_prev = np.zeros(nd_max)
-    th_n = np.zeros(n_mon)
-    theta0_mon = np.zeros(n_mon)
-    dc_out = np.zeros(nd_max * N_OUT)      # data-center layout of kernels.datacenter, one lane
-    dc_tmp = np.zeros(nd_max * N_OUT)
-    held = np.zeros(nd_max)
-    df_dc = np.zeros(1)
+    n_node = n_bus + n_mach
+    n_node_pad = (n_node + 15) // 16 * 16
+    v_re = np.zeros(n_node_pad)
+    v_im = np.zeros(n_node_pad)
+    n_topology = network.g_cfg.shape[0]
+    g_pad = np.zeros((n_topology, n_node, n_node_pad))
+    b_pad = np.zeros((n_topology, n_node, n_node_pad))
+    for c in range(n_topology):
+        for i in range(n_node):
+            for j in range(n_node):
+                g_pad[c, i, j] = network.g_cfg[c, i, j]
+                b_pad[c, i, j] = network.b_cfg[c, i, j]
+    bus_cos = np.zeros(n_bus)          # cos / sin of the bus angles, kept by small rotations
+    bus_sin = np.zeros(n_bus)
+    rotor_cos = np.zeros(n_mach)       # cos / sin of the rotor angles
+    rotor_sin = np.zeros(n_mach)
+    rotor_trig_angle = np.zeros(n_mach)  # rotor angles at which rotor_cos, rotor_sin hold
+    # ---- Newton and the linearisation (refresh_linearisation)
+    mismatch = np.zeros(n_y)
+    jac = np.zeros((n_y, n_y))
+    pivots = np.zeros(n_y, dtype=np.int64)
+    jac_inv = np.zeros((n_y, n_y))
+    jac_u = np.zeros((n_y, n_u))
+    dpe_dy = np.zeros((n_mach, n_y))
+    dpe_ddelta = np.zeros((n_mach, n_mach))
+    dy_du = np.zeros((n_y, n_u))
+    dpe_du = np.zeros((n_mach, n_u))
+    y_step = np.zeros(n_y)             # Newton correction, or the predictor's increment
+    p_dc_bus = np.zeros(n_bus)         # data-center draw change per retained bus [pu]
+    pe_step = np.zeros(n_mach)         # at the step start: P_e [pu], rotor angles,
+    delta_step = np.zeros(n_mach)      # data-center draws [MW], meter bus angles [rad]
+    delta_prev = delta0.copy()         # at the last network solve
+    p_dc_mw = np.zeros(n_dc_max)
+    p_dc_stage_mw = np.zeros(n_dc_max)
+    p_dc_step_mw = np.zeros(n_dc_max)
+    p_dc_prev_mw = np.zeros(n_dc_max)
+    theta_meter_step = np.zeros(n_meter)
+    theta0_meter = np.zeros(n_meter)
+    # ---- data centers (kernels.datacenter layout, one lane)
+    dc_out = np.zeros(n_dc_max * N_OUT)
+    dc_out_stage = np.zeros(n_dc_max * N_OUT)
+    df_held_hz = np.zeros(n_dc_max)    # delayed controller input, held over the step
+    df_dc_hz = np.zeros(1)
+    dc_params = datacenters.params[si]
+    dc_params_flat = dc_params.reshape(-1)
+    dc_bus = datacenters.bus_pos[si]
+    dc_meter = datacenters.meter[si]
     max_delay = 0
-    for d in range(nd):
-        max_delay = max(max_delay, int(dcp[si, d, P_DELAY_STEPS]))
-    ring = np.zeros((nd_max, max_delay + 1))
-    hsn = np.zeros(nm)
-    for g in range(nm):
-        hsn[g] = h_mach[si, g] * sn_pu[g]
-    h_i = h_mach[si]
-    # reciprocals, once per run: the hot loop multiplies instead of dividing
-    gr = _governor_recip(gov_kind, gov_par)
-    inv_2h = np.zeros(nm)
-    inv_sn = np.zeros(nm)
-    for g in range(nm):
-        inv_2h[g] = 1.0 / (2.0 * h_i[g])
-        inv_sn[g] = 1.0 / sn_pu[g]
-    inv_base = 1.0 / base_mva
-    inv_tf = 1.0 / tf
-    inv_tw = 1.0 / tw
-    dcp_i = dcp[si]
-    dcp_f = dcp_i.reshape(-1)
-    dcb = dc_bus[si]
-    dcm = dc_mon[si]
-    ucols = np.zeros(nm + nd, dtype=np.int64)
-    for g in range(nm):
-        ucols[g] = g
-    for d in range(nd):
-        ucols[nm + d] = nm + dcb[d]
-    y_err = np.zeros(nx)
-    y_pred = np.zeros(nx)
-    du = np.zeros(nm + nd_max)   # change of the linearisation inputs [delta, P_dc (pu)]
-    # ---- initial state
-    og = 2 * nm
-    om = og + nm * N_GOV_STATES
-    od = om + 2 * n_mon
-    for g in range(nm):
-        x[g] = delta0[g]
-        x[nm + g] = 0.0
-        sg = og + g * N_GOV_STATES
-        if gov_kind[g] == GOV_TGOV1:
-            x[sg] = pm0[g]
-            x[sg + 1] = pm0[g]
-        elif gov_kind[g] == GOV_IEEEG1:
-            x[sg] = 0.0
-            for j in range(1, N_GOV_STATES):
-                x[sg + j] = pm0[g]
-    for m in range(n_mon):
-        theta0_mon[m] = y0[mon_pos[m]]
-    for d in range(nd):
-        dc_initial_state(x, od + d * N_STATES, dcp_f, d * N_PARAMS, 1, 0)
-    for i in range(nn):
-        bc[i] = math.cos(y[i])
-        bs[i] = math.sin(y[i])
-    for g in range(nm):
-        mc[g] = math.cos(x[g])
-        ms[g] = math.sin(x[g])
-        d_trig[g] = x[g]
-    gm = np.zeros(G_HEADER + rocof_lag)
-    dm = np.zeros(nd_max * D_SIZE)
-    grid_metrics_init(gm, 0, t_event[si])
-    for d in range(nd):
-        dc_metrics_init(dm, d * D_SIZE, t_event[si])
-    cfg = 0
+    for d in range(n_dc):
+        max_delay = max(max_delay, int(dc_params[d, P_DELAY_STEPS]))
+    df_delay_ring = np.zeros((n_dc_max, max_delay + 1))
+    # ---- reciprocals, once per run: the hot loop multiplies instead of dividing
+    inertia_h_s = machines.inertia_h_s[si]
+    inertia_weight = np.zeros(n_mach)  # H S, the COI weights
+    for g in range(n_mach):
+        inertia_weight[g] = inertia_h_s[g] * machines.mbase[g]
+    gov_recip = _governor_recip(gov_kind, gov_par)
+    inv_2h = np.zeros(n_mach)
+    inv_mbase = np.zeros(n_mach)
+    for g in range(n_mach):
+        inv_2h[g] = 1.0 / (2.0 * inertia_h_s[g])
+        inv_mbase[g] = 1.0 / machines.mbase[g]
+    inv_base = 1.0 / network.base_mva
+    inv_tf = 1.0 / meters.tf_s
+    inv_tw = 1.0 / tw_s
+    u_cols = np.zeros(n_mach + n_dc, dtype=np.int64)   # columns of u that can change
+    for g in range(n_mach):
+        u_cols[g] = g
+    for d in range(n_dc):
+        u_cols[n_mach + d] = n_mach + dc_bus[d]
+    lin = _Linearisation(v_bus, i_bus, jac, pivots, jac_inv, jac_u, dpe_dy, dpe_ddelta, dy_du,
+                         dpe_du, u_cols)
+    y_pred_err = np.zeros(n_y)         # last step's prediction error, carried
+    y_pred = np.zeros(n_y)
+    du = np.zeros(n_mach + n_dc_max)   # change of the linearisation inputs [delta, P_dc (pu)]
+    # ---- initial state and metric accumulators
+    _initial_state(x, machines, gov_off, meters, network.y0, theta0_meter, dc_params_flat,
+                   n_dc, dc_off)
+    for i in range(n_bus):
+        bus_cos[i] = math.cos(y[i])
+        bus_sin[i] = math.sin(y[i])
+    for g in range(n_mach):
+        rotor_cos[g] = math.cos(x[g])
+        rotor_sin[g] = math.sin(x[g])
+        rotor_trig_angle[g] = x[g]
+    grid_acc = np.zeros(G_HEADER + settings.rocof_lag)
+    dc_acc = np.zeros(n_dc_max * D_SIZE)
+    grid_metrics_init(grid_acc, 0, events.first_s[si])
+    for d in range(n_dc):
+        dc_metrics_init(dc_acc, d * D_SIZE, events.first_s[si])
+    topology = 0
     need_refresh = True
     since_refresh = 0
-    status[si] = STATUS_OK
-    fail_time[si] = np.nan
-    stats[si, 0] = 0.0
-    stats[si, 1] = 0.0
-    stats[si, 2] = 0.0
-    h = step_s
-    evp = 0
-    Y = Ycfg[0]        # views of the current topology's matrices, re-taken at events only
-    Gm = Gp[0]
-    Bm = Bp[0]
+    out.status[si] = STATUS_OK
+    out.fail_time_s[si] = np.nan
+    stats = out.solver_stats[si]
+    stats[ST_NEWTON] = 0.0
+    stats[ST_REFRESH] = 0.0
+    stats[ST_MAXIT] = 0.0
+    next_event = 0
+    y_red = network.y_cfg[0]    # views of the current topology's matrices, re-taken at events
+    g_red = g_pad[0]
+    b_red = b_pad[0]
     for k in range(n_steps + 1):
         t = k * h
         # ---- events due at this step
         event_now = False
-        while evp < n_ev[si] and ev_step[si, evp] <= k:
+        while next_event < events.count[si] and events.step[si, next_event] <= k:
             event_now = True
-            kind = ev_kind[si, evp]
-            tg = ev_target[si, evp]
-            val = ev_value[si, evp]
-            if kind == EV_MACHINE_TRIP:
-                alive[tg] = 0
-                cfg = ev_cfg[si, evp]
+            kind = events.kind[si, next_event]
+            if _apply_event(kind, events.target[si, next_event], events.value[si, next_event],
+                            events.value2[si, next_event], network.load_model, network.v0,
+                            in_service, p_gen, q_gen, pv_units, load_zip, pm_step):
                 need_refresh = True
-            elif kind == EV_LINE_TRIP:
-                cfg = ev_cfg[si, evp]
-                need_refresh = True
-            elif kind == EV_STATIC_TRIP:
-                pgen[tg] -= val
-                qgen[tg] -= ev_value2[si, evp]
-                if pv[tg] > 0:
-                    pv[tg] -= 1
-                need_refresh = True
-            elif kind == EV_LOAD_STEP:
-                if load_model == LM_POWER:
-                    zip_[tg, 0] += val
-                elif load_model == LM_CURRENT:
-                    zip_[tg, 1] += val / v0[tg]
-                else:
-                    zip_[tg, 2] += val / (v0[tg] * v0[tg])
-                if load_model != LM_POWER:
-                    need_refresh = True
-            elif kind == EV_MECH_STEP:
-                pm_step[tg] += val
-            evp += 1
+            if kind == EV_MACHINE_TRIP or kind == EV_LINE_TRIP:
+                topology = events.topology[si, next_event]
+            next_event += 1
         if event_now:
-            Y = Ycfg[cfg]
-            Gm = Gp[cfg]
-            Bm = Bp[cfg]
+            y_red = network.y_cfg[topology]
+            g_red = g_pad[topology]
+            b_red = b_pad[topology]
         # ---- delayed data-center inputs, held over the step
-        for d in range(nd):
-            dd = int(dcp_i[d, P_DELAY_STEPS])
-            if dd > 0:
-                s0 = od + d * N_STATES
-                raw = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
-                ring[d, k % (dd + 1)] = measured_hz(x, s0, dcp_f, d * N_PARAMS, raw, 1, 0)
-                held[d] = ring[d, (k + 1) % (dd + 1)] if k >= dd else 0.0
+        for d in range(n_dc):
+            delay = int(dc_params[d, P_DELAY_STEPS])
+            if delay > 0:
+                s0 = dc_off + d * N_STATES
+                raw = _dc_signal_hz(x, d, dc_meter, n_mach, meter_off, in_service,
+                                    inertia_weight, tw_s, f0_hz)
+                df_delay_ring[d, k % (delay + 1)] = measured_hz(x, s0, dc_params_flat,
+                                                                d * N_PARAMS, raw, 1, 0)
+                df_held_hz[d] = df_delay_ring[d, (k + 1) % (delay + 1)] if k >= delay else 0.0
         # ---- the network at x_k needs P_dc(x_k): evaluate the data centers first
-        for d in range(nd):
-            s0 = od + d * N_STATES
-            df_dc[0] = _dc_signal_hz(x, d, dcm, nm, om, alive, hsn, tw, f0)
-            dc_eval(x, s0, dcp_f, d * N_PARAMS, df_dc, 0, held, d, k1, dc_out, d * N_OUT, 1)
-            pdc[d] = dc_out[d * N_OUT + O_P_DC]
-        for i in range(nn):
-            pdc_bus[i] = 0.0
-        for d in range(nd):
-            pdc_bus[dcb[d]] += (pdc[d] - dcp_i[d, P_P0]) * inv_base
+        for d in range(n_dc):
+            df_dc_hz[0] = _dc_signal_hz(x, d, dc_meter, n_mach, meter_off, in_service,
+                                        inertia_weight, tw_s, f0_hz)
+            dc_eval(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, df_dc_hz, 0,
+                    df_held_hz, d, dx_dc_unused, dc_out, d * N_OUT, 1)
+            p_dc_mw[d] = dc_out[d * N_OUT + O_P_DC]
+        for i in range(n_bus):
+            p_dc_bus[i] = 0.0
+        for d in range(n_dc):
+            p_dc_bus[dc_bus[d]] += (p_dc_mw[d] - dc_params[d, P_P0]) * inv_base
         # ---- network solve at the step start (predictor from the linearisation)
-        for g in range(nm):
-            du[g] = x[g] - d_trig[g]
-            d_trig[g] = x[g]
-        _rotate_all(mc, ms, du, 1.0, nm)
-        for g in range(nm):
-            cg = emf[g] * mc[g]
-            sg_ = emf[g] * ms[g]
-            e[g] = complex(cg, sg_)
-            vr[nn + g] = cg
-            vi[nn + g] = sg_
+        for g in range(n_mach):
+            du[g] = x[g] - rotor_trig_angle[g]
+            rotor_trig_angle[g] = x[g]
+        _rotate_all(rotor_cos, rotor_sin, du, 1.0, n_mach)
+        for g in range(n_mach):
+            e_re = machines.emf[g] * rotor_cos[g]
+            e_im = machines.emf[g] * rotor_sin[g]
+            e_mach[g] = complex(e_re, e_im)
+            v_re[n_bus + g] = e_re
+            v_im[n_bus + g] = e_im
         # predictor: linearisation about the last solution plus the last step's
         # prediction error (the second-order remainder changes slowly)
         carry = k > 1 and not need_refresh and not event_now
         if k > 0 and not need_refresh:
-            for g in range(nm):
+            for g in range(n_mach):
                 du[g] = x[g] - delta_prev[g]
-            for d in range(nd):
-                du[nm + d] = (pdc[d] - pdc_prev[d]) * inv_base
-            for r in range(nx):
+            for d in range(n_dc):
+                du[n_mach + d] = (p_dc_mw[d] - p_dc_prev_mw[d]) * inv_base
+            for r in range(n_y):
                 acc = 0.0
-                for g in range(nm):
-                    acc += sens[r, g] * du[g]
-                for d in range(nd):
-                    acc += sens[r, nm + dcb[d]] * du[nm + d]
+                for g in range(n_mach):
+                    acc += dy_du[r, g] * du[g]
+                for d in range(n_dc):
+                    acc += dy_du[r, n_mach + dc_bus[d]] * du[n_mach + d]
                 if carry:
-                    acc += y_err[r]
-                col[r] = acc
-            _rotate_all(bc, bs, col, 1.0, nn)
-            for r in range(nx):
-                y[r] += col[r]
-        for r in range(nx):
+                    acc += y_pred_err[r]
+                y_step[r] = acc
+            _rotate_all(bus_cos, bus_sin, y_step, 1.0, n_bus)
+            for r in range(n_y):
+                y[r] += y_step[r]
+        for r in range(n_y):
             y_pred[r] = y[r]
-        _bus_voltages(y, nn, bc, bs, vr, vi)
+        _bus_voltages(y, n_bus, bus_cos, bus_sin, v_re, v_im)
         if need_refresh:
-            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
-                                         pey, ped, sens, kpe, ucols):
-                status[si] = STATUS_NETWORK
-                fail_time[si] = t
+            if not _refresh(y_red, y, e_mach, load_zip, pv_units, in_service, lin):
+                out.status[si] = STATUS_NETWORK
+                out.fail_time_s[si] = t
                 break
-            stats[si, ST_REFRESH] += 1.0
+            stats[ST_REFRESH] += 1.0
             need_refresh = False
             since_refresh = 0
-        it = 0
-        refreshed = False
-        ok = True
-        while True:
-            err = network_mismatch_re(Gm, Bm, y, zip_, pgen, qgen, pv, vset, pdc_bus, vr, vi, f)
-            if err < tol:
-                break
-            if not math.isfinite(err):
-                ok = False
-                break
-            if it >= max_iter:
-                if refreshed:
-                    ok = False
-                    break
-                if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv,
-                                             fu, pey, ped, sens, kpe, ucols):
-                    ok = False
-                    break
-                stats[si, ST_REFRESH] += 1.0
-                refreshed = True
-                since_refresh = 0
-                it = 0
-            matvec(jinv, f, col)
-            dmax = 0.0
-            for r in range(nx):
-                y[r] -= col[r]
-                dmax = max(dmax, abs(col[r]))
-            _rotate_all(bc, bs, col, -1.0, nn)
-            _bus_voltages(y, nn, bc, bs, vr, vi)
-            it += 1
-            stats[si, ST_NEWTON] += 1.0
-            if dmax < INCREMENT_FACTOR * tol:
-                # converged on the increment: with a Jacobian this close the residual
-                # after the update is ~ (contraction < 1e-2) * increment < tol
-                break
-        if not ok:
-            status[si] = STATUS_NETWORK
-            fail_time[si] = t
-            break
-        stats[si, ST_MAXIT] = max(stats[si, ST_MAXIT], float(it))
-        for r in range(nx):
-            y_err[r] = y[r] - y_pred[r] + (y_err[r] if carry else 0.0)
-        since_refresh += 1
-        if it > 3 or since_refresh >= refresh_every:
-            # re-synchronise the kept cos/sin exactly (bounds round-off drift)
-            for i in range(nn):
-                bc[i] = math.cos(y[i])
-                bs[i] = math.sin(y[i])
-            _bus_voltages(y, nn, bc, bs, vr, vi)
-            if not refresh_linearisation(Y, y, e, zip_, pv, alive, v, cur, jac, piv, jinv, fu,
-                                         pey, ped, sens, kpe, ucols):
-                status[si] = STATUS_NETWORK
-                fail_time[si] = t
-                break
-            stats[si, ST_REFRESH] += 1.0
+        ok, iterations, total, refreshed = _newton_solve(
+            y, g_red, b_red, y_red, e_mach, load_zip, p_gen, q_gen, pv_units, network.v_set,
+            p_dc_bus, v_re, v_im, bus_cos, bus_sin, mismatch, y_step, in_service, lin, tol_pu,
+            max_iter)
+        stats[ST_NEWTON] += float(total)
+        if refreshed:
+            stats[ST_REFRESH] += 1.0
             since_refresh = 0
-        machine_power_re(Gm, Bm, vr, vi, alive, nn, pe_n)
-        for g in range(nm):
-            delta_n[g] = x[g]
+        if not ok:
+            out.status[si] = STATUS_NETWORK
+            out.fail_time_s[si] = t
+            break
+        stats[ST_MAXIT] = max(stats[ST_MAXIT], float(iterations))
+        for r in range(n_y):
+            y_pred_err[r] = y[r] - y_pred[r] + (y_pred_err[r] if carry else 0.0)
+        since_refresh += 1
+        if iterations > 3 or since_refresh >= settings.refresh_every:
+            # re-synchronise the kept cos/sin exactly (bounds round-off drift)
+            for i in range(n_bus):
+                bus_cos[i] = math.cos(y[i])
+                bus_sin[i] = math.sin(y[i])
+            _bus_voltages(y, n_bus, bus_cos, bus_sin, v_re, v_im)
+            if not _refresh(y_red, y, e_mach, load_zip, pv_units, in_service, lin):
+                out.status[si] = STATUS_NETWORK
+                out.fail_time_s[si] = t
+                break
+            stats[ST_REFRESH] += 1.0
+            since_refresh = 0
+        machine_power_re(g_red, b_red, v_re, v_im, in_service, n_bus, pe_step)
+        for g in range(n_mach):
+            delta_step[g] = x[g]
             delta_prev[g] = x[g]
-        for d in range(nd):
-            pdc_n[d] = pdc[d]
-            pdc_prev[d] = pdc[d]
-        for m in range(n_mon):
-            th_n[m] = y[mon_pos[m]]
+        for d in range(n_dc):
+            p_dc_step_mw[d] = p_dc_mw[d]
+            p_dc_prev_mw[d] = p_dc_mw[d]
+        for m in range(n_meter):
+            theta_meter_step[m] = y[meter_bus_pos[m]]
         # ---- sample k: metrics (on the COI or one meter) and recording
-        f_coi = f0 * (1.0 + _coi_dev_pu(x, nm, alive, hsn))
-        if metrics_mon >= 0:
-            f_met = f0 * (1.0 + _meter_dev_pu(x, om + 2 * metrics_mon, tw, f0))
+        f_coi = f0_hz * (1.0 + _coi_dev_pu(x, n_mach, in_service, inertia_weight))
+        if settings.metrics_meter >= 0:
+            f_metric = f0_hz * (1.0 + _meter_dev_pu(x, meter_off + 2 * settings.metrics_meter,
+                                                    tw_s, f0_hz))
         else:
-            f_met = f_coi
-        grid_metrics_update(gm, 0, k, t, f_met, f0, rocof_lag, h)
-        for d in range(nd):
-            dc_metrics_update(dm, d * D_SIZE, t, h, dc_out, d * N_OUT, dcp_f, d * N_PARAMS, 1, 0)
-        # ---- record sample k
-        if record and k % record_every == 0:
-            r = k // record_every
+            f_metric = f_coi
+        grid_metrics_update(grid_acc, 0, k, t, f_metric, f0_hz, settings.rocof_lag, h)
+        for d in range(n_dc):
+            dc_metrics_update(dc_acc, d * D_SIZE, t, h, dc_out, d * N_OUT, dc_params_flat,
+                              d * N_PARAMS, 1, 0)
+        if settings.record and k % settings.record_every == 0:
+            r = k // settings.record_every
             if r < n_rec:
-                rec_f[si, r, 0] = f_coi
-                for m in range(n_mon):
-                    rec_f[si, r, 1 + m] = f0 * (1.0 + _meter_dev_pu(x, om + 2 * m, tw, f0))
-                if record_machines:
-                    for g in range(nm):
-                        sg = og + g * N_GOV_STATES
-                        rec_m[si, r, g] = pe_n[g] * base_mva
-                        if alive[g] > 0:
-                            pmg = _governor(gov_kind[g], gov_par, gr, g, x, k2, sg, x[nm + g],
-                                            pm0[g])
-                            rec_m[si, r, nm + g] = (pmg - pm_step[g]) * sn_pu[g] * base_mva
+                out.frequency_hz[si, r, 0] = f_coi
+                for m in range(n_meter):
+                    out.frequency_hz[si, r, 1 + m] = f0_hz * (
+                        1.0 + _meter_dev_pu(x, meter_off + 2 * m, tw_s, f0_hz))
+                if settings.record_machines:
+                    for g in range(n_mach):
+                        out.machines_mw[si, r, g] = pe_step[g] * network.base_mva
+                        if in_service[g] > 0:
+                            pm = _governor(gov_kind[g], gov_par, gov_recip, g, x, dx_gov_unused,
+                                           gov_off + g * N_GOV_STATES, x[n_mach + g], pm0[g])
+                            out.machines_mw[si, r, n_mach + g] = ((pm - pm_step[g])
+                                                                  * machines.mbase[g]
+                                                                  * network.base_mva)
                         else:
-                            rec_m[si, r, nm + g] = 0.0
-                if record_dc:
-                    for d in range(nd):
+                            out.machines_mw[si, r, n_mach + g] = 0.0
+                if settings.record_datacenters:
+                    for d in range(n_dc):
                         for j in range(N_OUT):
-                            rec_dc[si, r, d, j] = dc_out[d * N_OUT + j]
+                            out.datacenter[si, r, d, j] = dc_out[d * N_OUT + j]
         if k == n_steps:
             break
-        # ---- RK4 on the linearised network about the step start (stage code inline:
-        # a call with this many array arguments costs more than the stage itself)
+        # ---- one step on the network linearised about the step start: classical RK4, or
+        # the implicit trapezoidal rule (as ANDES) by fixed-point iteration
         for j in range(n_states):
-            xs[j] = x[j]
-            ksum[j] = 0.0
+            x_stage[j] = x[j]
+            dx_sum[j] = 0.0
         stage = 0
         while True:
-            # data centers
-            for d in range(nd):
-                s0 = od + d * N_STATES
-                df_dc[0] = _dc_signal_hz(xs, d, dcm, nm, om, alive, hsn, tw, f0)
-                dc_eval(xs, s0, dcp_f, d * N_PARAMS, df_dc, 0, held, d, kc, dc_tmp, d * N_OUT, 1)
-                pdc_s[d] = dc_tmp[d * N_OUT + O_P_DC]
-            # inputs of the linearised network at this stage: u - u_n
-            for g in range(nm):
-                du[g] = xs[g] - delta_n[g]
-            for d in range(nd):
-                du[nm + d] = (pdc_s[d] - pdc_n[d]) * inv_base
-            for g in range(nm):
-                sg = og + g * N_GOV_STATES
-                if alive[g] == 0:
-                    kc[g] = 0.0
-                    kc[nm + g] = 0.0
-                    for j in range(N_GOV_STATES):
-                        kc[sg + j] = 0.0
-                    continue
-                # electrical power from u = [delta, P_draw at retained buses]
-                pe_g = pe_n[g]
-                for hh in range(nm):
-                    pe_g += kpe[g, hh] * du[hh]
-                for d in range(nd):
-                    pe_g += kpe[g, nm + dcb[d]] * du[nm + d]
-                dw = xs[nm + g]
-                pm_g = (_governor(gov_kind[g], gov_par, gr, g, xs, kc, sg, dw, pm0[g])
-                        - pm_step[g])
-                kc[g] = wn * dw
-                kc[nm + g] = (pm_g - pe_g * inv_sn[g] - damp[g] * dw) * inv_2h[g]
-            # bus-frequency meters (ANDES BusFreq: lag Tf on the angle, washout Tw)
-            for m in range(n_mon):
-                rr = mon_pos[m]
-                th = th_n[m]
-                for hh in range(nm):
-                    th += sens[rr, hh] * du[hh]
-                for d in range(nd):
-                    th += sens[rr, nm + dcb[d]] * du[nm + d]
-                o = om + 2 * m
-                kc[o] = ((th - theta0_mon[m]) - xs[o]) * inv_tf
-                kc[o + 1] = (xs[o] - xs[o + 1]) * inv_tw
-            if method == METHOD_RK4:
-                wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
-                cnext = 0.5 * h if stage < 2 else h
+            # data centers (written out here, not a helper: measured faster to compile and
+            # bit-identical to the earlier kernel)
+            for d in range(n_dc):
+                df_dc_hz[0] = _dc_signal_hz(x_stage, d, dc_meter, n_mach, meter_off,
+                                            in_service, inertia_weight, tw_s, f0_hz)
+                dc_eval(x_stage, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, df_dc_hz,
+                        0, df_held_hz, d, dx_stage, dc_out_stage, d * N_OUT, 1)
+                p_dc_stage_mw[d] = dc_out_stage[d * N_OUT + O_P_DC]
+            # inputs of the linearised network at this stage: u - u_step
+            for g in range(n_mach):
+                du[g] = x_stage[g] - delta_step[g]
+            for d in range(n_dc):
+                du[n_mach + d] = (p_dc_stage_mw[d] - p_dc_step_mw[d]) * inv_base
+            _stage_derivatives(x_stage, dx_stage, du, n_mach, n_dc, gov_off, meter_off,
+                               in_service, pe_step, dpe_du, dy_du, dc_bus, gov_kind, gov_par,
+                               gov_recip, pm0, pm_step, damping, inv_2h, inv_mbase, omega0,
+                               meter_bus_pos, theta_meter_step, theta0_meter, inv_tf, inv_tw)
+            if settings.method == METHOD_RK4:
+                weight = 1.0 if (stage == 0 or stage == 3) else 2.0
+                c_next = 0.5 * h if stage < 2 else h
                 for j in range(n_states):
-                    ksum[j] += wgt * kc[j]
-                    xs[j] = x[j] + cnext * kc[j]
+                    dx_sum[j] += weight * dx_stage[j]
+                    x_stage[j] = x[j] + c_next * dx_stage[j]
                 stage += 1
                 if stage == 4:
                     for j in range(n_states):
-                        x[j] += h / 6.0 * ksum[j]
+                        x[j] += h / 6.0 * dx_sum[j]
                     break
             else:
-                # implicit trapezoidal rule (as ANDES), fixed-point iteration
                 if stage == 0:
                     for j in range(n_states):
-                        ksum[j] = kc[j]
-                        xs[j] = x[j] + h * kc[j]
+                        dx_sum[j] = dx_stage[j]
+                        x_stage[j] = x[j] + h * dx_stage[j]
                 else:
                     change = 0.0
                     for j in range(n_states):
-                        vj = x[j] + 0.5 * h * (ksum[j] + kc[j])
-                        change = max(change, abs(vj - xs[j]) / (1.0 + abs(vj)))
-                        xs[j] = vj
+                        x_new = x[j] + 0.5 * h * (dx_sum[j] + dx_stage[j])
+                        change = max(change, abs(x_new - x_stage[j]) / (1.0 + abs(x_new)))
+                        x_stage[j] = x_new
                     if change < 1e-13 or stage >= 60:
                         for j in range(n_states):
-                            x[j] = xs[j]
+                            x[j] = x_stage[j]
                         break
                 stage += 1
-        # ---- limits
-        for g in range(nm):
-            sg = og + g * N_GOV_STATES
-            _clamp_governor(gov_kind[g], gov_par, g, x, sg)
-        for d in range(nd):
-            dc_clamp(x, od + d * N_STATES, dcp_f, d * N_PARAMS, 1)
-        # flush tiny values: decaying filter states otherwise become subnormal numbers,
-        # which slow the floating-point unit down by two orders of magnitude
-        bad = False
-        for j in range(n_states):
-            if abs(x[j]) < 1e-150:
-                x[j] = 0.0
-            if not math.isfinite(x[j]):
-                bad = True
-        for g in range(nm):
-            if alive[g] > 0 and abs(x[nm + g]) > MAX_DEVIATION_PU:
-                bad = True
-        if bad:
-            status[si] = STATUS_DIVERGED
-            fail_time[si] = t + h
+        if _limits_and_divergence(x, n_states, n_mach, n_dc, gov_off, dc_off, gov_kind,
+                                  gov_par, dc_params_flat, in_service):
+            out.status[si] = STATUS_DIVERGED
+            out.fail_time_s[si] = t + h
             break
 
-    write_scenario_metrics(gm, dm.reshape((nd_max, D_SIZE)), nd, dcp_i, h,
-                           status[si] == STATUS_OK, si, metrics_grid, metrics_dc)
+    write_scenario_metrics(grid_acc, dc_acc.reshape((n_dc_max, D_SIZE)), n_dc, dc_params, h,
+                           out.status[si] == STATUS_OK, si, out.metrics_grid, out.metrics_dc)
 
 
 @njit(parallel=True, cache=True, error_model='numpy')
