@@ -101,7 +101,8 @@ def delay_grid(delay_s: float, points: int = 21) -> np.ndarray:
     """Delays from 0 to at least twice the scenario's (and at least 1 s), with it included [s]."""
     top = max(2.0 * delay_s, 1.0)
     grid = np.linspace(0.0, top, points)
-    return np.unique(np.append(grid, delay_s))
+    grid = grid[np.abs(grid - delay_s) > 1e-9 * top]      # the scenario's own delay, once
+    return np.sort(np.append(grid, delay_s))
 
 
 def analyse(scenario: Scenario, pade_order: int = 6,
