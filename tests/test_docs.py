@@ -23,13 +23,13 @@ def test_every_public_parameter_has_unit_and_description():
 def test_parameter_tables_in_docs_are_current():
     text = (ROOT / "docs" / "model.md").read_text()
     block = text.split("<!-- params:begin -->\n", 1)[1].split("<!-- params:end -->", 1)[0]
-    assert block == parameter_tables_markdown(), "run scripts/gen_param_tables.py"
+    assert block == parameter_tables_markdown(), "run scripts/render_docs.py"
 
 
 def test_errata_in_docs_are_current():
     text = (ROOT / "docs" / "model.md").read_text()
     block = text.split("<!-- errata:begin -->\n", 1)[1].split("<!-- errata:end -->", 1)[0]
-    assert block == errata_markdown(), "run scripts/render_errata.py"
+    assert block == errata_markdown(), "run scripts/render_docs.py"
     assert block.count("\n| ") >= 9                      # the nine errata, not an empty table
 
 

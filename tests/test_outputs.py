@@ -27,4 +27,5 @@ def test_schema_names_are_what_a_run_writes():
 
 def test_output_docs_are_current():
     text = (ROOT / "docs" / "outputs.md").read_text()
-    assert text.endswith(output_tables_markdown()), "run scripts/gen_output_tables.py"
+    block = text.split("<!-- outputs:begin -->\n", 1)[1].split("<!-- outputs:end -->", 1)[0]
+    assert block == output_tables_markdown(), "run scripts/render_docs.py"

@@ -57,7 +57,7 @@ def test_shipped_values_have_provenance_and_honest_verification(pid):
 def test_products_doc_is_current():
     text = (ROOT / "docs" / "products.md").read_text()
     block = text.split("<!-- products:begin -->\n", 1)[1].split("<!-- products:end -->", 1)[0]
-    assert block == products_markdown(), "run scripts/gen_products_doc.py"
+    assert block == products_markdown(), "run scripts/render_docs.py"
 
 
 # --- static curves at the frequencies the sources tabulate -------------------------------------

@@ -5,7 +5,7 @@ from __future__ import annotations
 from .models.datacenter import (ControlParams, CoolingParams, DataCenter, ItParams,
                                 MeasurementParams, UpsParams)
 from .models.grid import Agc, AggregateGrid, GovernorGroup
-from .params import parameter_table
+from .params import markdown_tables
 from .scenario import Event, NetworkGrid, Simulation
 
 SECTIONS = (("[simulation]", Simulation), ("[grid] (aggregate)", AggregateGrid),
@@ -19,13 +19,4 @@ SECTIONS = (("[simulation]", Simulation), ("[grid] (aggregate)", AggregateGrid),
 
 def parameter_tables_markdown() -> str:
     """Markdown tables, one per scenario section: name, unit, default, range, description, source."""
-    parts = []
-    for title, cls in SECTIONS:
-        parts.append(f"\n**{title}**\n\n| key | unit | default | valid range | description | source |\n"
-                     "|---|---|---|---|---|---|\n")
-        for row in parameter_table(cls):
-            desc = row["description"].replace("|", "\\|")
-            rng = row["range"].replace("|", "\\|")
-            parts.append(f"| `{row['name']}` | {row['unit']} | {row['default']} | {rng} | {desc} | "
-                         f"{row['source']} |\n")
-    return "".join(parts) + "\n"
+    return markdown_tables(SECTIONS) + "\n"

@@ -4,7 +4,7 @@
 The names and their order come from the kernels (``GRID_SIGNALS``, ``OUTPUT_NAMES``,
 ``GRID_METRICS``, ``DC_METRICS``); this table adds unit and meaning, is checked to cover every
 name (``tests/test_outputs.py``) and is rendered into ``docs/outputs.md``
-(``scripts/gen_output_tables.py``).
+(``scripts/render_docs.py``).
 """
 
 from __future__ import annotations

@@ -191,3 +191,18 @@ def parameter_table(cls: type) -> list[dict]:
                      "range": valid_values_text(cls, f), "description": f.metadata["description"],
                      "source": f.metadata.get("source", "")})
     return rows
+
+
+def markdown_tables(sections, source: bool = True) -> str:
+    """Markdown tables of ``(title, dataclass)`` sections: key, unit, default, valid range,
+    description (and source), from the field metadata; ``|`` in a cell is escaped."""
+    columns = ["key", "unit", "default", "valid range", "description"]
+    columns += ["source"] if source else []
+    parts = []
+    for title, cls in sections:
+        parts.append(f"\n**{title}**\n\n| {' | '.join(columns)} |\n|{'---|' * len(columns)}\n")
+        for row in parameter_table(cls):
+            cells = [f"`{row['name']}`", row["unit"], str(row["default"]), row["range"],
+                     row["description"]] + ([row["source"]] if source else [])
+            parts.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |\n")
+    return "".join(parts)

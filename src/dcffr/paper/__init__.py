@@ -3,7 +3,7 @@
 Modules, in the order the data flows:
 
 - :mod:`~dcffr.paper.data` — the paper's data: cases, Table 3, the values its text claims, the
-  errata (package data ``errata.csv``, rendered into the model docs by ``scripts/render_errata.py``);
+  errata (package data ``errata.csv``, rendered into the model docs by ``scripts/render_docs.py``);
 - :mod:`~dcffr.paper.studies` — the runs: paper scenarios, network model, Fig. 10, sensitivity,
   "what it would take" (batched :func:`dcffr.simulate` calls on shipped scenarios and variants);
 - :mod:`~dcffr.paper.claims` — one function per quantitative claim, with a computed verdict;

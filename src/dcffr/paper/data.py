@@ -2,7 +2,7 @@
 
 Tao & Gadh, "Fast Frequency Response Potential of Data Centers". The errata are package data
 (``errata.csv``, columns ``eq, paper, problem, implemented``); the errata table of the model
-documentation is rendered from that file by ``scripts/render_errata.py``.
+documentation is rendered from that file by ``scripts/render_docs.py``.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..params import parameter_table
+from ..params import markdown_tables
 from .schema import (Energy, Product, Response, Scoring, Source, TestProfile, Timing, list_products,
                      load_product)
 
@@ -104,15 +104,7 @@ def source_table_markdown() -> str:
 
 def schema_tables_markdown() -> str:
     """The product-file schema: one table per section, from the field metadata."""
-    parts = []
-    for title, cls in SCHEMA_SECTIONS:
-        parts.append(f"\n**{title}**\n\n| key | unit | default | valid range | description |\n"
-                     "|---|---|---|---|---|\n")
-        for row in parameter_table(cls):
-            desc = row["description"].replace("|", "\\|")
-            parts.append(f"| `{row['name']}` | {row['unit']} | {row['default']} | {row['range']} | "
-                         f"{desc} |\n")
-    return "".join(parts)
+    return markdown_tables(SCHEMA_SECTIONS, source=False)
 
 
 def products_markdown() -> str:
