@@ -53,13 +53,19 @@ def build(event: str | None, dyr: Path = DYR):
     if event == "gen_trip":
         gen37 = [i for i, b in zip(ss.GENCLS.idx.v, ss.GENCLS.bus.v) if b == 37][0]
         ss.add("Toggle", dict(model="GENCLS", dev=gen37, t=EVENT_T_S))
+    return setup_fixed_step(ss, DURATION_S, STEP_S)
+
+
+def setup_fixed_step(ss, duration_s: float, step_s: float):
+    """Set up ``ss`` with constant-power loads and fixed steps of ``step_s`` for ``duration_s``
+    [s], no angle-separation stop (see the module docstring); returns it."""
     ss.setup()
     ss.PQ.config.p2p = 1.0
     ss.PQ.config.q2q = 1.0
     ss.PQ.config.p2i = ss.PQ.config.q2i = 0.0
     ss.PQ.config.p2z = ss.PQ.config.q2z = 0.0
-    ss.TDS.config.tf = DURATION_S
-    ss.TDS.config.tstep = STEP_S
+    ss.TDS.config.tf = duration_s
+    ss.TDS.config.tstep = step_s
     ss.TDS.config.fixt = 1
     ss.TDS.config.shrinkt = 0
     ss.TDS.config.criteria = 0

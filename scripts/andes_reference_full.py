@@ -45,6 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from andes_reference import setup_fixed_step  # noqa: E402  (the classical script's settings)
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "tests" / "data" / "andes"
 CASE = ROOT / "src" / "dcffr" / "cases" / "ieee39"
@@ -79,18 +82,7 @@ def build(event: str, dyr: Path, duration_s: float):
     elif event == "bus_fault":
         ss.add("Fault", dict(bus=FAULT_BUS, tf=EVENT_T_S, tc=EVENT_T_S + FAULT_DURATION_S,
                              rf=FAULT_R_PU, xf=FAULT_X_PU))
-    ss.setup()
-    ss.PQ.config.p2p = 1.0
-    ss.PQ.config.q2q = 1.0
-    ss.PQ.config.p2i = ss.PQ.config.q2i = 0.0
-    ss.PQ.config.p2z = ss.PQ.config.q2z = 0.0
-    ss.TDS.config.tf = duration_s
-    ss.TDS.config.tstep = STEP_S
-    ss.TDS.config.fixt = 1
-    ss.TDS.config.shrinkt = 0
-    ss.TDS.config.criteria = 0
-    ss.TDS.config.no_tqdm = 1
-    return ss
+    return setup_fixed_step(ss, duration_s, STEP_S)
 
 
 def run(event: str, dyr: Path, duration_s: float):
