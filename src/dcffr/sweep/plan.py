@@ -167,10 +167,7 @@ def build_plan(spec: SweepSpec) -> SweepPlan:
             raise ScenarioError(f"sweep base scenario {str(spec.base_path)!r}: {exc}") from None
 
     # one base run: metric columns and signal names, and warms the compiled-code cache
-    try:
-        res = simulate([base], record=True)
-    except ImportError as exc:                    # e.g. a grid model whose solver is missing
-        raise ScenarioError(f"grid.model = {base.grid.model!r}: no solver available ({exc})") from None
+    res = simulate([base], record=True)
     if not res.ok(0):
         raise ScenarioError(f"sweep base scenario {str(spec.base_path)!r}: simulation {res.status[0]}")
     metric_columns = [c for c in res.metrics_table().columns if c != "status"]
