@@ -10,8 +10,9 @@ rows of a scenario::
 
 Arguments come in three named groups: :class:`Inputs` (parameter arrays built by
 :mod:`dcffr.system`), :class:`Run` (settings) and :class:`Outputs` (arrays the kernel fills).
-:func:`simulate_batch` runs the blocks on numba's threads; :func:`simulate_block` runs one
-block without the thread pool (and without compiling it: a single scenario needs only this).
+:func:`simulate_batch` runs the blocks on numba's threads; :func:`simulate_block`, called
+directly, runs one block on the calling thread (a single scenario then compiles no parallel
+code).
 
 Unused governor groups (padding: share 0, T1 = 0, limits 0) and data centers (all
 parameters 0) contribute exactly zero, so a block may mix scenarios of different sizes; a
