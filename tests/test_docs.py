@@ -72,7 +72,7 @@ LAYERS = [
     ("dcffr.kernels",),
     ("dcffr.scenario", "dcffr.products"),
     ("dcffr.outputs", "dcffr.results"),
-    ("dcffr.aggregate", "dcffr.network"),
+    ("dcffr.aggregate", "dcffr.network", "dcffr.prescribed"),
     ("dcffr.solver", "dcffr.replay"),
     ("dcffr.sweep", "dcffr.stability"),
     ("dcffr.plotting", "dcffr.docs_tables"),

@@ -20,7 +20,7 @@ import numpy as np
 
 from .models.datacenter import (ControlParams, CoolingParams, DataCenter, ItParams,
                                 MeasurementParams, UpsParams)
-from .models.grid import Agc, AggregateGrid, GovernorGroup, NetworkGrid
+from .models.grid import Agc, AggregateGrid, GovernorGroup, NetworkGrid, PrescribedGrid
 from .params import ScenarioError, build, meta
 
 EVENT_KINDS = ("generation_loss", "load_step", "power_profile", "generator_trip",
@@ -71,7 +71,7 @@ class Output:
 @dataclass(frozen=True)
 class Scenario:
     simulation: Simulation
-    grid: AggregateGrid | NetworkGrid
+    grid: AggregateGrid | NetworkGrid | PrescribedGrid
     events: tuple[Event, ...]
     datacenters: tuple[DataCenter, ...]
     output: Output = Output()
@@ -225,8 +225,17 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
                     raise ScenarioError(f"grid.{key} = {value!r}: file not found ({path})")
                 paths[key] = str(path)
         grid = dataclasses.replace(grid, **paths)
+    elif model == "prescribed":
+        grid = build(PrescribedGrid, grid_data, "grid")
+        if grid.frequency_file is not None:
+            path = base_dir / grid.frequency_file
+            if not path.is_file():
+                raise ScenarioError(f"grid.frequency_file = {grid.frequency_file!r}: file not "
+                                    f"found ({path})")
+            grid = dataclasses.replace(grid, frequency_file=str(path))
     else:
-        raise ScenarioError(f"grid.model = {model!r}: must be one of 'aggregate', 'network'")
+        raise ScenarioError(f"grid.model = {model!r}: must be one of 'aggregate', 'network', "
+                            "'prescribed'")
     network = model == "network"
 
     events_data = data.get("event", [])

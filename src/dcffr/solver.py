@@ -1,11 +1,12 @@
-"""Simulate scenarios: each batch goes to its grid path (aggregate or network) and comes back
-as one :class:`~dcffr.results.BatchResult`."""
+"""Simulate scenarios: each batch goes to its grid path (aggregate, network or prescribed)
+and comes back as one :class:`~dcffr.results.BatchResult`."""
 
 from __future__ import annotations
 
 from .aggregate.simulate import simulate_aggregate
-from .models.grid import AggregateGrid
+from .models.grid import AggregateGrid, PrescribedGrid
 from .params import ScenarioError
+from .prescribed.simulate import simulate_prescribed
 from .results import BatchResult
 from .scenario import Scenario
 
@@ -25,6 +26,8 @@ def simulate(scenarios: Scenario | list[Scenario], record: bool = True) -> Batch
         raise ScenarioError(f"grid.model: one batch must use one grid model, got {sorted(models)}")
     if isinstance(scenarios[0].grid, AggregateGrid):
         return simulate_aggregate(scenarios, record)
+    if isinstance(scenarios[0].grid, PrescribedGrid):
+        return simulate_prescribed(scenarios, record)
     from .network.from_scenario import simulate_network_scenarios  # imported on first use
 
     return simulate_network_scenarios(scenarios, record)

@@ -143,3 +143,34 @@ class NetworkGrid:
     f_nominal_hz: float | None = field(default=None, metadata=meta(
         "Hz", "nominal frequency (default: the RAW file's; if given it must match)",
         choices=(50.0, 60.0)))
+
+
+@dataclass(frozen=True)
+class PrescribedGrid:
+    """A grid whose frequency is an input, not a state (one site does not move the grid): a
+    recording (``frequency_file``, read by :func:`dcffr.io.frequency.read_frequency`) or an
+    inline breakpoint profile (``time_s``, ``frequency_hz``). The data centers respond open
+    loop (``docs/replay.md``); events do not apply."""
+
+    model: str = field(default="prescribed", metadata=meta("-", "grid model",
+                                                           choices=("prescribed",)))
+    frequency_file: str | None = field(default=None, metadata=meta(
+        "-", "CSV or Parquet frequency recording (columns found by name, docs/frequency-data.md)"))
+    time_s: tuple[float, ...] = field(default=(), metadata=meta(
+        "s", "inline profile: breakpoint times, from 0, increasing", 0.0, None))
+    frequency_hz: tuple[float, ...] = field(default=(), metadata=meta(
+        "Hz", "inline profile: absolute frequency at each breakpoint", 0.0, None, low_open=True))
+    interpolation: str = field(default="hold", metadata=meta(
+        "-", "frequency between samples: held, or a straight line", choices=("hold", "linear")))
+    f_nominal_hz: float | None = field(default=None, metadata=meta(
+        "Hz", "nominal frequency (default: detected, 50 or 60 Hz)", choices=(50.0, 60.0)))
+
+    def __post_init__(self) -> None:
+        inline = bool(self.time_s) or bool(self.frequency_hz)
+        if (self.frequency_file is None) == (not inline):
+            raise ScenarioError("grid.frequency_file / grid.time_s + grid.frequency_hz: give "
+                                "exactly one of a frequency file or an inline profile for "
+                                "grid.model = 'prescribed'")
+        if inline and len(self.time_s) != len(self.frequency_hz):
+            raise ScenarioError(f"grid.time_s ({len(self.time_s)} values) and grid.frequency_hz "
+                                f"({len(self.frequency_hz)} values): must have the same length")

@@ -1,0 +1,193 @@
+"""Open-loop data centers driven by a prescribed frequency (the replay and the prescribed grid).
+
+The frequency is an input, not a state: every lane is one data center (a site variant, or one
+data center of a scenario) with its own packed parameter row (layout of
+:mod:`dcffr.kernels.datacenter`: entry ``j`` of lane ``b`` is ``a[j * lanes + b]``). The model
+is :func:`~dcffr.kernels.datacenter.dc_eval`, the same as the grid kernels'.
+
+Discretisation (exponential integration, ``docs/replay.md``): sample ``k`` holds the controller
+input ``df_hz[trace[b], k]`` for ``hold_s[k]`` seconds (0: the state is carried unchanged, e.g.
+across a gap), cut into equal sub-steps of at most ``max_step_s``. On each sub-step of length
+``h``, dc_eval gives each first-order lag its derivative ``dx = a (c - x)`` with ``a`` the
+lag's inverse time constant (a packed parameter); with the target ``c`` held over the step the
+exact solution is ``x(t) = x + dx * phi(a, t)``, ``phi(a, t) = (1 - exp(-a t)) / a``. The
+battery energy and the work queue integrate the exponential trajectories of the UPS power and
+of the IT reduction exactly (``psi(a, t) = integral of phi``), the UPS discharge and charge
+parts each with its efficiency (split at the zero crossing). Targets that depend on other
+moving states (the scheduler handing over the UPS share, cooling following IT, catch-up
+following the queue, a filtered measurement feeding the droop) and the SOC-dependent limits
+are held at their values at the start of the sub-step and switch only at its end.
+
+The controller delay is a ring buffer of samples (``P_DELAY_STEPS``, the delay rounded to the
+sampling interval by the caller's packing), as in the grid kernels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .datacenter import (FASTMATH, N_OUT, N_STATES, O_ACTIVE, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
+                         P_INV_ETA_DIS, P_INV_TAU_IT, P_INV_TAU_COOL, P_INV_TAU_MEAS,
+                         P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS, P_STRATEGY,
+                         S_BACKLOG, S_E_BATT, S_FMEAS, S_P_COOL, S_P_UPS, S_R_FAST, S_R_SCHED,
+                         dc_clamp, dc_eval, dc_initial_state, measured_hz)
+from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
+                      grid_metrics_update, write_scenario_metrics)
+
+#: rows of the per-sample record: the N_OUT outputs of dc_eval at the sample, then
+O_UPS_MEAN = N_OUT            #: mean UPS terminal power over the sample's hold [MW]
+O_DEFER_MWH = N_OUT + 1       #: change of the work queue over the hold (< 0: caught up) [MWh]
+N_REC = N_OUT + 2
+#: carried-state slots of ``clock`` (besides x, ring, held)
+C_SAMPLE, C_STEP_S = range(2)
+N_CLOCK = 2
+_RATES = (P_INV_TAU_MEAS, P_INV_TAU_IT, P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS,
+          P_INV_TAU_COOL)
+N_RATES = 6
+_SERIES_BELOW = 1e-3   # a*h below this: phi and psi from their Taylor series (no cancellation)
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _phi_psi(a, h):
+    """(phi, psi) = (integral_0^h e^{-a s} ds, integral_0^h phi(a, t) dt) [s, s^2]; a >= 0."""
+    z = a * h
+    if z < _SERIES_BELOW:
+        return (h * (1.0 - z / 2.0 + z * z / 6.0 - z * z * z / 24.0),
+                h * h * (0.5 - z / 6.0 + z * z / 24.0 - z * z * z / 120.0))
+    em1 = math.expm1(-z)
+    return -em1 / a, (z + em1) / (a * a)
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def prescribed_init(p, lanes, x, clock, ring, held):
+    """Initial (steady pre-event) state of every lane; clears the delay ring and the clock."""
+    for b in range(lanes):
+        dc_initial_state(x, 0, p, 0, lanes, b)
+        held[b] = 0.0
+    ring[:, :] = 0.0
+    clock[C_SAMPLE] = 0.0
+    clock[C_STEP_S] = -1.0
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef, rec):
+    """Step all lanes through the samples of ``df_hz`` ((n_traces, n) deviations [Hz], lane b
+    reads row ``trace[b]``) held for ``hold_s`` [s] each; write ``rec`` (N_REC, lanes, n).
+
+    ``x`` (N_STATES * lanes), ``clock`` (N_CLOCK), ``ring`` (lanes, max delay + 1), ``held``
+    (lanes) and ``coef`` (2 * N_RATES * lanes: phi and psi at the cached step) carry the state
+    from one call to the next, so that consecutive chunks give the result of one pass.
+    """
+    n = hold_s.shape[0]
+    raw = np.zeros(lanes)
+    dx = np.zeros(N_STATES * lanes)
+    out = np.zeros(N_OUT * lanes)
+    ups_e = np.zeros(lanes)
+    defer_e = np.zeros(lanes)
+    width = ring.shape[1]
+    for k in range(n):
+        sample = int(clock[C_SAMPLE])
+        for b in range(lanes):
+            raw[b] = df_hz[trace[b], k]
+        if width > 1:                              # delayed controller input, held over the sample
+            for b in range(lanes):
+                dd = int(p[P_DELAY_STEPS * lanes + b])
+                if dd > 0:
+                    ring[b, sample % (dd + 1)] = measured_hz(x, 0, p, 0, raw[b], lanes, b)
+                    held[b] = ring[b, (sample + 1) % (dd + 1)] if sample >= dd else 0.0
+        clock[C_SAMPLE] = sample + 1.0
+        h_total = hold_s[k]
+        m = max(1, int(math.ceil(h_total / max_step_s - 1e-9))) if h_total > 0.0 else 1
+        h = h_total / m
+        if h != clock[C_STEP_S]:                   # the lags' step coefficients at this h
+            for r in range(N_RATES):
+                for b in range(lanes):
+                    ph, ps = _phi_psi(p[_RATES[r] * lanes + b], h)
+                    coef[(2 * r) * lanes + b] = ph
+                    coef[(2 * r + 1) * lanes + b] = ps
+            clock[C_STEP_S] = h
+        for b in range(lanes):
+            ups_e[b] = 0.0
+            defer_e[b] = 0.0
+        for sub in range(m):
+            dc_eval(x, 0, p, 0, raw, 0, held, 0, dx, out, 0, lanes)
+            if sub == 0:
+                for j in range(N_OUT):
+                    for b in range(lanes):
+                        rec[j, b, k] = out[j * lanes + b]
+            if h_total <= 0.0:
+                break
+            for b in range(lanes):
+                fast = (p[P_STRATEGY * lanes + b] == 2.0) & (out[O_ACTIVE * lanes + b] > 0.5)
+                rf = 1 if fast else 2
+                # lags: x(h) = x + dx * phi
+                x[S_FMEAS * lanes + b] += dx[S_FMEAS * lanes + b] * coef[0 * lanes + b]
+                r_fast0 = x[S_R_FAST * lanes + b]
+                d_fast = dx[S_R_FAST * lanes + b]
+                x[S_R_FAST * lanes + b] = r_fast0 + d_fast * coef[(2 * rf) * lanes + b]
+                r_sched0 = x[S_R_SCHED * lanes + b]
+                d_sched = dx[S_R_SCHED * lanes + b]
+                x[S_R_SCHED * lanes + b] = r_sched0 + d_sched * coef[6 * lanes + b]
+                x[S_P_COOL * lanes + b] += dx[S_P_COOL * lanes + b] * coef[10 * lanes + b]
+                # UPS power and the battery energy it moves (each part with its efficiency)
+                a_ups = p[P_INV_TAU_UPS * lanes + b]
+                u0 = x[S_P_UPS * lanes + b]
+                du = dx[S_P_UPS * lanes + b]
+                u1 = u0 + du * coef[8 * lanes + b]
+                total = u0 * h + du * coef[9 * lanes + b]       # integral of P_ups [MW s]
+                if u0 * u1 < 0.0:                            # zero crossing at t_zero
+                    t_zero = -math.log1p(a_ups * u0 / du) / a_ups
+                    ph0, ps0 = _phi_psi(a_ups, t_zero)
+                    first = u0 * t_zero + du * ps0
+                    dis = first if u0 > 0.0 else total - first
+                    chg = dis - total
+                else:
+                    dis = max(total, 0.0)
+                    chg = max(-total, 0.0)
+                x[S_P_UPS * lanes + b] = u1
+                x[S_E_BATT * lanes + b] -= (dis * p[P_INV_ETA_DIS * lanes + b]
+                                            - chg * p[P_ETA_CH * lanes + b]) * (1.0 / 3600.0)
+                ups_e[b] += total
+                # work queue: the integral of the two IT reduction lags [MWh]
+                q = (r_fast0 * h + d_fast * coef[(2 * rf + 1) * lanes + b]
+                     + r_sched0 * h + d_sched * coef[7 * lanes + b]) * (1.0 / 3600.0)
+                # (never below empty: catch-up beyond the queue is not counted as work done)
+                q0 = x[S_BACKLOG * lanes + b]
+                q1 = max(q0 + q, 0.0)
+                x[S_BACKLOG * lanes + b] = q1
+                defer_e[b] += q1 - q0
+            dc_clamp(x, 0, p, 0, lanes)
+        for b in range(lanes):
+            rec[O_UPS_MEAN, b, k] = ups_e[b] / h_total if h_total > 0.0 else rec[O_P_UPS, b, k]
+            rec[O_DEFER_MWH, b, k] = defer_e[b]
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def prescribed_metrics(rec, lane, n_dc, rows, f_hz, f0_hz, t_event_s, step_s, rocof_lag,
+                       metrics_grid, metrics_dc):
+    """The simulator's event metrics (:mod:`dcffr.kernels.metrics`) of each scenario i from
+    its prescribed frequency ``f_hz[i]`` [Hz] and the record of its data centers (lane
+    ``lane[i, d]`` of ``rec``, parameter rows ``rows[lane]``), samples ``step_s`` apart."""
+    n_sc, n = f_hz.shape
+    nd = lane.shape[1]
+    gsz = G_HEADER + rocof_lag
+    out = np.zeros(N_OUT)
+    for i in range(n_sc):
+        g = np.zeros(gsz)
+        m = np.zeros((nd, D_SIZE))
+        mf = m.reshape(-1)
+        p_sc = np.zeros((nd, rows.shape[1]))
+        grid_metrics_init(g, 0, t_event_s[i])
+        for d in range(n_dc[i]):
+            dc_metrics_init(mf, d * D_SIZE, t_event_s[i])
+            p_sc[d, :] = rows[lane[i, d], :]
+        for k in range(n):
+            grid_metrics_update(g, 0, k, k * step_s, f_hz[i, k], f0_hz[i], rocof_lag, step_s)
+            for d in range(n_dc[i]):
+                for j in range(N_OUT):
+                    out[j] = rec[j, lane[i, d], k]
+                dc_metrics_update(mf, d * D_SIZE, k * step_s, step_s, out, 0, p_sc[d], 0, 1, 0)
+        write_scenario_metrics(g, m, n_dc[i], p_sc, step_s, True, i, metrics_grid, metrics_dc)

@@ -1,0 +1,55 @@
+"""Lanes of independent data centers stepped by the prescribed-frequency kernel, chunk after
+chunk (the state, the delay ring and the step coefficients carry over, so that any chunking
+gives the result of one pass)."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ..kernels import prescribed as K
+from ..kernels.datacenter import N_PARAMS, N_STATES, P_DELAY_STEPS, pack_datacenter
+from ..models.datacenter import DataCenter
+
+#: the site model's longest step [s]: a longer hold is cut into equal sub-steps
+MAX_STEP_S = 1.0
+
+
+class PrescribedLanes:
+    """One lane per data center. ``sample_interval_s`` converts the measurement delay into a
+    number of samples (rounded); ``trace[b]`` is the row of the frequency input lane b reads."""
+
+    def __init__(self, datacenters: Sequence[DataCenter], sample_interval_s: float,
+                 trace: Sequence[int] | None = None, max_step_s: float = MAX_STEP_S):
+        self.datacenters = tuple(datacenters)
+        self.lanes = len(self.datacenters)
+        rows = np.stack([pack_datacenter(d, sample_interval_s) for d in self.datacenters])
+        self.rows = rows                                       # (lanes, N_PARAMS)
+        self.p = np.ascontiguousarray(rows.T).reshape(-1)      # lane-minor: p[j * lanes + b]
+        self.trace = np.zeros(self.lanes, dtype=np.int64) if trace is None else \
+            np.asarray(trace, dtype=np.int64)
+        self.max_step_s = float(max_step_s)
+        width = int(rows[:, P_DELAY_STEPS].max()) + 1
+        self.x = np.zeros(N_STATES * self.lanes)
+        self.clock = np.zeros(K.N_CLOCK)
+        self.ring = np.zeros((self.lanes, width))
+        self.held = np.zeros(self.lanes)
+        self.coef = np.zeros(2 * K.N_RATES * self.lanes)
+        K.prescribed_init(self.p, self.lanes, self.x, self.clock, self.ring, self.held)
+        assert rows.shape[1] == N_PARAMS
+
+    def run(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray | None = None
+            ) -> np.ndarray:
+        """Step through ``hold_s.size`` samples: ``df_hz`` (n_traces, n) frequency deviation
+        held over each sample [Hz], ``hold_s`` (n,) how long [s] (0: state carried unchanged).
+        Returns the record (N_REC, lanes, n): dc_eval's outputs at each sample, then the mean
+        UPS power over its hold [MW] and the IT energy deferred over it [MWh]."""
+        df = np.ascontiguousarray(np.atleast_2d(df_hz), dtype=np.float64)
+        hold = np.ascontiguousarray(hold_s, dtype=np.float64)
+        n = hold.size
+        if rec is None or rec.shape[2] < n:
+            rec = np.empty((K.N_REC, self.lanes, n))
+        K.prescribed_run(self.p, self.lanes, df, self.trace, hold, self.max_step_s, self.x,
+                         self.clock, self.ring, self.held, self.coef, rec)
+        return rec[:, :, :n]

@@ -1,0 +1,306 @@
+"""Replay a measured frequency recording through one or several sites, open loop, in chunks.
+
+:func:`replay` streams the recording chunk by chunk through the prescribed-frequency kernel
+(:class:`~dcffr.prescribed.engine.PrescribedLanes`, one lane per data center of each site
+variant) and every chunk's outputs into the battery tally, the compute-service and activity
+statistics and the downsampled time series; memory is bounded by the chunk
+(``chunk_samples`` × lanes × 12 float64). Definitions of every figure: ``docs/replay.md``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..io.frequency import INTERPOLATIONS, FrequencyRecording
+from ..kernels.datacenter import (O_ACTIVE, O_BACKLOG, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC,
+                                 P_DELAY_STEPS)
+from ..kernels.prescribed import O_DEFER_MWH, O_UPS_MEAN
+from ..models.datacenter import DataCenter
+from ..params import ScenarioError
+from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
+from ..scenario import read_toml, scenario_from_dict
+from .battery import BatteryTally
+
+#: |f - f0| histogram bin edges [Hz] (the last bin is open)
+ABS_DF_EDGES_HZ = tuple(np.round(np.arange(0.0, 0.5001, 0.01), 6)) + (math.inf,)
+#: backlog percentiles from a time-weighted histogram: 0, then log bins 1e-9..1e3 MWh
+_BACKLOG_EDGES = np.concatenate(([0.0], np.logspace(-9, 3, 1201)))
+BACKLOG_PERCENTILES = (50.0, 95.0, 99.0)
+DEFERRED_WORK_MWH = 1e-9        #: backlog above this counts as deferred work [MWh]
+UPS_POWER_BINS = 40
+DEFAULT_CHUNK = 86_400          #: samples per chunk (a day at 1 s)
+DEFAULT_BUCKETS = 5_000         #: buckets of the downsampled time series
+
+
+@dataclass(frozen=True)
+class Site:
+    """One site variant: its data centers (the scenario schema's [datacenter] sections)."""
+
+    name: str
+    datacenters: tuple[DataCenter, ...]
+    path: str | None = None
+    sha256: str | None = None
+
+
+def load_site(path: str | Path) -> Site:
+    """Read SITE.toml: only ``[datacenter]`` / ``[[datacenter]]`` sections (and ``name``)."""
+    path = Path(path)
+    data = read_toml(path, "site")
+    extra = sorted(set(data) - {"datacenter", "name", "description"})
+    if extra:
+        raise ScenarioError(f"{path}: {extra[0]}: not a site section (a site file holds only "
+                            "[datacenter] sections, name and description)")
+    if "datacenter" not in data:
+        raise ScenarioError(f"{path}: datacenter: missing (a site needs at least one "
+                            "[datacenter] section)")
+    sc = scenario_from_dict({"datacenter": data["datacenter"]}, path.parent)
+    return Site(name=str(data.get("name", path.stem)), datacenters=sc.datacenters,
+                path=str(path), sha256=hashlib.sha256(path.read_bytes()).hexdigest())
+
+
+def check_site_step(site: Site, step_s: float) -> None:
+    """The SOC limits switch at step boundaries: the BMS taper band must last at least two
+    steps at full power (the simulator's rule, ``dcffr.scenario``)."""
+    for d, dc in enumerate(site.datacenters):
+        pre = f"{site.name}: datacenter" + ("" if len(site.datacenters) == 1 else f"[{d}]")
+        band_s = dc.ups.energy_mwh * dc.ups.soc_taper * 3600.0 / max(
+            dc.ups_power_max_mw(), dc.ups_charge_max_mw(), 1e-12)
+        if band_s < 2.0 * step_s:
+            raise ScenarioError(f"{pre}.ups.soc_taper = {dc.ups.soc_taper}: the SOC taper band "
+                                f"lasts {band_s:.3g} s at full power, must be >= 2 replay steps "
+                                f"({2 * step_s:g} s): raise soc_taper or energy_mwh")
+
+
+@dataclass
+class ReplayResult:
+    """Per lane (site variant × data center) summary dicts, the downsampled time series and
+    what the plots need."""
+
+    summaries: list[dict]
+    timeseries: pd.DataFrame
+    lane_names: list[str]
+    abs_df_edges_hz: tuple
+    abs_df_time_s: np.ndarray
+    extras: dict = field(default_factory=dict)
+
+
+def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Samples a..b-1: how long each is held [s] (0 for the last sample and, with gaps
+    skipped, the last sample before each gap) and the deviation held over it [Hz]."""
+    t, f = rec.time_s, rec.frequency_hz
+    end = min(b + 1, rec.samples)
+    hold = np.zeros(b - a)
+    hold[:end - a - 1] = np.diff(t[a:end])
+    df = f[a:b] - rec.nominal_hz
+    gap = np.zeros(b - a, dtype=bool)
+    g = rec.gap_index[(rec.gap_index >= a) & (rec.gap_index < b)] - a
+    gap[g] = True
+    if interpolation == "linear":
+        n_next = end - a - 1
+        mean = 0.5 * (f[a:a + n_next] + f[a + 1:end]) - rec.nominal_hz
+        df[:n_next] = np.where(gap[:n_next], df[:n_next], mean)
+    if rec.gap_policy == "skip":
+        hold[gap] = 0.0
+    return hold, df
+
+
+class _Stats:
+    """Compute-service and activity statistics per lane, fed chunk by chunk."""
+
+    def __init__(self, lanes: PrescribedLanes):
+        dcs = lanes.datacenters
+        n = lanes.lanes
+        self.p0 = np.array([d.power_mw for d in dcs])
+        self.it0 = np.array([d.it_power_mw() for d in dcs])
+        self.ups_edges = [np.linspace(-d.ups_charge_max_mw(), d.ups_power_max_mw(),
+                                      UPS_POWER_BINS + 1) for d in dcs]
+        self.ups_time = np.zeros((n, UPS_POWER_BINS))
+        self.backlog_time = np.zeros((n, _BACKLOG_EDGES.size))     # last: above the top edge
+        self.backlog_max = np.zeros(n)
+        self.deferred_time = np.zeros(n)
+        self.deferred = np.zeros(n)
+        self.caught_up = np.zeros(n)
+        self.rebound = np.full(n, -np.inf)
+        self.it_rebound = np.full(n, -np.inf)
+        self.active_time = np.zeros(n)
+        self.activations = np.zeros(n, dtype=np.int64)
+        self.durations: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self.open_start = np.full(n, np.nan)
+        self.prev_active = np.zeros(n, dtype=bool)
+        self.clock_s = 0.0
+
+    def add(self, r: np.ndarray, hold: np.ndarray) -> None:
+        n_l = r.shape[1]
+        active = r[O_ACTIVE] > 0.5
+        backlog = r[O_BACKLOG]
+        self.backlog_max = np.maximum(self.backlog_max, backlog.max(axis=1))
+        self.deferred_time += ((backlog > DEFERRED_WORK_MWH) * hold).sum(axis=1)
+        self.deferred += np.maximum(r[O_DEFER_MWH], 0.0).sum(axis=1)
+        self.caught_up += np.maximum(-r[O_DEFER_MWH], 0.0).sum(axis=1)
+        self.rebound = np.maximum(self.rebound, (r[O_P_DC] - self.p0[:, None]).max(axis=1))
+        self.it_rebound = np.maximum(self.it_rebound,
+                                     (r[O_P_IT] - self.it0[:, None]).max(axis=1))
+        self.active_time += (active * hold).sum(axis=1)
+        start_s = self.clock_s + np.concatenate(([0.0], np.cumsum(hold)))
+        for b in range(n_l):
+            bins = np.searchsorted(_BACKLOG_EDGES, backlog[b], side="right") - 1
+            self.backlog_time[b] += np.bincount(bins, weights=hold,
+                                                minlength=_BACKLOG_EDGES.size)
+            self.ups_time[b] += np.histogram(np.clip(r[O_UPS_MEAN, b], self.ups_edges[b][0],
+                                                     self.ups_edges[b][-1]),
+                                             self.ups_edges[b], weights=hold)[0]
+            a = active[b]
+            prev = np.concatenate(([self.prev_active[b]], a[:-1]))
+            rises = np.flatnonzero(a & ~prev)
+            falls = np.flatnonzero(~a & prev)
+            self.activations[b] += rises.size
+            starts = start_s[rises]
+            if self.prev_active[b]:                      # the run open at the chunk start
+                starts = np.concatenate(([self.open_start[b]], starts))
+            ended = starts[:falls.size]
+            self.durations[b].append(start_s[falls] - ended)
+            self.open_start[b] = starts[falls.size] if starts.size > falls.size else np.nan
+            self.prev_active[b] = a[-1]
+        self.clock_s = float(start_s[-1])
+
+    def summary(self, b: int, analysed_s: float) -> dict:
+        dur = np.concatenate(self.durations[b] + (
+            [np.array([self.clock_s - self.open_start[b]])] if self.prev_active[b] else []))
+        cum = np.cumsum(self.backlog_time[b])
+        total = cum[-1] if cum.size else 0.0
+        upper = np.append(_BACKLOG_EDGES[1:], self.backlog_max[b])
+
+        def backlog_pct(q):
+            if total <= 0:
+                return 0.0
+            k = int(np.searchsorted(cum, q / 100.0 * total, side="left"))
+            return 0.0 if k == 0 else float(min(upper[k], self.backlog_max[b]))
+
+        def pct(q):
+            return float(np.percentile(dur, q)) if dur.size else 0.0
+        out = {
+            "activations": int(self.activations[b]),
+            "activation_time_s": float(self.active_time[b]),
+            "activation_duration_mean_s": float(dur.mean()) if dur.size else 0.0,
+            "activation_duration_p50_s": pct(50), "activation_duration_p95_s": pct(95),
+            "activation_duration_max_s": float(dur.max()) if dur.size else 0.0,
+            "it_energy_deferred_mwh": float(self.deferred[b]),
+            "it_energy_caught_up_mwh": float(self.caught_up[b]),
+            "backlog_max_mwh": float(self.backlog_max[b]),
+            "time_with_deferred_work_s": float(self.deferred_time[b]),
+            "task_delay_ratio": float(self.deferred[b] * 3600.0 / (self.it0[b] * analysed_s))
+            if analysed_s > 0 else 0.0,
+            "rebound_max_draw_above_nominal_mw": float(max(self.rebound[b], 0.0)),
+            "it_max_above_nominal_mw": float(max(self.it_rebound[b], 0.0)),
+            "ups_power_bin_edges_mw": [float(x) for x in self.ups_edges[b]],
+            "ups_power_time_s": [float(x) for x in self.ups_time[b]],
+        }
+        for q in BACKLOG_PERCENTILES:
+            out[f"backlog_p{q:g}_mwh"] = backlog_pct(q)
+        return out
+
+
+class _Buckets:
+    """Downsampled time series: per bucket of ``size`` samples the min / max / mean of the
+    frequency and of each lane's SOC, UPS power, site power and backlog."""
+
+    SIGNALS = (("soc", O_SOC), ("p_ups_mw", O_P_UPS), ("p_dc_mw", O_P_DC),
+               ("backlog_mwh", O_BACKLOG), ("it_reduction_mw", O_DEFER))
+
+    def __init__(self, size: int, prefixes: list[str]):
+        self.size = size
+        self.prefixes = prefixes
+        self.parts: list[dict] = []
+
+    def add(self, t: np.ndarray, f: np.ndarray, r: np.ndarray) -> None:
+        starts = np.arange(0, t.size, self.size)
+        cols = {"time_s": t[starts]}
+        for name, v in (("frequency_hz", f),):
+            cols[f"{name}_min"] = np.minimum.reduceat(v, starts)
+            cols[f"{name}_max"] = np.maximum.reduceat(v, starts)
+        for b, prefix in enumerate(self.prefixes):
+            for name, j in self.SIGNALS:
+                v = r[j, b]
+                cols[f"{prefix}{name}_min"] = np.minimum.reduceat(v, starts)
+                cols[f"{prefix}{name}_max"] = np.maximum.reduceat(v, starts)
+                cols[f"{prefix}{name}_mean"] = np.add.reduceat(v, starts) / np.diff(
+                    np.append(starts, t.size))
+        self.parts.append(cols)
+
+    def frame(self) -> pd.DataFrame:
+        keys = self.parts[0].keys()
+        return pd.DataFrame({k: np.concatenate([p[k] for p in self.parts]) for k in keys})
+
+
+def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
+           interpolation: str = "hold", temperature_c: float = 25.0, chemistry: str = "lfp",
+           chunk_samples: int = DEFAULT_CHUNK, buckets: int = DEFAULT_BUCKETS) -> ReplayResult:
+    """Replay ``recording`` through every data center of every site (one lane each).
+
+    The site model steps at each sample's interval (cut into sub-steps of at most 1 s), the
+    frequency held (or, ``interpolation="linear"``, the mean of the straight line to the next
+    sample held) over it. Gaps: with ``gap_policy = "skip"`` the state is carried across
+    unchanged and the gap's time is in no statistic. Returns a :class:`ReplayResult`.
+    """
+    if interpolation not in INTERPOLATIONS:
+        raise ScenarioError(f"interpolation = {interpolation!r}: must be one of "
+                            + ", ".join(map(repr, INTERPOLATIONS)))
+    if not (isinstance(temperature_c, (int, float)) and -40.0 <= temperature_c <= 80.0):
+        raise ScenarioError(f"temperature_c = {temperature_c!r}: must be within [-40, 80] °C")
+    if not sites:
+        raise ScenarioError("site: none given")
+    step_s = min(recording.sampling_interval_s, MAX_STEP_S)
+    for s in sites:
+        check_site_step(s, step_s)
+    dcs, names, owners = [], [], []
+    for v, s in enumerate(sites):
+        for dc in s.datacenters:
+            dcs.append(dc)
+            owners.append((v, s, dc))
+            names.append(s.name if len(s.datacenters) == 1 else f"{s.name}/{dc.name}")
+    lanes = PrescribedLanes(dcs, recording.sampling_interval_s)
+    tally = BatteryTally([dc.ups for dc in dcs], chemistry=chemistry)
+    stats = _Stats(lanes)
+    single = len(dcs) == 1
+    size = max(1, int(math.ceil(recording.samples / buckets)))
+    chunk = max(size, (int(chunk_samples) // size) * size)
+    series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
+    abs_edges = np.array(ABS_DF_EDGES_HZ)
+    abs_time = np.zeros(abs_edges.size - 1)
+    out = None
+    analysed = 0.0
+    for a in range(0, recording.samples, chunk):
+        b = min(a + chunk, recording.samples)
+        hold, df = hold_and_input(recording, a, b, interpolation)
+        out = lanes.run(df, hold, out)
+        r = out[:, :, :b - a]
+        tally.add(r[O_UPS_MEAN], r[O_SOC], hold, temperature_c=float(temperature_c))
+        stats.add(r, hold)
+        f = recording.frequency_hz[a:b]
+        abs_time += np.histogram(np.abs(f - recording.nominal_hz), abs_edges, weights=hold)[0]
+        series.add(recording.time_s[a:b], f, r)
+        analysed += float(hold.sum())
+    battery = tally.summary()
+    trace = recording.summary()
+    summaries = []
+    for k, (v, s, dc) in enumerate(owners):
+        row = {"site": s.name, "datacenter": dc.name, "site_sha256": s.sha256}
+        row.update(trace)
+        row["analysed_time_s"] = analysed
+        row["interpolation"] = interpolation
+        row["replay_step_s"] = step_s
+        row["delay_samples"] = int(lanes.rows[k, P_DELAY_STEPS])
+        row["temperature_c"] = float(temperature_c)
+        row.update(battery[k])
+        row.update(stats.summary(k, analysed))
+        summaries.append(row)
+    return ReplayResult(summaries=summaries, timeseries=series.frame(), lane_names=names,
+                        abs_df_edges_hz=ABS_DF_EDGES_HZ, abs_df_time_s=abs_time)
