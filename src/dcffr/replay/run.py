@@ -21,6 +21,7 @@ import pandas as pd
 from ..io.frequency import INTERPOLATIONS, FrequencyRecording
 from ..kernels.datacenter import (O_ACTIVE, O_BACKLOG, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC,
                                  P_DELAY_STEPS)
+from ..kernels import prescribed as K
 from ..kernels.prescribed import O_DEFER_MWH, O_UPS_MEAN
 from ..models.datacenter import DataCenter
 from ..params import ScenarioError
@@ -29,9 +30,12 @@ from ..scenario import read_toml, scenario_from_dict
 from .battery import BatteryTally
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
-ABS_DF_EDGES_HZ = tuple(np.round(np.arange(0.0, 0.5001, 0.01), 6)) + (math.inf,)
+ABS_DF_BIN_HZ = 0.01
+ABS_DF_EDGES_HZ = tuple(np.round(np.arange(51) * ABS_DF_BIN_HZ, 6)) + (math.inf,)
 #: backlog percentiles from a time-weighted histogram: 0, then log bins 1e-9..1e3 MWh
-_BACKLOG_EDGES = np.concatenate(([0.0], np.logspace(-9, 3, 1201)))
+_BACKLOG_EDGES = np.concatenate(([0.0], 10.0 ** (K.BACKLOG_DECADES[0] + np.arange(
+    int(np.diff(K.BACKLOG_DECADES)[0]) * K.BACKLOG_BINS_PER_DECADE + 1)
+    / K.BACKLOG_BINS_PER_DECADE)))
 BACKLOG_PERCENTILES = (50.0, 95.0, 99.0)
 DEFERRED_WORK_MWH = 1e-9        #: backlog above this counts as deferred work [MWh]
 UPS_POWER_BINS = 40
@@ -113,94 +117,67 @@ def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
 
 
 class _Stats:
-    """Compute-service and activity statistics per lane, fed chunk by chunk."""
+    """Compute-service and activity statistics per lane, fed chunk by chunk
+    (:func:`~dcffr.kernels.prescribed.replay_scan`)."""
 
     def __init__(self, lanes: PrescribedLanes):
         dcs = lanes.datacenters
         n = lanes.lanes
         self.p0 = np.array([d.power_mw for d in dcs])
         self.it0 = np.array([d.it_power_mw() for d in dcs])
-        self.ups_edges = [np.linspace(-d.ups_charge_max_mw(), d.ups_power_max_mw(),
-                                      UPS_POWER_BINS + 1) for d in dcs]
+        self.ups_lo = np.array([-d.ups_charge_max_mw() for d in dcs])
+        self.ups_hi = np.array([d.ups_power_max_mw() for d in dcs])
         self.ups_time = np.zeros((n, UPS_POWER_BINS))
         self.backlog_time = np.zeros((n, _BACKLOG_EDGES.size))     # last: above the top edge
-        self.backlog_max = np.zeros(n)
-        self.deferred_time = np.zeros(n)
-        self.deferred = np.zeros(n)
-        self.caught_up = np.zeros(n)
-        self.rebound = np.full(n, -np.inf)
-        self.it_rebound = np.full(n, -np.inf)
-        self.active_time = np.zeros(n)
-        self.activations = np.zeros(n, dtype=np.int64)
+        self.acc = np.zeros((K.N_ACC, n))
+        self.acc[K.A_REBOUND] = self.acc[K.A_IT_REBOUND] = -np.inf
+        self.acc[K.A_OPEN_START] = np.nan
         self.durations: list[list[np.ndarray]] = [[] for _ in range(n)]
-        self.open_start = np.full(n, np.nan)
-        self.prev_active = np.zeros(n, dtype=bool)
         self.clock_s = 0.0
 
     def add(self, r: np.ndarray, hold: np.ndarray) -> None:
-        n_l = r.shape[1]
-        active = r[O_ACTIVE] > 0.5
-        backlog = r[O_BACKLOG]
-        self.backlog_max = np.maximum(self.backlog_max, backlog.max(axis=1))
-        self.deferred_time += ((backlog > DEFERRED_WORK_MWH) * hold).sum(axis=1)
-        self.deferred += np.maximum(r[O_DEFER_MWH], 0.0).sum(axis=1)
-        self.caught_up += np.maximum(-r[O_DEFER_MWH], 0.0).sum(axis=1)
-        self.rebound = np.maximum(self.rebound, (r[O_P_DC] - self.p0[:, None]).max(axis=1))
-        self.it_rebound = np.maximum(self.it_rebound,
-                                     (r[O_P_IT] - self.it0[:, None]).max(axis=1))
-        self.active_time += (active * hold).sum(axis=1)
-        start_s = self.clock_s + np.concatenate(([0.0], np.cumsum(hold)))
-        for b in range(n_l):
-            bins = np.searchsorted(_BACKLOG_EDGES, backlog[b], side="right") - 1
-            self.backlog_time[b] += np.bincount(bins, weights=hold,
-                                                minlength=_BACKLOG_EDGES.size)
-            self.ups_time[b] += np.histogram(np.clip(r[O_UPS_MEAN, b], self.ups_edges[b][0],
-                                                     self.ups_edges[b][-1]),
-                                             self.ups_edges[b], weights=hold)[0]
-            a = active[b]
-            prev = np.concatenate(([self.prev_active[b]], a[:-1]))
-            rises = np.flatnonzero(a & ~prev)
-            falls = np.flatnonzero(~a & prev)
-            self.activations[b] += rises.size
-            starts = start_s[rises]
-            if self.prev_active[b]:                      # the run open at the chunk start
-                starts = np.concatenate(([self.open_start[b]], starts))
-            ended = starts[:falls.size]
-            self.durations[b].append(start_s[falls] - ended)
-            self.open_start[b] = starts[falls.size] if starts.size > falls.size else np.nan
-            self.prev_active[b] = a[-1]
-        self.clock_s = float(start_s[-1])
+        dur = np.empty((r.shape[1], hold.size))
+        count = np.zeros(r.shape[1], dtype=np.int64)
+        K.replay_scan(r, hold, self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi,
+                      DEFERRED_WORK_MWH, self.acc, self.ups_time, self.backlog_time, dur, count)
+        for b in range(r.shape[1]):
+            self.durations[b].append(dur[b, :count[b]].copy())
+        self.clock_s += float(hold.sum())
 
     def summary(self, b: int, analysed_s: float) -> dict:
-        dur = np.concatenate(self.durations[b] + (
-            [np.array([self.clock_s - self.open_start[b]])] if self.prev_active[b] else []))
+        acc = self.acc[:, b]
+        open_run = [np.array([self.clock_s - acc[K.A_OPEN_START]])] \
+            if acc[K.A_PREV_ACTIVE] > 0.5 else []
+        dur = np.concatenate(self.durations[b] + open_run)
+        backlog_max = acc[K.A_BACKLOG_MAX]
         cum = np.cumsum(self.backlog_time[b])
         total = cum[-1] if cum.size else 0.0
-        upper = np.append(_BACKLOG_EDGES[1:], self.backlog_max[b])
+        upper = np.append(_BACKLOG_EDGES[1:], backlog_max)
 
         def backlog_pct(q):
             if total <= 0:
                 return 0.0
             k = int(np.searchsorted(cum, q / 100.0 * total, side="left"))
-            return 0.0 if k == 0 else float(min(upper[k], self.backlog_max[b]))
+            return 0.0 if k == 0 else float(min(upper[k], backlog_max))
 
         def pct(q):
             return float(np.percentile(dur, q)) if dur.size else 0.0
         out = {
-            "activations": int(self.activations[b]),
-            "activation_time_s": float(self.active_time[b]),
+            "activations": int(acc[K.A_ACTIVATIONS]),
+            "activation_time_s": float(acc[K.A_ACTIVE_TIME]),
             "activation_duration_mean_s": float(dur.mean()) if dur.size else 0.0,
             "activation_duration_p50_s": pct(50), "activation_duration_p95_s": pct(95),
             "activation_duration_max_s": float(dur.max()) if dur.size else 0.0,
-            "it_energy_deferred_mwh": float(self.deferred[b]),
-            "it_energy_caught_up_mwh": float(self.caught_up[b]),
-            "backlog_max_mwh": float(self.backlog_max[b]),
-            "time_with_deferred_work_s": float(self.deferred_time[b]),
-            "task_delay_ratio": float(self.deferred[b] * 3600.0 / (self.it0[b] * analysed_s))
+            "it_energy_deferred_mwh": float(acc[K.A_DEFERRED]),
+            "it_energy_caught_up_mwh": float(acc[K.A_CAUGHT_UP]),
+            "backlog_max_mwh": float(backlog_max),
+            "time_with_deferred_work_s": float(acc[K.A_DEFERRED_TIME]),
+            "task_delay_ratio": float(acc[K.A_DEFERRED] * 3600.0 / (self.it0[b] * analysed_s))
             if analysed_s > 0 else 0.0,
-            "rebound_max_draw_above_nominal_mw": float(max(self.rebound[b], 0.0)),
-            "it_max_above_nominal_mw": float(max(self.it_rebound[b], 0.0)),
-            "ups_power_bin_edges_mw": [float(x) for x in self.ups_edges[b]],
+            "rebound_max_draw_above_nominal_mw": float(max(acc[K.A_REBOUND], 0.0)),
+            "it_max_above_nominal_mw": float(max(acc[K.A_IT_REBOUND], 0.0)),
+            "ups_power_bin_edges_mw": np.linspace(self.ups_lo[b], self.ups_hi[b],
+                                                  UPS_POWER_BINS + 1).tolist(),
             "ups_power_time_s": [float(x) for x in self.ups_time[b]],
         }
         for q in BACKLOG_PERCENTILES:
@@ -285,7 +262,9 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         tally.add(r[O_UPS_MEAN], r[O_SOC], hold, temperature_c=float(temperature_c))
         stats.add(r, hold)
         f = recording.frequency_hz[a:b]
-        abs_time += np.histogram(np.abs(f - recording.nominal_hz), abs_edges, weights=hold)[0]
+        k_df = np.minimum((np.abs(f - recording.nominal_hz) / ABS_DF_BIN_HZ).astype(np.int64),
+                          abs_time.size - 1)
+        abs_time += np.bincount(k_df, weights=hold, minlength=abs_time.size)
         series.add(recording.time_s[a:b], f, r)
         analysed += float(hold.sum())
     battery = tally.summary()
