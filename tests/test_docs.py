@@ -76,7 +76,7 @@ LAYERS = [
     ("dcffr.solver", "dcffr.replay"),
     ("dcffr.sweep", "dcffr.stability"),
     ("dcffr.plotting", "dcffr.docs_tables"),
-    ("dcffr.report", "dcffr.paper"),
+    ("dcffr.report", "dcffr.paper", "dcffr.replay.report"),
     ("dcffr.cli",),
 ]
 

@@ -82,6 +82,46 @@ def cmd_stability(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .io.frequency import read_frequency
+    from .replay.report import add_wear_cost, summary_document, write_replay_outputs
+    from .replay.run import load_site, replay
+
+    sites = [load_site(p) for p in args.site]
+    if args.contracted_mw is not None or args.prices is not None:
+        raise ScenarioError(
+            "--contracted-mw / --prices: availability revenue needs a product service with a "
+            "contracted MW ([[datacenter.control.service]], strategy = 'product'), which this "
+            "version does not have yet; the sites given use strategy = "
+            + ", ".join(sorted({repr(d.control.strategy) for s in sites for d in s.datacenters}))
+            + " (see docs/replay.md, 'Money')")
+    if args.battery_cost is not None and not (args.battery_cost >= 0.0 and args.currency):
+        raise ScenarioError(f"--battery-cost = {args.battery_cost!r}: must be >= 0 per kWh of "
+                            "capacity lost, with --currency naming the currency")
+    recording = read_frequency(args.trace, time_column=args.time_column,
+                               frequency_column=args.frequency_column, unit=args.unit,
+                               nominal_hz=args.nominal, gaps=args.gaps)
+    result = replay(recording, sites, interpolation=args.interpolation,
+                    temperature_c=args.temperature_c, chemistry=args.chemistry)
+    if args.battery_cost is not None:
+        add_wear_cost(result, args.battery_cost, args.currency)
+    doc = summary_document(result, {"interpolation": args.interpolation})
+    write_replay_outputs(Path(args.out), result, doc)
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        for name, s in zip(result.lane_names, result.summaries):
+            years = s["years_to_80_percent"]
+            print(f"{name}: {s['activations']} activations, UPS {s['energy_discharged_mwh']:.4g} "
+                  f"MWh out / {s['energy_charged_mwh']:.4g} MWh in, "
+                  f"{s['equivalent_full_cycles']:.3g} EFC, SOC min {s['soc_min']:.4f}, fade "
+                  f"{100 * s['capacity_fade_fraction']:.4f} % (80 % in "
+                  f"{'> 100' if years is None else f'{years:.1f}'} years), IT deferred "
+                  f"{s['it_energy_deferred_mwh']:.4g} MWh")
+        print(f"wrote {Path(args.out)} (summary.json, timeseries.parquet, report.html, plots)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dcffr", description="Fast frequency response from data centers.")
     parser.add_argument("--version", action="version", version=f"dcffr {__version__}")
@@ -115,6 +155,41 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--pade-order", type=int, default=6,
                     help="order of the Padé delay approximation for the eigenvalues")
     st.set_defaults(func=cmd_stability)
+
+    rp = sub.add_parser(
+        "replay", help="replay measured grid frequency through a site, open loop: battery "
+        "cycling and ageing, compute service, activity (docs/replay.md)",
+        description="Replay a frequency recording (CSV or Parquet; several files = one "
+        "recording) through the site's data centers. Writes summary.json, timeseries.parquet, "
+        "PNG plots with their CSVs and report.html into --out; an existing folder is "
+        "overwritten file by file (each file replaced atomically, other files left alone). "
+        "Bad input: exit 2, nothing written.")
+    rp.add_argument("trace", nargs="+", help="frequency file(s), CSV or Parquet")
+    rp.add_argument("--site", required=True, action="append",
+                    help="SITE.toml ([datacenter] sections); repeat for several site variants")
+    rp.add_argument("--out", required=True, help="output folder")
+    rp.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    rp.add_argument("--time-column", default=None, help="time column (default: found by name)")
+    rp.add_argument("--frequency-column", default=None,
+                    help="frequency column (default: found by name)")
+    rp.add_argument("--unit", default="hz", choices=("hz", "mhz", "hz-deviation",
+                                                     "mhz-deviation"))
+    rp.add_argument("--nominal", type=float, default=None,
+                    help="nominal frequency [Hz] (default: detected, 50 or 60)")
+    rp.add_argument("--gaps", default="skip", choices=("skip", "hold", "fail"),
+                    help="skip (default): state carried across, gap time in no statistic")
+    rp.add_argument("--interpolation", default="hold", choices=("hold", "linear"))
+    rp.add_argument("--temperature-c", type=float, default=25.0,
+                    help="cell temperature [°C], constant (default 25)")
+    rp.add_argument("--chemistry", default="lfp", choices=("lfp", "nmc"))
+    rp.add_argument("--battery-cost", type=float, default=None,
+                    help="battery cost per kWh of capacity lost (needs --currency)")
+    rp.add_argument("--currency", default=None, help="currency of the money figures")
+    rp.add_argument("--prices", default=None,
+                    help="availability prices CSV (needs a product service: not available yet)")
+    rp.add_argument("--contracted-mw", default=None,
+                    help="contracted MW levels (needs a product service: not available yet)")
+    rp.set_defaults(func=cmd_replay)
     return parser
 
 

@@ -204,3 +204,72 @@ def requirement_curves(df: pd.DataFrame, targets: dict[str, float]) -> Figure:
         ax.legend(loc="lower right")
     fig.tight_layout()
     return fig
+
+
+def replay_abs_df_histogram(df: pd.DataFrame) -> Figure:
+    """Time per |f − f0| bin of a replayed recording. Columns: bin_low_hz, bin_high_hz
+    (inf for the open last bin), time_s."""
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    width = float((df["bin_high_hz"] - df["bin_low_hz"]).replace(np.inf, np.nan).median())
+    hours = df["time_s"] / 3600.0
+    ax.bar(df["bin_low_hz"] * 1e3, hours.where(hours > 0), width=width * 1e3, align="edge",
+           color="#1f77b4")
+    ax.set_yscale("log")
+    ax.set_xlabel("|f − f0| [mHz] (last bar: this and above)")
+    ax.set_ylabel("time [h]")
+    ax.set_title("Frequency deviation over the replayed period")
+    fig.tight_layout()
+    return fig
+
+
+def replay_soc(df: pd.DataFrame) -> Figure:
+    """SOC over a replayed period from the downsampled series. Columns: time_s, and per
+    variant ``<label>soc_min``, ``<label>soc_max`` (the label may be empty)."""
+    fig, ax = plt.subplots(figsize=(9, 3.4))
+    days = df["time_s"] / 86400.0
+    for col in [c for c in df.columns if c.endswith("soc_min")]:
+        label = col[:-len("soc_min")].rstrip("_") or "SOC"
+        ax.fill_between(days, df[col], df[col[:-3] + "max"], step="post", alpha=0.6, lw=0.5,
+                        label=f"{label} (min–max per bucket)")
+    ax.set_xlabel("time [days from the start]")
+    ax.set_ylabel("state of charge [1]")
+    ax.set_title("UPS state of charge over the replayed period")
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def replay_rainflow(df: pd.DataFrame) -> Figure:
+    """Rainflow cycles per depth-of-discharge bin. Columns: dod_low, dod_high, then one
+    column of cycle counts per variant."""
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    labels = [f"{a:g}–{b:g}" for a, b in zip(df["dod_low"], df["dod_high"])]
+    curves = [c for c in df.columns if c not in ("dod_low", "dod_high")]
+    x = np.arange(len(df))
+    w = 0.8 / max(len(curves), 1)
+    for j, col in enumerate(curves):
+        ax.bar(x + j * w, df[col].where(df[col] > 0), width=w, label=col)
+    ax.set_xticks(x + 0.4 - w / 2, labels, rotation=45, ha="right")
+    ax.set_yscale("log")
+    ax.set_xlabel("depth of discharge [1]")
+    ax.set_ylabel("cycles")
+    ax.set_title("Rainflow cycle count (ASTM E1049)")
+    if len(curves) > 1:
+        ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def replay_fade(df: pd.DataFrame) -> Figure:
+    """Capacity projection points per variant. Columns: variant, years, capacity (relative);
+    the points are computed (start, end of the period, 80 %), the lines only join them."""
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    for name, part in df.groupby("variant", sort=False):
+        ax.plot(part["years"], part["capacity"] * 100.0, "o-", label=str(name))
+    ax.axhline(80.0, color="#d62728", lw=1, ls="--")
+    ax.set_xlabel("time [years]")
+    ax.set_ylabel("capacity [% of nominal]")
+    ax.set_title("Capacity fade: replayed period and projection to 80 %")
+    ax.legend()
+    fig.tight_layout()
+    return fig

@@ -282,4 +282,5 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         row.update(stats.summary(k, analysed))
         summaries.append(row)
     return ReplayResult(summaries=summaries, timeseries=series.frame(), lane_names=names,
-                        abs_df_edges_hz=ABS_DF_EDGES_HZ, abs_df_time_s=abs_time)
+                        abs_df_edges_hz=ABS_DF_EDGES_HZ, abs_df_time_s=abs_time,
+                        extras={"datacenters": tuple(dcs)})

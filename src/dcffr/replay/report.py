@@ -1,0 +1,126 @@
+"""Outputs of ``dcffr replay``: summary.json, timeseries.parquet, PNG plots (each with the
+CSV behind it) and a self-contained report.html (the project's renderer,
+:mod:`dcffr.paper.document`). Every file is written atomically; an existing output folder is
+overwritten file by file (as ``dcffr run``)."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__, plotting
+from ..io.files import atomic_write, atomic_write_bytes, atomic_write_text
+from ..paper.document import Doc, format_value
+from .battery import SECONDS_PER_YEAR
+from .run import ReplayResult
+
+#: the headline figures of the report table: (key, label, decimals)
+HEADLINE = (("samples", "samples", 0), ("duration_s", "duration [s]", 0),
+            ("analysed_time_s", "analysed (gaps left out) [s]", 0),
+            ("energy_discharged_mwh", "UPS energy discharged [MWh]", 4),
+            ("energy_charged_mwh", "UPS energy charged [MWh]", 4),
+            ("equivalent_full_cycles", "equivalent full cycles", 3),
+            ("soc_min", "lowest SOC", 4), ("time_at_soc_floor_s", "time at the SOC floor [s]", 0),
+            ("rainflow_cycles", "rainflow cycles", 1),
+            ("capacity_fade_fraction", "capacity fade over the period", 6),
+            ("years_to_80_percent", "years to 80 % capacity", 1),
+            ("activations", "activations (deadband crossings)", 0),
+            ("activation_duration_p95_s", "activation duration p95 [s]", 1),
+            ("it_energy_deferred_mwh", "IT energy deferred [MWh]", 4),
+            ("backlog_max_mwh", "largest work backlog [MWh]", 4),
+            ("time_with_deferred_work_s", "time with deferred work [s]", 0),
+            ("task_delay_ratio", "task-delay ratio", 5),
+            ("rebound_max_draw_above_nominal_mw", "largest draw above nominal [MW]", 3))
+
+
+def summary_document(result: ReplayResult, extra: dict | None = None) -> dict:
+    """summary.json: one flat object, or ``{"variants": [...]}`` with several lanes."""
+    rows = []
+    for s in result.summaries:
+        row = {"dcffr_version": __version__, **s, **(extra or {})}
+        rows.append(row)
+    if len(rows) == 1:
+        return rows[0]
+    return {"dcffr_version": __version__, "variants": rows}
+
+
+def add_wear_cost(result: ReplayResult, battery_cost_per_kwh: float, currency: str) -> None:
+    """Battery wear valued at ``battery_cost_per_kwh`` of capacity lost, per year of service
+    (the period's fade scaled to a year)."""
+    for s, dc in zip(result.summaries, result.extras["datacenters"]):
+        years = s["analysed_time_s"] / SECONDS_PER_YEAR
+        lost_kwh = s["capacity_fade_fraction"] * dc.ups.energy_mwh * 1000.0
+        s["capacity_lost_kwh"] = lost_kwh
+        s["capacity_lost_per_year_kwh"] = lost_kwh / years
+        s["battery_cost_per_kwh"] = battery_cost_per_kwh
+        s["currency"] = currency
+        s["battery_wear_cost_per_year"] = lost_kwh / years * battery_cost_per_kwh
+
+
+def _tables(result: ReplayResult) -> dict[str, pd.DataFrame]:
+    edges = np.array(result.abs_df_edges_hz)
+    freq = pd.DataFrame({"bin_low_hz": edges[:-1], "bin_high_hz": edges[1:],
+                         "time_s": result.abs_df_time_s})
+    first = result.summaries[0]
+    dod = np.array(first["rainflow_dod_bin_edges"])
+    rain = pd.DataFrame({"dod_low": dod[:-1], "dod_high": dod[1:]})
+    fade_rows = []
+    for name, s in zip(result.lane_names, result.summaries):
+        rain[name] = s["rainflow_cycle_counts"]
+        period_a = s["analysed_time_s"] / SECONDS_PER_YEAR
+        fade_rows += [(name, 0.0, 1.0), (name, period_a, 1.0 - s["capacity_fade_fraction"])]
+        if s["years_to_80_percent"] is not None:
+            fade_rows.append((name, s["years_to_80_percent"], 0.8))
+    fade = pd.DataFrame(fade_rows, columns=["variant", "years", "capacity"])
+    soc_cols = ["time_s"] + [c for c in result.timeseries.columns if "soc_m" in c]
+    return {"frequency_histogram": freq, "rainflow": rain, "fade_projection": fade,
+            "soc": result.timeseries[soc_cols]}
+
+
+def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -> None:
+    """Write every output of a replay into ``out_dir`` (created if needed)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "summary.json", json.dumps(doc, indent=2) + "\n")
+
+    def parquet(f):
+        result.timeseries.to_parquet(f, index=False)
+    atomic_write(out / "timeseries.parquet", parquet)
+    tables = _tables(result)
+    figures = (("frequency_histogram", plotting.replay_abs_df_histogram,
+                "Time per |f − f0| bin over the analysed period (gaps left out)."),
+               ("soc", plotting.replay_soc, "UPS SOC, minimum and maximum per bucket of the "
+                "downsampled series (timeseries.parquet)."),
+               ("rainflow", plotting.replay_rainflow, "Rainflow cycles per depth of discharge."),
+               ("fade_projection", plotting.replay_fade, "Capacity at the start, at the end of "
+                "the period and where the projection reaches 80 % (computed points; the lines "
+                "only join them)."))
+    report = Doc()
+    report.heading(1, "Replay of measured frequency")
+    first = result.summaries[0]
+    report.paragraph(f"{first['samples']} samples, median interval "
+                     f"{first['sampling_interval_s']:g} s, nominal {first['nominal_hz']:g} Hz "
+                     f"({first['nominal_source']}), {len(first['gaps'])} gaps "
+                     f"({first['gap_time_s']:g} s, policy `{first['gap_policy']}`), frequency "
+                     f"`{first['interpolation']}` between samples; dcffr {__version__}.")
+    report.bullets([f"`{s['path']}` sha256 `{s['sha256']}`" for s in first["sources"]])
+    header = ["figure"] + result.lane_names
+    rows = [[label] + [format_value(s.get(key), dec) for s in result.summaries]
+            for key, label, dec in HEADLINE]
+    report.table(header, rows, table_id="summary", row_keys=[k for k, _, _ in HEADLINE],
+                 caption="Headline figures (all of them, with units: summary.json)")
+    for name, plot, caption in figures:
+        csv = f"{name}.csv"
+        atomic_write_text(out / csv, tables[name].to_csv(index=False, float_format="%.9g"))
+        fig = plot(tables[name])
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=plotting.DPI, bbox_inches="tight")
+        plotting.plt.close(fig)
+        atomic_write_bytes(out / f"{name}.png", buf.getvalue())
+        report.figure(out / f"{name}.png", caption, [csv])
+    report.note("Definitions and limits of every figure: docs/replay.md.")
+    atomic_write_text(out / "report.html", report.html("dcffr replay"))
