@@ -360,11 +360,13 @@ class AgeingStream:
         seg = blocks[BLK_SEG].astype(np.int64)
         w = blocks[BLK_DT]
         terms = self.model.block_terms(blocks[BLK_TEMP] + 273.15, blocks[BLK_SOC])
-        weight = np.bincount(seg, w, k + 1)
+        # float64: np.bincount of an empty chunk (no block closed) returns int64 even with
+        # weights, and += would then truncate the carried sums
+        weight = np.bincount(seg, w, k + 1).astype(np.float64)
         weight[0] += self._open_weight
         sums = {}
         for name, values in terms.items():
-            sums[name] = np.bincount(seg, w * values, k + 1)
+            sums[name] = np.bincount(seg, w * values, k + 1).astype(np.float64)
             sums[name][0] += self._open_sums.get(name, 0.0)
         if k:
             held = np.where(weight[:k] > 0, weight[:k], 1.0)
