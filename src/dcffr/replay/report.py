@@ -1,7 +1,7 @@
 """Outputs of ``dcffr replay``: summary.json, timeseries.parquet, PNG plots (each with the
 CSV behind it) and a self-contained report.html (the project's renderer,
-:mod:`dcffr.paper.document`). Every file is written atomically; an existing output folder is
-overwritten file by file (as ``dcffr run``)."""
+:mod:`dcffr.paper.document`). The CLI writes them into a staged folder that replaces ``--out``
+as a whole (as ``dcffr run``: :func:`is_replay_output` recognises an earlier replay)."""
 
 from __future__ import annotations
 
@@ -35,6 +35,22 @@ HEADLINE = (("samples", "samples", 0), ("duration_s", "duration [s]", 0),
             ("time_with_deferred_work_s", "time with deferred work [s]", 0),
             ("task_delay_ratio", "task-delay ratio", 5),
             ("rebound_max_draw_above_nominal_mw", "largest draw above nominal [MW]", 3))
+
+
+REPLAY_FILES = frozenset(
+    ["summary.json", "timeseries.parquet", "report.html"]
+    + [f"{name}.{ext}" for name in ("frequency_histogram", "soc", "rainflow", "fade_projection")
+       for ext in ("png", "csv")])
+
+
+def is_replay_output(folder: Path) -> bool:
+    """Whether ``folder`` holds what :func:`write_replay_outputs` writes and nothing else."""
+    try:
+        doc = json.loads((Path(folder) / "summary.json").read_text())
+        ok = isinstance(doc, dict) and "dcffr_version" in doc
+    except (OSError, ValueError):
+        return False
+    return ok and all(p.name in REPLAY_FILES for p in Path(folder).iterdir())
 
 
 def summary_document(result: ReplayResult, extra: dict | None = None) -> dict:

@@ -26,7 +26,8 @@ from ..kernels.prescribed import O_DEFER_MWH, O_UPS_MEAN
 from ..models.datacenter import DataCenter
 from ..params import ScenarioError
 from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
-from ..scenario import read_toml, scenario_from_dict
+from ..io.toml import read_toml
+from ..scenario import scenario_from_dict
 from .battery import BatteryTally
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
