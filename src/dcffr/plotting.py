@@ -22,6 +22,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
@@ -206,6 +207,13 @@ def requirement_curves(df: pd.DataFrame, targets: dict[str, float]) -> Figure:
     return fig
 
 
+def _log_y(ax) -> None:
+    """Log y axis with plain tick labels (1, 10, 0.1: no mathtext, which is slow to lay out)."""
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+
+
 def replay_abs_df_histogram(df: pd.DataFrame) -> Figure:
     """Time per |f − f0| bin of a replayed recording. Columns: bin_low_hz, bin_high_hz
     (inf for the open last bin), time_s."""
@@ -214,11 +222,10 @@ def replay_abs_df_histogram(df: pd.DataFrame) -> Figure:
     hours = df["time_s"] / 3600.0
     ax.bar(df["bin_low_hz"] * 1e3, hours.where(hours > 0), width=width * 1e3, align="edge",
            color="#1f77b4")
-    ax.set_yscale("log")
+    _log_y(ax)
     ax.set_xlabel("|f − f0| [mHz] (last bar: this and above)")
     ax.set_ylabel("time [h]")
     ax.set_title("Frequency deviation over the replayed period")
-    fig.tight_layout()
     return fig
 
 
@@ -235,7 +242,6 @@ def replay_soc(df: pd.DataFrame) -> Figure:
     ax.set_ylabel("state of charge [1]")
     ax.set_title("UPS state of charge over the replayed period")
     ax.legend(loc="lower left")
-    fig.tight_layout()
     return fig
 
 
@@ -250,13 +256,12 @@ def replay_rainflow(df: pd.DataFrame) -> Figure:
     for j, col in enumerate(curves):
         ax.bar(x + j * w, df[col].where(df[col] > 0), width=w, label=col)
     ax.set_xticks(x + 0.4 - w / 2, labels, rotation=45, ha="right")
-    ax.set_yscale("log")
+    _log_y(ax)
     ax.set_xlabel("depth of discharge [1]")
     ax.set_ylabel("cycles")
     ax.set_title("Rainflow cycle count (ASTM E1049)")
     if len(curves) > 1:
         ax.legend()
-    fig.tight_layout()
     return fig
 
 
@@ -271,5 +276,4 @@ def replay_fade(df: pd.DataFrame) -> Figure:
     ax.set_ylabel("capacity [% of nominal]")
     ax.set_title("Capacity fade: replayed period and projection to 80 %")
     ax.legend()
-    fig.tight_layout()
     return fig

@@ -1,0 +1,146 @@
+"""`dcffr replay` end to end on a synthetic year at 1 s (31.5 M samples), one site and 16.
+
+The year (first-order frequency deviation, σ = 20 mHz, τ = 60 s, around 50 Hz) is written once
+to a temporary Parquet file (not timed). Each case runs in a fresh process: a warm-up replay of
+one hour (numba's cache, imports), then ``dcffr replay YEAR --site ... --out DIR`` through
+:func:`dcffr.cli.main`, timed: wall and CPU time (user + system), peak resident memory
+(VmHWM) of that process. Site variants: the default coordinated site with UPS energy 2–5 MWh
+and droop 10–25 MW/Hz. In the same invocation the prescribed kernel alone is timed on the
+year (lane-steps/s) and ``/work/shared/bench/limit_sfr.py``'s fastest variant ``c`` (RK4
+scenario-steps/s of the reference SFR model, N = 1000), and their ratio is printed; both depend
+on the host's load, the ratio less. Run:
+.venv/bin/python benchmarks/bench_replay.py [--days 365] [--variants 1 16] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from scipy.signal import lfilter
+
+LIMIT_SFR = Path("/work/shared/bench/limit_sfr.py")
+
+CHILD = r"""
+import json, os, sys, time
+from dcffr.cli import main
+year, warm, out, sites = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+args = [a for s in sites for a in ("--site", s)]
+assert main(["replay", warm, *args, "--out", out + "-warm"]) == 0
+t0, c0 = time.perf_counter(), os.times()
+code = main(["replay", year, *args, "--out", out, "--force"])
+t1, c1 = time.perf_counter(), os.times()
+peak = [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]
+print("RESULT " + json.dumps({"code": code, "wall_s": t1 - t0,
+      "cpu_s": (c1.user - c0.user) + (c1.system - c0.system), "peak_gb": int(peak) / 1e6}))
+"""
+
+
+def write_year(folder: Path, days: int, seed: int = 0) -> tuple[Path, Path]:
+    """The synthetic year as Parquet (time_s, frequency_hz; row groups of 1 M) and its first
+    hour as the warm-up file."""
+    n = days * 86400
+    rng = np.random.default_rng(seed)
+    a = np.exp(-1.0 / 60.0)
+    f = 50.0 + lfilter([np.sqrt(1 - a * a) * 0.02], [1, -a], rng.standard_normal(n))
+    t = np.arange(n, dtype=np.float64)
+    year, warm = folder / "year.parquet", folder / "hour.parquet"
+    pq.write_table(pa.table({"time_s": t, "frequency_hz": f}), year, row_group_size=1 << 20)
+    pq.write_table(pa.table({"time_s": t[:3600], "frequency_hz": f[:3600]}), warm)
+    return year, warm
+
+
+def site_files(folder: Path, variants: int) -> list[str]:
+    paths = []
+    for k in range(variants):
+        x = k / max(variants - 1, 1)
+        p = folder / f"site{k}.toml"
+        p.write_text(f'name = "v{k}"\n[datacenter]\nname = "dc"\n[datacenter.ups]\n'
+                     f"energy_mwh = {2.0 + 3.0 * x}\nk_mw_per_hz = {10.0 + 15.0 * x}\n")
+        paths.append(str(p))
+    return paths
+
+
+def run_case(year: Path, warm: Path, sites: list[str], out: Path) -> dict:
+    env = dict(os.environ)
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(year), str(warm), str(out), *sites],
+                          capture_output=True, text=True, env=env, check=True)
+    line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")][-1]
+    return json.loads(line[len("RESULT "):])
+
+
+def kernel_steps_per_s(year: Path, variants: int) -> float:
+    """Lane-steps/s of the prescribed kernel alone on the year (one call per day chunk)."""
+    from dcffr.io.frequency import read_frequency
+    from dcffr.models.datacenter import DataCenter
+    from dcffr.prescribed.engine import PrescribedLanes
+    from dcffr.replay.run import hold_and_input
+
+    rec = read_frequency(year)
+    lanes = PrescribedLanes([DataCenter()] * variants, 1.0)
+    hold, df = hold_and_input(rec, 0, 3600, "hold")
+    lanes.run(df, hold)                                        # compile / load
+    lanes = PrescribedLanes([DataCenter()] * variants, 1.0)
+    out, chunk, t0 = None, 86400, time.perf_counter()
+    for a in range(0, rec.samples, chunk):
+        hold, df = hold_and_input(rec, a, min(a + chunk, rec.samples), "hold")
+        out = lanes.run(df, hold, out)
+    return rec.samples * variants / (time.perf_counter() - t0)
+
+
+def limit_sfr_steps_per_s(n: int = 1000) -> float | None:
+    """RK4 scenario-steps/s of limit_sfr.py's variant c (6000 steps per scenario)."""
+    if not LIMIT_SFR.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location("limit_sfr", LIMIT_SFR)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    c = mod.coefficients(mod.make_scenarios(n))
+    mod.run_c(c)                                               # compile
+    t0 = time.perf_counter()
+    mod.run_c(c)
+    return n * mod.N_STEPS / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--days", type=int, default=365)
+    parser.add_argument("--variants", type=int, nargs="+", default=[1, 16])
+    parser.add_argument("--json", default=None, help="also write the figures to this file")
+    args = parser.parse_args()
+    report = {"days": args.days, "samples": args.days * 86400,
+              "load_average_start": os.getloadavg()}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        year, warm = write_year(tmp, args.days)
+        for v in args.variants:
+            res = run_case(year, warm, site_files(tmp, v), tmp / f"out{v}")
+            report[f"replay_{v}_variants"] = res
+            print(f"dcffr replay, {v:2d} variant(s): {res['wall_s']:.2f} s wall, "
+                  f"{res['cpu_s']:.2f} s CPU, peak {res['peak_gb']:.2f} GB (exit {res['code']})")
+        kernel = kernel_steps_per_s(year, 1)
+    sfr = limit_sfr_steps_per_s()
+    report.update(kernel_lane_steps_per_s=kernel, limit_sfr_c_scenario_steps_per_s=sfr,
+                  load_average_end=os.getloadavg())
+    print(f"prescribed kernel: {kernel / 1e6:.2f} M lane-steps/s (1 lane)")
+    if sfr is not None:
+        report["kernel_to_limit_sfr_ratio"] = kernel / sfr
+        print(f"limit_sfr.py variant c: {sfr / 1e6:.2f} M RK4 scenario-steps/s (N = 1000); "
+              f"ratio {kernel / sfr:.3f}")
+    print(f"load average {report['load_average_start']} -> {report['load_average_end']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
