@@ -231,3 +231,45 @@ def advance_fade(loss_cal, loss_cyc, elapsed_s, segment, dt_s, cal_x, cyc_x, k_c
         if q_after < q_refresh:
             break
     return loss_cal, loss_cyc, elapsed_s, segment, steps, -1.0
+
+
+@njit(cache=True)
+def rainflow_turning_cycles(x, out):
+    """Rainflow cycles of a series of turning points ``x`` (ASTM E1049-85 §5.4.4, the
+    three-point rule), a compiled port of ``rainflow.extract_cycles`` 3.2 (same order, same
+    cycles; tested against the package). Writes rows (range, mean, count 1 or 0.5, start
+    index, end index) into ``out`` (at least ``x.size`` rows); returns the number of rows."""
+    n = x.size
+    stack = np.empty(n, dtype=np.int64)          # the package's deque: stack[head:top]
+    head = 0
+    top = 0
+    m = 0
+    for i in range(n):
+        stack[top] = i
+        top += 1
+        while top - head >= 3:
+            a, b, c = stack[top - 3], stack[top - 2], stack[top - 1]
+            if abs(x[c] - x[b]) < abs(x[b] - x[a]):
+                break
+            if top - head == 3:                  # Y holds the starting point: a half cycle
+                m = _cycle_row(x, stack[head], stack[head + 1], 0.5, out, m)
+                head += 1
+            else:                                # a full cycle: drop its peak and valley
+                m = _cycle_row(x, a, b, 1.0, out, m)
+                top -= 3
+                stack[top] = c
+                top += 1
+    while top - head > 1:                        # the residue: half cycles
+        m = _cycle_row(x, stack[head], stack[head + 1], 0.5, out, m)
+        head += 1
+    return m
+
+
+@njit(cache=True, inline="always")
+def _cycle_row(x, i, j, count, out, m):
+    out[m, 0] = abs(x[i] - x[j])
+    out[m, 1] = 0.5 * (x[i] + x[j])
+    out[m, 2] = count
+    out[m, 3] = i
+    out[m, 4] = j
+    return m + 1

@@ -22,12 +22,12 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-import rainflow
 
 from ..kernels.battery import (BLK_DT, BLK_SEG, BLK_SOC, BLK_TEMP, SEG_CCHG, SEG_CRATE,
                                SEG_DOD, SEG_DT, SEG_EFC, ST_SEG_STEPS, advance_fade, close_block,
-                               close_segment, half_variation, new_scan_state, reversal_indices,
-                               segment_scan, throughput_scan)
+                               close_segment, half_variation, new_scan_state,
+                               rainflow_turning_cycles, reversal_indices, segment_scan,
+                               throughput_scan)
 from ..models.datacenter import UpsParams
 from ..params import ScenarioError
 
@@ -202,15 +202,21 @@ def turning_points(soc) -> np.ndarray:
 
 
 def rainflow_cycles(soc) -> np.ndarray:
-    """Rainflow cycles of a 1-D SOC series (the ``rainflow`` package, ASTM E1049-85 §5.4.4),
-    counted on its :func:`turning_points`.
+    """Rainflow cycles of a 1-D SOC series (ASTM E1049-85 §5.4.4), counted on its
+    :func:`turning_points` by a compiled port of the ``rainflow`` package's three-point rule
+    (:func:`~dcffr.kernels.battery.rainflow_turning_cycles`; the package is the reference in
+    the tests: its Python loop took ≈ 4 s per variant-year).
 
     Returns an ``(m, 5)`` array of (depth of discharge [SOC range], mean SOC, count (1 full,
     0.5 half cycle), start index, end index) with indices into ``soc``.
     """
     x = np.asarray(soc, dtype=float)
     idx = turning_points(x)
-    cycles = np.fromiter(rainflow.extract_cycles(x[idx]), dtype=np.dtype((float, 5)))
+    points = np.ascontiguousarray(x[idx])
+    if points.size < 2:                          # the package yields nothing for one point
+        return np.zeros((0, 5))
+    cycles = np.empty((points.size, 5))
+    cycles = cycles[:rainflow_turning_cycles(points, cycles)]
     cycles[:, 3:] = idx[cycles[:, 3:].astype(np.int64)]
     return cycles
 
