@@ -27,9 +27,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from .datacenter import (FASTMATH, N_OUT, N_STATES, O_ACTIVE, O_BACKLOG, O_P_DC, O_P_IT, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
+from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_P_DC, O_P_IT, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
                          P_INV_ETA_DIS, P_INV_TAU_IT, P_INV_TAU_COOL, P_INV_TAU_MEAS,
                          P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS, P_STRATEGY,
                          S_BACKLOG, S_E_BATT, S_FMEAS, S_P_COOL, S_P_UPS, S_R_FAST, S_R_SCHED,
@@ -72,7 +72,7 @@ def prescribed_init(p, lanes, x, clock, ring, held):
     clock[C_STEP_S] = -1.0
 
 
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef, rec):
     """Step all lanes through the samples of ``df_hz`` ((n_traces, n) deviations [Hz], lane b
     reads row ``trace[b]``) held for ``hold_s`` [s] each; write ``rec`` (N_REC, lanes, n).
@@ -80,7 +80,42 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
     ``x`` (N_STATES * lanes), ``clock`` (N_CLOCK), ``ring`` (lanes, max delay + 1), ``held``
     (lanes) and ``coef`` (2 * N_RATES * lanes: phi and psi at the cached step) carry the state
     from one call to the next, so that consecutive chunks give the result of one pass.
+
+    The lanes are independent: each runs its whole time loop on its own (a thread per lane,
+    its state and record rows in cache), rather than all lanes per sample.
     """
+    clocks = np.zeros((lanes, N_CLOCK))
+    for b in prange(lanes):
+        p1 = np.empty(N_PARAMS)
+        for j in range(N_PARAMS):
+            p1[j] = p[j * lanes + b]
+        x1 = np.empty(N_STATES)
+        for j in range(N_STATES):
+            x1[j] = x[j * lanes + b]
+        coef1 = np.empty(2 * N_RATES)
+        for j in range(2 * N_RATES):
+            coef1[j] = coef[j * lanes + b]
+        held1 = np.full(1, held[b])
+        clock1 = clock.copy()
+        trace1 = np.zeros(1, dtype=np.int64)
+        run_lanes(p1, 1, df_hz[trace[b]:trace[b] + 1], trace1, hold_s, max_step_s, x1, clock1,
+                   ring[b:b + 1], held1, coef1, rec[:, b:b + 1])
+        for j in range(N_STATES):
+            x[j * lanes + b] = x1[j]
+        for j in range(2 * N_RATES):
+            coef[j * lanes + b] = coef1[j]
+        held[b] = held1[0]
+        for j in range(N_CLOCK):
+            clocks[b, j] = clock1[j]
+    if lanes > 0:
+        for j in range(N_CLOCK):
+            clock[j] = clocks[0, j]
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def run_lanes(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef, rec):
+    """:func:`prescribed_run`'s time loop for ``lanes`` lanes stepped together (same
+    arguments); called directly for a single lane (no thread start per call)."""
     n = hold_s.shape[0]
     raw = np.zeros(lanes)
     dx = np.zeros(N_STATES * lanes)

@@ -50,6 +50,7 @@ class PrescribedLanes:
         n = hold.size
         if rec is None or rec.shape[2] < n:
             rec = np.empty((K.N_REC, self.lanes, n))
-        K.prescribed_run(self.p, self.lanes, df, self.trace, hold, self.max_step_s, self.x,
-                         self.clock, self.ring, self.held, self.coef, rec)
+        run = K.run_lanes if self.lanes == 1 else K.prescribed_run
+        run(self.p, self.lanes, df, self.trace, hold, self.max_step_s, self.x, self.clock,
+            self.ring, self.held, self.coef, rec)
         return rec[:, :, :n]

@@ -40,7 +40,7 @@ _BACKLOG_EDGES = np.concatenate(([0.0], 10.0 ** (K.BACKLOG_DECADES[0] + np.arang
 BACKLOG_PERCENTILES = (50.0, 95.0, 99.0)
 DEFERRED_WORK_MWH = 1e-9        #: backlog above this counts as deferred work [MWh]
 UPS_POWER_BINS = 40
-DEFAULT_CHUNK = 86_400          #: samples per chunk (a day at 1 s)
+DEFAULT_CHUNK = 21_600          #: samples per chunk (6 h at 1 s)
 DEFAULT_BUCKETS = 5_000         #: buckets of the downsampled time series
 
 
