@@ -1,10 +1,11 @@
-"""Kernel entry of the aggregated grid path: packed scenarios → compiled batch kernel → BatchResult."""
+"""Kernel entry of the aggregated grid path: packed scenarios → compiled batch kernel →
+BatchResult."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import aggregate as K
+from ..kernels import aggregate as aggregate_kernel
 from ..kernels.datacenter import N_OUT, OUTPUT_NAMES
 from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
 from ..results import BatchResult, datacenter_prefix, status_text
@@ -21,21 +22,27 @@ def run_packed(pb: PackedBatch, record: bool):
     n = pb.grid.shape[0]
     nd = pb.dc.shape[1]
     n_rec = pb.n_steps // pb.record_every + 1
-    n_sig = K.N_GRID_SIG + nd * N_OUT
+    n_sig = aggregate_kernel.N_GRID_SIG + nd * N_OUT
     rec = np.full((n, n_rec, n_sig), np.nan) if record else np.zeros((1, 1, 1))
     mg = np.full((n, len(GRID_METRICS)), np.nan)
     md = np.full((n, nd, len(DC_METRICS)), np.nan)
     status = np.zeros(n, dtype=np.int64)
     fail_t = np.full(n, np.nan)
-    K.simulate_batch(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw, pb.prof_t,
-                     pb.prof_mw, pb.n_prof, pb.step_s, pb.n_steps, pb.method, pb.record_every,
-                     record, rocof_lag_steps(pb.step_s), rec, mg, md, status, fail_t)
+    inputs = aggregate_kernel.Inputs(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw,
+                                     pb.prof_t, pb.prof_mw, pb.n_prof)
+    run = aggregate_kernel.Run(float(pb.step_s), int(pb.n_steps), int(pb.method),
+                               int(pb.record_every), bool(record), rocof_lag_steps(pb.step_s))
+    outputs = aggregate_kernel.Outputs(rec, mg, md, status, fail_t)
+    if n <= aggregate_kernel.LANES:       # one block: no thread pool (nor its compilation) needed
+        aggregate_kernel.simulate_block(0, *inputs, *run, *outputs)
+    else:
+        aggregate_kernel.simulate_batch(inputs, run, outputs)
     return rec, mg, md, status, fail_t
 
 
 def signal_names(dc_names: tuple[str, ...], n_slots: int, single: bool) -> list[str]:
     """Names of the recorded columns: the grid signals, then each data-center slot's outputs."""
-    names = list(K.GRID_SIGNALS)
+    names = list(aggregate_kernel.GRID_SIGNALS)
     for d in range(n_slots):
         prefix = datacenter_prefix(dc_names, d, single)
         names += [prefix + s for s in OUTPUT_NAMES]
