@@ -22,7 +22,8 @@ from dcffr.scenario import load_scenario, scenario_from_dict
 from dcffr.solver import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
-REAL_CSV = ROOT.parent / "shared" / "data" / "frequency" / "ce_netzfrequenzmessung_2024-09-14_1s.csv"
+REAL_CSV = (ROOT.parent / "shared" / "data" / "frequency"
+            / "ce_netzfrequenzmessung_2024-09-14_1s.csv")
 PAPER = ROOT / "src" / "dcffr" / "cases" / "paper"
 
 UPS = UpsParams(k_mw_per_hz=15.0, tau_s=0.1, energy_mwh=5.0, soc_initial=0.5, soc_min=0.1,
@@ -48,7 +49,7 @@ def reference_ups(dc: DataCenter, df_hz: np.ndarray, hold_s: np.ndarray):
     hi, lo = dc.ups_power_max_mw(), -dc.ups_charge_max_mw()
     db = dc.control.deadband_hz
     y = np.array([0.0, u.soc_initial * u.energy_mwh, 0.0, 0.0])
-    soc, dis, chg = [], 0.0, 0.0
+    soc = []
     for df, h in zip(df_hz, hold_s):
         soc.append(y[1] / u.energy_mwh)
         c = float(np.clip(-u.k_mw_per_hz * df, lo, hi)) if abs(df) > db else 0.0

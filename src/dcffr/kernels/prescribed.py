@@ -29,7 +29,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_P_DC, O_P_IT, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
+from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_P_DC,
+                         O_P_IT, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
                          P_INV_ETA_DIS, P_INV_TAU_IT, P_INV_TAU_COOL, P_INV_TAU_MEAS,
                          P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS, P_STRATEGY,
                          S_BACKLOG, S_E_BATT, S_FMEAS, S_P_COOL, S_P_UPS, S_R_FAST, S_R_SCHED,

@@ -19,10 +19,9 @@ import numpy as np
 import pandas as pd
 
 from ..io.frequency import INTERPOLATIONS, FrequencyRecording
-from ..kernels.datacenter import (O_ACTIVE, O_BACKLOG, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC,
-                                 P_DELAY_STEPS)
+from ..kernels.datacenter import O_BACKLOG, O_DEFER, O_P_DC, O_P_UPS, O_SOC, P_DELAY_STEPS
 from ..kernels import prescribed as K
-from ..kernels.prescribed import O_DEFER_MWH, O_UPS_MEAN
+from ..kernels.prescribed import O_UPS_MEAN
 from ..models.datacenter import DataCenter
 from ..params import ScenarioError
 from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
