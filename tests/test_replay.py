@@ -274,3 +274,19 @@ def test_cli_several_sites_give_variants(tmp_path, capsys):
     assert v["battery_wear_cost_per_year"] == pytest.approx(
         v["capacity_lost_per_year_kwh"] * 300.0)
     assert v["sources"][0]["sha256"] and v["site_sha256"]
+
+
+def test_dcffr_run_with_a_prescribed_grid(tmp_path, capsys):
+    """`dcffr run` on a prescribed step: the UPS (15 MW/Hz, no IT on ups_only) settles at
+    15 × 0.4 MW once the deadband (30 mHz, step) is crossed; the frequency is the profile's."""
+    path = tmp_path / "p.toml"
+    path.write_text('[simulation]\nduration_s = 20.0\nstep_s = 0.01\n[grid]\nmodel = "prescribed"\n'
+                    'time_s = [0.0, 5.0, 5.5, 20.0]\nfrequency_hz = [50.0, 50.0, 49.6, 49.6]\n'
+                    'interpolation = "linear"\n[datacenter.control]\nstrategy = "ups_only"\n')
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["metrics"]["nadir_hz"] == pytest.approx(49.6)
+    ts = pd.read_csv(tmp_path / "out" / "timeseries.csv")
+    assert ts["p_ups_mw"].iloc[-1] == pytest.approx(15.0 * 0.4, rel=1e-9)
+    np.testing.assert_allclose(ts["frequency_hz"], np.interp(ts["time_s"], [0, 5, 5.5, 20],
+                                                               [50, 50, 49.6, 49.6]), atol=1e-12)

@@ -49,9 +49,10 @@ CHUNK_BYTES = 256e6               # and the rest of a chunk's memory (inputs, ta
 SCENARIO_BYTES = {"fast": 2048, "full": 16384}
 SCHEDULER_TIMEOUT_S = 20.0        # connect + handshake with a Dask scheduler
 #: throughput for the time estimates [scenario-steps/s], from the slower 2-core host of
-#: 2026-12-16 (README "Performance"): batched sweeps, and one scenario alone
-BATCH_STEPS_PER_S = {"aggregate": 1.0e7, "network": 2.3e5}
-SINGLE_STEPS_PER_S = {"aggregate": 4.0e5, "network": 1.9e5}
+#: 2026-12-16 (README "Performance"): batched sweeps, and one scenario alone; "prescribed":
+#: the open-loop kernel (README "A year of real frequency"), rounded down
+BATCH_STEPS_PER_S = {"aggregate": 1.0e7, "network": 2.3e5, "prescribed": 5.0e6}
+SINGLE_STEPS_PER_S = {"aggregate": 4.0e5, "network": 1.9e5, "prescribed": 1.0e6}
 VALIDATE_S = 5e-4                 # build + validate one scenario (full path)
 CSV_BYTES_PER_VALUE = 16
 _KERNEL_LOCK = threading.Lock()
