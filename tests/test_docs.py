@@ -80,11 +80,11 @@ LAYERS = [
     ("dcffr.kernels",),
     ("dcffr.scenario",),
     ("dcffr.outputs", "dcffr.results"),
-    ("dcffr.aggregate", "dcffr.network"),
+    ("dcffr.aggregate", "dcffr.network", "dcffr.prescribed"),
     ("dcffr.solver", "dcffr.replay"),
     ("dcffr.sweep", "dcffr.stability"),
     ("dcffr.plotting", "dcffr.docs_tables"),
-    ("dcffr.paper",),
+    ("dcffr.paper", "dcffr.replay.report"),
     ("dcffr.cli",),
 ]
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from .models.datacenter import (ControlParams, CoolingParams, DataCenter, ItParams,
                                 MeasurementParams, UpsParams)
-from .models.grid import Agc, AggregateGrid, GovernorGroup, NetworkGrid
+from .models.grid import Agc, AggregateGrid, GovernorGroup, NetworkGrid, PrescribedGrid
 from .io.toml import read_toml, require_regular_file
 from .params import ScenarioError, build, meta
 
@@ -84,7 +84,7 @@ class Output:
 @dataclass(frozen=True)
 class Scenario:
     simulation: Simulation
-    grid: AggregateGrid | NetworkGrid
+    grid: AggregateGrid | NetworkGrid | PrescribedGrid
     events: tuple[Event, ...]
     datacenters: tuple[DataCenter, ...]
     output: Output = Output()
@@ -290,8 +290,15 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
                 require_regular_file(path, f"grid.{key} = {value!r} ({path})")
                 paths[key] = str(path)
         grid = dataclasses.replace(grid, **paths)
+    elif model == "prescribed":
+        grid = build(PrescribedGrid, grid_data, "grid")
+        if grid.frequency_file is not None:
+            path = base_dir / grid.frequency_file
+            require_regular_file(path, f"grid.frequency_file = {grid.frequency_file!r} ({path})")
+            grid = dataclasses.replace(grid, frequency_file=str(path))
     else:
-        raise ScenarioError(f"grid.model = {model!r}: must be one of 'aggregate', 'network'")
+        raise ScenarioError(f"grid.model = {model!r}: must be one of 'aggregate', 'network', "
+                            "'prescribed'")
     network = model == "network"
 
     events_data = _tables(data.get("event", []), "event", "[[event]]")
