@@ -34,10 +34,10 @@ Layout: :func:`simulate_network_batch` takes seven named groups (:class:`Network
 :class:`RunSettings`, :class:`OutputArrays`) and is a small ``prange`` over scenarios calling
 the serial :func:`_simulate_one` (one compiled body; parfors over the whole body compile
 slowly). Its steps are small functions: ``_apply_event`` and ``_initial_state`` are calls
-(rare); ``_newton_solve``, ``_stage_derivatives`` and ``_limits_and_divergence`` are
-inlined (``inline='always'``: a call with many array arguments costs more than the work;
-Python passes more than 30 arguments as ``*args``, which numba cannot inline, hence
-:class:`_Linearisation`). Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the
+(rare); ``_stage_derivatives`` and ``_limits_and_divergence`` are inlined
+(``inline='always'``: a call with many array arguments costs more than the work). The Newton
+solve and the data-center draws stay written out in the body: as inlined helpers they cost
+reference-count updates at every step, or change the last bit of the results. Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the
 COI or one meter.
 
 Machines (ANDES GENCLS/GENBase form, machine base)::
@@ -713,50 +713,6 @@ def _refresh(y_red, y, e_mach, load_zip, pv_units, in_service, lin):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _newton_solve(y, g_red, b_red, y_red, e_mach, load_zip, p_gen, q_gen, pv_units, v_set,
-                  p_dc_bus, v_re, v_im, bus_cos, bus_sin, mismatch, y_step, in_service, lin,
-                  tol_pu, max_iter):
-    """Newton's method on the network equations from ``y`` with the kept Jacobian inverse
-    (refreshed once if ``max_iter`` iterations do not converge); ``y``, the kept
-    (cos, sin) of the bus angles and the node voltages ``v_re, v_im`` end at the solution.
-
-    Returns (converged, iterations of the last attempt, iterations in all, refreshed).
-    """
-    n_bus = pv_units.shape[0]
-    n_y = 2 * n_bus
-    iterations = 0
-    total = 0
-    refreshed = False
-    while True:
-        err = network_mismatch_re(g_red, b_red, y, load_zip, p_gen, q_gen, pv_units, v_set,
-                                  p_dc_bus, v_re, v_im, mismatch)
-        if err < tol_pu:
-            return True, iterations, total, refreshed
-        if not math.isfinite(err):
-            return False, iterations, total, refreshed
-        if iterations >= max_iter:
-            if refreshed:
-                return False, iterations, total, refreshed
-            if not _refresh(y_red, y, e_mach, load_zip, pv_units, in_service, lin):
-                return False, iterations, total, False
-            refreshed = True
-            iterations = 0
-        matvec(lin.jac_inv, mismatch, y_step)
-        step_max = 0.0
-        for r in range(n_y):
-            y[r] -= y_step[r]
-            step_max = max(step_max, abs(y_step[r]))
-        _rotate_all(bus_cos, bus_sin, y_step, -1.0, n_bus)
-        _bus_voltages(y, n_bus, bus_cos, bus_sin, v_re, v_im)
-        iterations += 1
-        total += 1
-        if step_max < INCREMENT_FACTOR * tol_pu:
-            # converged on the increment: with a Jacobian this close the residual
-            # after the update is ~ (contraction < 1e-2) * increment < tol
-            return True, iterations, total, refreshed
-
-
-@njit(cache=True, error_model='numpy', inline='always')
 def _stage_derivatives(x_stage, dx_stage, du, n_mach, n_dc, gov_off, meter_off, in_service,
                        pe_step, dpe_du, dy_du, dc_bus, gov_kind, gov_par, gov_recip, pm0,
                        pm_step, damping, inv_2h, inv_mbase, omega0, meter_bus_pos,
@@ -1064,14 +1020,44 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
             stats[ST_REFRESH] += 1.0
             need_refresh = False
             since_refresh = 0
-        ok, iterations, total, refreshed = _newton_solve(
-            y, g_red, b_red, y_red, e_mach, load_zip, p_gen, q_gen, pv_units, network.v_set,
-            p_dc_bus, v_re, v_im, bus_cos, bus_sin, mismatch, y_step, in_service, lin, tol_pu,
-            max_iter)
-        stats[ST_NEWTON] += float(total)
-        if refreshed:
-            stats[ST_REFRESH] += 1.0
-            since_refresh = 0
+        # Newton's method with the kept Jacobian inverse (refreshed once if max_iter
+        # iterations do not converge). Written out here: as an inlined helper its many
+        # array arguments cost reference-count updates at every step (callgrind).
+        iterations = 0
+        refreshed = False
+        ok = True
+        while True:
+            err = network_mismatch_re(g_red, b_red, y, load_zip, p_gen, q_gen, pv_units,
+                                      network.v_set, p_dc_bus, v_re, v_im, mismatch)
+            if err < tol_pu:
+                break
+            if not math.isfinite(err):
+                ok = False
+                break
+            if iterations >= max_iter:
+                if refreshed:
+                    ok = False
+                    break
+                if not _refresh(y_red, y, e_mach, load_zip, pv_units, in_service, lin):
+                    ok = False
+                    break
+                stats[ST_REFRESH] += 1.0
+                refreshed = True
+                since_refresh = 0
+                iterations = 0
+            matvec(jac_inv, mismatch, y_step)
+            step_max = 0.0
+            for r in range(n_y):
+                y[r] -= y_step[r]
+                step_max = max(step_max, abs(y_step[r]))
+            _rotate_all(bus_cos, bus_sin, y_step, -1.0, n_bus)
+            _bus_voltages(y, n_bus, bus_cos, bus_sin, v_re, v_im)
+            iterations += 1
+            stats[ST_NEWTON] += 1.0
+            if step_max < INCREMENT_FACTOR * tol_pu:
+                # converged on the increment: with a Jacobian this close the residual
+                # after the update is ~ (contraction < 1e-2) * increment < tol
+                break
         if not ok:
             out.status[si] = STATUS_NETWORK
             out.fail_time_s[si] = t
