@@ -17,7 +17,11 @@
    ``NUMBA_CPU_NAME=haswell NUMBA_CPU_FEATURES=+avx,+avx2,+fma`` (valgrind has no AVX-512;
    compile once natively with the same variables so that the cache is hit).
 
-Run: ``.venv/bin/python benchmarks/bench_network.py [--repeat N] [--no-andes] [--kernel] [--cli]``.
+5. ``--cold``: a cold first network run in a fresh process with ``NUMBA_CACHE_DIR`` an empty
+   folder (what a newcomer's first run costs: compiling the kernels).
+
+Run: ``.venv/bin/python benchmarks/bench_network.py [--repeat N] [--no-andes] [--kernel]
+[--cli] [--cold]``.
 """
 
 from __future__ import annotations
@@ -157,6 +161,31 @@ def bench_kernel(repeat):
     return single, batch, n_steps, single_rare
 
 
+COLD_RUN = """
+import json, time
+t0, c0 = time.perf_counter(), time.process_time()
+from dcffr.models.datacenter import DataCenter
+from dcffr.network import (GeneratorTrip, NetworkDataCenter, NetworkScenario, load_ieee39,
+                           simulate_network)
+simulate_network(load_ieee39(), NetworkScenario(events=(GeneratorTrip(5.0, 37),),
+                 datacenters=(NetworkDataCenter(18, DataCenter()),)), buses=(18,),
+                 duration_s=10.0)
+print(json.dumps({"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}))
+"""
+
+
+def bench_cold():
+    """A cold first network run: a fresh process with ``NUMBA_CACHE_DIR`` an empty folder
+    (import, then one 10 s run with a data center, so that every network kernel compiles):
+    (wall [s], process CPU [s])."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": tmp, "PYTHONPATH": str(ROOT / "src")}
+        done = subprocess.run([sys.executable, "-c", COLD_RUN], env=env, check=True,
+                              capture_output=True, text=True)
+    res = json.loads(done.stdout.splitlines()[-1])
+    return res["wall_s"], res["cpu_s"]
+
+
 CLI_BASE = ROOT / "benchmarks" / "sweep_network_base.toml"
 #: the two sweep axes (start, stop, count): system inertia [s] and UPS droop gain [MW/Hz]
 CLI_AXES = {"grid.inertia_h_s": (2.0, 5.0, 10), "datacenter.ups.k_mw_per_hz": (5.0, 50.0, 10)}
@@ -212,8 +241,19 @@ def main(argv=None) -> int:
                     help="only time the compiled kernel alone on one thread")
     ap.add_argument("--cli", action="store_true",
                     help="only compare one dcffr sweep of 100 with 100 dcffr run (~5 min)")
+    ap.add_argument("--cold", action="store_true",
+                    help="only time a cold first network run (empty NUMBA_CACHE_DIR; ~1-2 min)")
     args = ap.parse_args(argv)
     res = {}
+    if args.cold:
+        wall, cpu = bench_cold()
+        res.update({"cold_first_run_s": wall, "cold_first_run_cpu_s": cpu})
+        print(f"cold first network run (compiles the kernels): {wall:.1f} s wall, "
+              f"{cpu:.1f} s process CPU; load average {os.getloadavg()[0]:.2f} on "
+              f"{os.cpu_count()} cores")
+        if args.json:
+            args.json.write_text(json.dumps(res, indent=2))
+        return 0
     if args.cli:
         t_sweep, t_single, worst = bench_cli()
         res.update({"cli_sweep_100_s": t_sweep, "cli_run_100_s": t_single})

@@ -34,10 +34,10 @@ Layout: :func:`simulate_network_batch` takes seven named groups (:class:`Network
 :class:`RunSettings`, :class:`OutputArrays`) and is a small ``prange`` over scenarios calling
 the serial :func:`_simulate_one` (one compiled body; parfors over the whole body compile
 slowly). Its steps are small functions: ``_apply_event`` and ``_initial_state`` are calls
-(rare); ``_stage_derivatives`` and ``_limits_and_divergence`` are inlined
-(``inline='always'``: a call with many array arguments costs more than the work). The Newton
-solve and the data-center draws stay written out in the body: as inlined helpers they cost
-reference-count updates at every step, or change the last bit of the results. Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the
+(rare); ``_stage_derivatives`` is inlined (``inline='always'``: a call with many array
+arguments costs more than the work). The Newton solve, the limits and the data-center draws
+stay written out in the body: as inlined helpers they cost reference-count updates at every
+step, or change the last bit of the results. Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the
 COI or one meter.
 
 Machines (ANDES GENCLS/GENBase form, machine base)::
@@ -752,29 +752,6 @@ def _stage_derivatives(x_stage, dx_stage, du, n_mach, n_dc, gov_off, meter_off, 
         dx_stage[s0 + 1] = (x_stage[s0] - x_stage[s0 + 1]) * inv_tw
 
 
-@njit(cache=True, error_model='numpy', inline='always')
-def _limits_and_divergence(x, n_states, n_mach, n_dc, gov_off, dc_off, gov_kind, gov_par,
-                           dc_params_flat, in_service):
-    """After a step: governor and data-center limits, tiny values flushed to 0; True if a
-    state is not finite or a machine in service is beyond ``MAX_DEVIATION_PU``."""
-    for g in range(n_mach):
-        _clamp_governor(gov_kind[g], gov_par, g, x, gov_off + g * N_GOV_STATES)
-    for d in range(n_dc):
-        dc_clamp(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, 1)
-    # flush tiny values: decaying filter states otherwise become subnormal numbers,
-    # which slow the floating-point unit down by two orders of magnitude
-    bad = False
-    for j in range(n_states):
-        if abs(x[j]) < 1e-150:
-            x[j] = 0.0
-        if not math.isfinite(x[j]):
-            bad = True
-    for g in range(n_mach):
-        if in_service[g] > 0 and abs(x[n_mach + g]) > MAX_DEVIATION_PU:
-            bad = True
-    return bad
-
-
 # ---------------------------------------------------------------------------------------
 # batch driver
 # ---------------------------------------------------------------------------------------
@@ -1173,8 +1150,24 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
                             x[j] = x_stage[j]
                         break
                 stage += 1
-        if _limits_and_divergence(x, n_states, n_mach, n_dc, gov_off, dc_off, gov_kind,
-                                  gov_par, dc_params_flat, in_service):
+        # ---- limits; tiny values flushed (decaying filter states otherwise become subnormal
+        # numbers, which slow the floating-point unit down by two orders of magnitude);
+        # written out here: as an inlined helper its array arguments cost reference-count
+        # updates at every step (callgrind)
+        for g in range(n_mach):
+            _clamp_governor(gov_kind[g], gov_par, g, x, gov_off + g * N_GOV_STATES)
+        for d in range(n_dc):
+            dc_clamp(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, 1)
+        bad = False
+        for j in range(n_states):
+            if abs(x[j]) < 1e-150:
+                x[j] = 0.0
+            if not math.isfinite(x[j]):
+                bad = True
+        for g in range(n_mach):
+            if in_service[g] > 0 and abs(x[n_mach + g]) > MAX_DEVIATION_PU:
+                bad = True
+        if bad:
             out.status[si] = STATUS_DIVERGED
             out.fail_time_s[si] = t + h
             break
