@@ -6,7 +6,7 @@ one hour (numba's cache, imports), then ``dcffr replay YEAR --site ... --out DIR
 :func:`dcffr.cli.main`, timed: wall and CPU time (user + system), peak resident memory
 (VmHWM) of that process. Site variants: the default coordinated site with UPS energy 2–5 MWh
 and droop 10–25 MW/Hz. In the same invocation the prescribed kernel alone is timed on the
-year (lane-steps/s) and ``/work/shared/bench/limit_sfr.py``'s fastest variant ``c`` (RK4
+year (lane-steps/s) and ``../shared/bench/limit_sfr.py``'s fastest variant ``c`` (RK4
 scenario-steps/s of the reference SFR model, N = 1000), and their ratio is printed; both depend
 on the host's load, the ratio less. Run:
 .venv/bin/python benchmarks/bench_replay.py [--days 365] [--variants 1 16] [--json out.json]
@@ -29,7 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from scipy.signal import lfilter
 
-LIMIT_SFR = Path("/work/shared/bench/limit_sfr.py")
+LIMIT_SFR = Path(__file__).resolve().parents[2] / "shared" / "bench" / "limit_sfr.py"
 
 CHILD = r"""
 import json, os, sys, time
