@@ -19,9 +19,11 @@ from typing import Any, Mapping
 import numpy as np
 
 from .models.datacenter import (ControlParams, CoolingParams, DataCenter, ItParams,
-                                MeasurementParams, UpsParams)
+                                MAX_SERVICES, MeasurementParams, ServiceParams,
+                                UpsParams)
 from .models.grid import Agc, AggregateGrid, GovernorGroup, NetworkGrid
 from .io.toml import read_toml, require_regular_file
+from .kernels.datacenter import service_timing
 from .params import ScenarioError, build, meta
 
 EVENT_KINDS = ("generation_loss", "load_step", "power_profile", "generator_trip",
@@ -200,11 +202,67 @@ def _build_event(data: Mapping[str, Any], where: str, base_dir: Path, network: b
     return ev
 
 
-def _build_datacenter(data: Mapping[str, Any], where: str, default_name: str) -> DataCenter:
+# keys of the paper's droop that a product controller does not use (docs/product-control.md)
+_DROOP_KEYS = (("it", "k_mw_per_hz"), ("ups", "k_mw_per_hz"), ("control", "deadband_hz"),
+               ("control", "deadband_kind"), ("ups", "recharge_target_soc"))
+
+
+def _build_services(control: Mapping[str, Any], where: str, base_dir: Path) -> tuple:
+    """The [[datacenter.control.service]] tables, each with its product loaded."""
+    from .products import load_product  # products import params; imported here to keep it light
+
+    raw = control.get("service")
+    if raw is None:
+        return ()
+    tables = _tables(raw, f"{where}.service", f"[[{where}.service]]")
+    if len(tables) > MAX_SERVICES:
+        raise ScenarioError(f"{where}.service: {len(tables)} services, at most {MAX_SERVICES} "
+                            "per data center (fixed slots of the compiled model)")
+    out = []
+    for i, t in enumerate(tables):
+        svc = build(ServiceParams, t, f"{where}.service[{i}]")
+        path = Path(svc.product)
+        if svc.product.endswith(".toml") and not path.is_absolute():
+            path = base_dir / path
+        try:
+            spec = load_product(path if svc.product.endswith(".toml") else svc.product)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where}.service[{i}].product = {svc.product!r}: {exc}") from None
+        out.append(dataclasses.replace(svc, spec=spec))
+    return tuple(out)
+
+
+def _build_datacenter(data: Mapping[str, Any], where: str, default_name: str,
+                      base_dir: Path = Path(".")) -> DataCenter:
     data = _table(data, where, "[datacenter]")
+    control = data.get("control")
+    control = dict(_table(control, f"{where}.control", f"[{where}.control]")) \
+        if control is not None else {}
+    services = _build_services(control, f"{where}.control", base_dir)
+    control.pop("service", None)
+    product = control.get("strategy") == "product"
+    if product:
+        for sub, key in _DROOP_KEYS:
+            table = data.get(sub)
+            if isinstance(table, Mapping) and key in table:
+                raise ScenarioError(
+                    f"{where}.{sub}.{key}: does not apply with {where}.control.strategy = "
+                    "\"product\" (the contracted services set the response; remove the key)")
+        if not services:
+            raise ScenarioError(f"{where}.control.service: strategy = \"product\" needs at least "
+                                f"one [[{where}.control.service]] table (product, contracted_mw)")
+    else:
+        if services:
+            raise ScenarioError(f"{where}.control.service: only with {where}.control.strategy = "
+                                f"\"product\" (got {control.get('strategy', 'coordinated')!r})")
+        if "allocation" in control:
+            raise ScenarioError(f"{where}.control.allocation: only with {where}.control.strategy = "
+                                f"\"product\" (got {control.get('strategy', 'coordinated')!r})")
+    data["control"] = control
     subs = {"it": ItParams, "cooling": CoolingParams, "ups": UpsParams,
             "measurement": MeasurementParams, "control": ControlParams}
     nested = {key: build(cls, data.pop(key, None), f"{where}.{key}") for key, cls in subs.items()}
+    nested["control"] = dataclasses.replace(nested["control"], service=services)
     data.setdefault("name", default_name)
     try:
         return build(DataCenter, data, where, nested)
@@ -227,6 +285,9 @@ def _check_steps(sim: Simulation, grid, dcs: tuple[DataCenter, ...]) -> None:
                  (f"{pre}.it.scheduler_tau_s", dc.it.scheduler_tau_s),
                  (f"{pre}.ups.tau_s", dc.ups.tau_s), (f"{pre}.cooling.tau_s", dc.cooling.tau_s),
                  (f"{pre}.measurement.filter_tau_s", dc.measurement.filter_tau_s)]
+        # a product controller's request approaches its target with the lag tau = T_r / 5
+        taus += [(f"{pre}.control.service[{k}] ({svc.product}) tracking lag",
+                  service_timing(svc.spec)[1]) for k, svc in enumerate(dc.control.service)]
         # the BMS taper band at the SOC limits must last >= 2 steps at full power
         band_s = dc.ups.energy_mwh * dc.ups.soc_taper * 3600.0 / max(dc.ups_power_max_mw(),
                                                                       dc.ups_charge_max_mw(), 1e-12)
@@ -302,10 +363,11 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     if dc_data is None:
         dcs: tuple[DataCenter, ...] = ()
     elif isinstance(dc_data, Mapping):
-        dcs = (_build_datacenter(dc_data, "datacenter", "dc"),)
+        dcs = (_build_datacenter(dc_data, "datacenter", "dc", base_dir),)
     else:
         dc_list = _tables(dc_data, "datacenter", "[[datacenter]]")
-        dcs = tuple(_build_datacenter(d, f"datacenter[{i}]", f"dc{i + 1}") for i, d in enumerate(dc_list))
+        dcs = tuple(_build_datacenter(d, f"datacenter[{i}]", f"dc{i + 1}", base_dir)
+                    for i, d in enumerate(dc_list))
         names = [d.name for d in dcs]
         if len(set(names)) != len(names):
             raise ScenarioError(f"datacenter.name: names must be unique, got {names}")

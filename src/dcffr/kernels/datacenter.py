@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..models.datacenter import DataCenter
+from ..models.datacenter import MAX_SERVICES, DataCenter
 from .blocks import (clip, deadband_continuous, deadband_step, flush_tiny, lane, nonwindup_lag,
                      set_lane, soc_taper, ups_limits)
 from .common import FASTMATH
@@ -41,15 +41,31 @@ from .common import FASTMATH
  P_DELAY_STEPS, P_DEADBAND, P_DB_CONT, P_STRATEGY, P_SOC0,
  # reciprocals, precomputed so that the hot loop multiplies instead of dividing
  P_INV_TAU_IT, P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS, P_INV_TAU_COOL,
- P_INV_TAU_MEAS, P_INV_TAPER, P_INV_E, P_INV_BACKLOG_TAPER, P_INV_ETA_DIS) = range(44)
-N_PARAMS = 44
-STRATEGIES = {"none": 0, "ups_only": 1, "coordinated": 2}
+ P_INV_TAU_MEAS, P_INV_TAPER, P_INV_E, P_INV_BACKLOG_TAPER, P_INV_ETA_DIS,
+ # product control (strategy "product", docs/product-control.md)
+ P_ALLOC) = range(45)
+ALLOCATIONS = {"ups_first": 0, "it_first": 1, "proportional": 2}
+# one slot of SLOT_SIZE rows per contracted service, from P_SLOT0 + k * SLOT_SIZE; the curve
+# rows SL_STEP..SL_TRIGGER are dcffr.products.curve_array() in its order
+(SL_ON, SL_MW, SL_STEP, SL_SIDE, SL_DEADBAND, SL_KNEE, SL_KNEE_FRACTION, SL_FULL, SL_TRIGGER,
+ SL_RATE_UP, SL_RATE_DOWN, SL_INV_TAU, SL_HOLD_S, SL_REARM_S) = range(14)
+SLOT_SIZE = 14
+N_SLOTS = MAX_SERVICES
+P_SLOT0 = 45
+N_PARAMS = P_SLOT0 + N_SLOTS * SLOT_SIZE
+STRATEGIES = {"none": 0, "ups_only": 1, "coordinated": 2, "product": 3}
+#: response below which a product controller counts as idle [MW] (ends the ramp-down tail)
+PRODUCT_IDLE_MW = 1e-6
 
 # --- state row -------------------------------------------------------------------------
 S_FMEAS, S_R_FAST, S_R_SCHED, S_P_UPS, S_P_COOL, S_E_BATT, S_BACKLOG = range(7)
-N_STATES = 7
+# per service slot k: its requested response [MW] (rows S_SLOT0 + 2k) and, for a step
+# product, the time since its activation began [s] (rows S_SLOT0 + 2k + 1)
+S_SLOT0 = 7
+N_STATES = S_SLOT0 + 2 * N_SLOTS
 STATE_NAMES = ("f_meas_dev_hz", "it_fast_reduction_mw", "it_sched_reduction_mw", "p_ups_mw",
-               "p_cool_mw", "battery_energy_mwh", "backlog_mwh")
+               "p_cool_mw", "battery_energy_mwh", "backlog_mwh") + tuple(
+    f"service{k}_{n}" for k in range(N_SLOTS) for n in ("request_mw", "timer_s"))
 
 # --- outputs -----------------------------------------------------------------------------
 (O_P_DC, O_P_IT, O_P_COOL, O_P_UPS, O_SOC, O_BACKLOG, O_CMD, O_ACTIVE, O_F_MEAS,
@@ -107,7 +123,71 @@ def pack_datacenter(dc: DataCenter, step_s: float) -> np.ndarray:
     p[P_INV_E] = 1.0 / u.energy_mwh
     p[P_INV_BACKLOG_TAPER] = 1.0 / dc.it.backlog_taper_mwh
     p[P_INV_ETA_DIS] = 1.0 / u.eta_discharge
+    if dc.control.strategy == "product":
+        _pack_services(p, dc)
     return p
+
+
+def service_timing(product) -> tuple[float, float, float]:
+    """Controller timing of one product: (ramp time T_r [s], tracking lag tau [s],
+    ramp-down rate [fraction of contracted MW per s]) -- docs/product-control.md.
+
+    T_r = full_activation_s - initiation_s (full_activation_s / 2 without an initiation
+    time): the request reaches full activation T_r after the deviation, which leaves the rest
+    of full_activation_s to the site's own lags; tau = T_r / 5 ends the approach smoothly.
+    """
+    tim = product.timing
+    t_r = (tim.full_activation_s - tim.initiation_s if tim.initiation_s is not None
+           and tim.initiation_s < tim.full_activation_s else 0.5 * tim.full_activation_s)
+    down = tim.ramp_down_max_fraction_per_s
+    return t_r, t_r / 5.0, (1.0 / t_r if down is None else down)
+
+
+def soe_target_soc(dc: DataCenter) -> float:
+    """State-of-energy target of a product controller (project choice, docs/product-control.md).
+
+    Keeps, for every contracted direction, the cell energy of one full activation of each
+    service (dcffr.products.required_energy_mwh) inside the SOC window: at least
+    floor + E_low / (eta_dis E) and at most soc_max - eta_ch E_high / E; the midpoint of that
+    band when both directions are contracted, its top (low only) or bottom (high only).
+    """
+    from ..products import required_energy_mwh
+
+    u = dc.ups
+    e_low = sum(required_energy_mwh(s.spec, s.contracted_mw) for s in dc.control.service
+                if s.spec.sign() >= 0.0)
+    e_high = sum(required_energy_mwh(s.spec, s.contracted_mw) for s in dc.control.service
+                 if s.spec.sign() <= 0.0)
+    lo = u.soc_floor() + e_low / (u.eta_discharge * u.energy_mwh)
+    hi = u.soc_max - u.eta_charge * e_high / u.energy_mwh
+    has_low = any(s.spec.sign() >= 0.0 for s in dc.control.service)
+    has_high = any(s.spec.sign() <= 0.0 for s in dc.control.service)
+    target = 0.5 * (lo + hi) if (has_low and has_high) else (hi if has_low else lo)
+    return min(max(target, u.soc_floor()), u.soc_max)
+
+
+def _pack_services(p: np.ndarray, dc: DataCenter) -> None:
+    """Slots of the contracted services and the SOE target (strategy "product")."""
+    from ..products import curve_array
+
+    p[P_ALLOC] = float(ALLOCATIONS[dc.control.allocation])
+    p[P_RECHARGE_TARGET] = soe_target_soc(dc)
+    for k, svc in enumerate(dc.control.service):
+        o = P_SLOT0 + k * SLOT_SIZE
+        prod = svc.spec
+        t_r, tau, down = service_timing(prod)
+        p[o + SL_ON] = 1.0
+        p[o + SL_MW] = svc.contracted_mw
+        p[o + SL_STEP:o + SL_TRIGGER + 1] = curve_array(prod)
+        p[o + SL_RATE_UP] = svc.contracted_mw / t_r
+        p[o + SL_RATE_DOWN] = svc.contracted_mw * down
+        p[o + SL_INV_TAU] = 1.0 / tau
+        if prod.response.shape == "step":
+            hold = prod.timing.full_activation_s + prod.energy.sustain_s
+            ramp = 0.0 if prod.timing.ramp_down_max_fraction_per_s is None else \
+                1.0 / prod.timing.ramp_down_max_fraction_per_s
+            p[o + SL_HOLD_S] = hold
+            p[o + SL_REARM_S] = hold + ramp + (prod.timing.reactivation_s or 0.0)
 
 
 _JIT = dict(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -141,6 +221,72 @@ def _ups_limits(soc, facility_load_mw, p, po, lanes, b):
                       lane(p, po + P_EXPORT, lanes, b) > 0.0)
 
 
+@njit(**_JIT_LLVM_INLINED)
+def curve_fraction(df_hz, step, side, deadband, knee, knee_fraction, full, trigger):
+    """Signed required fraction of a static curve (dcffr.products.fraction_from_curve for one
+    deviation ``df_hz`` [Hz], without its 1 nHz rounding)."""
+    if step == 1.0:
+        hit = (df_hz <= trigger) if side > 0.0 else (df_hz >= trigger)
+        return (1.0 if side > 0.0 else -1.0) if hit else 0.0
+    a = -df_hz if side > 0.0 else (df_hz if side < 0.0 else abs(df_hz))
+    if a <= deadband:
+        frac = 0.0
+    elif a < knee:
+        frac = knee_fraction * (a - deadband) / (knee - deadband)
+    elif a < full:
+        frac = knee_fraction + (1.0 - knee_fraction) * (a - knee) / (full - knee)
+    else:
+        frac = 1.0
+    sgn = 1.0 if side > 0.0 else (-1.0 if side < 0.0 else (-1.0 if df_hz > 0.0 else 1.0))
+    return sgn * frac
+
+
+@njit(**_JIT_LLVM_INLINED)
+def service_step(x, xo, p, so, df_hz, dx, do, k, L, b):
+    """Service slot ``k`` (parameters from row ``so``) of lane b: writes the derivatives of its
+    request and timer, returns (request [MW], requirement is non-zero)."""
+    y = lane(x, xo + S_SLOT0 + 2 * k, L, b)
+    timer = lane(x, xo + S_SLOT0 + 2 * k + 1, L, b)
+    mw = lane(p, so + SL_MW, L, b)
+    step = lane(p, so + SL_STEP, L, b)
+    frac = curve_fraction(df_hz, step, lane(p, so + SL_SIDE, L, b),
+                          lane(p, so + SL_DEADBAND, L, b), lane(p, so + SL_KNEE, L, b),
+                          lane(p, so + SL_KNEE_FRACTION, L, b), lane(p, so + SL_FULL, L, b),
+                          lane(p, so + SL_TRIGGER, L, b))
+    is_step = step == 1.0
+    # a step product latches: full delivery from the trigger until hold_s, the timer runs on
+    # to rearm_s (ramp-down and reactivation time) and is reset there by dc_limit
+    running = is_step & ((frac != 0.0) | (timer > 0.0))
+    holding = running & (timer < lane(p, so + SL_HOLD_S, L, b))
+    side = lane(p, so + SL_SIDE, L, b)
+    target = ((1.0 if side > 0.0 else -1.0) * mw if holding else 0.0) if is_step else mw * frac
+    rate = lane(p, so + SL_RATE_UP, L, b) if abs(target) > abs(y) else \
+        lane(p, so + SL_RATE_DOWN, L, b)
+    set_lane(dx, do + S_SLOT0 + 2 * k, L, b,
+             clip((target - y) * lane(p, so + SL_INV_TAU, L, b), -rate, rate))
+    set_lane(dx, do + S_SLOT0 + 2 * k + 1, L, b, 1.0 if running else 0.0)
+    return y, target != 0.0
+
+
+@njit(**_JIT_LLVM_INLINED)
+def allocate(request_mw, ups_lo_mw, ups_hi_mw, it_lo_mw, it_hi_mw, rule):
+    """Split a requested response [MW, + = support] into (UPS, IT) commands inside their
+    ranges. rule 0 ups_first: the UPS up to its limit, IT the rest; 1 it_first: the other way;
+    2 proportional: in proportion to the power each has available in the request's direction."""
+    if rule == 0.0:
+        c_ups = clip(request_mw, ups_lo_mw, ups_hi_mw)
+        return c_ups, clip(request_mw - c_ups, it_lo_mw, it_hi_mw)
+    if rule == 1.0:
+        c_it = clip(request_mw, it_lo_mw, it_hi_mw)
+        return clip(request_mw - c_it, ups_lo_mw, ups_hi_mw), c_it
+    a_ups = ups_hi_mw if request_mw >= 0.0 else -ups_lo_mw
+    a_it = it_hi_mw if request_mw >= 0.0 else -it_lo_mw
+    total = max(a_ups, 0.0) + max(a_it, 0.0)
+    share = max(a_ups, 0.0) / total if total > 0.0 else 0.0
+    return (clip(request_mw * share, ups_lo_mw, ups_hi_mw),
+            clip(request_mw * (1.0 - share), it_lo_mw, it_hi_mw))
+
+
 @njit(**_JIT)
 def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride, n_lanes):
     """Derivatives and outputs of one data center for lanes ``b < n_lanes`` of rows ``stride``
@@ -170,8 +316,24 @@ def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride,
         measured = f_meas if filtered else raw
         df = df_held_hz[np.uint64(ho + b)] if delayed else measured
 
+        # product control: the contracted services' requested response [MW, + = support]
+        product = strategy == 3.0
+        request = 0.0
+        required = False
+        for k in range(N_SLOTS):
+            so = po + P_SLOT0 + k * SLOT_SIZE
+            if product and lane(p, so + SL_ON, L, b) > 0.0:
+                y_k, required_k = service_step(x, xo, p, so, df, dx, do, k, L, b)
+                request += y_k
+                required = required | required_k
+            else:
+                set_lane(dx, do + S_SLOT0 + 2 * k, L, b, 0.0)
+                set_lane(dx, do + S_SLOT0 + 2 * k + 1, L, b, 0.0)
+        product_active = required | (abs(request) > PRODUCT_IDLE_MW)
+
         # deadband (Fig. 4): e is the deviation the droop acts on
         active = (abs(df) > db) & (strategy > 0.0)
+        active = product_active if product else active
         e_band = deadband_continuous(df, db) if db_cont else deadband_step(df, db)
         e = e_band if strategy > 0.0 else 0.0
         coordinated = strategy == 2.0
@@ -182,9 +344,23 @@ def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride,
         headroom = min(lane(p, po + P_IT_PEAK, L, b) - it0, lane(p, po + P_CATCHUP, L, b))
         resume = headroom * clip(backlog * lane(p, po + P_INV_BACKLOG_TAPER, L, b), 0.0, 1.0)
 
+        # product: split the request by the allocation rule within the UPS limits at the
+        # present load and SOC and the IT range (curtailable share down, deferred work up)
+        c_ups_product = 0.0
+        c_it_product = 0.0
+        if product:
+            p_it_now = it0 - max(r_fast + r_sched, -resume)
+            p_cool_now = x_cool if lane(p, po + P_TAU_COOL, L, b) > 0.0 else \
+                (lane(p, po + P_PUE, L, b) - 1.0) * p_it_now
+            soc_now = lane(x, xo + S_E_BATT, L, b) * lane(p, po + P_INV_E, L, b)
+            lo_now, hi_now = _ups_limits(soc_now, p_it_now + p_cool_now, p, po, L, b)
+            c_ups_product, c_it_product = allocate(request, lo_now, hi_now, -resume, curtail,
+                                                   lane(p, po + P_ALLOC, L, b))
+
         # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
-        fast_on = coordinated & active
+        fast_on = (coordinated | product) & active
         c_fast = clip(s_it, -resume, curtail) if fast_on else 0.0
+        c_fast = c_it_product if (product & active) else c_fast
         inv_tau_fast = lane(p, po + P_INV_TAU_IT, L, b) if fast_on else \
             lane(p, po + P_INV_TAU_RESTORE, L, b)
         set_lane(dx, do + S_R_FAST, L, b, (c_fast - r_fast) * inv_tau_fast)
@@ -195,6 +371,7 @@ def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride,
         c_sched_band = clip(s_ups, min(lo_s, 0.0), max(hi_s, 0.0)) if active else -resume
         sched_on = lane(p, po + P_SCHED_ON, L, b) > 0.0
         c_sched = c_sched_band if (coordinated & sched_on) else 0.0
+        c_sched = (0.0 if active else -resume) if (product & sched_on) else c_sched
         set_lane(dx, do + S_R_SCHED, L, b,
                  (c_sched - r_sched) * lane(p, po + P_INV_TAU_SCHED, L, b))
 
@@ -214,6 +391,10 @@ def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride,
         c_recharge = -lane(p, po + P_RECHARGE_MW, L, b) * soc_taper(
             lane(p, po + P_RECHARGE_TARGET, L, b) - soc, inv_taper)
         c_ups = c_droop if active else c_recharge
+        # product: state-of-energy management towards the packed target, both ways
+        c_soe = -lane(p, po + P_RECHARGE_MW, L, b) * clip(
+            (lane(p, po + P_RECHARGE_TARGET, L, b) - soc) * inv_taper, -1.0, 1.0)
+        c_ups = (c_ups_product if active else c_soe) if product else c_ups
         c_ups = c_ups if strategy != 0.0 else 0.0
         lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, L, b)
         c_ups = clip(c_ups, lo_u, hi_u)
@@ -236,7 +417,8 @@ def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride,
         set_lane(out, oo + O_P_UPS, L, b, p_ups)
         set_lane(out, oo + O_SOC, L, b, soc)
         set_lane(out, oo + O_BACKLOG, L, b, backlog)
-        set_lane(out, oo + O_CMD, L, b, c_fast + r_sched + c_ups if active else 0.0)
+        command = c_fast + r_sched + c_ups if active else 0.0
+        set_lane(out, oo + O_CMD, L, b, request if product else command)
         set_lane(out, oo + O_ACTIVE, L, b, 1.0 if active else 0.0)
         set_lane(out, oo + O_F_MEAS, L, b, df)
         set_lane(out, oo + O_DEFER, L, b, r_it)
@@ -287,6 +469,12 @@ def dc_limit(x, xo, p, po, stride, n_lanes):
         set_lane(x, xo + S_P_COOL, L, b, flush_tiny(x_cool))
         set_lane(x, xo + S_E_BATT, L, b, flush_tiny(e_batt))
         set_lane(x, xo + S_BACKLOG, L, b, flush_tiny(backlog))
+        for k in range(N_SLOTS):
+            so = po + P_SLOT0 + k * SLOT_SIZE
+            timer = lane(x, xo + S_SLOT0 + 2 * k + 1, L, b)
+            rearm = lane(p, so + SL_REARM_S, L, b)
+            set_lane(x, xo + S_SLOT0 + 2 * k + 1, L, b, 0.0 if timer >= rearm else timer)
+            set_lane(x, xo + S_SLOT0 + 2 * k, L, b, flush_tiny(lane(x, xo + S_SLOT0 + 2 * k, L, b)))
 
 
 @njit(**_JIT)

@@ -8,8 +8,12 @@ Grid draw (paper eq. 6, sign convention kept): ``P_dc = P_it + P_cool - P_ups`` 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from ..params import ScenarioError, meta
+
+#: most [[datacenter.control.service]] tables per data center (fixed slots of the packed row)
+MAX_SERVICES = 4
 
 
 @dataclass(frozen=True)
@@ -111,11 +115,29 @@ class MeasurementParams:
 
 
 @dataclass(frozen=True)
+class ServiceParams:
+    """One contracted frequency-response product (``strategy = "product"``, docs/product-control.md)."""
+
+    product: str = field(metadata=meta(
+        "-", "product id (dcffr.products.list_products()) or path to a product TOML file"))
+    contracted_mw: float = field(metadata=meta(
+        "MW", "contracted response: full delivery of the product's curve", 0.0, None,
+        low_open=True))
+    spec: Any = field(default=None, compare=False)   #: the loaded dcffr.products.Product
+
+
+@dataclass(frozen=True)
 class ControlParams:
-    """Coordinated FFR controller (paper eq. 11, Fig. 4)."""
+    """FFR controller: the paper's droop (eq. 11, Fig. 4) or contracted products."""
 
     strategy: str = field(default="coordinated", metadata=meta(
-        "-", "none | ups_only | coordinated", choices=("none", "ups_only", "coordinated")))
+        "-", "none | ups_only | coordinated (paper droop) | product (contracted services)",
+        choices=("none", "ups_only", "coordinated", "product")))
+    allocation: str = field(default="ups_first", metadata=meta(
+        "-", "product: how the requested response is split: ups_first, it_first, or "
+             "proportional to the power each resource has available",
+        choices=("ups_first", "it_first", "proportional")))
+    service: tuple[ServiceParams, ...] = field(default=(), metadata={})
     deadband_hz: float = field(default=0.03, metadata=meta(
         "Hz", "half-width of the frequency deadband", 0.0, 5.0, source="paper Table 1"))
     deadband_kind: str = field(default="step", metadata=meta(
