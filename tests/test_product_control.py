@@ -128,7 +128,7 @@ def test_allocation_in_the_simulation(allocation, inverter_mw, ups_mw, it_mw):
 
 
 def test_soe_target_keeps_the_duration_both_ways():
-    base = {"simulation": {"duration_s": 10.0, "step_s": 0.005}}
+    base = {"simulation": {"duration_s": 10.0, "step_s": 0.005}, "grid": {"f_nominal_hz": 50.0}}
     lf = make_scenario(**base, datacenter=_site([{"product": "gb-dc-lf", "contracted_mw": 5.0}]))
     assert soe_target_soc(lf.datacenters[0]) == 0.8                 # low only: the top
     both = make_scenario(**base, datacenter=_site([{"product": "gb-dc-lf", "contracted_mw": 5.0},
@@ -183,7 +183,7 @@ def test_product_from_a_file_path(tmp_path):
     text = files("dcffr.products").joinpath("gb-dc-lf.toml").read_text()
     (tmp_path / "mine.toml").write_text(text)
     assert tomllib.loads(text)["id"] == "gb-dc-lf"
-    s = scenario_from_dict({"simulation": {"step_s": 0.005},
+    s = scenario_from_dict({"simulation": {"step_s": 0.005}, "grid": {"f_nominal_hz": 50.0},
                             "datacenter": _site([{"product": "mine.toml", "contracted_mw": 2.0}])},
                            base_dir=tmp_path)
     assert s.datacenters[0].control.service[0].spec.id == "gb-dc-lf"
@@ -229,16 +229,26 @@ contracted_mw = 1.0
 
 
 def test_network_model_runs_a_product_scenario():
+    # ERCOT FFR (60 Hz, step at 59.85 Hz) at bus 18 of the IEEE 39-bus case; a 540 MW unit lost
+    prod = load_product("ercot-ffr")
     base = {"grid": {"model": "network"}, "simulation": {"duration_s": 10.0, "step_s": 0.005},
             "event": [{"kind": "generator_trip", "bus": 37, "time_s": 1.0}]}
     droop = scenario_from_dict({**base, "datacenter": {"power_mw": 20.0}})
-    prod = scenario_from_dict({**base, "datacenter": _site(
-        [{"product": "gb-dc-lf", "contracted_mw": 10.0}], bus=18)})
-    r = simulate([droop, prod])
+    site = scenario_from_dict({**base, "datacenter": _site(
+        [{"product": "ercot-ffr", "contracted_mw": 10.0}], bus=18)})
+    r = simulate([droop, site])
     assert r.status == ("ok", "ok")
     ts = r.timeseries(1)
-    expected = 10.0 * fraction_from_curve(curve_array(load_product("gb-dc-lf")),
-                                          ts["f_meas_dev_hz"].to_numpy())
-    late = ts["time_s"].to_numpy() > 6.0
-    np.testing.assert_allclose(ts["command_mw"].to_numpy()[late], expected[late], atol=0.05)
-    assert ts["p_ups_mw"].max() > 1.0
+    t = ts["time_s"].to_numpy()
+    hit = 60.0 + ts["f_meas_dev_hz"].to_numpy() <= prod.response.trigger_hz
+    assert hit.any()
+    t_on = t[np.argmax(hit)]
+    held = t > t_on + prod.timing.full_activation_s + 0.2
+    np.testing.assert_allclose(ts["command_mw"].to_numpy()[held], 10.0, atol=1e-6)
+    np.testing.assert_allclose(ts["p_ups_mw"].to_numpy()[held], 10.0, atol=1e-3)
+
+
+def test_product_and_grid_nominal_frequency_must_match():
+    with pytest.raises(ScenarioError, match=r"a 50 Hz product on a grid with f_nominal_hz = 60"):
+        make_scenario(simulation={"duration_s": 10.0, "step_s": 0.005},
+                      datacenter=_site([{"product": "gb-dc-lf", "contracted_mw": 5.0}]))

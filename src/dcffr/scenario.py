@@ -371,6 +371,14 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
         names = [d.name for d in dcs]
         if len(set(names)) != len(names):
             raise ScenarioError(f"datacenter.name: names must be unique, got {names}")
+    f0_hz = getattr(grid, "f_nominal_hz", None)
+    for d, dc in enumerate(dcs):
+        for k, svc in enumerate(dc.control.service):
+            if f0_hz is not None and svc.spec.f_nominal_hz != f0_hz:
+                pre = "datacenter" if len(dcs) == 1 else f"datacenter[{d}]"
+                raise ScenarioError(
+                    f"{pre}.control.service[{k}].product = {svc.product!r}: a "
+                    f"{svc.spec.f_nominal_hz:g} Hz product on a grid with f_nominal_hz = {f0_hz:g}")
     if len(dcs) > 16:
         raise ScenarioError(f"datacenter: {len(dcs)} given, at most 16 per scenario are supported")
     output = build(Output, data.get("output"), "output")
