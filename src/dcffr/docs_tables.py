@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .models.datacenter import (ControlParams, CoolingParams, DataCenter, ItParams,
-                                MeasurementParams, UpsParams)
+                                MeasurementParams, ServiceParams, UpsParams)
 from .models.grid import Agc, AggregateGrid, GovernorGroup
 from .params import parameter_table
 from .scenario import Event, NetworkGrid, Simulation
@@ -14,7 +14,8 @@ SECTIONS = (("[simulation]", Simulation), ("[grid] (aggregate)", AggregateGrid),
             ("[datacenter]", DataCenter), ("[datacenter.it]", ItParams),
             ("[datacenter.cooling]", CoolingParams), ("[datacenter.ups]", UpsParams),
             ("[datacenter.measurement]", MeasurementParams),
-            ("[datacenter.control]", ControlParams))
+            ("[datacenter.control]", ControlParams),
+            ("[[datacenter.control.service]] (strategy = \"product\")", ServiceParams))
 
 
 def parameter_tables_markdown() -> str:
