@@ -288,140 +288,156 @@ def allocate(request_mw, ups_lo_mw, ups_hi_mw, it_lo_mw, it_hi_mw, rule):
 
 
 @njit(**_JIT)
+def _dc_lane(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, L, b, with_products):
+    """Derivatives and outputs of lane b (the body of :func:`dc_rhs`); ``with_products``
+    False skips the service slots (their derivatives are set to 0)."""
+    strategy = lane(p, po + P_STRATEGY, L, b)
+    delayed = lane(p, po + P_DELAY_STEPS, L, b) > 0.0
+    db = lane(p, po + P_DEADBAND, L, b)
+    db_cont = lane(p, po + P_DB_CONT, L, b) > 0.0
+    it0 = lane(p, po + P_IT0, L, b)
+    curtail = lane(p, po + P_CURTAIL, L, b)
+    inv_taper = lane(p, po + P_INV_TAPER, L, b)
+    f_meas = lane(x, xo + S_FMEAS, L, b)
+    r_fast = lane(x, xo + S_R_FAST, L, b)
+    r_sched = lane(x, xo + S_R_SCHED, L, b)
+    x_ups = lane(x, xo + S_P_UPS, L, b)
+    x_cool = lane(x, xo + S_P_COOL, L, b)
+    backlog = lane(x, xo + S_BACKLOG, L, b)
+    raw = df_raw_hz[np.uint64(ro + b)]
+
+    # measurement
+    filtered = lane(p, po + P_TAU_MEAS, L, b) > 0.0
+    d_meas = (raw - f_meas) * lane(p, po + P_INV_TAU_MEAS, L, b)
+    set_lane(dx, do + S_FMEAS, L, b, d_meas if filtered else 0.0)
+    measured = f_meas if filtered else raw
+    df = df_held_hz[np.uint64(ho + b)] if delayed else measured
+
+    # product control: the contracted services' requested response [MW, + = support]
+    product = strategy == 3.0
+    request = 0.0
+    required = False
+    for k in range(N_SLOTS):
+        so = po + P_SLOT0 + k * SLOT_SIZE
+        if with_products and product and lane(p, so + SL_ON, L, b) > 0.0:
+            y_k, required_k = service_step(x, xo, p, so, df, dx, do, k, L, b)
+            request += y_k
+            required = required | required_k
+        else:
+            set_lane(dx, do + S_SLOT0 + 2 * k, L, b, 0.0)
+            set_lane(dx, do + S_SLOT0 + 2 * k + 1, L, b, 0.0)
+    product_active = required | (abs(request) > PRODUCT_IDLE_MW)
+
+    # deadband (Fig. 4): e is the deviation the droop acts on
+    active = (abs(df) > db) & (strategy > 0.0)
+    active = product_active if product else active
+    e_band = deadband_continuous(df, db) if db_cont else deadband_step(df, db)
+    e = e_band if strategy > 0.0 else 0.0
+    coordinated = strategy == 2.0
+    s_ups = -lane(p, po + P_K_UPS, L, b) * e          # UPS support demand [MW], + = discharge
+    s_it = -lane(p, po + P_K_IT, L, b) * e if coordinated else 0.0
+
+    # power above nominal IT load available to catch up deferred work [MW]
+    headroom = min(lane(p, po + P_IT_PEAK, L, b) - it0, lane(p, po + P_CATCHUP, L, b))
+    resume = headroom * clip(backlog * lane(p, po + P_INV_BACKLOG_TAPER, L, b), 0.0, 1.0)
+
+    # product: split the request by the allocation rule within the UPS limits at the
+    # present load and SOC and the IT range (curtailable share down, deferred work up)
+    c_ups_product = 0.0
+    c_it_product = 0.0
+    if with_products and product:
+        p_it_now = it0 - max(r_fast + r_sched, -resume)
+        p_cool_now = x_cool if lane(p, po + P_TAU_COOL, L, b) > 0.0 else \
+            (lane(p, po + P_PUE, L, b) - 1.0) * p_it_now
+        soc_now = lane(x, xo + S_E_BATT, L, b) * lane(p, po + P_INV_E, L, b)
+        lo_now, hi_now = _ups_limits(soc_now, p_it_now + p_cool_now, p, po, L, b)
+        c_ups_product, c_it_product = allocate(request, lo_now, hi_now, -resume, curtail,
+                                               lane(p, po + P_ALLOC, L, b))
+
+    # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
+    fast_on = (coordinated | product) & active
+    c_fast = clip(s_it, -resume, curtail) if fast_on else 0.0
+    c_fast = c_it_product if (product & active) else c_fast
+    inv_tau_fast = lane(p, po + P_INV_TAU_IT, L, b) if fast_on else \
+        lane(p, po + P_INV_TAU_RESTORE, L, b)
+    set_lane(dx, do + S_R_FAST, L, b, (c_fast - r_fast) * inv_tau_fast)
+
+    # slow scheduler: takes over the UPS share by deferring work; catches up when in band
+    lo_s = -resume - r_fast
+    hi_s = curtail - r_fast
+    c_sched_band = clip(s_ups, min(lo_s, 0.0), max(hi_s, 0.0)) if active else -resume
+    sched_on = lane(p, po + P_SCHED_ON, L, b) > 0.0
+    c_sched = c_sched_band if (coordinated & sched_on) else 0.0
+    c_sched = (0.0 if active else -resume) if (product & sched_on) else c_sched
+    set_lane(dx, do + S_R_SCHED, L, b,
+             (c_sched - r_sched) * lane(p, po + P_INV_TAU_SCHED, L, b))
+
+    # IT and cooling power; catch-up (r < 0) never exceeds what the queue holds, so the
+    # work done later equals the work deferred (the lag states may still be restoring)
+    r_it = max(r_fast + r_sched, -resume)
+    p_it = it0 - r_it
+    cool_target = (lane(p, po + P_PUE, L, b) - 1.0) * p_it
+    cool_lag = lane(p, po + P_TAU_COOL, L, b) > 0.0
+    p_cool = x_cool if cool_lag else cool_target
+    d_cool = (cool_target - x_cool) * lane(p, po + P_INV_TAU_COOL, L, b)
+    set_lane(dx, do + S_P_COOL, L, b, d_cool if cool_lag else 0.0)
+
+    # UPS: droop minus what the scheduler has taken over; recharge only inside the band
+    soc = lane(x, xo + S_E_BATT, L, b) * lane(p, po + P_INV_E, L, b)
+    c_droop = s_ups - r_sched if coordinated else s_ups
+    c_recharge = -lane(p, po + P_RECHARGE_MW, L, b) * soc_taper(
+        lane(p, po + P_RECHARGE_TARGET, L, b) - soc, inv_taper)
+    c_ups = c_droop if active else c_recharge
+    # product: state-of-energy management towards the packed target, both ways
+    c_soe = -lane(p, po + P_RECHARGE_MW, L, b) * clip(
+        (lane(p, po + P_RECHARGE_TARGET, L, b) - soc) * inv_taper, -1.0, 1.0)
+    c_ups = (c_ups_product if active else c_soe) if product else c_ups
+    c_ups = c_ups if strategy != 0.0 else 0.0
+    lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, L, b)
+    c_ups = clip(c_ups, lo_u, hi_u)
+    p_ups = clip(x_ups, lo_u, hi_u)
+    set_lane(dx, do + S_P_UPS, L, b,
+             nonwindup_lag(x_ups, c_ups, lane(p, po + P_INV_TAU_UPS, L, b), lo_u, hi_u))
+
+    # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
+    eff = lane(p, po + P_INV_ETA_DIS, L, b) if p_ups > 0.0 else lane(p, po + P_ETA_CH, L, b)
+    set_lane(dx, do + S_E_BATT, L, b, -p_ups * eff * (1.0 / 3600.0))
+
+    # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up
+    d_backlog = r_it * (1.0 / 3600.0)
+    empty = (backlog <= 0.0) & (d_backlog < 0.0)
+    set_lane(dx, do + S_BACKLOG, L, b, 0.0 if empty else d_backlog)
+
+    set_lane(out, oo + O_P_DC, L, b, p_it + p_cool - p_ups)
+    set_lane(out, oo + O_P_IT, L, b, p_it)
+    set_lane(out, oo + O_P_COOL, L, b, p_cool)
+    set_lane(out, oo + O_P_UPS, L, b, p_ups)
+    set_lane(out, oo + O_SOC, L, b, soc)
+    set_lane(out, oo + O_BACKLOG, L, b, backlog)
+    command = c_fast + r_sched + c_ups if active else 0.0
+    set_lane(out, oo + O_CMD, L, b, request if product else command)
+    set_lane(out, oo + O_ACTIVE, L, b, 1.0 if active else 0.0)
+    set_lane(out, oo + O_F_MEAS, L, b, df)
+    set_lane(out, oo + O_DEFER, L, b, r_it)
+
+
+@njit(**_JIT)
 def dc_rhs(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, stride, n_lanes):
     """Derivatives and outputs of one data center for lanes ``b < n_lanes`` of rows ``stride``
     wide; state rows from ``xo`` of ``x``, derivative rows from ``do`` of ``dx`` (see
     :func:`dc_eval`, which is this with ``do = xo`` and ``n_lanes = stride = lanes``)."""
     L = stride
+    any_product = False
     for b in range(n_lanes):
-        strategy = lane(p, po + P_STRATEGY, L, b)
-        delayed = lane(p, po + P_DELAY_STEPS, L, b) > 0.0
-        db = lane(p, po + P_DEADBAND, L, b)
-        db_cont = lane(p, po + P_DB_CONT, L, b) > 0.0
-        it0 = lane(p, po + P_IT0, L, b)
-        curtail = lane(p, po + P_CURTAIL, L, b)
-        inv_taper = lane(p, po + P_INV_TAPER, L, b)
-        f_meas = lane(x, xo + S_FMEAS, L, b)
-        r_fast = lane(x, xo + S_R_FAST, L, b)
-        r_sched = lane(x, xo + S_R_SCHED, L, b)
-        x_ups = lane(x, xo + S_P_UPS, L, b)
-        x_cool = lane(x, xo + S_P_COOL, L, b)
-        backlog = lane(x, xo + S_BACKLOG, L, b)
-        raw = df_raw_hz[np.uint64(ro + b)]
-
-        # measurement
-        filtered = lane(p, po + P_TAU_MEAS, L, b) > 0.0
-        d_meas = (raw - f_meas) * lane(p, po + P_INV_TAU_MEAS, L, b)
-        set_lane(dx, do + S_FMEAS, L, b, d_meas if filtered else 0.0)
-        measured = f_meas if filtered else raw
-        df = df_held_hz[np.uint64(ho + b)] if delayed else measured
-
-        # product control: the contracted services' requested response [MW, + = support]
-        product = strategy == 3.0
-        request = 0.0
-        required = False
-        for k in range(N_SLOTS):
-            so = po + P_SLOT0 + k * SLOT_SIZE
-            if product and lane(p, so + SL_ON, L, b) > 0.0:
-                y_k, required_k = service_step(x, xo, p, so, df, dx, do, k, L, b)
-                request += y_k
-                required = required | required_k
-            else:
-                set_lane(dx, do + S_SLOT0 + 2 * k, L, b, 0.0)
-                set_lane(dx, do + S_SLOT0 + 2 * k + 1, L, b, 0.0)
-        product_active = required | (abs(request) > PRODUCT_IDLE_MW)
-
-        # deadband (Fig. 4): e is the deviation the droop acts on
-        active = (abs(df) > db) & (strategy > 0.0)
-        active = product_active if product else active
-        e_band = deadband_continuous(df, db) if db_cont else deadband_step(df, db)
-        e = e_band if strategy > 0.0 else 0.0
-        coordinated = strategy == 2.0
-        s_ups = -lane(p, po + P_K_UPS, L, b) * e          # UPS support demand [MW], + = discharge
-        s_it = -lane(p, po + P_K_IT, L, b) * e if coordinated else 0.0
-
-        # power above nominal IT load available to catch up deferred work [MW]
-        headroom = min(lane(p, po + P_IT_PEAK, L, b) - it0, lane(p, po + P_CATCHUP, L, b))
-        resume = headroom * clip(backlog * lane(p, po + P_INV_BACKLOG_TAPER, L, b), 0.0, 1.0)
-
-        # product: split the request by the allocation rule within the UPS limits at the
-        # present load and SOC and the IT range (curtailable share down, deferred work up)
-        c_ups_product = 0.0
-        c_it_product = 0.0
-        if product:
-            p_it_now = it0 - max(r_fast + r_sched, -resume)
-            p_cool_now = x_cool if lane(p, po + P_TAU_COOL, L, b) > 0.0 else \
-                (lane(p, po + P_PUE, L, b) - 1.0) * p_it_now
-            soc_now = lane(x, xo + S_E_BATT, L, b) * lane(p, po + P_INV_E, L, b)
-            lo_now, hi_now = _ups_limits(soc_now, p_it_now + p_cool_now, p, po, L, b)
-            c_ups_product, c_it_product = allocate(request, lo_now, hi_now, -resume, curtail,
-                                                   lane(p, po + P_ALLOC, L, b))
-
-        # fast IT loop (DVFS): curtail up to the non-critical share; resume only deferred work
-        fast_on = (coordinated | product) & active
-        c_fast = clip(s_it, -resume, curtail) if fast_on else 0.0
-        c_fast = c_it_product if (product & active) else c_fast
-        inv_tau_fast = lane(p, po + P_INV_TAU_IT, L, b) if fast_on else \
-            lane(p, po + P_INV_TAU_RESTORE, L, b)
-        set_lane(dx, do + S_R_FAST, L, b, (c_fast - r_fast) * inv_tau_fast)
-
-        # slow scheduler: takes over the UPS share by deferring work; catches up when in band
-        lo_s = -resume - r_fast
-        hi_s = curtail - r_fast
-        c_sched_band = clip(s_ups, min(lo_s, 0.0), max(hi_s, 0.0)) if active else -resume
-        sched_on = lane(p, po + P_SCHED_ON, L, b) > 0.0
-        c_sched = c_sched_band if (coordinated & sched_on) else 0.0
-        c_sched = (0.0 if active else -resume) if (product & sched_on) else c_sched
-        set_lane(dx, do + S_R_SCHED, L, b,
-                 (c_sched - r_sched) * lane(p, po + P_INV_TAU_SCHED, L, b))
-
-        # IT and cooling power; catch-up (r < 0) never exceeds what the queue holds, so the
-        # work done later equals the work deferred (the lag states may still be restoring)
-        r_it = max(r_fast + r_sched, -resume)
-        p_it = it0 - r_it
-        cool_target = (lane(p, po + P_PUE, L, b) - 1.0) * p_it
-        cool_lag = lane(p, po + P_TAU_COOL, L, b) > 0.0
-        p_cool = x_cool if cool_lag else cool_target
-        d_cool = (cool_target - x_cool) * lane(p, po + P_INV_TAU_COOL, L, b)
-        set_lane(dx, do + S_P_COOL, L, b, d_cool if cool_lag else 0.0)
-
-        # UPS: droop minus what the scheduler has taken over; recharge only inside the band
-        soc = lane(x, xo + S_E_BATT, L, b) * lane(p, po + P_INV_E, L, b)
-        c_droop = s_ups - r_sched if coordinated else s_ups
-        c_recharge = -lane(p, po + P_RECHARGE_MW, L, b) * soc_taper(
-            lane(p, po + P_RECHARGE_TARGET, L, b) - soc, inv_taper)
-        c_ups = c_droop if active else c_recharge
-        # product: state-of-energy management towards the packed target, both ways
-        c_soe = -lane(p, po + P_RECHARGE_MW, L, b) * clip(
-            (lane(p, po + P_RECHARGE_TARGET, L, b) - soc) * inv_taper, -1.0, 1.0)
-        c_ups = (c_ups_product if active else c_soe) if product else c_ups
-        c_ups = c_ups if strategy != 0.0 else 0.0
-        lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, L, b)
-        c_ups = clip(c_ups, lo_u, hi_u)
-        p_ups = clip(x_ups, lo_u, hi_u)
-        set_lane(dx, do + S_P_UPS, L, b,
-                 nonwindup_lag(x_ups, c_ups, lane(p, po + P_INV_TAU_UPS, L, b), lo_u, hi_u))
-
-        # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
-        eff = lane(p, po + P_INV_ETA_DIS, L, b) if p_ups > 0.0 else lane(p, po + P_ETA_CH, L, b)
-        set_lane(dx, do + S_E_BATT, L, b, -p_ups * eff * (1.0 / 3600.0))
-
-        # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up
-        d_backlog = r_it * (1.0 / 3600.0)
-        empty = (backlog <= 0.0) & (d_backlog < 0.0)
-        set_lane(dx, do + S_BACKLOG, L, b, 0.0 if empty else d_backlog)
-
-        set_lane(out, oo + O_P_DC, L, b, p_it + p_cool - p_ups)
-        set_lane(out, oo + O_P_IT, L, b, p_it)
-        set_lane(out, oo + O_P_COOL, L, b, p_cool)
-        set_lane(out, oo + O_P_UPS, L, b, p_ups)
-        set_lane(out, oo + O_SOC, L, b, soc)
-        set_lane(out, oo + O_BACKLOG, L, b, backlog)
-        command = c_fast + r_sched + c_ups if active else 0.0
-        set_lane(out, oo + O_CMD, L, b, request if product else command)
-        set_lane(out, oo + O_ACTIVE, L, b, 1.0 if active else 0.0)
-        set_lane(out, oo + O_F_MEAS, L, b, df)
-        set_lane(out, oo + O_DEFER, L, b, r_it)
+        any_product = any_product | (lane(p, po + P_STRATEGY, L, b) == 3.0)
+    # two loops over one inlined body: with the literal False the service code is compiled
+    # out, so a batch without products runs the droop loop as before (vectorised)
+    if any_product:
+        for b in range(n_lanes):
+            _dc_lane(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, L, b, True)
+    else:
+        for b in range(n_lanes):
+            _dc_lane(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, do, out, oo, L, b, False)
 
 
 @njit(**_JIT)
@@ -440,6 +456,9 @@ def dc_limit(x, xo, p, po, stride, n_lanes):
     """After a step: enforce the limits exactly and flush tiny values (avoid subnormals);
     lanes ``b < n_lanes`` of rows ``stride`` wide (:func:`dc_clamp`: all ``lanes``)."""
     L = stride
+    any_product = False
+    for b in range(n_lanes):
+        any_product = any_product | (lane(p, po + P_STRATEGY, L, b) == 3.0)
     for b in range(n_lanes):
         e_ups = lane(p, po + P_E_UPS, L, b)
         e_lo = min(lane(p, po + P_SOC_FLOOR, L, b) * e_ups, lane(p, po + P_SOC0, L, b) * e_ups)
@@ -469,7 +488,7 @@ def dc_limit(x, xo, p, po, stride, n_lanes):
         set_lane(x, xo + S_P_COOL, L, b, flush_tiny(x_cool))
         set_lane(x, xo + S_E_BATT, L, b, flush_tiny(e_batt))
         set_lane(x, xo + S_BACKLOG, L, b, flush_tiny(backlog))
-        for k in range(N_SLOTS):
+        for k in range(N_SLOTS if any_product else 0):   # slot states stay 0 otherwise
             so = po + P_SLOT0 + k * SLOT_SIZE
             timer = lane(x, xo + S_SLOT0 + 2 * k + 1, L, b)
             rearm = lane(p, so + SL_REARM_S, L, b)
