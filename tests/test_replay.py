@@ -290,3 +290,15 @@ def test_dcffr_run_with_a_prescribed_grid(tmp_path, capsys):
     assert ts["p_ups_mw"].iloc[-1] == pytest.approx(15.0 * 0.4, rel=1e-9)
     np.testing.assert_allclose(ts["frequency_hz"], np.interp(ts["time_s"], [0, 5, 5.5, 20],
                                                                [50, 50, 49.6, 49.6]), atol=1e-12)
+
+
+def test_product_sites_are_refused_on_the_prescribed_grid_until_supported():
+    """The prescribed step does not integrate the product services' states: refused, not wrong."""
+    from dcffr import ScenarioError
+    from dcffr.models.datacenter import ControlParams, DataCenter, ServiceParams
+    from dcffr.prescribed.engine import PrescribedLanes
+
+    dc = DataCenter(control=ControlParams(strategy="product", service=(
+        ServiceParams(product="gb-dc-lf", contracted_mw=5.0),)))
+    with pytest.raises(ScenarioError, match="strategy = 'product'"):
+        PrescribedLanes([dc], 1.0)

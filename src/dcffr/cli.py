@@ -262,9 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="battery cost per kWh of capacity lost (needs --currency)")
     rp.add_argument("--currency", default=None, help="currency of the money figures")
     rp.add_argument("--prices", default=None,
-                    help="availability prices CSV (needs a product service: not available yet)")
+                    help="availability prices CSV (not available yet: replay of product sites)")
     rp.add_argument("--contracted-mw", default=None,
-                    help="contracted MW levels (needs a product service: not available yet)")
+                    help="contracted MW levels (not available yet: replay of product sites)")
     rp.set_defaults(func=cmd_replay)
     return parser
 
