@@ -66,15 +66,16 @@ def main() -> None:
     args = parser.parse_args()
     import numba
 
-    from dcffr import load_scenario, simulate, system
-    from dcffr.solver import run_packed
+    from dcffr import load_scenario, simulate
+    from dcffr.aggregate.pack import pack
+    from dcffr.aggregate.simulate import run_packed
 
     scenario = load_scenario(CASE)
     simulate(scenario)                                     # warm (compile or load the cache)
     steps = scenario.simulation.n_steps()
     single_s = _best_s(lambda: simulate(scenario), 5)
     single_metrics_s = _best_s(lambda: simulate(scenario, record=False), 5)
-    long_run = dataclasses.replace(system.pack([scenario]), n_steps=args.long_steps)
+    long_run = dataclasses.replace(pack([scenario]), n_steps=args.long_steps)
     long_s = _best_s(lambda: run_packed(long_run, record=False), 1)
     batch = [scenario] * args.n
     simulate(batch[:40], record=False)
