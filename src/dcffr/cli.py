@@ -108,7 +108,7 @@ def is_stability_output(folder: Path) -> bool:
 def cmd_stability(args: argparse.Namespace) -> int:
     from .io.files import check_output_dir, staged_output_dir
     from .scenario import load_scenario
-    from .stability import analyse, loop_model, result_document
+    from .stability import analyse, result_document
     from .stability.outputs import write_stability_outputs
 
     scenario = load_scenario(args.scenario)
@@ -119,7 +119,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
            "scenario_hash": scenario.hash(), **result_document(result)}
     if out is not None:
         with staged_output_dir(out) as tmp:
-            write_stability_outputs(tmp, loop_model(scenario), result, doc)
+            write_stability_outputs(tmp, result, doc)
     if args.json:
         print(json.dumps(doc, indent=2))
         return EXIT_OK

@@ -40,6 +40,7 @@ class StabilityResult:
     max_stable_gain: tuple[tuple[float, float], ...]   #: (delay_s, k_mw_per_hz)
     pade_order: int
     stable: bool                       #: all eigenvalues in the open left half-plane
+    loop_response: np.ndarray          #: L(jω) e^{-jωτ} on OMEGA_RAD_S (complex, 1)
 
 
 def _phase_crossings(response: np.ndarray) -> np.ndarray:
@@ -133,7 +134,8 @@ def analyse(scenario: Scenario, pade_order: int = 6,
                            phase_crossover_rad_s=w180, delay_margin_s=dm,
                            delay_s=model.delay_s, gain_mw_per_hz=model.gain_mw_per_hz,
                            max_stable_gain=table, pade_order=pade_order,
-                           stable=bool(np.all(eig.real < 0.0)))
+                           stable=bool(np.all(eig.real < 0.0)),
+                           loop_response=model.loop_response(OMEGA_RAD_S, rational=rational))
 
 
 def _finite(v: float) -> float | None:

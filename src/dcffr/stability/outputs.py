@@ -11,7 +11,6 @@ import pandas as pd
 
 from ..io.files import atomic_write_bytes, atomic_write_text
 from .analysis import OMEGA_RAD_S, StabilityResult
-from .linear import LoopModel
 
 
 OUTPUT_FILES = ("stability.json", "max_stable_gain.csv", "gain_vs_delay.png", "bode.png",
@@ -24,13 +23,12 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def write_stability_outputs(out_dir: Path, model: LoopModel, result: StabilityResult,
-                            document: dict) -> list[Path]:
+def write_stability_outputs(out_dir: Path, result: StabilityResult, document: dict) -> list[Path]:
     """Write every output file into ``out_dir``; returns their paths."""
     from . import plotting
 
     out_dir = Path(out_dir)
-    response = model.loop_response(OMEGA_RAD_S)
+    response = result.loop_response
     table = pd.DataFrame([{"delay_s": t, "k_mw_per_hz": k} for t, k in result.max_stable_gain])
     files = {
         "stability.json": json.dumps(document, indent=2) + "\n",
