@@ -99,10 +99,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def is_stability_output(folder: Path) -> bool:
     """Whether ``folder`` holds only what ``dcffr stability`` writes."""
+    from .io.files import holds_only
     from .stability.outputs import OUTPUT_FILES
 
-    names = {p.name for p in folder.iterdir()}
-    return "stability.json" in names and names <= set(OUTPUT_FILES)
+    return holds_only(folder, "stability.json", OUTPUT_FILES)
 
 
 def cmd_stability(args: argparse.Namespace) -> int:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .io.files import atomic_write_text
+from .io.files import atomic_write_text, holds_only
 from .kernels.common import STATUS_DIVERGED, STATUS_OK
 from .kernels.metrics import DC_METRICS, GRID_METRICS
 
@@ -123,12 +123,7 @@ RUN_FILES = ("timeseries.csv", "metrics.json")
 
 def is_run_output(folder: Path) -> bool:
     """Whether ``folder`` holds what :func:`write_run_outputs` writes and nothing else."""
-    try:
-        doc = json.loads((Path(folder) / "metrics.json").read_text())
-        ok = isinstance(doc, dict) and "dcffr_version" in doc and "scenario_hash" in doc
-    except (OSError, ValueError):
-        return False
-    return ok and all(p.name in RUN_FILES for p in Path(folder).iterdir())
+    return holds_only(folder, "metrics.json", RUN_FILES, ("dcffr_version", "scenario_hash"))
 
 
 def write_run_outputs(out_dir: Path, result: BatchResult, metrics_doc: dict, i: int = 0) -> None:

@@ -12,6 +12,7 @@ renamed into place when complete (:func:`staged_output_dir`). README "Exit codes
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -68,6 +69,18 @@ def _out_error(out: Path, text: str):
 def _probe_writable(folder: Path) -> None:
     """Create and remove a temporary folder in ``folder`` (raises OSError if it cannot)."""
     os.rmdir(tempfile.mkdtemp(dir=folder, prefix=STAGING_PREFIX))
+
+
+def holds_only(folder: str | os.PathLike, marker: str, names, keys=("dcffr_version",)) -> bool:
+    """Whether ``folder`` looks like one command's output: its JSON ``marker`` file parses to a
+    table with every key in ``keys``, and every entry of the folder is in ``names``."""
+    folder = Path(folder)
+    try:
+        doc = json.loads((folder / marker).read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(doc, dict) and all(k in doc for k in keys)
+            and all(p.name in names for p in folder.iterdir()))
 
 
 def check_output_dir(out: str | os.PathLike, command: str, is_own_output: Callable[[Path], bool],

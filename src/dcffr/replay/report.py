@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__, plotting
-from ..io.files import atomic_write, atomic_write_bytes, atomic_write_text
+from ..io.files import atomic_write, atomic_write_bytes, atomic_write_text, holds_only
 from ..paper.document import Doc, format_value
 from .battery import SECONDS_PER_YEAR
 from .run import ReplayResult
@@ -45,12 +45,7 @@ REPLAY_FILES = frozenset(
 
 def is_replay_output(folder: Path) -> bool:
     """Whether ``folder`` holds what :func:`write_replay_outputs` writes and nothing else."""
-    try:
-        doc = json.loads((Path(folder) / "summary.json").read_text())
-        ok = isinstance(doc, dict) and "dcffr_version" in doc
-    except (OSError, ValueError):
-        return False
-    return ok and all(p.name in REPLAY_FILES for p in Path(folder).iterdir())
+    return holds_only(folder, "summary.json", REPLAY_FILES)
 
 
 def summary_document(result: ReplayResult, extra: dict | None = None) -> dict:
