@@ -237,7 +237,8 @@ def advance_fade(loss_cal, loss_cyc, elapsed_s, segment, dt_s, cal_x, cyc_x, k_c
 def rainflow_turning_cycles(x, out):
     """Rainflow cycles of a series of turning points ``x`` (ASTM E1049-85 §5.4.4, the
     three-point rule), a compiled port of ``rainflow.extract_cycles`` 3.2 (same order, same
-    cycles; tested against the package). Writes rows (range, mean, count 1 or 0.5, start
+    cycles; tested against the package, which stays the reference). Written by hand because
+    the package's pure-Python loop takes ≈ 4 s per site-year of turning points. Writes rows (range, mean, count 1 or 0.5, start
     index, end index) into ``out`` (at least ``x.size`` rows); returns the number of rows."""
     n = x.size
     stack = np.empty(n, dtype=np.int64)          # the package's deque: stack[head:top]
