@@ -14,6 +14,24 @@ from .common import FASTMATH
 REST_C_RATE_PER_H = 1e-2
 
 
+@njit(cache=True, inline="always")
+def throughput_sample(p, requested, soc, dt, soc_floor, discharged, charged, at_floor, short):
+    """The running sums after one sample of delivered UPS power ``p`` and ``requested`` [MW]
+    at SOC ``soc`` held ``dt`` [s]: discharged and charged terminal energy [MW s], time with
+    SOC <= ``soc_floor`` [s] and the discharge requested but not delivered there [MW s]."""
+    if p > 0.0:
+        discharged += p * dt
+    else:
+        charged -= p * dt
+    if soc <= soc_floor:
+        at_floor += dt
+        # discharge only: charging while a discharge of 0 is asked is no shortfall
+        missing = max(requested, 0.0) - max(p, 0.0)
+        if missing > 0.0:
+            short += missing * dt
+    return discharged, charged, at_floor, short
+
+
 @njit(cache=True)
 def throughput_scan(ups_power_mw, requested_mw, soc, interval_s, soc_floor):
     """One pass per variant (rows; a single row is shared by all): terminal energy
@@ -25,23 +43,11 @@ def throughput_scan(ups_power_mw, requested_mw, soc, interval_s, soc_floor):
         p = ups_power_mw[min(v, ups_power_mw.shape[0] - 1)]
         r = requested_mw[min(v, requested_mw.shape[0] - 1)]
         s = soc[min(v, soc.shape[0] - 1)]
-        floor = soc_floor[v]
-        dis = 0.0
-        chg = 0.0
-        at_floor = 0.0
-        short = 0.0
+        dis, chg, at_floor, short = 0.0, 0.0, 0.0, 0.0
         for i in range(interval_s.size):
-            dt = interval_s[i]
-            if p[i] > 0.0:
-                dis += p[i] * dt
-            else:
-                chg -= p[i] * dt
-            if s[i] <= floor:
-                at_floor += dt
-                # discharge only: charging while a discharge of 0 is asked is no shortfall
-                missing = max(r[i], 0.0) - max(p[i], 0.0)
-                if missing > 0.0:
-                    short += missing * dt
+            dis, chg, at_floor, short = throughput_sample(p[i], r[i], s[i], interval_s[i],
+                                                          soc_floor[v], dis, chg, at_floor,
+                                                          short)
         out[0, v] = dis / 3600.0
         out[1, v] = chg / 3600.0
         out[2, v] = at_floor
@@ -276,3 +282,89 @@ def _cycle_row(x, i, j, count, out, m):
     out[m, 3] = i
     out[m, 4] = j
     return m + 1
+
+
+#: slots of the streamed rainflow count's state (:func:`rainflow_stream`)
+RF_SAMPLES, RF_LAST, RF_DIRECTION, RF_HEAD, RF_TOP = range(5)
+N_RF_STATE = 5
+
+
+@njit(cache=True, nogil=True)
+def rainflow_stream(x, state, stack, edges, counts):
+    """Rainflow-count the next chunk ``x`` of a series as one pass over the whole series
+    would (:func:`reversal_indices`, then :func:`rainflow_turning_cycles`), each closed cycle
+    added to ``counts`` at its range's bin of ``edges`` (``np.histogram``'s rule: the last bin
+    includes its right edge, ranges outside are not counted); count 1 for a full cycle.
+    ``state`` (N_RF_STATE) and the turning-point stack (values; ``stack[head:top]``, room for
+    ``top − head + x.size + 1`` values) carry over; :func:`rainflow_finish` adds the last
+    sample and the residue's half cycles."""
+    head = int(state[RF_HEAD])
+    top = int(state[RF_TOP])
+    for i in range(head, top):                   # compact: the stack starts at 0 again
+        stack[i - head] = stack[i]
+    top -= head
+    head = 0
+    samples = state[RF_SAMPLES]
+    last = state[RF_LAST]
+    direction = state[RF_DIRECTION]
+    for i in range(x.size):
+        v = x[i]
+        if samples == 0.0:                       # the first sample is a turning point
+            head, top = _rainflow_push(v, stack, head, top, edges, counts)
+        else:
+            d = v - last
+            if d != 0.0:
+                s = 1.0 if d > 0.0 else -1.0
+                if direction != 0.0 and s != direction:
+                    head, top = _rainflow_push(last, stack, head, top, edges, counts)
+                direction = s
+        last = v
+        samples += 1.0
+    state[RF_SAMPLES] = samples
+    state[RF_LAST] = last
+    state[RF_DIRECTION] = direction
+    state[RF_HEAD] = head
+    state[RF_TOP] = top
+
+
+@njit(cache=True, nogil=True)
+def rainflow_finish(state, stack, edges, counts):
+    """Close a :func:`rainflow_stream` count: the series' last sample is a turning point, the
+    points left on the stack are half cycles (0.5 each). ``state`` is left unchanged: the
+    stream may go on (``counts`` is then a copy's)."""
+    head = int(state[RF_HEAD])
+    top = int(state[RF_TOP])
+    if state[RF_SAMPLES] > 1.0:
+        head, top = _rainflow_push(state[RF_LAST], stack, head, top, edges, counts)
+    while top - head > 1:
+        _histogram_add(abs(stack[head] - stack[head + 1]), 0.5, edges, counts)
+        head += 1
+
+
+@njit(cache=True, inline="always")
+def _rainflow_push(v, stack, head, top, edges, counts):
+    """The three-point rule of :func:`rainflow_turning_cycles` for one more turning point."""
+    stack[top] = v
+    top += 1
+    while top - head >= 3:
+        a, b, c = stack[top - 3], stack[top - 2], stack[top - 1]
+        if abs(c - b) < abs(b - a):
+            break
+        if top - head == 3:                      # Y holds the starting point: a half cycle
+            _histogram_add(abs(stack[head] - stack[head + 1]), 0.5, edges, counts)
+            head += 1
+        else:                                    # a full cycle: drop its peak and valley
+            _histogram_add(abs(a - b), 1.0, edges, counts)
+            top -= 3
+            stack[top] = c
+            top += 1
+    return head, top
+
+
+@njit(cache=True, inline="always")
+def _histogram_add(value, weight, edges, counts):
+    n = edges.size
+    if value < edges[0] or value > edges[n - 1]:
+        return
+    k = np.searchsorted(edges, value, side="right") - 1
+    counts[min(k, n - 2)] += weight

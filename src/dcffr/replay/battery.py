@@ -26,9 +26,10 @@ from typing import Callable, Sequence
 import numba
 import numpy as np
 
-from ..kernels.battery import (BLK_DT, BLK_SEG, BLK_SOC, BLK_TEMP, SEG_CCHG, SEG_CRATE,
-                               SEG_DOD, SEG_DT, SEG_EFC, ST_SEG_STEPS, advance_fade, close_block,
-                               close_segment, half_variation, new_scan_state,
+from ..kernels.battery import (BLK_DT, BLK_SEG, BLK_SOC, BLK_TEMP, N_RF_STATE, RF_HEAD, RF_TOP,
+                               SEG_CCHG, SEG_CRATE, SEG_DOD, SEG_DT, SEG_EFC, ST_SEG_STEPS,
+                               advance_fade, close_block, close_segment, half_variation,
+                               new_scan_state, rainflow_finish, rainflow_stream,
                                rainflow_turning_cycles, reversal_indices, segment_scan,
                                throughput_scan)
 from ..models.datacenter import UpsParams
@@ -224,6 +225,13 @@ def rainflow_cycles(soc) -> np.ndarray:
     return cycles
 
 
+def _dod_edges(bin_edges) -> np.ndarray:
+    edges = np.asarray(bin_edges, dtype=float)
+    if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
+        raise ScenarioError(f"bin_edges = {list(edges)!r}: expected ≥ 2 increasing values")
+    return edges
+
+
 def dod_histogram(soc, bin_edges: Sequence[float] = DOD_BIN_EDGES) -> np.ndarray:
     """Rainflow cycle counts per depth-of-discharge bin, one row per variant.
 
@@ -233,14 +241,42 @@ def dod_histogram(soc, bin_edges: Sequence[float] = DOD_BIN_EDGES) -> np.ndarray
     """
     s = _series("soc", soc)
     s = s[None, :] if s.ndim == 1 else s
-    edges = np.asarray(bin_edges, dtype=float)
-    if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
-        raise ScenarioError(f"bin_edges = {list(edges)!r}: expected ≥ 2 increasing values")
+    edges = _dod_edges(bin_edges)
     out = np.zeros((s.shape[0], edges.size - 1))
     for v, row in enumerate(s):
         c = rainflow_cycles(row)
         out[v] = np.histogram(c[:, 0], bins=edges, weights=c[:, 2])[0]
     return out
+
+
+class RainflowStream:
+    """:func:`dod_histogram` of one SOC series fed chunk by chunk, in memory bounded by the
+    chunk and the rainflow residue (the turning points not yet closed into a cycle), not by
+    the series' length: :func:`~dcffr.kernels.battery.rainflow_stream` finds the turning
+    points and applies the three-point rule as they come (the same cycles as one pass, tested).
+    """
+
+    def __init__(self, bin_edges: Sequence[float] = DOD_BIN_EDGES):
+        self.edges = _dod_edges(bin_edges)
+        self.counts = np.zeros(self.edges.size - 1)
+        self.state = np.zeros(N_RF_STATE)
+        self.stack = np.empty(0)
+
+    def add(self, soc: np.ndarray) -> None:
+        need = int(self.state[RF_TOP] - self.state[RF_HEAD]) + soc.size + 1
+        if self.stack.size < need:
+            stack = np.empty(max(need, 2 * self.stack.size))
+            stack[:self.stack.size] = self.stack
+            self.stack = stack
+        rainflow_stream(soc, self.state, self.stack, self.edges, self.counts)
+
+    def histogram(self) -> np.ndarray:
+        """Cycle counts per bin so far, the residue closed as half cycles."""
+        counts = self.counts.copy()
+        stack = np.empty(self.stack.size + 1)
+        stack[:self.stack.size] = self.stack
+        rainflow_finish(self.state, stack, self.edges, counts)
+        return counts
 
 
 # ---------------------------------------------------------------------------------------------
@@ -560,7 +596,7 @@ def _pool() -> ThreadPoolExecutor:
 
 class BatteryTally:
     """Every battery figure of a replay, fed chunk by chunk; memory is bounded by the chunk
-    (per variant a few hundred segments and the rainflow turning points are kept).
+    (per variant a few hundred segments and the rainflow residue are kept).
 
     ``ups`` is one :class:`UpsParams` per variant (or one for ``variants`` copies);
     :meth:`add` takes consecutive chunks, :meth:`summary` returns one flat dict per variant.
@@ -574,9 +610,10 @@ class BatteryTally:
         self.model = _cell_model(chemistry)
         self.dod_bin_edges = [float(x) for x in dod_bin_edges]
         self.floor = np.array([u.soc_floor() for u in self.ups])
-        self._sums = np.zeros((4, self.variants))
-        self._soc_range = np.array([[np.inf] * self.variants, [-np.inf] * self.variants])
-        self._reversals: list[list[np.ndarray]] = [[] for _ in range(self.variants)]
+        #: terminal energy sums (throughput_scan's rows) and SOC min / max, per variant
+        self.energy = np.zeros((4, self.variants))
+        self.soc_range = np.array([[np.inf] * self.variants, [-np.inf] * self.variants])
+        self._rainflow = [RainflowStream(self.dod_bin_edges) for _ in range(self.variants)]
         self._ageing = [AgeingStream(self.model) for _ in range(self.variants)]
 
     def add(self, ups_power_mw, soc, interval_s, *, requested_ups_mw=None,
@@ -596,15 +633,22 @@ class BatteryTally:
                 raise ScenarioError(f"{name} has {a.shape[0]} variants, expected "
                                     f"{self.variants} (or 1)")
         temp = _temperature(temperature_c, n)
-        self._sums += throughput_scan(p, req, s, dt, self.floor + SOC_FLOOR_TOLERANCE)
+        self.energy += throughput_scan(p, req, s, dt, self.floor + SOC_FLOOR_TOLERANCE)
         s = np.broadcast_to(s, (self.variants, n))
-        self._soc_range[0] = np.minimum(self._soc_range[0], s.min(axis=1))
-        self._soc_range[1] = np.maximum(self._soc_range[1], s.max(axis=1))
+        self.soc_range[0] = np.minimum(self.soc_range[0], s.min(axis=1))
+        self.soc_range[1] = np.maximum(self.soc_range[1], s.max(axis=1))
+        self.add_cycling(s, dt, temp)
 
+    def add_cycling(self, soc: np.ndarray, interval_s: np.ndarray,
+                    temperature_c: np.ndarray) -> None:
+        """The cycling and ageing part of :meth:`add` alone, on checked input: ``soc``
+        (variants, n), ``interval_s`` (n,), ``temperature_c`` (1,) or (n,). The replay folds
+        the energy sums and the SOC range into :attr:`energy` and :attr:`soc_range` in its
+        own single pass over the record (:func:`dcffr.kernels.replay_stats.fold_chunk`)."""
         def one(v):
-            row = np.ascontiguousarray(s[v])
-            self._reversals[v].append(row[reversal_indices(row)])
-            self._ageing[v].add(row, dt, temp)
+            row = np.ascontiguousarray(soc[v])
+            self._rainflow[v].add(row)
+            self._ageing[v].add(row, interval_s, temperature_c)
         # several variants side by side on the cores (their compiled scans release the GIL)
         if self.variants == 1:
             one(0)
@@ -618,19 +662,19 @@ class BatteryTally:
         ``rainflow_cycle_counts`` (:func:`dod_histogram`), ``rainflow_cycles`` (their sum)
         and ``chemistry``. ``years_to_80_percent`` is None beyond the projection horizon."""
         u = self.ups
-        energy = _energy_figures(*self._sums, energy_mwh=np.array([x.energy_mwh for x in u]),
+        energy = _energy_figures(*self.energy, energy_mwh=np.array([x.energy_mwh for x in u]),
                                  soc_max=np.array([x.soc_max for x in u]), soc_floor=self.floor,
                                  eta_discharge=np.array([x.eta_discharge for x in u]),
                                  eta_charge=np.array([x.eta_charge for x in u]))
         rows = []
         for v in range(self.variants):
             row = {k: float(a[v]) for k, a in energy.items()}
-            row.update(soc_min=float(self._soc_range[0, v]), soc_max=float(self._soc_range[1, v]),
+            row.update(soc_min=float(self.soc_range[0, v]), soc_max=float(self.soc_range[1, v]),
                        soc_floor=float(self.floor[v]))
             row.update(fade_from_segments(self.model, *self._ageing[v].finish()))
             if math.isinf(row["years_to_80_percent"]):
                 row["years_to_80_percent"] = None
-            counts = dod_histogram(np.concatenate(self._reversals[v]), self.dod_bin_edges)[0]
+            counts = self._rainflow[v].histogram()
             row.update(rainflow_dod_bin_edges=self.dod_bin_edges,
                        rainflow_cycle_counts=[float(x) for x in counts],
                        rainflow_cycles=float(counts.sum()), chemistry=self.chemistry)

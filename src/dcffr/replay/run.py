@@ -19,16 +19,15 @@ import numpy as np
 import pandas as pd
 
 from ..io.frequency import INTERPOLATIONS, FrequencyRecording
-from ..kernels.datacenter import (O_BACKLOG, O_CMD, O_DEFER, O_P_COOL, O_P_DC, O_P_IT, O_P_UPS,
-                                  O_SOC, P_DELAY_STEPS, P_STRATEGY, STRATEGIES)
-from ..kernels import prescribed as K
-from ..kernels.prescribed import O_UPS_MEAN
+from ..kernels.datacenter import (O_BACKLOG, O_DEFER, O_P_COOL, O_P_DC, O_P_IT, O_P_UPS, O_SOC,
+                                  P_DELAY_STEPS, P_STRATEGY, STRATEGIES)
+from ..kernels import replay_stats as K
 from ..models.datacenter import DataCenter
 from ..params import ScenarioError
 from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
 from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
-from .battery import BatteryTally
+from .battery import SOC_FLOOR_TOLERANCE, BatteryTally
 from .delivery import DeliveryTally
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
@@ -41,7 +40,9 @@ _BACKLOG_EDGES = np.concatenate(([0.0], 10.0 ** (K.BACKLOG_DECADES[0] + np.arang
 BACKLOG_PERCENTILES = (50.0, 95.0, 99.0)
 DEFERRED_WORK_MWH = 1e-9        #: backlog above this counts as deferred work [MWh]
 UPS_POWER_BINS = 40
-DEFAULT_CHUNK = 21_600          #: samples per chunk (6 h at 1 s)
+MIN_CHUNK = 21_600              #: samples per chunk at least (6 h at 1 s)
+#: lane-samples per chunk: the record of a chunk is N_REC × 8 B × this (≈ 25 MB)
+CHUNK_LANE_SAMPLES = 1 << 18
 DEFAULT_BUCKETS = 5_000         #: buckets of the downsampled time series
 
 
@@ -124,9 +125,57 @@ def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
     return hold, df
 
 
+class ValueCounts:
+    """A multiset of floats kept as its distinct values and their counts, fed chunk by chunk:
+    exact mean, max and percentiles (numpy's default linear rule) in memory bounded by the
+    number of distinct values (activation durations at a regular sampling interval: a few
+    hundred), not by their count. All figures are 0.0 while empty."""
+
+    def __init__(self):
+        self.values = np.zeros(0)
+        self.counts = np.zeros(0, dtype=np.int64)
+
+    def copy(self) -> "ValueCounts":
+        out = ValueCounts()
+        out.values, out.counts = self.values.copy(), self.counts.copy()
+        return out
+
+    def add(self, x: np.ndarray) -> None:
+        if not x.size:
+            return
+        values, inverse = np.unique(np.concatenate((self.values, x)), return_inverse=True)
+        weights = np.concatenate((self.counts, np.ones(x.size, dtype=np.int64)))
+        self.values = values
+        self.counts = np.bincount(inverse.ravel(), weights, values.size).astype(np.int64)
+
+    @property
+    def size(self) -> int:
+        return int(self.counts.sum())
+
+    def mean(self) -> float:
+        return float(np.dot(self.values, self.counts) / self.size) if self.size else 0.0
+
+    def max(self) -> float:
+        return float(self.values[-1]) if self.size else 0.0
+
+    def percentile(self, q: float) -> float:
+        """As ``np.percentile(all values, q)``: linear between the order statistics around
+        rank (n − 1) q / 100."""
+        n = self.size
+        if not n:
+            return 0.0
+        rank = (n - 1) * (q / 100.0)
+        lo = int(math.floor(rank))
+        ends = np.cumsum(self.counts)              # order statistic i is values[k], ends[k] > i
+        a, b = self.values[np.searchsorted(ends, [lo, min(lo + 1, n - 1)], side="right")]
+        t = rank - lo
+        return float(a + (b - a) * t if t < 0.5 else b - (b - a) * (1.0 - t))
+
+
 class _Stats:
     """Compute-service and activity statistics per lane, fed chunk by chunk
-    (:func:`~dcffr.kernels.prescribed.replay_scan`)."""
+    (:func:`~dcffr.kernels.replay_stats.fold_chunk`, which also folds the battery tally's
+    energy sums and SOC range and the downsampled series in the same pass)."""
 
     def __init__(self, lanes: PrescribedLanes):
         dcs = lanes.datacenters
@@ -135,28 +184,39 @@ class _Stats:
         self.it0 = np.array([d.it_power_mw() for d in dcs])
         self.ups_lo = np.array([-d.ups_charge_max_mw() for d in dcs])
         self.ups_hi = np.array([d.ups_power_max_mw() for d in dcs])
+        # product lanes: the UPS was asked for the services' request less what IT delivered
+        # (O_CMD - O_DEFER), the shortfall at the floor is counted against it (docs/replay.md)
+        self.product = lanes.rows[:, P_STRATEGY] == STRATEGIES["product"]
         self.ups_time = np.zeros((n, UPS_POWER_BINS))
         self.backlog_time = np.zeros((n, _BACKLOG_EDGES.size))     # last: above the top edge
         self.acc = np.zeros((K.N_ACC, n))
         self.acc[K.A_REBOUND] = self.acc[K.A_IT_REBOUND] = -np.inf
         self.acc[K.A_OPEN_START] = np.nan
-        self.durations: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self.durations = [ValueCounts() for _ in range(n)]
         self.clock_s = 0.0
 
-    def add(self, r: np.ndarray, hold: np.ndarray) -> None:
-        dur = np.empty((r.shape[1], hold.size))
-        count = np.zeros(r.shape[1], dtype=np.int64)
-        K.replay_scan(r, hold, self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi,
-                      DEFERRED_WORK_MWH, self.acc, self.ups_time, self.backlog_time, dur, count)
-        for b in range(r.shape[1]):
-            self.durations[b].append(dur[b, :count[b]].copy())
-        self.clock_s += float(hold.sum())
+    def add(self, r: np.ndarray, hold: np.ndarray, held_s: float, tally: BatteryTally,
+            series: "_Buckets") -> np.ndarray:
+        """Fold one chunk of the record (``held_s``: the sum of ``hold``); returns the
+        chunk's (lanes, rows, 3, buckets) min / max / mean of the series' rows."""
+        lanes, n = r.shape[1], hold.size
+        dur = np.empty((lanes, n))
+        count = np.zeros(lanes, dtype=np.int64)
+        out = np.empty((lanes, series.rows.size, 3, -(-n // series.size)))
+        K.fold_chunk(r, hold, self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi,
+                     DEFERRED_WORK_MWH, self.product, tally.floor + SOC_FLOOR_TOLERANCE,
+                     series.rows, series.size, self.acc, self.ups_time, self.backlog_time, dur,
+                     count, tally.energy, tally.soc_range, out)
+        for b in range(lanes):
+            self.durations[b].add(dur[b, :count[b]])
+        self.clock_s += held_s
+        return out
 
     def summary(self, b: int, analysed_s: float) -> dict:
         acc = self.acc[:, b]
-        open_run = [np.array([self.clock_s - acc[K.A_OPEN_START]])] \
-            if acc[K.A_PREV_ACTIVE] > 0.5 else []
-        dur = np.concatenate(self.durations[b] + open_run)
+        dur = self.durations[b].copy()
+        if acc[K.A_PREV_ACTIVE] > 0.5:             # the run still open at the end
+            dur.add(np.array([self.clock_s - acc[K.A_OPEN_START]]))
         backlog_max = acc[K.A_BACKLOG_MAX]
         cum = np.cumsum(self.backlog_time[b])
         total = cum[-1] if cum.size else 0.0
@@ -168,14 +228,13 @@ class _Stats:
             k = int(np.searchsorted(cum, q / 100.0 * total, side="left"))
             return 0.0 if k == 0 else float(min(upper[k], backlog_max))
 
-        def pct(q):
-            return float(np.percentile(dur, q)) if dur.size else 0.0
         out = {
             "activations": int(acc[K.A_ACTIVATIONS]),
             "activation_time_s": float(acc[K.A_ACTIVE_TIME]),
-            "activation_duration_mean_s": float(dur.mean()) if dur.size else 0.0,
-            "activation_duration_p50_s": pct(50), "activation_duration_p95_s": pct(95),
-            "activation_duration_max_s": float(dur.max()) if dur.size else 0.0,
+            "activation_duration_mean_s": dur.mean(),
+            "activation_duration_p50_s": dur.percentile(50),
+            "activation_duration_p95_s": dur.percentile(95),
+            "activation_duration_max_s": dur.max(),
             "it_energy_deferred_mwh": float(acc[K.A_DEFERRED]),
             "it_energy_caught_up_mwh": float(acc[K.A_CAUGHT_UP]),
             "backlog_max_mwh": float(backlog_max),
@@ -205,15 +264,15 @@ class _Buckets:
         self.prefixes = prefixes
         self.parts: list[dict] = []
 
-    def add(self, t: np.ndarray, f: np.ndarray, r: np.ndarray) -> None:
-        starts = np.arange(0, t.size, self.size)
-        cols = {"time_s": t[starts]}
-        for name, v in (("frequency_hz", f),):
-            cols[f"{name}_min"] = np.minimum.reduceat(v, starts)
-            cols[f"{name}_max"] = np.maximum.reduceat(v, starts)
-        rows = np.array([j for _, j in self.SIGNALS], dtype=np.int64)
-        stats = np.empty((r.shape[1], rows.size, 3, starts.size))
-        K.bucket_stats(r, rows, self.size, stats)
+    @property
+    def rows(self) -> np.ndarray:
+        return np.array([j for _, j in self.SIGNALS], dtype=np.int64)
+
+    def add(self, t: np.ndarray, f_min: np.ndarray, f_max: np.ndarray,
+            stats: np.ndarray) -> None:
+        """One chunk: sample times [s], the frequency's bucket min / max [Hz] and the lanes'
+        (lanes, rows, 3, buckets) statistics of :meth:`_Stats.add`."""
+        cols = {"time_s": t[::self.size], "frequency_hz_min": f_min, "frequency_hz_max": f_max}
         for b, prefix in enumerate(self.prefixes):
             for i, (name, _) in enumerate(self.SIGNALS):
                 for k, what in enumerate(("min", "max", "mean")):
@@ -227,7 +286,7 @@ class _Buckets:
 
 def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
            interpolation: str = "hold", temperature_c: float = 25.0, chemistry: str = "lfp",
-           chunk_samples: int = DEFAULT_CHUNK, buckets: int = DEFAULT_BUCKETS,
+           chunk_samples: int | None = None, buckets: int = DEFAULT_BUCKETS,
            prices=None) -> ReplayResult:
     """Replay ``recording`` through every data center of every site (one lane each).
 
@@ -236,7 +295,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     sample held) over it. Gaps: with ``gap_policy = "skip"`` the state is carried across
     unchanged and the gap's time is in no statistic. ``prices``
     (:class:`~dcffr.replay.money.Prices`): availability revenue of the product sites.
-    Returns a :class:`ReplayResult`.
+    ``chunk_samples``: samples per chunk (default: CHUNK_LANE_SAMPLES / lanes, at least
+    MIN_CHUNK); any chunking gives the same figures (to rounding). Returns a :class:`ReplayResult`.
     """
     if interpolation not in INTERPOLATIONS:
         raise ScenarioError(f"interpolation = {interpolation!r}: must be one of "
@@ -264,37 +324,35 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
             names.append(s.name if len(s.datacenters) == 1 else f"{s.name}/{dc.name}")
     lanes = PrescribedLanes(dcs, recording.sampling_interval_s)
     tally = BatteryTally([dc.ups for dc in dcs], chemistry=chemistry)
-    # product lanes: the UPS was asked for the services' request less what IT delivered
-    # (O_CMD - O_DEFER), the shortfall at the floor is counted against it (docs/replay.md)
-    product = lanes.rows[:, P_STRATEGY] == STRATEGIES["product"]
     stats = _Stats(lanes)
     delivery = DeliveryTally(dcs, recording.sampling_interval_s)
     single = len(dcs) == 1
     size = max(1, int(math.ceil(recording.samples / buckets)))
+    if chunk_samples is None:
+        chunk_samples = max(MIN_CHUNK, CHUNK_LANE_SAMPLES // len(dcs))
     chunk = max(size, (int(chunk_samples) // size) * size)
     series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
-    abs_edges = np.array(ABS_DF_EDGES_HZ)
-    abs_time = np.zeros(abs_edges.size - 1)
+    abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
+    temperature = np.array([float(temperature_c)])
     out = None
     analysed = 0.0
     for a in range(0, recording.samples, chunk):
         b = min(a + chunk, recording.samples)
         hold, df = hold_and_input(recording, a, b, interpolation)
+        held = float(hold.sum())
         out = lanes.run(df, hold, out)
         r = out[:, :, :b - a]
-        tally.add(r[O_UPS_MEAN], r[O_SOC], hold, temperature_c=float(temperature_c),
-                  requested_ups_mw=None if not product.any() else
-                  np.where(product[:, None], r[O_CMD] - r[O_DEFER], r[O_UPS_MEAN]))
-        stats.add(r, hold)
         f = recording.frequency_hz[a:b]
         t = recording.time_s[a:b]
-        delivery.add(t, f, hold, r[O_P_DC], r[O_SOC], r[O_P_IT] + r[O_P_COOL], r[O_BACKLOG],
-                     None if prices is None else prices.at(t))
-        k_df = np.minimum((np.abs(f - recording.nominal_hz) / ABS_DF_BIN_HZ).astype(np.int64),
-                          abs_time.size - 1)
-        abs_time += np.bincount(k_df, weights=hold, minlength=abs_time.size)
-        series.add(recording.time_s[a:b], f, r)
-        analysed += float(hold.sum())
+        f_min, f_max = np.empty(-(-f.size // size)), np.empty(-(-f.size // size))
+        K.fold_frequency(f, hold, recording.nominal_hz, ABS_DF_BIN_HZ, abs_time, size, f_min,
+                         f_max)
+        series.add(t, f_min, f_max, stats.add(r, hold, held, tally, series))
+        tally.add_cycling(r[O_SOC], hold, temperature)
+        if delivery.lanes:
+            delivery.add(t, f, hold, r[O_P_DC], r[O_SOC], r[O_P_IT] + r[O_P_COOL],
+                         r[O_BACKLOG], None if prices is None else prices.at(t))
+        analysed += held
     battery = tally.summary()
     trace = recording.summary()
     summaries = []
