@@ -432,9 +432,10 @@ def _probe(path, mode):
 @pytest.mark.slow
 def test_long_file_read_in_chunks_with_bounded_memory(tmp_path):
     """2 M rows of ISO timestamps (59 MB of text) read in 1 MB chunks. Besides the result
-    arrays (16 B/sample) the reader holds the float32 intervals (4 B/sample) and a constant
-    few tens of MB (block temporaries, the unit-check sample), never the text or a string
-    column; reading the whole file with pandas needs several times as much."""
+    arrays (16 B/sample) the reader holds a constant few tens of MB (block temporaries, the
+    unit-check sample), never the text, a string column or the intervals (4 B/sample: the
+    median is a radix selection block by block); reading the whole file with pandas needs
+    several times as much."""
     n = 2_000_000
     seconds = np.arange(n, dtype=np.int64)
     stamps = pa.array((seconds + 1_700_000_000) * 1_000_000_000, type=pa.timestamp("ns", "UTC"))
@@ -447,7 +448,7 @@ def test_long_file_read_in_chunks_with_bounded_memory(tmp_path):
     assert got["first"] == freq[0] and got["last"] == freq[-1]
     assert got["start"] == "2023-11-14T22:13:20+00:00"
     assert got["peak_arrow"] < 16e6                           # a few 1 MB chunks in flight
-    assert got["peak_numpy"] < 1.1 * 16 * n + 4 * n + 24e6
+    assert got["peak_numpy"] < 1.1 * 16 * n + 24e6
     naive = _probe(path, "naive")
     assert naive["rss_bytes"] > 16 * n                         # the probe sees the memory
     assert got["rss_bytes"] < 0.5 * naive["rss_bytes"], (got["rss_bytes"], naive["rss_bytes"])

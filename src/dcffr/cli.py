@@ -193,6 +193,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     prices = None if args.prices is None else read_prices(args.prices, recording)
     result = replay(recording, sites, interpolation=args.interpolation,
                     temperature_c=args.temperature_c, chemistry=args.chemistry, prices=prices)
+    del recording             # 16 B/sample: freed before the outputs are drawn
     if args.battery_cost is not None:
         add_wear_cost(result, args.battery_cost, args.currency)
     if prices is not None:

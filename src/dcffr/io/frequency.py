@@ -15,8 +15,8 @@ Input
     :data:`FREQUENCY_NAMES`, compared lower-case with spaces, ``-`` and brackets as ``_``) or
     given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: 16 MB
     chunks cut at line ends, each parsed by ``pyarrow.csv.read_csv``; Parquet: by row group),
-    so only float64 time and frequency (16 B/sample) and float32 intervals (4 B/sample) are
-    held, never a column of timestamp strings.
+    so only float64 time and frequency (16 B/sample) are held, never a column of timestamp
+    strings (the intervals are looked at block by block, their median by a radix selection).
 
 Unit (``unit = "hz" | "mhz" | "hz-deviation" | "mhz-deviation"``, default ``"hz"``)
     The unit is detected from the values of each file and must agree with ``unit``: absolute
@@ -109,6 +109,7 @@ ACCEPTED = ("accepted: a CSV (UTF-8; ',', ';' or tab separated; may be gzip-comp
             "zone offset) and a numeric frequency column, at least two samples")
 
 _BLOCK = 1 << 20               # samples per block in the whole-array passes (bounded temporaries)
+_MEDIAN_BLOCK = 1 << 18        # intervals per block of the median's histograms
 _CSV_CHUNK_BYTES = 16 << 20   # bytes of CSV parsed at once (8–32 MB: same speed)
 _HEAD_BYTES = 1 << 18         # bytes read to find the header, the delimiter and the time type
 _CLASSIFY_SAMPLES = 1 << 18    # values used to classify the unit (an even stride over the file)
@@ -359,19 +360,17 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; "
                             f"{ACCEPTED}")
     # rule 2: out of order
-    dt32 = _intervals32(t)
-    backward = int(np.count_nonzero(dt32 < 0))
+    backward, worst, worst_dt, dup_idx = _interval_scan(t)
     if backward:
-        median = _median_interval(dt32[dt32 > 0])
-        worst = int(np.argmin(dt32))
-        if -float(dt32[worst]) > GAP_FACTOR * median * (1 + _REL_TOL):
+        median = _median_interval(t, positive_only=True)
+        if -worst_dt > GAP_FACTOR * median * (1 + _REL_TOL):
             where = f"data row {worst + 2}"
             if nan_samples:
                 where += " (counting only rows with a time)"
             if not isinstance(what, Path):
                 where += " of the files joined in time order"
             raise ScenarioError(
-                f"{what}: the time goes back by {-float(dt32[worst]):g} s at {where} "
+                f"{what}: the time goes back by {-worst_dt:g} s at {where} "
                 f"(from {float(t[worst])!r} to {float(t[worst + 1])!r} s after the start; median "
                 f"interval {median:g} s): a clock reset, a repeated hour of naive local time at a "
                 "daylight-saving change, or data pasted twice? Sorting would interleave two "
@@ -380,9 +379,8 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         t[:] = t[order]                  # in place: one temporary at a time
         v[:] = v[order]
         del order
-        dt32 = _intervals32(t)
+        dup_idx = _interval_scan(t)[3]
     # rule 3: duplicate timestamps (the later rows of a run of equal times)
-    dup_idx = np.flatnonzero(dt32 == 0) + 1
     duplicates, conflicting = int(dup_idx.size), 0
     if duplicates:
         run_start = np.concatenate(([True], np.diff(dup_idx) != 1))
@@ -393,13 +391,11 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         keep[dup_idx] = False
         t, v = _compact(t, v, keep)
         del keep
-        dt32 = _intervals32(t)
     del dup_idx
     # rule 4: median sampling interval (timestamps of NaN rows included)
     if t.size < 2:
         raise ScenarioError(f"{what}: a single sample: at least two are needed; {ACCEPTED}")
-    median = _median_interval(dt32)
-    del dt32
+    median = _median_interval(t)
     if not (MIN_INTERVAL_S * (1 - _REL_TOL) <= median <= MAX_INTERVAL_S * (1 + _REL_TOL)):
         raise ScenarioError(f"{what}: median sampling interval {median:g} s: must be within "
                             f"[{MIN_INTERVAL_S:g}, {MAX_INTERVAL_S:g}] s (resample the recording)")
@@ -445,18 +441,67 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
                 impossible_samples=impossible, gap_index=gap_idx)
 
 
-def _intervals32(t: np.ndarray) -> np.ndarray:
-    """t[i+1] - t[i] in single precision, computed block-wise (n-1 values)."""
-    out = np.empty(t.size - 1, dtype=np.float32)
-    for a in range(0, t.size - 1, _BLOCK):
-        out[a:a + _BLOCK] = np.diff(t[a:a + _BLOCK + 1])
-    return out
+def _intervals32_blocks(t: np.ndarray, block: int = _BLOCK) -> Iterator[tuple[int, np.ndarray]]:
+    """(start, t[i+1] - t[i] in single precision) block by block: the n-1 intervals without
+    holding them all (4 B/sample)."""
+    for a in range(0, t.size - 1, block):
+        yield a, np.diff(t[a:a + block + 1]).astype(np.float32)
 
 
-def _median_interval(dt32: np.ndarray) -> float:
-    if dt32.size == 0:
+def _interval_scan(t: np.ndarray) -> tuple[int, int, float, np.ndarray]:
+    """Over the single-precision intervals: how many are negative, the first smallest one
+    (index, value [s]) and the indices of the samples whose interval to the previous one is
+    0 (duplicates: int64)."""
+    backward, worst, worst_dt, dups = 0, 0, math.inf, []
+    for a, d in _intervals32_blocks(t):
+        backward += int(np.count_nonzero(d < 0))
+        k = int(np.argmin(d))
+        if d[k] < worst_dt:
+            worst, worst_dt = a + k, float(d[k])
+        dups.append(np.flatnonzero(d == 0) + (a + 1))
+    return backward, worst, worst_dt, np.concatenate(dups).astype(np.int64)
+
+
+def _order_keys(d: np.ndarray, positive_only: bool) -> np.ndarray:
+    """uint32 keys ordered as the float32 values ``d`` (sign bit flipped, negatives' bits
+    inverted); only the positive values' with ``positive_only``."""
+    if positive_only:
+        d = d[d > 0]
+    u = d.view(np.uint32)
+    return np.where(u >= np.uint32(0x80000000), ~u, u | np.uint32(0x80000000))
+
+
+def _key_value(key: int) -> np.float32:
+    """The float32 of an order-preserving key (:func:`_order_keys`)."""
+    u = key ^ 0x80000000 if key & 0x80000000 else ~key & 0xFFFFFFFF
+    return np.array([u], dtype=np.uint32).view(np.float32)[0]
+
+
+def _median_interval(t: np.ndarray, positive_only: bool = False) -> float:
+    """``np.median`` of the single-precision intervals (only the positive ones if
+    ``positive_only``), exactly, rounded to 7 significant digits; NaN if there is none.
+    A two-pass radix selection on the values' bit patterns (16 + 16 bits): memory is a block
+    and a few 65536-bin histograms, not the 4 B/sample array of intervals."""
+    hist = np.zeros(1 << 16, dtype=np.int64)
+    for _, d in _intervals32_blocks(t, _MEDIAN_BLOCK):
+        hist += np.bincount(_order_keys(d, positive_only) >> 16, minlength=1 << 16)
+    n = int(hist.sum())
+    if n == 0:
         return math.nan
-    m = float(np.median(dt32, overwrite_input=True))
+    ranks = sorted({(n - 1) // 2, n // 2})
+    cum = np.cumsum(hist)
+    highs = [int(np.searchsorted(cum, r, side="right")) for r in ranks]
+    low = {h: np.zeros(1 << 16, dtype=np.int64) for h in set(highs)}
+    for _, d in _intervals32_blocks(t, _MEDIAN_BLOCK):
+        keys = _order_keys(d, positive_only)
+        for h, hl in low.items():
+            hl += np.bincount(keys[(keys >> 16) == h] & 0xFFFF, minlength=1 << 16)
+    values = []
+    for r, h in zip(ranks, highs):
+        below = int(cum[h - 1]) if h else 0
+        lo = int(np.searchsorted(np.cumsum(low[h]), r - below, side="right"))
+        values.append(_key_value((h << 16) | lo))
+    m = float(np.median(np.array(values, dtype=np.float32)))
     return float(f"{m:.7g}")
 
 

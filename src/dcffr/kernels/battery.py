@@ -19,10 +19,9 @@ def throughput_sample(p, requested, soc, dt, soc_floor, discharged, charged, at_
     """The running sums after one sample of delivered UPS power ``p`` and ``requested`` [MW]
     at SOC ``soc`` held ``dt`` [s]: discharged and charged terminal energy [MW s], time with
     SOC <= ``soc_floor`` [s] and the discharge requested but not delivered there [MW s]."""
-    if p > 0.0:
-        discharged += p * dt
-    else:
-        charged -= p * dt
+    # branch-free (the sign of p flips at random): adding 0 leaves a sum unchanged
+    discharged += max(p, 0.0) * dt
+    charged += max(-p, 0.0) * dt
     if soc <= soc_floor:
         at_floor += dt
         # discharge only: charging while a discharge of 0 is asked is no shortfall

@@ -16,7 +16,7 @@ from numba import njit, prange
 
 from .battery import throughput_sample
 from .common import FASTMATH
-from .datacenter import O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_SOC
+from .datacenter import O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC
 from .prescribed import O_DEFER_MWH, O_UPS_MEAN
 
 #: accumulator slots of :func:`fold_chunk` (``acc`` rows)
@@ -25,14 +25,16 @@ from .prescribed import O_DEFER_MWH, O_UPS_MEAN
 N_ACC = 10
 BACKLOG_DECADES = (-9.0, 3.0)   #: log bins of the backlog histogram [log10 MWh]
 BACKLOG_BINS_PER_DECADE = 100
+#: record rows of the downsampled series, in the order of ``series``' second axis
+SERIES_ROWS = (O_SOC, O_P_UPS, O_P_DC, O_BACKLOG, O_DEFER)
 #: slots of the energy accumulator (``energy`` rows, :func:`dcffr.kernels.battery.throughput_scan`)
 N_ENERGY = 4
 
 
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def fold_chunk(rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, product, soc_floor,
-               series_rows, bucket_size, acc, ups_hist, backlog_hist, durations, n_durations,
-               energy, soc_range, series):
+               bucket_size, acc, ups_hist, backlog_hist, durations, n_durations, energy,
+               soc_range, series):
     """Fold one chunk of the record (N_REC, lanes, n), samples held ``hold`` [s], into the
     per-lane accumulators (all carried across chunks except ``durations``/``series``).
 
@@ -43,30 +45,27 @@ def fold_chunk(rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, produc
     count; ``clock_s`` is the analysed time at the chunk start. energy (N_ENERGY, lanes): the
     sums of :func:`~dcffr.kernels.battery.throughput_scan` (requested UPS power: the services'
     request less IT's share, ``O_CMD − O_DEFER``, on ``product`` lanes, else the delivered
-    mean); soc_range (2, lanes): SOC min and max. series (lanes, rows, 3, buckets): min, max
-    and mean of the record rows ``series_rows`` over buckets of ``bucket_size`` samples (the
+    mean); soc_range (2, lanes): SOC min and max. series (lanes, 5, 3, buckets): min, max
+    and mean of the record rows SERIES_ROWS over buckets of ``bucket_size`` samples (the
     last may be shorter).
     """
     lanes = rec.shape[1]
     for b in prange(lanes):
         _fold_lane(b, rec, hold, clock_s, p0[b], it0[b], ups_lo[b], ups_hi[b], deferred_mwh,
-                   product[b], soc_floor[b], series_rows, bucket_size, acc, ups_hist,
+                   product[b], soc_floor[b], bucket_size, acc, ups_hist,
                    backlog_hist, durations, n_durations, energy, soc_range, series)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, product, floor,
-               series_rows, bucket_size, acc, ups_hist, backlog_hist, durations, n_durations,
-               energy, soc_range, series):
+               bucket_size, acc, ups_hist, backlog_hist, durations, n_durations, energy,
+               soc_range, series):
     n = hold.shape[0]
     nb_ups = ups_hist.shape[1]
     nb_b = backlog_hist.shape[1]
     lo_dec = BACKLOG_DECADES[0]
-    n_rows = series_rows.size
     span = ups_hi - ups_lo
-    lo = np.empty(n_rows)
-    hi = np.empty(n_rows)
-    total = np.empty(n_rows)
+    log_edge = 10.0 ** lo_dec
     dis, chg, at_floor, short = 0.0, 0.0, 0.0, 0.0
     soc_lo = soc_range[0, b]
     soc_hi = soc_range[1, b]
@@ -86,10 +85,13 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
     for c in range(series.shape[3]):
         a = c * bucket_size
         e = min(a + bucket_size, n)
-        for r in range(n_rows):
-            lo[r] = rec[series_rows[r], b, a]
-            hi[r] = lo[r]
-            total[r] = 0.0
+        # the series' rows as locals (SERIES_ROWS order): soc, p_ups, p_dc, backlog, defer
+        lo0 = hi0 = rec[O_SOC, b, a]
+        lo1 = hi1 = rec[O_P_UPS, b, a]
+        lo2 = hi2 = rec[O_P_DC, b, a]
+        lo3 = hi3 = rec[O_BACKLOG, b, a]
+        lo4 = hi4 = rec[O_DEFER, b, a]
+        sum0 = sum1 = sum2 = sum3 = sum4 = 0.0
         for k in range(a, e):
             h = hold[k]
             # compute service and activity
@@ -97,18 +99,17 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
             backlog_max = max(backlog_max, q)
             if q > deferred_mwh:
                 deferred_time += h
-            if q < 10.0 ** lo_dec:
+            if q < log_edge:
                 kb = 0
             else:
                 kb = 1 + int(math.floor((math.log10(q) - lo_dec) * BACKLOG_BINS_PER_DECADE))
                 kb = min(kb, nb_b - 1)
             backlog_hist[b, kb] += h
             dq = rec[O_DEFER_MWH, b, k]
-            if dq > 0.0:
-                deferred += dq
-            else:
-                caught_up -= dq
-            rebound = max(rebound, rec[O_P_DC, b, k] - p0)
+            deferred += max(dq, 0.0)        # branch-free: the sign flips at random
+            caught_up += max(-dq, 0.0)
+            p_dc = rec[O_P_DC, b, k]
+            rebound = max(rebound, p_dc - p0)
             it_rebound = max(it_rebound, rec[O_P_IT, b, k] - it0)
             u = rec[O_UPS_MEAN, b, k]
             ku = int((u - ups_lo) / span * nb_ups) if span > 0.0 else 0
@@ -132,15 +133,29 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
             soc_lo = min(soc_lo, s)
             soc_hi = max(soc_hi, s)
             # downsampled series
-            for r in range(n_rows):
-                v = rec[series_rows[r], b, k]
-                lo[r] = min(lo[r], v)
-                hi[r] = max(hi[r], v)
-                total[r] += v
-        for r in range(n_rows):
-            series[b, r, 0, c] = lo[r]
-            series[b, r, 1, c] = hi[r]
-            series[b, r, 2, c] = total[r] / (e - a)
+            lo0 = min(lo0, s)
+            hi0 = max(hi0, s)
+            sum0 += s
+            v = rec[O_P_UPS, b, k]
+            lo1 = min(lo1, v)
+            hi1 = max(hi1, v)
+            sum1 += v
+            lo2 = min(lo2, p_dc)
+            hi2 = max(hi2, p_dc)
+            sum2 += p_dc
+            lo3 = min(lo3, q)
+            hi3 = max(hi3, q)
+            sum3 += q
+            v = rec[O_DEFER, b, k]
+            lo4 = min(lo4, v)
+            hi4 = max(hi4, v)
+            sum4 += v
+        m = e - a
+        _bucket(series, b, 0, c, lo0, hi0, sum0 / m)
+        _bucket(series, b, 1, c, lo1, hi1, sum1 / m)
+        _bucket(series, b, 2, c, lo2, hi2, sum2 / m)
+        _bucket(series, b, 3, c, lo3, hi3, sum3 / m)
+        _bucket(series, b, 4, c, lo4, hi4, sum4 / m)
     acc[A_BACKLOG_MAX, b] = backlog_max
     acc[A_DEFERRED_TIME, b] = deferred_time
     acc[A_DEFERRED, b] = deferred
@@ -158,6 +173,13 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
     energy[1, b] += chg / 3600.0
     energy[2, b] += at_floor
     energy[3, b] += short / 3600.0
+
+
+@njit(cache=True, inline="always")
+def _bucket(series, b, r, c, lo, hi, mean):
+    series[b, r, 0, c] = lo
+    series[b, r, 1, c] = hi
+    series[b, r, 2, c] = mean
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..io.frequency import INTERPOLATIONS, FrequencyRecording
-from ..kernels.datacenter import (O_BACKLOG, O_DEFER, O_P_COOL, O_P_DC, O_P_IT, O_P_UPS, O_SOC,
+from ..kernels.datacenter import (O_BACKLOG, O_P_COOL, O_P_DC, O_P_IT, O_SOC,
                                   P_DELAY_STEPS, P_STRATEGY, STRATEGIES)
 from ..kernels import replay_stats as K
 from ..models.datacenter import DataCenter
@@ -202,10 +202,10 @@ class _Stats:
         lanes, n = r.shape[1], hold.size
         dur = np.empty((lanes, n))
         count = np.zeros(lanes, dtype=np.int64)
-        out = np.empty((lanes, series.rows.size, 3, -(-n // series.size)))
+        out = np.empty((lanes, len(K.SERIES_ROWS), 3, -(-n // series.size)))
         K.fold_chunk(r, hold, self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi,
                      DEFERRED_WORK_MWH, self.product, tally.floor + SOC_FLOOR_TOLERANCE,
-                     series.rows, series.size, self.acc, self.ups_time, self.backlog_time, dur,
+                     series.size, self.acc, self.ups_time, self.backlog_time, dur,
                      count, tally.energy, tally.soc_range, out)
         for b in range(lanes):
             self.durations[b].add(dur[b, :count[b]])
@@ -256,17 +256,12 @@ class _Buckets:
     """Downsampled time series: per bucket of ``size`` samples the min / max / mean of the
     frequency and of each lane's SOC, UPS power, site power and backlog."""
 
-    SIGNALS = (("soc", O_SOC), ("p_ups_mw", O_P_UPS), ("p_dc_mw", O_P_DC),
-               ("backlog_mwh", O_BACKLOG), ("it_reduction_mw", O_DEFER))
+    SIGNALS = ("soc", "p_ups_mw", "p_dc_mw", "backlog_mwh", "it_reduction_mw")   # SERIES_ROWS
 
     def __init__(self, size: int, prefixes: list[str]):
         self.size = size
         self.prefixes = prefixes
         self.parts: list[dict] = []
-
-    @property
-    def rows(self) -> np.ndarray:
-        return np.array([j for _, j in self.SIGNALS], dtype=np.int64)
 
     def add(self, t: np.ndarray, f_min: np.ndarray, f_max: np.ndarray,
             stats: np.ndarray) -> None:
@@ -274,7 +269,7 @@ class _Buckets:
         (lanes, rows, 3, buckets) statistics of :meth:`_Stats.add`."""
         cols = {"time_s": t[::self.size], "frequency_hz_min": f_min, "frequency_hz_max": f_max}
         for b, prefix in enumerate(self.prefixes):
-            for i, (name, _) in enumerate(self.SIGNALS):
+            for i, name in enumerate(self.SIGNALS):
                 for k, what in enumerate(("min", "max", "mean")):
                     cols[f"{prefix}{name}_{what}"] = stats[b, i, k]
         self.parts.append(cols)
