@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -482,3 +483,26 @@ def test_real_one_day_recording():
     grid = grid[grid <= rec.duration_s]
     outside = np.abs(rec.frequency_at(grid) - 50.0) > 0.015
     assert 100.0 * outside.mean() == pytest.approx(manifest["pct_outside_0.015"], abs=0.01)
+
+
+def test_median_interval_by_radix_selection_equals_numpy_median(monkeypatch):
+    """The block-wise radix selection gives np.median of the whole float32 interval array
+    exactly (rounded to 7 digits as before): odd and even counts, negative and zero intervals,
+    the positive-only median of an out-of-order file; the interval scan as the array's."""
+    import dcffr.io.frequency as fr
+    monkeypatch.setattr(fr, "_BLOCK", 1000)
+    rng = np.random.default_rng(5)
+    for trial in range(100):
+        n = int(rng.integers(2, 5000))
+        steps = [np.full(n, 1.0), rng.choice([0.0, 0.5, 1.0, 1.0, 2.0], n),
+                 rng.normal(1.0, 0.7, n), rng.exponential(0.013, n)][trial % 4]
+        t = np.cumsum(steps) + (1e6 if trial % 4 == 3 else 0.0)
+        d32 = np.diff(t).astype(np.float32)
+        for positive, sel in ((False, d32), (True, d32[d32 > 0])):
+            want = float(f"{float(np.median(sel)):.7g}") if sel.size else math.nan
+            got = fr._median_interval(t, positive_only=positive)
+            assert got == want or (math.isnan(got) and math.isnan(want))
+        backward, worst, worst_dt, dups = fr._interval_scan(t)
+        assert backward == np.count_nonzero(d32 < 0) and worst == np.argmin(d32)
+        assert worst_dt == float(d32[worst])
+        np.testing.assert_array_equal(dups, np.flatnonzero(d32 == 0) + 1)

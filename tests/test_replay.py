@@ -305,3 +305,19 @@ def test_replay_of_a_product_site_chunks_like_one_pass():
     assert whole.summaries[0]["energy_discharged_mwh"] > 0.0
     for key in ("energy_discharged_mwh", "soc_min", "activation_time_s"):
         assert parts.summaries[0][key] == pytest.approx(whole.summaries[0][key], rel=1e-12)
+
+
+def test_value_counts_match_numpy_on_the_whole_multiset():
+    """ValueCounts (activation durations kept as distinct values and counts) gives
+    np.percentile's linear percentiles, the mean and the max of all values fed in chunks."""
+    from dcffr.replay.run import ValueCounts
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        x = np.round(rng.exponential(5.0, int(rng.integers(1, 60))), int(rng.integers(0, 3)))
+        counts = ValueCounts()
+        for part in np.array_split(x, int(rng.integers(1, 5))):
+            counts.add(part)
+        for q in (0, 1, 37.3, 50, 95, 99, 100):
+            assert counts.percentile(q) == np.percentile(x, q)
+        assert counts.mean() == pytest.approx(x.mean(), rel=1e-12) and counts.max() == x.max()
+    assert ValueCounts().percentile(50) == 0.0 and ValueCounts().mean() == 0.0

@@ -2,8 +2,9 @@
 
 :func:`fold_chunk` folds one chunk of the prescribed kernel's record (N_REC, lanes, n) into
 every per-lane accumulator at once — compute service and activity, UPS energy throughput and
-the SOC range, the downsampled time series — in a single read of the record, lanes side by
-side on the cores (``prange``; the GIL is released). :func:`fold_frequency` does the same for
+the SOC range, the downsampled time series — in a single read of the record, for a range of
+lanes (the GIL is released: the caller's threads take blocks of lanes side by side; a
+``prange`` team started per chunk had cost 10–25 ms per chunk on the loaded host). :func:`fold_frequency` does the same for
 the lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``.
 """
 
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .battery import throughput_sample
 from .common import FASTMATH
@@ -31,12 +32,13 @@ SERIES_ROWS = (O_SOC, O_P_UPS, O_P_DC, O_BACKLOG, O_DEFER)
 N_ENERGY = 4
 
 
-@njit(cache=True, parallel=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def fold_chunk(rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, product, soc_floor,
-               bucket_size, acc, ups_hist, backlog_hist, durations, n_durations, energy,
-               soc_range, series):
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def fold_chunk(lane_lo, lane_hi, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh,
+               product, soc_floor, bucket_size, acc, ups_hist, backlog_hist, durations,
+               n_durations, energy, soc_range, series):
     """Fold one chunk of the record (N_REC, lanes, n), samples held ``hold`` [s], into the
-    per-lane accumulators (all carried across chunks except ``durations``/``series``).
+    per-lane accumulators of lanes ``lane_lo..lane_hi-1`` (all carried across chunks except
+    ``durations``/``series``).
 
     acc (N_ACC, lanes): A_* slots; ups_hist (lanes, bins): time [s] per uniform bin of the
     mean UPS power on [ups_lo, ups_hi] (clipped into it); backlog_hist (lanes, 2 + decades ×
@@ -49,8 +51,7 @@ def fold_chunk(rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, produc
     and mean of the record rows SERIES_ROWS over buckets of ``bucket_size`` samples (the
     last may be shorter).
     """
-    lanes = rec.shape[1]
-    for b in prange(lanes):
+    for b in range(lane_lo, lane_hi):
         _fold_lane(b, rec, hold, clock_s, p0[b], it0[b], ups_lo[b], ups_hi[b], deferred_mwh,
                    product[b], soc_floor[b], bucket_size, acc, ups_hist,
                    backlog_hist, durations, n_durations, energy, soc_range, series)

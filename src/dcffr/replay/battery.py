@@ -585,9 +585,10 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 
 
-def _pool() -> ThreadPoolExecutor:
-    """Threads of the per-variant ageing scans, one per core numba uses; one pool per process
-    (a forked worker inherits the parent's pool object but not its threads)."""
+def pool() -> ThreadPoolExecutor:
+    """Threads of the per-variant scans (ageing, the replay's lane blocks), one per core numba
+    uses; one pool per process (a forked worker inherits the parent's pool object but not its
+    threads)."""
     pid = os.getpid()
     if pid not in _POOLS:
         _POOLS[pid] = ThreadPoolExecutor(max_workers=numba.get_num_threads())
@@ -640,20 +641,25 @@ class BatteryTally:
         self.add_cycling(s, dt, temp)
 
     def add_cycling(self, soc: np.ndarray, interval_s: np.ndarray,
-                    temperature_c: np.ndarray) -> None:
+                    temperature_c: np.ndarray, variants: range | None = None) -> None:
         """The cycling and ageing part of :meth:`add` alone, on checked input: ``soc``
-        (variants, n), ``interval_s`` (n,), ``temperature_c`` (1,) or (n,). The replay folds
-        the energy sums and the SOC range into :attr:`energy` and :attr:`soc_range` in its
-        own single pass over the record (:func:`dcffr.kernels.replay_stats.fold_chunk`)."""
+        (variants, n), ``interval_s`` (n,), ``temperature_c`` (1,) or (n,). ``variants``: only
+        these, one after the other on the calling thread (default: all, side by side on the
+        cores). The replay folds the energy sums and the SOC range into :attr:`energy` and
+        :attr:`soc_range` in its own single pass over the record
+        (:func:`dcffr.kernels.replay_stats.fold_chunk`)."""
         def one(v):
             row = np.ascontiguousarray(soc[v])
             self._rainflow[v].add(row)
             self._ageing[v].add(row, interval_s, temperature_c)
+        if variants is not None:
+            for v in variants:
+                one(v)
         # several variants side by side on the cores (their compiled scans release the GIL)
-        if self.variants == 1:
+        elif self.variants == 1:
             one(0)
         else:
-            list(_pool().map(one, range(self.variants)))
+            list(pool().map(one, range(self.variants)))
 
     def summary(self) -> list[dict]:
         """One flat dict per variant, keys with their unit: the entries of

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import numba
 import numpy as np
 import pandas as pd
 
@@ -27,7 +28,7 @@ from ..params import ScenarioError
 from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
 from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
-from .battery import SOC_FLOOR_TOLERANCE, BatteryTally
+from .battery import SOC_FLOOR_TOLERANCE, BatteryTally, pool
 from .delivery import DeliveryTally
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
@@ -125,6 +126,13 @@ def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
     return hold, df
 
 
+def _lane_blocks(lanes: int) -> list[range]:
+    """Contiguous blocks of lanes, one per core numba uses (at most one per lane)."""
+    k = max(1, min(numba.get_num_threads(), lanes))
+    edges = np.linspace(0, lanes, k + 1).round().astype(int)
+    return [range(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
 class ValueCounts:
     """A multiset of floats kept as its distinct values and their counts, fed chunk by chunk:
     exact mean, max and percentiles (numpy's default linear rule) in memory bounded by the
@@ -196,17 +204,27 @@ class _Stats:
         self.clock_s = 0.0
 
     def add(self, r: np.ndarray, hold: np.ndarray, held_s: float, tally: BatteryTally,
-            series: "_Buckets") -> np.ndarray:
-        """Fold one chunk of the record (``held_s``: the sum of ``hold``); returns the
+            series: "_Buckets", temperature_c: np.ndarray) -> np.ndarray:
+        """Fold one chunk of the record (``held_s``: the sum of ``hold``) and feed the
+        tally's cycling and ageing, blocks of lanes side by side on the cores; returns the
         chunk's (lanes, rows, 3, buckets) min / max / mean of the series' rows."""
         lanes, n = r.shape[1], hold.size
         dur = np.empty((lanes, n))
         count = np.zeros(lanes, dtype=np.int64)
         out = np.empty((lanes, len(K.SERIES_ROWS), 3, -(-n // series.size)))
-        K.fold_chunk(r, hold, self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi,
-                     DEFERRED_WORK_MWH, self.product, tally.floor + SOC_FLOOR_TOLERANCE,
-                     series.size, self.acc, self.ups_time, self.backlog_time, dur,
-                     count, tally.energy, tally.soc_range, out)
+        floor = tally.floor + SOC_FLOOR_TOLERANCE
+
+        def block(lanes_range):
+            K.fold_chunk(lanes_range.start, lanes_range.stop, r, hold, self.clock_s, self.p0,
+                         self.it0, self.ups_lo, self.ups_hi, DEFERRED_WORK_MWH, self.product,
+                         floor, series.size, self.acc, self.ups_time, self.backlog_time, dur,
+                         count, tally.energy, tally.soc_range, out)
+            tally.add_cycling(r[O_SOC], hold, temperature_c, lanes_range)
+        blocks = _lane_blocks(lanes)
+        if len(blocks) == 1:
+            block(blocks[0])
+        else:
+            list(pool().map(block, blocks))
         for b in range(lanes):
             self.durations[b].add(dur[b, :count[b]])
         self.clock_s += held_s
@@ -342,8 +360,7 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         f_min, f_max = np.empty(-(-f.size // size)), np.empty(-(-f.size // size))
         K.fold_frequency(f, hold, recording.nominal_hz, ABS_DF_BIN_HZ, abs_time, size, f_min,
                          f_max)
-        series.add(t, f_min, f_max, stats.add(r, hold, held, tally, series))
-        tally.add_cycling(r[O_SOC], hold, temperature)
+        series.add(t, f_min, f_max, stats.add(r, hold, held, tally, series, temperature))
         if delivery.lanes:
             delivery.add(t, f, hold, r[O_P_DC], r[O_SOC], r[O_P_IT] + r[O_P_COOL],
                          r[O_BACKLOG], None if prices is None else prices.at(t))
