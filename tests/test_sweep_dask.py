@@ -13,6 +13,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 import cloudpickle  # noqa: E402  (installed with distributed)
+import dask  # noqa: E402
 
 from dcffr.sweep import load_sweep, run_sweep  # noqa: E402
 
@@ -56,8 +57,12 @@ def test_scheduler_address_and_a_killed_worker(sweep_and_reference):
     from distributed import LocalCluster
 
     marker = tmp / "killed.marker"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+    # generous comm timeouts: on a loaded CI host (two test processes on two cores) the client
+    # once lost the scheduler while the killed worker's nanny restarted it (default 30 s)
+    with dask.config.set({"distributed.comm.timeouts.connect": "120s",
+                          "distributed.comm.timeouts.tcp": "120s"}), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None) as cluster:
         hook = functools.partial(kill_worker_once, str(marker), 3)
         summary = run_sweep(spec, tmp / "dask", scheduler=cluster.scheduler_address, chunk_size=4,
                             progress=False, verbose=False, _chunk_hook=hook)
