@@ -189,7 +189,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                                 "revenue needs [[datacenter.control.service]])")
     recording = read_frequency(args.trace, time_column=args.time_column,
                                frequency_column=args.frequency_column, unit=args.unit,
-                               nominal_hz=args.nominal, gaps=args.gaps)
+                               nominal_hz=args.nominal, gaps=args.gaps,
+                               temperature_column=args.temperature_column)
     prices = None if args.prices is None else read_prices(args.prices, recording)
     result = replay(recording, sites, interpolation=args.interpolation,
                     temperature_c=args.temperature_c, chemistry=args.chemistry, prices=prices)
@@ -323,16 +324,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--gaps", default="skip", choices=("skip", "hold", "fail"),
                     help="skip (default): state carried across, gap time in no statistic")
     rp.add_argument("--interpolation", default="hold", choices=("hold", "linear"))
-    rp.add_argument("--temperature-c", type=float, default=25.0,
-                    help="cell temperature [°C], constant (default 25)")
+    temp = rp.add_mutually_exclusive_group()
+    temp.add_argument("--temperature-c", type=float, default=None,
+                      help="cell temperature [°C], constant, -40 to 80 (default 25)")
+    temp.add_argument("--temperature-column", default=None, metavar="NAME",
+                      help="cell temperature [°C] per sample from this column of the trace "
+                      "(every kept sample needs a value within -40 to 80 °C); summary.json's "
+                      "temperature_c is then its time-weighted mean")
     rp.add_argument("--chemistry", default="lfp", choices=("lfp", "nmc"))
     rp.add_argument("--battery-cost", type=float, default=None,
                     help="battery cost per kWh of capacity lost (needs --currency)")
     rp.add_argument("--currency", default=None, help="currency of the money figures")
     rp.add_argument("--prices", default=None,
                     help="availability prices CSV, columns time (s from the trace start, or "
-                    "ISO-8601) and price_per_mw_h (held to the next row); needs --battery-cost "
-                    "and --currency: availability revenue and net value per year")
+                    "ISO-8601) and price_per_mw_h for all services, or one "
+                    "price_per_mw_h_<product id> per contracted product (each held to the next "
+                    "row); needs --battery-cost and --currency: availability revenue (per "
+                    "service) and net value per year")
     rp.add_argument("--contracted-mw", default=None,
                     help="levels of the first service's contracted MW, 'a,b,c' or "
                     "'start:stop:count': each level is one variant of every site, all replayed "

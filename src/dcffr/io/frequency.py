@@ -15,8 +15,8 @@ Input
     :data:`FREQUENCY_NAMES`, compared lower-case with spaces, ``-`` and brackets as ``_``) or
     given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: 16 MB
     chunks cut at line ends, each parsed by ``pyarrow.csv.read_csv``; Parquet: by row group),
-    so only float64 time and frequency (16 B/sample) and float32 intervals (4 B/sample) are
-    held, never a column of timestamp strings.
+    so only float64 time and frequency (16 B/sample; 24 with a temperature column) and
+    float32 intervals (4 B/sample) are held, never a column of timestamp strings.
 
 Unit (``unit = "hz" | "mhz" | "hz-deviation" | "mhz-deviation"``, default ``"hz"``)
     The unit is detected from the values of each file and must agree with ``unit``: absolute
@@ -58,6 +58,12 @@ Rules per sample (counts in the result and in :meth:`FrequencyRecording.summary`
        carries its state across a gap unchanged and leaves the gap's time out of every
        statistic. ``"hold"``: the gaps are listed but the recording is one segment, the last
        value held across each gap. ``"fail"``: a gap raises.
+    7. *Temperature* (only with ``temperature_column=``, cell temperature in °C, never found
+       by name): it travels with its row through rules 1–6 (a dropped row drops its
+       temperature; of duplicates the first row's is kept; sorted with its time). Every kept
+       sample must have a finite temperature within [-40, 80] °C; otherwise the recording is
+       refused with the count and the first time (no sample is dropped or filled for a
+       missing temperature: that would change the frequency samples).
 
 Several files are one recording: ordered by their first timestamp, each must start at or after
 the previous one's last timestamp (equal = a boundary duplicate, rule 3; earlier = overlap,
@@ -104,6 +110,7 @@ NOMINAL_BAND_HZ = 1.0          #: the median must be within this of the nominal 
 IMPOSSIBLE_BAND_HZ = 5.0       #: a sample outside nominal ± this is impossible [Hz]
 GAP_FACTOR = 2.0               #: an interval longer than this × the median is a gap
 MIN_INTERVAL_S, MAX_INTERVAL_S = 0.01, 60.0   #: accepted median sampling interval [s]
+TEMPERATURE_RANGE_C = (-40.0, 80.0)   #: accepted cell temperature of a temperature column [°C]
 ACCEPTED = ("accepted: a CSV (UTF-8; ',', ';' or tab separated; may be gzip-compressed) or "
             "Parquet file with a time column (seconds, or ISO-8601 timestamps with or without a "
             "zone offset) and a numeric frequency column, at least two samples")
@@ -154,6 +161,9 @@ class FrequencyRecording:
     sources: tuple[SourceFile, ...] = ()
     #: int64 index of the last sample before each gap (gap k starts at time_s[gap_index[k]])
     gap_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
+    #: float64 cell temperature of each sample [°C] (``temperature_column=``), else None
+    temperature_c: np.ndarray | None = field(default=None, repr=False)
+    temperature_column: str | None = None
 
     @property
     def samples(self) -> int:
@@ -269,12 +279,15 @@ def frequency_profile(time_s, frequency_hz, *,
 def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
                    time_column: str | None = None, frequency_column: str | None = None,
                    unit: str = "hz", nominal_hz: float | None = None,
-                   gaps: str = "skip") -> FrequencyRecording:
+                   gaps: str = "skip",
+                   temperature_column: str | None = None) -> FrequencyRecording:
     """Read one recording from one file or several consecutive files (CSV or Parquet).
 
     ``unit`` is what the frequency column holds (one of :data:`UNITS`); ``nominal_hz`` is
-    detected (50/60) when None; ``gaps`` is ``"skip"``, ``"hold"`` or ``"fail"``. All rules
-    and what the result holds: module docstring and ``docs/frequency-data.md``.
+    detected (50/60) when None; ``gaps`` is ``"skip"``, ``"hold"`` or ``"fail"``;
+    ``temperature_column`` names a column of cell temperatures [°C] carried with each sample
+    (rule 7). All rules and what the result holds: module docstring and
+    ``docs/frequency-data.md``.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -293,7 +306,7 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
         raise ScenarioError(f"unit = {unit!r}: a deviation does not tell the nominal frequency; "
                             "give nominal_hz (CLI: --nominal 50 or 60)")
 
-    readers = [_open(p, time_column, frequency_column) for p in paths]
+    readers = [_open(p, time_column, frequency_column, temperature_column) for p in paths]
     kinds = {r.kind for r in readers}
     if len(kinds) > 1:
         listed = "; ".join(f"{r.path}: {_KIND_TEXT[r.kind]}" for r in readers)
@@ -301,12 +314,12 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
                             "in all files")
     readers.sort(key=lambda r: r.first)
     origin = readers[0].first
-    buf = _Buffer(sum(r.rows_estimate for r in readers))
+    buf = _Buffer(sum(r.rows_estimate for r in readers), temperature_column is not None)
     sources, nominal, nominal_source, previous = [], None, None, None
     for r in readers:
         a = buf.n
-        for t_native, v in r.batches():
-            buf.append(t_native, v, origin, r.kind)
+        for t_native, v, *temp in r.batches():
+            buf.append(t_native, v, origin, r.kind, *temp)
         t, v = buf.t[a:buf.n], buf.v[a:buf.n]
         if t.size == 0:
             raise ScenarioError(f"{r.path}: empty (no data rows); {ACCEPTED}")
@@ -336,9 +349,12 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
     start = None if readers[0].kind == "seconds" else _timestamp(origin, shift, readers[0].kind)
     t_final, f_final = rec.pop("t"), rec.pop("v")
     t_final.flags.writeable = f_final.flags.writeable = False
+    temp = rec.pop("extra")
+    temp = _check_temperature(what, t_final, temp[0], temperature_column, start) if temp else None
     return FrequencyRecording(time_s=t_final, frequency_hz=f_final, nominal_hz=nominal,
                               nominal_source=nominal_source, unit=unit, gap_policy=gaps,
-                              start=start, sources=tuple(sources), **rec)
+                              start=start, sources=tuple(sources), temperature_c=temp,
+                              temperature_column=temperature_column, **rec)
 
 
 # ---------------------------------------------------------------------------------------
@@ -348,12 +364,13 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
 
 def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
     t, v = buf.t[:buf.n], buf.v[:buf.n]
+    extra = [] if buf.w is None else [buf.w[:buf.n]]     # the temperature, carried along
     rows = int(t.size)
     # rule 1 (time part): rows without a usable time
     keep = np.isfinite(t)
     nan_samples = rows - int(np.count_nonzero(keep))
     if nan_samples:
-        t, v = _compact(t, v, keep)
+        t, v, *extra = _compact(t, v, keep, *extra)
     del keep
     if t.size < 2:
         raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; "
@@ -379,6 +396,8 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         order = np.argsort(t, kind="stable")
         t[:] = t[order]                  # in place: one temporary at a time
         v[:] = v[order]
+        for x in extra:
+            x[:] = x[order]
         del order
         dt32 = _intervals32(t)
     # rule 3: duplicate timestamps (the later rows of a run of equal times)
@@ -391,7 +410,7 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         conflicting = int(np.count_nonzero(~same))
         keep = np.ones(t.size, dtype=bool)
         keep[dup_idx] = False
-        t, v = _compact(t, v, keep)
+        t, v, *extra = _compact(t, v, keep, *extra)
         del keep
         dt32 = _intervals32(t)
     del dup_idx
@@ -414,7 +433,7 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         impossible += int(np.count_nonzero(finite & ~ok))
         keep[a:a + _BLOCK] = ok
     if nan_v or impossible:
-        t, v = _compact(t, v, keep)
+        t, v, *extra = _compact(t, v, keep, *extra)
     del keep
     if t.size < 2:
         raise ScenarioError(f"{what}: {t.size} valid sample(s): at least two are needed; "
@@ -438,8 +457,8 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
     # the buffer may be larger than the rows read (an estimate): its untouched tail is never
     # paged in, so the result stays a view; copy only when many rows read were dropped
     if buf.n > 1.25 * t.size:
-        t, v = t.copy(), v.copy()
-    return dict(t=t, v=v, shift_s=shift, sampling_interval_s=median, gaps=gap_list,
+        t, v, extra = t.copy(), v.copy(), [x.copy() for x in extra]
+    return dict(t=t, v=v, extra=extra, shift_s=shift, sampling_interval_s=median, gaps=gap_list,
                 rows_read=rows, nan_samples=nan_samples + nan_v, out_of_order_samples=backward,
                 duplicate_timestamps=duplicates, conflicting_duplicates=conflicting,
                 impossible_samples=impossible, gap_index=gap_idx)
@@ -460,15 +479,18 @@ def _median_interval(dt32: np.ndarray) -> float:
     return float(f"{m:.7g}")
 
 
-def _compact(t, v, keep):
-    """t[keep], v[keep] written in place over the leading part (block-wise, no full copies)."""
+def _compact(t, v, keep, *more):
+    """t[keep], v[keep] (and each of ``more``) written in place over the leading part
+    (block-wise, no full copies)."""
     w = 0
     for a in range(0, t.size, _BLOCK):
         k = keep[a:a + _BLOCK]
         tb, vb = t[a:a + _BLOCK][k], v[a:a + _BLOCK][k]
+        for x in more:
+            x[w:w + tb.size] = x[a:a + _BLOCK][k]
         t[w:w + tb.size], v[w:w + tb.size] = tb, vb
         w += tb.size
-    return t[:w], v[:w]
+    return (t[:w], v[:w], *(x[:w] for x in more))
 
 
 def _nan_bounds(t) -> tuple[float, float]:
@@ -578,13 +600,14 @@ _KIND_TEXT = {"seconds": "time in seconds", "naive": "timestamps without a zone 
 class _Buffer:
     """Growable float64 (time, value) arrays, pre-sized from the files' row estimates."""
 
-    def __init__(self, capacity: int):
+    def __init__(self, capacity: int, temperature: bool = False):
         capacity = max(int(capacity), 1024)
         self.t = np.empty(capacity, dtype=np.float64)
         self.v = np.empty(capacity, dtype=np.float64)
+        self.w = np.empty(capacity, dtype=np.float64) if temperature else None
         self.n = 0
 
-    def append(self, t_native, v: np.ndarray, origin, kind: str) -> None:
+    def append(self, t_native, v: np.ndarray, origin, kind: str, w=None) -> None:
         """Append one batch: native time (float seconds, or int64 ns and a missing mask) is
         written as float64 seconds from ``origin`` straight into the buffer."""
         end = self.n + v.size
@@ -592,6 +615,8 @@ class _Buffer:
             capacity = max(end, int(self.t.size * 1.5))
             self.t = np.resize(self.t, capacity)       # one array at a time: bounded peak
             self.v = np.resize(self.v, capacity)
+            if self.w is not None:
+                self.w = np.resize(self.w, capacity)
         t_out = self.t[self.n:end]
         if kind == "seconds":
             np.subtract(t_native, origin, out=t_out)
@@ -602,6 +627,8 @@ class _Buffer:
             if missing is not None:
                 t_out[missing] = np.nan
         self.v[self.n:end] = v
+        if self.w is not None:
+            self.w[self.n:end] = w
         self.n = end
 
 
@@ -627,19 +654,54 @@ def _normalise(name: str) -> str:
     return name.strip("_")
 
 
+def _pick_temperature(path, names: list[str], given: str | None, taken) -> str | None:
+    """The temperature column (only when named: never found by name)."""
+    if given is None:
+        return None
+    column = _pick_column(path, names, given, (), "temperature", "temperature_column")
+    if column in taken:
+        raise ScenarioError(f"{path}: temperature_column = {given!r} is also the time or "
+                            "frequency column: name the temperature column")
+    return column
+
+
+def _check_temperature(what, t: np.ndarray, temp: np.ndarray, column: str,
+                       start: pd.Timestamp | None) -> np.ndarray:
+    """Rule 7: every kept sample has a finite temperature within TEMPERATURE_RANGE_C [°C]."""
+    lo, hi = TEMPERATURE_RANGE_C
+    bad = ~((temp >= lo) & (temp <= hi))           # NaN is bad too
+    n_bad = int(np.count_nonzero(bad))
+    if n_bad:
+        k = int(np.argmax(bad))
+        when = f"time_s = {float(t[k])!r}"
+        if start is not None:
+            when += f" ({(start + pd.Timedelta(seconds=float(t[k]))).isoformat()})"
+        finite = temp[np.isfinite(temp)]
+        hint = (" (kelvin? subtract 273.15)" if finite.size and np.median(finite) > 200.0
+                else "")
+        raise ScenarioError(f"{what}: temperature column {column!r}: {n_bad} of {temp.size} "
+                            f"samples are missing (NaN) or outside [{lo:g}, {hi:g}] °C, the "
+                            f"first at {when}: {float(temp[k])!r}{hint}; the cell temperature "
+                            "must be given for every sample")
+    temp.flags.writeable = False
+    return temp
+
+
 def _pick_column(path, names: list[str], given: str | None, candidates, what: str,
-                 option: str) -> str:
+                 option: str, exclude=()) -> str:
     flag = f"{option}=NAME (CLI --{option.replace('_', '-')} NAME)"
     if given is not None:
         if given in names:
             return given
         raise ScenarioError(f"{path}: no column {given!r} ({option}); the columns are {names}")
-    hits = [n for n in names if _normalise(n) in candidates]
+    hits = [n for n in names if _normalise(n) in candidates and n not in exclude]
     if len(hits) == 1:
         return hits[0]
     if len(hits) > 1:
         raise ScenarioError(f"{path}: several {what} columns {hits}: choose one with {flag}")
-    raise ScenarioError(f"{path}: no {what} column among {names}; recognised names: "
+    taken = [n for n in names if _normalise(n) in candidates and n in exclude]
+    note = f" ({taken[0]!r} is the temperature column)" if taken else ""
+    raise ScenarioError(f"{path}: no {what} column among {names}{note}; recognised names: "
                         f"{', '.join(candidates)}, or give {flag}; {ACCEPTED}")
 
 
@@ -648,9 +710,15 @@ class _Reader:
     block by block with :meth:`batches` yielding (native time, float64 values)."""
 
     path: Path
+    temperature_column: str | None
     kind: str                 # "seconds" | "naive" | "utc"
     first: float | int        # first time: seconds, or int ns since the epoch (naive: as written)
     rows_estimate: int
+
+    def columns(self) -> list[str]:
+        """The columns read: time, frequency and the temperature column if any."""
+        return [self.time_column, self.frequency_column] + (
+            [] if self.temperature_column is None else [self.temperature_column])
 
     def _time_kind(self, typ: pa.DataType, sample: pa.Array | None) -> str:
         if pa.types.is_integer(typ) or pa.types.is_floating(typ):
@@ -717,7 +785,7 @@ class _CsvReader(_Reader):
     (multi-threaded; ~4x faster than its streaming reader here). One record per line: a quoted
     field with a line break inside is not supported."""
 
-    def __init__(self, path: Path, time_column, frequency_column):
+    def __init__(self, path: Path, time_column, frequency_column, temperature_column=None):
         self.path, self.string_time = path, False
         self.compression = "gzip" if _magic(path, 2) == b"\x1f\x8b" else None
         head = self._head()
@@ -728,10 +796,13 @@ class _CsvReader(_Reader):
         header = lines[0].lstrip("\ufeff")
         self.delimiter = max((",", ";", "\t"), key=header.count)     # ',' when there is none
         self.names = next(csv.reader([header], delimiter=self.delimiter))
+        taken = (temperature_column,)      # a named temperature column is not found by name
         self.time_column = _pick_column(path, self.names, time_column, TIME_NAMES, "time",
-                                        "time_column")
+                                        "time_column", taken)
         self.frequency_column = _pick_column(path, self.names, frequency_column, FREQUENCY_NAMES,
-                                             "frequency", "frequency_column")
+                                             "frequency", "frequency_column", taken)
+        self.temperature_column = _pick_temperature(path, self.names, temperature_column,
+                                                    (self.time_column, self.frequency_column))
         if len(set(self.names)) != len(self.names):
             raise ScenarioError(f"{path}: repeated column names in the header {self.names}")
         start = head.find(b"\n") + 1
@@ -756,6 +827,8 @@ class _CsvReader(_Reader):
 
     def _parse(self, data: bytes, time_type) -> pa.Table:
         types = {self.frequency_column: pa.float64()}
+        if self.temperature_column is not None:
+            types[self.temperature_column] = pa.float64()
         if time_type is not None:
             types[self.time_column] = time_type
         try:
@@ -764,7 +837,7 @@ class _CsvReader(_Reader):
                 read_options=pacsv.ReadOptions(column_names=self.names, use_threads=True),
                 parse_options=pacsv.ParseOptions(delimiter=self.delimiter),
                 convert_options=pacsv.ConvertOptions(
-                    include_columns=[self.time_column, self.frequency_column], column_types=types,
+                    include_columns=self.columns(), column_types=types,
                     strings_can_be_null=True))
         except pa.ArrowInvalid as exc:
             raise self._error(exc) from None
@@ -783,6 +856,9 @@ class _CsvReader(_Reader):
             return ScenarioError(f"{self.path}: frequency column {self.frequency_column!r} is not "
                                  f"numeric ({msg}); accepted: decimal numbers with a '.' point, "
                                  "empty or NaN for a missing value")
+        if column is not None and column == self.temperature_column:
+            return ScenarioError(f"{self.path}: temperature column {column!r} is not numeric "
+                                 f"({msg}); accepted: °C as decimal numbers with a '.' point")
         return ScenarioError(f"{self.path}: cannot be read as CSV ({msg}); {ACCEPTED}")
 
     def _chunks(self) -> Iterator:
@@ -830,7 +906,8 @@ class _CsvReader(_Reader):
             for chunk in self._chunks():
                 table = self._parse(chunk, time_type)
                 yield (self._time_native(table.column(self.time_column)),
-                       table.column(self.frequency_column).to_numpy())
+                       table.column(self.frequency_column).to_numpy(),
+                       *(table.column(c).to_numpy() for c in self.columns()[2:]))
         except (OSError, pa.ArrowException) as exc:
             if isinstance(exc, pa.ArrowInvalid):
                 raise self._error(exc) from None
@@ -838,7 +915,7 @@ class _CsvReader(_Reader):
 
 
 class _ParquetReader(_Reader):
-    def __init__(self, path: Path, time_column, frequency_column):
+    def __init__(self, path: Path, time_column, frequency_column, temperature_column=None):
         self.path, self.string_time = path, False
         try:
             # no pre-buffering: Arrow would otherwise cache every column chunk it has read
@@ -848,15 +925,25 @@ class _ParquetReader(_Reader):
                                 f"{ACCEPTED}") from None
         schema = self.file.schema_arrow
         names = list(schema.names)
-        self.time_column = _pick_column(path, names, time_column, TIME_NAMES, "time", "time_column")
+        taken = (temperature_column,)      # a named temperature column is not found by name
+        self.time_column = _pick_column(path, names, time_column, TIME_NAMES, "time",
+                                        "time_column", taken)
         self.frequency_column = _pick_column(path, names, frequency_column, FREQUENCY_NAMES,
-                                             "frequency", "frequency_column")
+                                             "frequency", "frequency_column", taken)
         ftype = schema.field(self.frequency_column).type
         if not (pa.types.is_integer(ftype) or pa.types.is_floating(ftype)
                 or pa.types.is_decimal(ftype)):
             raise ScenarioError(f"{path}: frequency column {self.frequency_column!r} is not "
                                 f"numeric "
                                 f"(type {ftype}); {ACCEPTED}")
+        self.temperature_column = _pick_temperature(path, names, temperature_column,
+                                                    (self.time_column, self.frequency_column))
+        if self.temperature_column is not None:
+            ttype = schema.field(self.temperature_column).type
+            if not (pa.types.is_integer(ttype) or pa.types.is_floating(ttype)
+                    or pa.types.is_decimal(ttype)):
+                raise ScenarioError(f"{path}: temperature column {self.temperature_column!r} is "
+                                    f"not numeric (type {ttype}); accepted: numbers in °C")
         self.rows_estimate = self.file.metadata.num_rows
         if self.rows_estimate == 0:
             raise ScenarioError(f"{path}: empty (no data rows); {ACCEPTED}")
@@ -866,23 +953,23 @@ class _ParquetReader(_Reader):
         self.first = _first_finite(self._time_native(tcol), self.kind, path, self.time_column)
 
     def batches(self) -> Iterator[tuple]:
-        for batch in self.file.iter_batches(batch_size=1 << 20,
-                                            columns=[self.time_column, self.frequency_column]):
+        for batch in self.file.iter_batches(batch_size=1 << 20, columns=self.columns()):
             yield (self._time_native(batch.column(0)),
-                   batch.column(1).cast(pa.float64()).to_numpy(zero_copy_only=False))
+                   *(batch.column(k).cast(pa.float64()).to_numpy(zero_copy_only=False)
+                     for k in range(1, batch.num_columns)))
 
 
-def _open(path: Path, time_column, frequency_column) -> _Reader:
+def _open(path: Path, time_column, frequency_column, temperature_column=None) -> _Reader:
     if not path.is_file():
         what = "not a file" if path.exists() else "no such file"
         raise ScenarioError(f"{path}: {what}; {ACCEPTED}")
     magic = _magic(path, 4)
     if magic == b"PAR1":
-        return _ParquetReader(path, time_column, frequency_column)
+        return _ParquetReader(path, time_column, frequency_column, temperature_column)
     if magic == b"PK\x03\x04":
         raise ScenarioError(f"{path}: a ZIP archive (e.g. Fingrid's monthly files): unpack it "
                             f"and give the CSV files inside; {ACCEPTED}")
-    return _CsvReader(path, time_column, frequency_column)
+    return _CsvReader(path, time_column, frequency_column, temperature_column)
 
 
 def _magic(path: Path, n: int) -> bytes:

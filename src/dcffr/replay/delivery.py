@@ -128,10 +128,11 @@ class DeliveryTally:
 
     def add(self, t: np.ndarray, f: np.ndarray, hold: np.ndarray, p_dc: np.ndarray,
             soc: np.ndarray, load: np.ndarray, backlog: np.ndarray,
-            price_per_mw_h: np.ndarray | None = None) -> None:
+            price_per_mw_h: dict | None = None) -> None:
         """One chunk: sample times [s], frequency [Hz], holds [s]; per lane (lanes, n) the site
         draw [MW], SOC, facility load P_it + P_cool [MW] and queued work [MWh]; optionally the
-        availability price of each sample [currency per MW per hour]."""
+        availability price of each sample [currency per MW per hour] by product id (None: the
+        price of every service; :meth:`dcffr.replay.money.Prices.at`)."""
         if not self.lanes:
             return
         frac = {pid: s.add(t, f) for pid, s in self.streams.items()}
@@ -176,8 +177,19 @@ class DeliveryTally:
         available = self._available(d, st, soc, load, backlog)
         st["available_s"] += float(hold[available].sum())
         if price is not None:           # paid for the contracted MW while available
-            st["revenue"] = st.get("revenue", 0.0) + float(
-                (price * hold)[available].sum()) * st["contracted"] / 3600.0
+            self._add_revenue(st, d, hold, available, price)
+
+    @staticmethod
+    def _add_revenue(st, d, hold, available, price):
+        """Each service's revenue [currency]: its price (its product's column, else the one of
+        all services) × its contracted MW, over the time the site is available."""
+        revenue = st.setdefault("revenue", {})
+        per_mw = {}                     # ∫ price dt while available [currency per MW]
+        for s in d.control.service:
+            key = s.spec.id if s.spec.id in price else None
+            if key not in per_mw:
+                per_mw[key] = float((price[key] * hold)[available].sum()) / 3600.0
+            revenue[s.spec.id] = revenue.get(s.spec.id, 0.0) + per_mw[key] * s.contracted_mw
 
     @staticmethod
     def _failures(st, ts, w, bad, ratio):
@@ -241,6 +253,15 @@ class DeliveryTally:
             ok &= (u.soc_max - soc) * u.energy_mwh / u.eta_charge >= st["e_high"] - eps
         return ok
 
+    @staticmethod
+    def _revenue_keys(st) -> dict:
+        """``availability_revenue`` (all services) and ``availability_revenue_<product id>``
+        [currency], when priced."""
+        if "revenue" not in st:
+            return {}
+        return {"availability_revenue": float(sum(st["revenue"].values())),
+                **{f"availability_revenue_{pid}": v for pid, v in st["revenue"].items()}}
+
     def worst_event(self, b: int) -> pd.DataFrame | None:
         """Required and delivered power [MW] around lane b's worst instant (every sample of its
         chunk within WORST_WINDOW_SAMPLES), with the tolerance line; None if nothing scored."""
@@ -274,5 +295,5 @@ class DeliveryTally:
             "delivery_failure_list": st["listed"],
             "availability_time_s": st["available_s"],
             "availability_share": st["available_s"] / analysed_s if analysed_s > 0 else None,
-            **({"availability_revenue": st["revenue"]} if "revenue" in st else {}),
+            **self._revenue_keys(st),
         }

@@ -1,10 +1,11 @@
 """Money of a replayed product site (docs/replay.md, "Money"): availability prices, the
 contracted-MW levels replayed in one batched pass, and the net value per year.
 
-Availability revenue = ∫ price(t) · contracted MW · 1[site available] dt over the analysed
-time (price per MW per hour, zero-order hold from each row of the prices file); the net value
-per year is that revenue scaled to a Julian year less the battery wear per year
-(:func:`add_wear_cost`).
+Availability revenue = Σ over the services of ∫ price_k(t) · contracted MW_k · 1[site
+available] dt over the analysed time (price per MW per hour, zero-order hold from each row of
+the prices file; one price for all services, ``price_per_mw_h``, or one per service,
+``price_per_mw_h_<product id>``); the net value per year is that revenue scaled to a Julian
+year less the battery wear per year (:func:`add_wear_cost`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from .run import ReplayResult, Site
 #: most contracted-MW levels of one replay (each is one lane per site)
 MAX_LEVELS = 64
 PRICE_COLUMNS = ("time", "price_per_mw_h")
+#: prefix of a per-service price column: ``price_per_mw_h_<product id>``
+SERVICE_PRICE_PREFIX = "price_per_mw_h_"
 
 
 def parse_contracted_mw(spec: str) -> tuple[float, ...]:
@@ -86,38 +89,61 @@ def scale_first_service(site: Site, levels: Sequence[float]) -> list[Site]:
 @dataclasses.dataclass(frozen=True)
 class Prices:
     """Availability prices [currency per MW per hour], held from each ``time_s`` [s on the
-    recording's clock] to the next."""
+    recording's clock] to the next: ``price_per_mw_h`` maps a product id to its price series,
+    or None to the one price of all services."""
 
     time_s: np.ndarray
-    price_per_mw_h: np.ndarray
+    price_per_mw_h: dict
     path: str
     sha256: str
 
-    def at(self, t_s: np.ndarray) -> np.ndarray:
-        """Price in force at each time [currency/MW/h]."""
-        return self.price_per_mw_h[np.searchsorted(self.time_s, t_s, side="right") - 1]
+    def at(self, t_s: np.ndarray) -> dict:
+        """Price in force at each time [currency/MW/h], per key of ``price_per_mw_h``."""
+        row = np.searchsorted(self.time_s, t_s, side="right") - 1
+        return {key: price[row] for key, price in self.price_per_mw_h.items()}
+
+    def check(self, sites) -> None:
+        """Per-service prices must price exactly the products the sites contract."""
+        if None in self.price_per_mw_h:
+            return
+        contracted = sorted({svc.spec.id for site in sites for dc in site.datacenters
+                             for svc in dc.control.service})
+        listed = ", ".join(map(repr, contracted)) or "none"
+        for pid in self.price_per_mw_h:
+            if pid not in contracted:
+                raise ScenarioError(
+                    f"--prices {self.path}: column {SERVICE_PRICE_PREFIX + pid!r}: no site "
+                    f"contracts product {pid!r} (contracted products: {listed})")
+        for pid in contracted:
+            if pid not in self.price_per_mw_h:
+                raise ScenarioError(
+                    f"--prices {self.path}: column {SERVICE_PRICE_PREFIX + pid!r} missing: a "
+                    f"site contracts product {pid!r} and the file prices services one by one "
+                    f"(give {SERVICE_PRICE_PREFIX}<product id> for each of {listed}, or one "
+                    "price_per_mw_h for all)")
 
 
 def read_prices(path: str | Path, recording: FrequencyRecording) -> Prices:
     """Read the prices CSV: columns ``time`` (seconds from the trace start, or ISO-8601
-    timestamps when the trace has an absolute start) and ``price_per_mw_h``; strictly
-    increasing times, the first at or before the trace start, finite prices."""
+    timestamps when the trace has an absolute start) and either ``price_per_mw_h`` (all
+    services) or one ``price_per_mw_h_<product id>`` per contracted product
+    (:meth:`Prices.check`); strictly increasing times, the first at or before the trace start,
+    finite prices. Other columns are ignored."""
     where = f"--prices {path}"
     try:
         df = pd.read_csv(path)
     except (OSError, ValueError) as exc:
         raise ScenarioError(f"{where}: cannot be read as CSV ({exc})") from None
-    missing = [c for c in PRICE_COLUMNS if c not in df.columns]
-    if missing:
-        raise ScenarioError(f"{where}: column {missing[0]!r} missing (needs columns "
-                            f"{', '.join(PRICE_COLUMNS)}; has {', '.join(map(str, df.columns))})")
+    columns = _price_columns(where, df)
     if df.empty:
         raise ScenarioError(f"{where}: no rows")
-    price = pd.to_numeric(df["price_per_mw_h"], errors="coerce").to_numpy(float)
-    bad = np.flatnonzero(~np.isfinite(price))
-    if bad.size:
-        raise ScenarioError(f"{where}: price_per_mw_h row {bad[0] + 2} = "
-                            f"{df['price_per_mw_h'].iloc[bad[0]]!r}: must be a finite number")
+    price = {}
+    for key, column in columns.items():
+        price[key] = pd.to_numeric(df[column], errors="coerce").to_numpy(float)
+        bad = np.flatnonzero(~np.isfinite(price[key]))
+        if bad.size:
+            raise ScenarioError(f"{where}: {column} row {bad[0] + 2} = "
+                                f"{df[column].iloc[bad[0]]!r}: must be a finite number")
     raw = df["time"]
     numeric = pd.to_numeric(raw, errors="coerce")
     if numeric.notna().all():
@@ -146,6 +172,29 @@ def read_prices(path: str | Path, recording: FrequencyRecording) -> Prices:
                   sha256=hashlib.sha256(Path(path).read_bytes()).hexdigest())
 
 
+def _price_columns(where: str, df: pd.DataFrame) -> dict:
+    """The price columns by key: {None: "price_per_mw_h"} or {product id: its column}."""
+    names = [str(c) for c in df.columns]
+    per_service = {c[len(SERVICE_PRICE_PREFIX):]: c for c in names
+                   if c.startswith(SERVICE_PRICE_PREFIX) and len(c) > len(SERVICE_PRICE_PREFIX)}
+    has = ", ".join(names)
+    if "time" not in names:
+        raise ScenarioError(f"{where}: column 'time' missing (needs columns time and "
+                            f"price_per_mw_h, or {SERVICE_PRICE_PREFIX}<product id> per service; "
+                            f"has {has})")
+    if PRICE_COLUMNS[1] in names and per_service:
+        raise ScenarioError(f"{where}: column {PRICE_COLUMNS[1]!r} and per-service column "
+                            f"{next(iter(per_service.values()))!r}: give one price for all "
+                            "services or one per service, not both")
+    if PRICE_COLUMNS[1] in names:
+        return {None: PRICE_COLUMNS[1]}
+    if not per_service:
+        raise ScenarioError(f"{where}: column 'price_per_mw_h' missing (needs columns time and "
+                            f"price_per_mw_h, or {SERVICE_PRICE_PREFIX}<product id> per service; "
+                            f"has {has})")
+    return per_service
+
+
 def add_net_value(summaries: list[dict], currency: str) -> None:
     """Revenue and net value per year into each summary with contracted services (the
     availability revenue is already in it, from the delivery tally)."""
@@ -156,6 +205,9 @@ def add_net_value(summaries: list[dict], currency: str) -> None:
         s["currency"] = currency
         s["availability_revenue_per_year"] = s["availability_revenue"] / years \
             if years > 0 else None
+        for pid in dict.fromkeys(svc["product"] for svc in s["services"]):
+            rev = s[f"availability_revenue_{pid}"]
+            s[f"availability_revenue_per_year_{pid}"] = rev / years if years > 0 else None
         wear = s.get("battery_wear_cost_per_year")
         s["net_value_per_year"] = (None if s["availability_revenue_per_year"] is None
                                    else s["availability_revenue_per_year"] - (wear or 0.0))

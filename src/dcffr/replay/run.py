@@ -30,6 +30,7 @@ from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
 from .battery import BatteryTally
 from .delivery import DeliveryTally
+from .temperature import TemperatureTally, replay_temperature
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
 ABS_DF_BIN_HZ = 0.01
@@ -226,7 +227,8 @@ class _Buckets:
 
 
 def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
-           interpolation: str = "hold", temperature_c: float = 25.0, chemistry: str = "lfp",
+           interpolation: str = "hold", temperature_c: float | None = None,
+           chemistry: str = "lfp",
            chunk_samples: int = DEFAULT_CHUNK, buckets: int = DEFAULT_BUCKETS,
            prices=None) -> ReplayResult:
     """Replay ``recording`` through every data center of every site (one lane each).
@@ -234,17 +236,20 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     The site model steps at each sample's interval (cut into sub-steps of at most 1 s), the
     frequency held (or, ``interpolation="linear"``, the mean of the straight line to the next
     sample held) over it. Gaps: with ``gap_policy = "skip"`` the state is carried across
-    unchanged and the gap's time is in no statistic. ``prices``
+    unchanged and the gap's time is in no statistic. ``temperature_c``: the constant cell
+    temperature [°C] (default 25), or None to use the recording's temperature column
+    (:mod:`dcffr.replay.temperature`). ``prices``
     (:class:`~dcffr.replay.money.Prices`): availability revenue of the product sites.
     Returns a :class:`ReplayResult`.
     """
     if interpolation not in INTERPOLATIONS:
         raise ScenarioError(f"interpolation = {interpolation!r}: must be one of "
                             + ", ".join(map(repr, INTERPOLATIONS)))
-    if not (isinstance(temperature_c, (int, float)) and -40.0 <= temperature_c <= 80.0):
-        raise ScenarioError(f"temperature_c = {temperature_c!r}: must be within [-40, 80] °C")
+    temps = TemperatureTally(recording, replay_temperature(recording, temperature_c))
     if not sites:
         raise ScenarioError("site: none given")
+    if prices is not None:
+        prices.check(sites)
     step_s = min(recording.sampling_interval_s, MAX_STEP_S)
     for s in sites:
         check_site_step(s, step_s)
@@ -282,7 +287,7 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         hold, df = hold_and_input(recording, a, b, interpolation)
         out = lanes.run(df, hold, out)
         r = out[:, :, :b - a]
-        tally.add(r[O_UPS_MEAN], r[O_SOC], hold, temperature_c=float(temperature_c),
+        tally.add(r[O_UPS_MEAN], r[O_SOC], hold, temperature_c=temps.chunk(a, b, hold),
                   requested_ups_mw=None if not product.any() else
                   np.where(product[:, None], r[O_CMD] - r[O_DEFER], r[O_UPS_MEAN]))
         stats.add(r, hold)
@@ -305,7 +310,7 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         row["interpolation"] = interpolation
         row["replay_step_s"] = step_s
         row["delay_samples"] = int(lanes.rows[k, P_DELAY_STEPS])
-        row["temperature_c"] = float(temperature_c)
+        row.update(temps.summary())
         row.update(battery[k])
         row.update(stats.summary(k, analysed))
         row.update(delivery.summary(k, analysed))

@@ -7,7 +7,8 @@ Format (docs/replay.md, "Sweeps over traces")::
     traces = ["a.csv", ["day1.csv", "day2.csv"], "b.parquet"]   # a list = one recording
     names = ["a", "two_days", "b"]          # optional (default: the file stem, "first..last")
     interpolation = "hold"                  # and gaps, unit, nominal_hz, time_column,
-    temperature_c = 25.0                    # frequency_column, chemistry: as dcffr replay
+    temperature_c = 25.0                    # frequency_column, temperature_column (instead of
+                                            # temperature_c), chemistry: as dcffr replay
     [[axis]]
     path = "datacenter.ups.energy_mwh"      # any site parameter by dotted path
     values = [2.0, 5.0]
@@ -50,6 +51,7 @@ TRACE_COLUMN = "trace"
 #: [replay] keys besides traces and names, with their defaults (as ``dcffr replay``)
 OPTIONS = {"interpolation": "hold", "gaps": "skip", "unit": "hz", "nominal_hz": None,
            "time_column": None, "frequency_column": None, "temperature_c": 25.0,
+           "temperature_column": None,
            "chemistry": "lfp", "prices": None, "battery_cost": None, "currency": None}
 #: memory of one chunk: the recording while it is read (the reader's peak, README "A year of
 #: real frequency": 0.98 GB for 31.5 M samples) and per lane its chunk record (12 outputs ×
@@ -154,7 +156,7 @@ def _parse_options(raw: dict) -> dict:
         if opts[key] not in valid:
             raise ScenarioError(f"replay.{key} = {opts[key]!r}: must be one of "
                                 + ", ".join(map(repr, valid)))
-    for key in ("time_column", "frequency_column"):
+    for key in ("time_column", "frequency_column", "temperature_column"):
         if opts[key] is not None and not (isinstance(opts[key], str) and opts[key]):
             raise ScenarioError(f"replay.{key} = {opts[key]!r}: must be a column name")
     nom = opts["nominal_hz"]
@@ -162,8 +164,14 @@ def _parse_options(raw: dict) -> dict:
                                 and 5.0 < nom <= 1000.0):
         raise ScenarioError(f"replay.nominal_hz = {nom!r}: must be a number in (5, 1000] Hz "
                             "(default: detected, 50 or 60)")
+    if opts["temperature_column"] is not None:     # per sample from the trace, not a constant
+        if "temperature_c" in raw:
+            raise ScenarioError(f"replay.temperature_c = {raw['temperature_c']!r} and "
+                                f"replay.temperature_column = {opts['temperature_column']!r}: "
+                                "give one (a constant or a column of the traces)")
+        opts["temperature_c"] = None
     temp = opts["temperature_c"]
-    if not (isinstance(temp, (int, float)) and not isinstance(temp, bool)
+    if temp is not None and not (isinstance(temp, (int, float)) and not isinstance(temp, bool)
             and -40.0 <= temp <= 80.0):
         raise ScenarioError(f"replay.temperature_c = {temp!r}: must be a number within "
                             "[-40, 80] °C (the cell temperature, constant)")
@@ -282,7 +290,8 @@ def _read(spec: ReplaySweepSpec, trace: Trace) -> FrequencyRecording:
     try:
         return read_frequency(list(trace.paths), time_column=o["time_column"],
                               frequency_column=o["frequency_column"], unit=o["unit"],
-                              nominal_hz=o["nominal_hz"], gaps=o["gaps"])
+                              nominal_hz=o["nominal_hz"], gaps=o["gaps"],
+                              temperature_column=o["temperature_column"])
     except ScenarioError as exc:
         raise ScenarioError(f"replay trace {trace.name!r}: {exc}") from None
 
@@ -368,7 +377,7 @@ class ReplayPlan:
         recording = _read(self.spec, trace)
         prices = None if o["prices"] is None else read_prices(o["prices"], recording)
         result = replay(recording, self.sites[lo:hi],
-                        interpolation=o["interpolation"], temperature_c=float(o["temperature_c"]),
+                        interpolation=o["interpolation"], temperature_c=o["temperature_c"],
                         chemistry=o["chemistry"], prices=prices)
         if o["battery_cost"] is not None:
             add_wear_cost(result, float(o["battery_cost"]), o["currency"])
@@ -391,12 +400,12 @@ class ReplayPlan:
 TRACE_KEYS = ("samples", "rows_read", "duration_s", "sampling_interval_s", "nominal_hz",
               "gap_time_s", "nan_samples", "out_of_order_samples", "duplicate_timestamps",
               "conflicting_duplicates", "impossible_samples", "analysed_time_s", "replay_step_s",
-              "temperature_c")
+              "temperature_c", "temperature_min_c", "temperature_max_c")
 
 
 #: summary keys that are text (or None), never a table column
 TEXT_KEYS = frozenset({"site", "datacenter", "site_sha256", "start", "nominal_source", "unit",
-                       "gap_policy", "interpolation", "currency"})
+                       "gap_policy", "interpolation", "currency", "temperature_column"})
 
 
 def _number(v: Any) -> bool:
@@ -448,6 +457,11 @@ def build_replay_plan(spec: ReplaySweepSpec) -> ReplayPlan:
                 PrescribedLanes(list(s.datacenters), rec.sampling_interval_s)   # its own checks
             except ScenarioError as exc:
                 raise ScenarioError(f"sweep site variant {v} on trace {trace.name!r}: {exc}") from None
+        if spec.options["prices"] is not None:    # the prices against the trace and the sites
+            try:
+                read_prices(spec.options["prices"], rec).check(sites)
+            except ScenarioError as exc:
+                raise ScenarioError(f"replay.prices on trace {trace.name!r}: {exc}") from None
         samples.append(rec.samples)
         hashes.append([src.sha256 for src in rec.sources])
         rec_interval_s = rec.sampling_interval_s
@@ -477,7 +491,9 @@ def estimate_replay_sweep(plan: ReplayPlan, out: Path, chunk_size: int | None,
     size = min(chunk_size or plan.auto_chunk_size(workers), plan.n_variants)
     longest = max(plan.trace_samples)
     in_flight = min(2 * max(1, workers or 1), plan.n_chunks(size))
-    memory = in_flight * (RECORDING_BYTES_PER_SAMPLE * longest
+    per_sample = RECORDING_BYTES_PER_SAMPLE + (8.0 if plan.spec.options["temperature_column"]
+                                               else 0.0)          # the temperature column
+    memory = in_flight * (per_sample * longest
                           + size * (LANE_BYTES + LANE_BYTES_PER_SAMPLE * longest))
     disk = plan.n * COLUMNS_ESTIMATE * ROW_BYTES_PER_COLUMN
     lane_steps = sum(plan.trace_samples) * plan.n_variants
