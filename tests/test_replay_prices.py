@@ -5,6 +5,7 @@ meaning; bad columns refused, naming the column."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -136,3 +137,25 @@ def test_sweep_carries_the_per_service_revenue_and_checks_the_columns_first(case
     err = capsys.readouterr().err
     assert "replay.prices on trace 'f'" in err and "'price_per_mw_h_gb-dc-hf' missing" in err
     assert not (tmp / "out2").exists()
+
+
+def test_sweep_over_the_product_prices_each_variant_with_its_own_column(case):
+    """A product axis: each variant contracts another product; one variant per pass (chunk
+    size 1) still finds its column, and the columns are checked against all variants."""
+    tmp, analysed = case
+    (tmp / "p.csv").write_text(f"time,{LF},{HF},price_per_mw_h_gb-dr-hf\n0,10,4,6\n")
+    sweep = tmp / "sweep.toml"
+    sweep.write_text('site = "site.toml"\n[replay]\ntraces = ["f.csv"]\nprices = "p.csv"\n'
+                     'battery_cost = 300.0\ncurrency = "EUR"\n[[axis]]\n'
+                     'path = "datacenter.control.service.1.product"\n'
+                     'values = ["gb-dc-hf", "gb-dr-hf"]\n')
+    run_sweep_file(sweep, tmp / "out", chunk_size=1, progress=False)
+    table = pd.read_parquet(tmp / "out" / "metrics.parquet")
+    hf, dr = table.iloc[0], table.iloc[1]
+    assert hf["availability_revenue_gb-dc-hf"] == pytest.approx(
+        4 * hf["availability_time_s"] / 3600)
+    assert math.isnan(hf["availability_revenue_gb-dr-hf"])
+    assert dr["availability_revenue_gb-dr-hf"] == pytest.approx(
+        6 * dr["availability_time_s"] / 3600)
+    assert dr["availability_revenue"] == pytest.approx(
+        (3 * 10 + 6) * dr["availability_time_s"] / 3600)

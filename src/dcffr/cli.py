@@ -192,6 +192,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                                nominal_hz=args.nominal, gaps=args.gaps,
                                temperature_column=args.temperature_column)
     prices = None if args.prices is None else read_prices(args.prices, recording)
+    if prices is not None:
+        prices.check(sites)
     result = replay(recording, sites, interpolation=args.interpolation,
                     temperature_c=args.temperature_c, chemistry=args.chemistry, prices=prices)
     if args.battery_cost is not None:

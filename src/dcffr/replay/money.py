@@ -102,14 +102,15 @@ class Prices:
         row = np.searchsorted(self.time_s, t_s, side="right") - 1
         return {key: price[row] for key, price in self.price_per_mw_h.items()}
 
-    def check(self, sites) -> None:
-        """Per-service prices must price exactly the products the sites contract."""
+    def check(self, sites, *, unused: bool = True) -> None:
+        """Per-service prices must price every product the sites contract and, with
+        ``unused``, no other (False where ``sites`` are a part of a sweep's variants)."""
         if None in self.price_per_mw_h:
             return
         contracted = sorted({svc.spec.id for site in sites for dc in site.datacenters
                              for svc in dc.control.service})
         listed = ", ".join(map(repr, contracted)) or "none"
-        for pid in self.price_per_mw_h:
+        for pid in self.price_per_mw_h if unused else ():
             if pid not in contracted:
                 raise ScenarioError(
                     f"--prices {self.path}: column {SERVICE_PRICE_PREFIX + pid!r}: no site "

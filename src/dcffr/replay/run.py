@@ -249,7 +249,7 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     if not sites:
         raise ScenarioError("site: none given")
     if prices is not None:
-        prices.check(sites)
+        prices.check(sites, unused=False)
     step_s = min(recording.sampling_interval_s, MAX_STEP_S)
     for s in sites:
         check_site_step(s, step_s)
