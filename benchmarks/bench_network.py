@@ -12,7 +12,7 @@
    metrics of the two must agree (checked).
 4. ``--kernel``: the compiled kernel alone (arguments captured from ``simulate_network``,
    set-up outside the timer) on one thread, for the single run and the 100-scenario batch:
-   the per-step cost. For deterministic instruction counts run that under
+   the per-step cost; then the batch again on every thread. For deterministic instruction counts run that under
    ``valgrind --tool=callgrind --toggle-collect='*call_cfunc*'`` with
    ``NUMBA_CPU_NAME=haswell NUMBA_CPU_FEATURES=+avx,+avx2,+fma`` (valgrind has no AVX-512;
    compile once natively with the same variables so that the cache is hit).
@@ -191,8 +191,9 @@ def _best_kernel_time(groups, repeat):
 
 def bench_kernel(repeat, **options):
     """Kernel alone on one thread: (single run best [s], batch of 100 best [s], n_steps,
-    single run with the Jacobian refreshed only at events and slow solves [s]);
-    ``options``: ``load_model``, ``static_gen_mode`` of ``simulate_network``."""
+    single run with the Jacobian refreshed only at events and slow solves [s], batch of 100
+    on every thread best [s], that thread count); ``options``: ``load_model``,
+    ``static_gen_mode`` of ``simulate_network``."""
     import numba
     case = load_ieee39()
     threads = numba.get_num_threads()
@@ -205,11 +206,13 @@ def bench_kernel(repeat, **options):
         single = _best_kernel_time(groups, repeat)
         rare = (*rest, settings._replace(refresh_every=n_steps + 1), out)
         single_rare = _best_kernel_time(rare, repeat)
-        batch = _best_kernel_time(_kernel_args(case, batch_scenarios(), **options),
-                                  max(1, repeat // 4))
+        batch_groups = _kernel_args(case, batch_scenarios(), **options)
+        batch = _best_kernel_time(batch_groups, max(1, repeat // 4))
+        numba.set_num_threads(threads)
+        batch_all = _best_kernel_time(batch_groups, max(1, repeat // 4))
     finally:
         numba.set_num_threads(threads)
-    return single, batch, n_steps, single_rare
+    return single, batch, n_steps, single_rare, batch_all, threads
 
 
 COLD_RUN = """
@@ -341,14 +344,18 @@ def main(argv=None) -> int:
             args.json.write_text(json.dumps(res, indent=2))
         return 0
     if args.kernel:
-        single, batch, n_steps, single_rare = bench_kernel(args.repeat, **options)
+        single, batch, n_steps, single_rare, batch_all, threads = bench_kernel(args.repeat,
+                                                                              **options)
         res.update({"kernel_single_s": single, "kernel_batch_100_s": batch,
-                    "kernel_single_no_periodic_refresh_s": single_rare})
+                    "kernel_single_no_periodic_refresh_s": single_rare,
+                    f"kernel_batch_100_s_{threads}thr": batch_all})
         print(f"kernel alone, 1 thread: single run {single * 1e3:.2f} ms "
               f"({single / n_steps * 1e6:.2f} us per step), batch of 100 {batch:.3f} s "
               f"({batch / 100 * 1e3:.2f} ms per scenario)")
         print(f"single run without the periodic Jacobian refresh: {single_rare * 1e3:.2f} ms "
               f"(the refreshes cost {(1 - single_rare / single) * 100:.0f} % of a run)")
+        print(f"kernel alone, {threads} thread(s): batch of 100 {batch_all:.3f} s "
+              f"({batch_all / 100 * 1e3:.2f} ms per scenario)")
         print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
         if args.json:
             args.json.write_text(json.dumps(res, indent=2))
@@ -377,6 +384,8 @@ def main(argv=None) -> int:
         res.update({f"batch_100_s_{n}thr": t_batch, f"single_100_s_{n}thr": t_single})
         print(f"100 scenarios, {n} thread(s): one batch call {t_batch:.2f} s, 100 single calls "
               f"{t_single:.2f} s ({t_single / t_batch:.1f}x)")
+        print(f"  per scenario, the whole simulate_network call: batch {t_batch * 10:.2f} ms, "
+              f"single {t_single * 10:.2f} ms")
     numba.set_num_threads(threads)
     try:
         print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")

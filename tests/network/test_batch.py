@@ -46,3 +46,22 @@ def test_mixed_batch_equals_single_runs(method):
         if nd:
             np.testing.assert_allclose(batch.datacenter[i, :, :nd], one.datacenter[0, :, :nd],
                                        rtol=0, atol=1e-9)
+
+
+def test_constant_impedance_batch_equals_single_runs():
+    """With constant-impedance loads a load step is an admittance step of the network, so a
+    scenario's retained buses do not depend on the load steps of the others in its batch: the
+    batch gives each single run exactly."""
+    case = load_ieee39()
+    scs = _mixed_scenarios() + [NetworkScenario(events=(LoadStep(1.0, 3, 90.0),
+                                                        LoadStep(2.0, 3, -40.0)))]
+    kw = dict(buses=(18, 4), duration_s=6.0, load_model="constant_impedance")
+    batch = simulate_network(case, scs, **kw)
+    assert (batch.status == 0).all()
+    for i, sc in enumerate(scs):
+        one = simulate_network(case, sc, **kw)
+        np.testing.assert_allclose(batch.frequency_hz[i], one.frequency_hz[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batch.bus_frequency_hz[18][i], one.bus_frequency_hz[18][0],
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batch.bus_voltage_pu[4][i], one.bus_voltage_pu[4][0],
+                                   rtol=0, atol=1e-9)

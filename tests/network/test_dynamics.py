@@ -247,3 +247,24 @@ def test_constant_impedance_loads_folded_into_the_network(case):
                             buses=tuple(load_buses), tol_pu=1e-10, refresh_every=1)
     assert np.abs(small.frequency_hz - full.frequency_hz).max() < 1e-7
     assert np.abs(small.bus_frequency_hz[18] - full.bus_frequency_hz[18]).max() < 1e-6
+
+
+def test_constant_impedance_load_step_as_admittance_step(case, monkeypatch):
+    """A constant-impedance load step as an admittance step of the reduced network (its bus
+    eliminated) against the same step as a Z load on a retained bus in the Newton solve: the
+    same trajectories (tight Newton tolerance, so only the formulation differs)."""
+    from dcffr.network import simulate as simulate_module
+    scs = [NetworkScenario(events=(LoadStep(1.0, 3, 150.0),)),
+           NetworkScenario(events=(LoadStep(1.0, 18, 100.0), LoadStep(2.0, 18, 60.0),
+                                   GeneratorTrip(3.0, 33)))]
+    kw = dict(load_model="constant_impedance", duration_s=5.0, buses=(18,), tol_pu=1e-10,
+              refresh_every=1)
+    folded = simulate_network(case, scs, **kw)
+    monkeypatch.setattr(simulate_module, "_load_steps_in_network", lambda opts, detailed: False)
+    retained = simulate_network(case, scs, **kw)
+    assert (folded.status == 0).all() and (retained.status == 0).all()
+    assert np.abs(folded.frequency_hz - retained.frequency_hz).max() < 1e-7
+    assert np.abs(folded.bus_frequency_hz[18] - retained.bus_frequency_hz[18]).max() < 1e-6
+    assert np.abs(folded.bus_voltage_pu[18] - retained.bus_voltage_pu[18]).max() < 1e-8
+    # and the step does act: the frequency falls by about the droop share of 150 MW
+    assert 60.0 - folded.frequency_hz[0, -1] > 0.01

@@ -73,6 +73,9 @@ from .trip import row_connected_fraction, scale_to_connected, stage_time_s
 # event kinds
 EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_LINE_TRIP = 1, 2, 3, 4, 5
 EV_FAULT_ON, EV_FAULT_OFF = 6, 7           # bus fault applied / cleared (topology changes)
+# a load step with constant-impedance loads: an admittance added at the bus, carried by the
+# reduced matrix of the topology after it (the bus is eliminated; nothing else changes)
+EV_LOAD_ADMITTANCE = 8
 # load models
 LM_POWER, LM_CURRENT, LM_IMPEDANCE = 0, 1, 2
 N_GOV_STATES = 6
@@ -147,7 +150,8 @@ class EventArrays(NamedTuple):
     value: np.ndarray       #: (n_scen, n_ev_max) size [pu]: load step (system base),
     #: mechanical step (machine base), static unit's P (system base)
     value2: np.ndarray      #: (n_scen, n_ev_max) static unit's Q [pu system base]
-    topology: np.ndarray    #: (n_scen, n_ev_max) int, network topology after a trip
+    topology: np.ndarray    #: (n_scen, n_ev_max) int, topology after a trip, a fault or a
+    #: constant-impedance load step (EV_LOAD_ADMITTANCE), -1 if the event does not change it
     count: np.ndarray       #: (n_scen) int, events in the scenario
     first_s: np.ndarray     #: (n_scen) time of the first event, start of the metrics [s]
 
@@ -777,6 +781,9 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
     n_y = 2 * n_bus
     n_u = n_mach + n_bus
     n_states = 2 * n_mach + n_mach * N_GOV_STATES + 2 * n_meter + n_dc_max * N_STATES
+    # the integrator's loops stop after the scenario's own data centers (the slots of the
+    # batch's other rows stay 0)
+    n_active = 2 * n_mach + n_mach * N_GOV_STATES + 2 * n_meter + n_dc * N_STATES
     gov_off = 2 * n_mach                        # state offsets: governors, meters, data centers
     meter_off = gov_off + n_mach * N_GOV_STATES
     dc_off = meter_off + 2 * n_meter
@@ -815,21 +822,18 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
     v_bus = np.zeros(n_bus, dtype=np.complex128)
     i_bus = np.zeros(n_bus, dtype=np.complex128)
     e_mach = np.zeros(n_mach, dtype=np.complex128)
-    # node voltages and the real/imaginary reduced matrices with the node index padded with
-    # zeros to a multiple of 16: the vectorised row loops of the mismatch and the machine
-    # powers then have no scalar remainder (31 nodes left 7 scalar iterations per row)
+    # node voltages and the real/imaginary reduced matrices of the current topology with the
+    # node index padded with zeros to a multiple of 16: the vectorised row loops of the
+    # mismatch and the machine powers then have no scalar remainder (31 nodes left 7 scalar
+    # iterations per row). Copied at the start and when an event changes the topology (a
+    # batch may hold one topology per load step: copying all of them per scenario would not
+    # scale)
     n_node = n_bus + n_mach
     n_node_pad = (n_node + 15) // 16 * 16
     v_re = np.zeros(n_node_pad)
     v_im = np.zeros(n_node_pad)
-    n_topology = network.g_cfg.shape[0]
-    g_pad = np.zeros((n_topology, n_node, n_node_pad))
-    b_pad = np.zeros((n_topology, n_node, n_node_pad))
-    for c in range(n_topology):
-        for i in range(n_node):
-            for j in range(n_node):
-                g_pad[c, i, j] = network.g_cfg[c, i, j]
-                b_pad[c, i, j] = network.b_cfg[c, i, j]
+    g_red = np.zeros((n_node, n_node_pad))
+    b_red = np.zeros((n_node, n_node_pad))
     bus_cos = np.zeros(n_bus)          # cos / sin of the bus angles, kept by small rotations
     bus_sin = np.zeros(n_bus)
     rotor_cos = np.zeros(n_mach)       # cos / sin of the rotor angles
@@ -923,9 +927,8 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
     stats[ST_REFRESH] = 0.0
     stats[ST_MAXIT] = 0.0
     next_event = 0
-    y_red = network.y_cfg[0]    # views of the current topology's matrices, re-taken at events
-    g_red = g_pad[0]
-    b_red = b_pad[0]
+    y_red = network.y_cfg[0]    # the current topology's matrix, re-taken at events
+    topology_now = -1           # topology held in g_red, b_red
     for k in range(n_steps + 1):
         t = k * h
         # ---- events due at this step
@@ -937,13 +940,17 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
                             events.value2[si, next_event], network.load_model, network.v0,
                             in_service, p_gen, q_gen, pv_units, load_zip, pm_step):
                 need_refresh = True
-            if events.topology[si, next_event] >= 0:     # trips, fault on / cleared
+            if events.topology[si, next_event] >= 0:     # trips, faults, Z-load steps
                 topology = events.topology[si, next_event]
+                need_refresh = True
             next_event += 1
-        if event_now:
+        if topology != topology_now:
             y_red = network.y_cfg[topology]
-            g_red = g_pad[topology]
-            b_red = b_pad[topology]
+            for i in range(n_node):
+                for j in range(n_node):
+                    g_red[i, j] = network.g_cfg[topology, i, j]
+                    b_red[i, j] = network.b_cfg[topology, i, j]
+            topology_now = topology
         # ---- delayed data-center inputs, held over the step
         if meas_on:                       # the meters sample the step start
             for d in range(n_dc):
@@ -1124,7 +1131,7 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
             break
         # ---- one step on the network linearised about the step start: classical RK4, or
         # the implicit trapezoidal rule (as ANDES) by fixed-point iteration
-        for j in range(n_states):
+        for j in range(n_active):
             x_stage[j] = x[j]
             dx_sum[j] = 0.0
         stage = 0
@@ -1154,27 +1161,27 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
             if settings.method == METHOD_RK4:
                 weight = 1.0 if (stage == 0 or stage == 3) else 2.0
                 c_next = 0.5 * h if stage < 2 else h
-                for j in range(n_states):
+                for j in range(n_active):
                     dx_sum[j] += weight * dx_stage[j]
                     x_stage[j] = x[j] + c_next * dx_stage[j]
                 stage += 1
                 if stage == 4:
-                    for j in range(n_states):
+                    for j in range(n_active):
                         x[j] += h / 6.0 * dx_sum[j]
                     break
             else:
                 if stage == 0:
-                    for j in range(n_states):
+                    for j in range(n_active):
                         dx_sum[j] = dx_stage[j]
                         x_stage[j] = x[j] + h * dx_stage[j]
                 else:
                     change = 0.0
-                    for j in range(n_states):
+                    for j in range(n_active):
                         x_new = x[j] + 0.5 * h * (dx_sum[j] + dx_stage[j])
                         change = max(change, abs(x_new - x_stage[j]) / (1.0 + abs(x_new)))
                         x_stage[j] = x_new
                     if change < TRAPEZOID_TOL or stage >= NETWORK_TRAPEZOID_MAX_STAGES:
-                        for j in range(n_states):
+                        for j in range(n_active):
                             x[j] = x_stage[j]
                         break
                 stage += 1
@@ -1187,7 +1194,7 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
         for d in range(n_dc):
             dc_clamp(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, 1)
         bad = False
-        for j in range(n_states):
+        for j in range(n_active):
             if abs(x[j]) < 1e-150:
                 x[j] = 0.0
             if not math.isfinite(x[j]):

@@ -289,18 +289,24 @@ def _assemble(case: NetworkCase, scenarios: list[NetworkScenario], opts: _Option
     keep = set() if opts.load_model == "constant_impedance" else set(load_buses)
     keep |= set(int(case.gen_bus[g]) for g in static_gens)
     keep |= set(metered)
+    if _load_steps_in_network(opts, detailed):
+        events = [[(s, network_kernel.EV_LOAD_ADMITTANCE, b, p_pu, 0)
+                   if kind == network_kernel.EV_LOAD_STEP else (s, kind, b, p_pu, extra)
+                   for s, kind, b, p_pu, extra in evs] for evs in events]
     keep |= {ev[2] for evs in events for ev in evs if ev[1] == network_kernel.EV_LOAD_STEP}
     retained = sorted(keep)
 
-    topologies, event_topology = _topologies(events)
+    topologies, event_topology = _topologies(events, pf.vm_pu)
     keep_nodes = np.array(retained + [case.n_bus + k for k in range(len(case.machines))],
                           dtype=np.int64)
     y_reduced = np.zeros((len(topologies), len(keep_nodes), len(keep_nodes)),
                          dtype=np.complex128)
-    for (tripped_machines, tripped_branches, faults), c in topologies.items():
+    for (tripped_machines, tripped_branches, faults, load_steps), c in topologies.items():
         y_full = machine_norton_ybus(case, mi, tripped_machines, tripped_branches)
         for b, y_fault in faults:
             y_full[b, b] += y_fault
+        for b, g_step in load_steps:            # constant-impedance load steps
+            y_full[b, b] += g_step
         for b in sorted(load_buses - keep):     # eliminated loads as admittances
             y_full[b, b] += (pf.load_p_pu[b] - 1j * pf.load_q_pu[b]) / pf.vm_pu[b] ** 2
         y_reduced[c] = kron_reduce(y_full, keep_nodes)
@@ -309,6 +315,14 @@ def _assemble(case: NetworkCase, scenarios: list[NetworkScenario], opts: _Option
                      position={b: p for p, b in enumerate(retained)}, metered=metered,
                      datacenters=datacenters, events=events, event_topology=event_topology,
                      y_reduced=y_reduced, detailed=detailed)
+
+
+def _load_steps_in_network(opts: _Options, detailed) -> bool:
+    """True if the load steps become admittance steps of the network (classical machines,
+    constant-impedance loads): a step is then linear in the bus voltages, so it goes into the
+    reduced matrix of the topology after it and its bus need not be retained, so that the
+    network solved is the same whatever load steps a batch holds (docs/network.md §8)."""
+    return opts.load_model == "constant_impedance" and detailed is None
 
 
 def _metered_buses(case: NetworkCase, opts: _Options) -> list[int]:
@@ -348,18 +362,21 @@ def _resolve_datacenters(case: NetworkCase, sc: NetworkScenario, i: int, step_s:
     return rows
 
 
-def _topologies(events: list[list[tuple]]) -> tuple[dict, list[list[int]]]:
+def _topologies(events: list[list[tuple]], vm_pu: np.ndarray) -> tuple[dict, list[list[int]]]:
     """The network topologies the events reach: {(tripped machines, tripped branches,
-    applied faults (bus, admittance)): index}, 0 the intact network; and per scenario and
-    event the topology after it (-1 for events that do not change the topology)."""
-    topologies = {(frozenset(), frozenset(), frozenset()): 0}
+    applied faults (bus, admittance), constant-impedance load steps (bus, conductance [pu],
+    the steps at the bus summed)): index}, 0 the intact network; and per scenario and event
+    the topology after it (-1 for events that do not change the topology). ``vm_pu``: the
+    power-flow |V| per bus, at which a load step's MW become a conductance P / |V|^2."""
+    topologies = {(frozenset(), frozenset(), frozenset(), frozenset()): 0}
     changes_topology = (network_kernel.EV_MACHINE_TRIP, network_kernel.EV_LINE_TRIP,
-                        network_kernel.EV_FAULT_ON, network_kernel.EV_FAULT_OFF)
+                        network_kernel.EV_FAULT_ON, network_kernel.EV_FAULT_OFF,
+                        network_kernel.EV_LOAD_ADMITTANCE)
     after = []
     for evs in events:
-        tripped_machines, tripped_branches, faults = set(), set(), set()
+        tripped_machines, tripped_branches, faults, load_steps = set(), set(), set(), {}
         row = []
-        for _step, kind, target, _value, extra in evs:
+        for _step, kind, target, value, extra in evs:
             if kind == network_kernel.EV_MACHINE_TRIP:
                 tripped_machines.add(target)
             elif kind == network_kernel.EV_LINE_TRIP:
@@ -368,9 +385,11 @@ def _topologies(events: list[list[tuple]]) -> tuple[dict, list[list[int]]]:
                 faults.add((target, extra))
             elif kind == network_kernel.EV_FAULT_OFF:
                 faults.discard((target, extra))
+            elif kind == network_kernel.EV_LOAD_ADMITTANCE:
+                load_steps[target] = load_steps.get(target, 0.0) + value / vm_pu[target] ** 2
             if kind in changes_topology:
                 key = (frozenset(tripped_machines), frozenset(tripped_branches),
-                       frozenset(faults))
+                       frozenset(faults), frozenset(load_steps.items()))
                 row.append(topologies.setdefault(key, len(topologies)))
             else:
                 row.append(-1)
@@ -505,12 +524,19 @@ def _trip_rows(sc: NetworkScenario, rows: list[tuple], i: int, n_dc_max: int) ->
 
 def _pack_machines(net: _Assembly, scenarios: list[NetworkScenario]):
     """:class:`~dcffr.kernels.network.MachineArrays`; each scenario's inertia scaled to its
-    ``inertia_h_s`` [s] (or the case's)."""
+    ``inertia_h_s`` [s] (or the case's), once per distinct value in the batch."""
     case, mi = net.case, net.machines
     inertia = np.zeros((len(scenarios), len(case.machines)))
+    scaled = {}                          # inertia_h_s -> the machines' H [s]
     for i, sc in enumerate(scenarios):
-        c = case if sc.inertia_h_s is None else scale_inertia(case, sc.inertia_h_s)
-        inertia[i] = [m.inertia_h_s for m in c.machines]
+        h = sc.inertia_h_s
+        row = scaled.get(h) if isinstance(h, (int, float)) else None
+        if row is None:
+            c = case if h is None else scale_inertia(case, h)     # checks h
+            row = [m.inertia_h_s for m in c.machines]
+            if isinstance(h, (int, float)):
+                scaled[h] = row
+        inertia[i] = row
     return network_kernel.MachineArrays(
         emf=mi.emf_pu.copy(), delta0=mi.delta0_rad.copy(), inertia_h_s=inertia,
         mbase=np.array([case.gen_mbase_mva[m.gen] / case.base_mva for m in case.machines]),
