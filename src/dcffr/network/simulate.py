@@ -301,8 +301,12 @@ def _assemble(case: NetworkCase, scenarios: list[NetworkScenario], opts: _Option
                           dtype=np.int64)
     y_reduced = np.zeros((len(topologies), len(keep_nodes), len(keep_nodes)),
                          dtype=np.complex128)
+    y_trips = {}      # full admittance matrix per (machines, branches) tripped, built once
     for (tripped_machines, tripped_branches, faults, load_steps), c in topologies.items():
-        y_full = machine_norton_ybus(case, mi, tripped_machines, tripped_branches)
+        trips = (tripped_machines, tripped_branches)
+        if trips not in y_trips:
+            y_trips[trips] = machine_norton_ybus(case, mi, tripped_machines, tripped_branches)
+        y_full = y_trips[trips].copy()
         for b, y_fault in faults:
             y_full[b, b] += y_fault
         for b, g_step in load_steps:            # constant-impedance load steps
