@@ -160,10 +160,12 @@ def mismatch_detailed(G, B, y, load_zip, p_gen, q_gen, pv_units, v_set, p_draw, 
 
 @njit(cache=True, error_model='numpy')
 def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, vmax, v, i_bus,
-                     jac, pivots, jac_inv, jac_u, dy_du, didq_du, u_cols):
+                     jac, pivots, jac_inv, jac_u, dy_du, didq_du, u_cols, dy_du_t, didq_du_t):
     """Factor the network Jacobian at ``y`` and fill columns ``u_cols`` of ``dy_du`` and of
     ``didq_du`` (rows ``g``: d Id_g, rows ``n_mach + g``: d Iq_g; system base) for
-    ``u = [delta, psi''d, psi''q (n_mach each), P_draw at each retained bus]``.
+    ``u = [delta, psi''d, psi''q (n_mach each), P_draw at each retained bus]``, and their
+    transposes ``dy_du_t[ci] = dy_du[:, u_cols[ci]]``, ``didq_du_t[ci] = didq_du[:, u_cols[ci]]``
+    (rows padded with zeros), which the step adds as ``du[ci]`` times a contiguous row.
 
     ``e``: machine EMF nodes E'' (complex), ``rot``: exp(j(delta - pi/2)) per machine.
     Returns False if the Jacobian is singular.
@@ -261,6 +263,11 @@ def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, v
                 d += cr * Y[r, n_bus + c - 2 * n_mach] * rot[c - 2 * n_mach]
             didq_du[g, c] = d.real
             didq_du[n_mach + g, c] = d.imag
+    for ci in range(u_cols.shape[0]):
+        for r in range(n_y):
+            dy_du_t[ci, r] = dy_du[r, u_cols[ci]]
+        for r in range(2 * n_mach):
+            didq_du_t[ci, r] = didq_du[r, u_cols[ci]]
     return True
 
 
@@ -269,12 +276,14 @@ def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, v
 # ---------------------------------------------------------------------------------------
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _air_gap_flux(kind, gp, g, x, s0, psi_d0):
-    """(psi''d, psi''q) of machine ``g`` from its detail states at ``x[s0:]``."""
+def _air_gap_flux(kind, gd1, gq1, e1q, e1d, e2d, e2q, psi_d0):
+    """(psi''d, psi''q) of a machine from its detail states e'q, e'd, e''d, e''q and its
+    ``GP_GD1``, ``GP_GQ1`` (GENCLS: ``psi_d0``, 0). Scalars only, like every helper of the
+    stage loop: an inlined helper with array arguments that inlines another one keeps two
+    reference-count updates per array at every call (``docs/machines.md`` §9)."""
     if kind == MK_GENROU:
-        return (gp[g, GP_GD1] * x[s0 + DS_E1Q] + (1.0 - gp[g, GP_GD1]) * x[s0 + DS_E2D],
-                gp[g, GP_GQ1] * x[s0 + DS_E1D] + (1.0 - gp[g, GP_GQ1]) * x[s0 + DS_E2Q])
-    return psi_d0[g], 0.0
+        return gd1 * e1q + (1.0 - gd1) * e2d, gq1 * e1d + (1.0 - gq1) * e2q
+    return psi_d0, 0.0
 
 
 # reciprocals and ratios of the detail time constants (slots of ``_detail_recip``), so that
@@ -328,99 +337,13 @@ def _detail_recip(det):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _lead_lag(x, dx, s, u, inv_den, ratio):
-    """(1 + s t_num)/(1 + s t_den) with its state at ``x[s]``, given ``inv_den = 1/t_den`` and
-    ``ratio = t_num/t_den`` (inv_den = 0: t_den = 0, passes ``u``)."""
+def _lead_lag(state, u, inv_den, ratio):
+    """(output, d state/dt) of (1 + s t_num)/(1 + s t_den) with state ``state``, given
+    ``inv_den = 1/t_den`` and ``ratio = t_num/t_den`` (inv_den = 0: t_den = 0, passes ``u``,
+    derivative 0). Scalars only (see :func:`_air_gap_flux`)."""
     if inv_den > 0.0:
-        dx[s] = (u - x[s]) * inv_den
-        return ratio * (u - x[s]) + x[s]
-    dx[s] = 0.0
-    return u
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def _machine_detail(g, det, rc, x, dx, s0, id_, iq, psi_d, psi_q, dw, pe, vt):
-    """Derivatives of machine ``g``'s detail states (GENROU fluxes, exciter, stabiliser) at
-    ``x[s0:s0+N_DET]`` into ``dx``; ``rc``: :func:`_detail_recip`; machine-base currents
-    ``id_, iq``, air-gap fluxes, speed deviation, air-gap power and terminal |V| as inputs.
-    Returns nothing."""
-    gp = det.gr_par
-    # stabiliser output (IEEEST, filter A1..A6 bypassed)
-    vs = 0.0
-    if det.pss_kind[g] == PSS_IEEEST:
-        pp = det.pss_par
-        mode = int(pp[g, PP_MODE])
-        if mode == PSS_SPEED:
-            sig = dw
-        elif mode == PSS_POWER:
-            sig = pe
-        else:
-            sig = vt
-        y1 = _lead_lag(x, dx, s0 + DS_LL1, sig, rc[g, DR_PSS1_INV], rc[g, DR_PSS1_RATIO])
-        y2 = _lead_lag(x, dx, s0 + DS_LL2, y1, rc[g, DR_PSS2_INV], rc[g, DR_PSS2_RATIO])
-        vks = pp[g, PP_KS] * y2
-        xw = x[s0 + DS_WO]
-        dx[s0 + DS_WO] = (vks - xw) * rc[g, DR_INV_T6]
-        wo = rc[g, DR_T5_T6] * (vks - xw) if pp[g, PP_T5] > 0.0 else xw
-        vss = min(max(wo, pp[g, PP_LSMIN]), pp[g, PP_LSMAX])
-        if pp[g, PP_VCL] < vt < pp[g, PP_VCU]:
-            vs = vss
-    # exciter -> field voltage
-    ek = det.exc_kind[g]
-    xp = det.exc_par
-    if ek == EXC_IEEEX1:
-        if xp[g, XP_TR] > 0.0:
-            dx[s0 + DS_TR] = (vt - x[s0 + DS_TR]) * rc[g, DR_INV_TR]
-            v_meas = x[s0 + DS_TR]
-        else:
-            v_meas = vt
-        efd = x[s0 + DS_EFD]
-        rate = rc[g, DR_KF_TF1] * (efd - x[s0 + DS_RATE])
-        dx[s0 + DS_RATE] = (efd - x[s0 + DS_RATE]) * rc[g, DR_INV_TF1]
-        vi = det.vref[g] - v_meas - rate + vs
-        yll = _lead_lag(x, dx, s0 + DS_LL, vi, rc[g, DR_LL_INV], rc[g, DR_LL_RATIO])
-        vr = x[s0 + DS_VR]
-        dvr = (xp[g, XP_KA] * yll - vr) * rc[g, DR_INV_TA]
-        if (vr >= xp[g, XP_VRMAX] and dvr > 0.0) or (vr <= xp[g, XP_VRMIN] and dvr < 0.0):
-            dvr = 0.0
-        dx[s0 + DS_VR] = dvr
-        sat = 0.0
-        if efd > xp[g, XP_SAT_A]:
-            sat = xp[g, XP_SAT_B] * (efd - xp[g, XP_SAT_A]) ** 2
-        dx[s0 + DS_EFD] = (vr - xp[g, XP_KE] * efd - sat) * rc[g, DR_INV_TE]
-        vf = efd
-    elif ek == EXC_SEXS:
-        vi = det.vref[g] - vt + vs
-        yll = _lead_lag(x, dx, s0 + DS_LL, vi, rc[g, DR_LL_INV], rc[g, DR_LL_RATIO])
-        if xp[g, SP_TE] > 0.0:
-            vf = x[s0 + DS_VR]
-            dvf = (xp[g, SP_K] * yll - vf) * rc[g, DR_INV_TE]
-            if (vf >= xp[g, SP_EMAX] and dvf > 0.0) or (vf <= xp[g, SP_EMIN] and dvf < 0.0):
-                dvf = 0.0
-            dx[s0 + DS_VR] = dvf
-        else:
-            vf = min(max(xp[g, SP_K] * yll, xp[g, SP_EMIN]), xp[g, SP_EMAX])
-    else:
-        vf = det.vf0[g]
-    # GENROU fluxes
-    if det.kind[g] == MK_GENROU:
-        psi = math.sqrt(psi_d * psi_d + psi_q * psi_q)
-        se = 0.0
-        if psi > gp[g, GP_SAT_A]:
-            se = gp[g, GP_SAT_B] * (psi - gp[g, GP_SAT_A]) ** 2 / psi
-        e1q = x[s0 + DS_E1Q]
-        e1d = x[s0 + DS_E1D]
-        e2d = x[s0 + DS_E2D]
-        e2q = x[s0 + DS_E2Q]
-        xad_ifd = e1q + (gp[g, GP_XD] - gp[g, GP_XDP]) * (
-            gp[g, GP_GD1] * id_ - gp[g, GP_GD2] * e2d + gp[g, GP_GD2] * e1q) + se * psi_d
-        xaq_i1q = e1d + (gp[g, GP_XQ] - gp[g, GP_XQP]) * (
-            gp[g, GP_GQ2] * e1d - gp[g, GP_GQ2] * e2q - gp[g, GP_GQ1] * iq) \
-            + se * psi_q * gp[g, GP_GQD]
-        dx[s0 + DS_E1Q] = (vf - xad_ifd) * rc[g, DR_INV_TD0P]
-        dx[s0 + DS_E1D] = -xaq_i1q * rc[g, DR_INV_TQ0P]
-        dx[s0 + DS_E2D] = (-e2d + e1q - (gp[g, GP_XDP] - gp[g, GP_XL]) * id_) * rc[g, DR_INV_TD0PP]
-        dx[s0 + DS_E2Q] = (-e2q + e1d + (gp[g, GP_XQP] - gp[g, GP_XL]) * iq) * rc[g, DR_INV_TQ0PP]
+        return ratio * (u - state) + state, (u - state) * inv_den
+    return u, 0.0
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -429,17 +352,6 @@ def _terminal_voltage(ra, xpp, psi_d, psi_q, id_, iq):
     vd = psi_q + xpp * iq - ra * id_
     vq = psi_d - xpp * id_ - ra * iq
     return math.sqrt(vd * vd + vq * vq)
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def _clamp_detail(g, det, x, s0):
-    """Non-windup limits of the exciter states of machine ``g`` after a step."""
-    ek = det.exc_kind[g]
-    xp = det.exc_par
-    if ek == EXC_IEEEX1:
-        x[s0 + DS_VR] = min(max(x[s0 + DS_VR], xp[g, XP_VRMIN]), xp[g, XP_VRMAX])
-    elif ek == EXC_SEXS and xp[g, SP_TE] > 0.0:
-        x[s0 + DS_VR] = min(max(x[s0 + DS_VR], xp[g, SP_EMIN]), xp[g, SP_EMAX])
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -485,7 +397,17 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
     pm0 = machines.pm0
     damping = machines.damping
     meter_bus_pos = meters.bus_pos
+    # the detail data as local arrays: the stage loop reads them directly (no helper with array
+    # arguments there, and no tuple attribute: each costs reference-count updates per call)
+    mach_kind = det.kind
     gp = det.gr_par
+    exc_kind = det.exc_kind
+    xp = det.exc_par
+    pss_kind = det.pss_kind
+    pp = det.pss_par
+    vref = det.vref
+    vf0 = det.vf0
+    psi_d0 = det.psi_d0
     n_rec = out.frequency_hz.shape[1]
     pq2z = det.pq2z
     vmin = det.pq2z_vmin
@@ -508,8 +430,20 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
     e_mach = np.zeros(n_mach, dtype=np.complex128)
     rot = np.zeros(n_mach, dtype=np.complex128)
     n_node = n_bus + n_mach
-    v_re = np.zeros(n_node)
-    v_im = np.zeros(n_node)
+    # node voltages and the real/imaginary reduced matrices padded with zero nodes to a
+    # multiple of 16, as in the classical kernel: no scalar remainder in the rows of the
+    # mismatch and of the machine currents
+    n_node_pad = (n_node + 15) // 16 * 16
+    v_re = np.zeros(n_node_pad)
+    v_im = np.zeros(n_node_pad)
+    n_topology = network.g_cfg.shape[0]
+    g_pad = np.zeros((n_topology, n_node, n_node_pad))
+    b_pad = np.zeros((n_topology, n_node, n_node_pad))
+    for c in range(n_topology):
+        for i in range(n_node):
+            for j in range(n_node):
+                g_pad[c, i, j] = network.g_cfg[c, i, j]
+                b_pad[c, i, j] = network.b_cfg[c, i, j]
     mismatch = np.zeros(n_y)
     jac = np.zeros((n_y, n_y))
     pivots = np.zeros(n_y, dtype=np.int64)
@@ -517,6 +451,11 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
     jac_u = np.zeros((n_y, n_u))
     dy_du = np.zeros((n_y, n_u))
     didq_du = np.zeros((2 * n_mach, n_u))
+    n_in = 3 * n_mach + n_dc           # inputs in use (u_cols)
+    dy_du_t = np.zeros((n_in, (n_y + 7) // 8 * 8))               # transposed, rows padded
+    didq_du_t = np.zeros((n_in, (2 * n_mach + 7) // 8 * 8))
+    y_lin = np.zeros(dy_du_t.shape[1])       # dy_du du (predictor)
+    idq_lin = np.zeros(didq_du_t.shape[1])   # I_dq at a stage: idq_step + didq_du du
     y_step = np.zeros(n_y)
     y_pred = np.zeros(n_y)
     y_pred_err = np.zeros(n_y)
@@ -570,7 +509,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
         ra[g] = gp[g, GP_RA]
         xpp[g] = gp[g, GP_XDPP]
     gov_recip = _governor_recip(gov_kind, gov_par)
-    det_recip = _detail_recip(det)
+    dr = _detail_recip(det)            # DR_* slots, once per run
     inv_base = 1.0 / network.base_mva
     inv_tf = 1.0 / meters.tf_s
     inv_tw = 1.0 / tw_s
@@ -611,8 +550,8 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
     stats[ST_MAXIT] = 0.0
     next_event = 0
     y_red = network.y_cfg[0]
-    g_red = network.g_cfg[0]
-    b_red = network.b_cfg[0]
+    g_red = g_pad[0]
+    b_red = b_pad[0]
     for k in range(n_steps + 1):
         t = k * h
         event_now = False
@@ -642,8 +581,8 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
             next_event += 1
         if event_now:
             y_red = network.y_cfg[topology]
-            g_red = network.g_cfg[topology]
-            b_red = network.b_cfg[topology]
+            g_red = g_pad[topology]
+            b_red = b_pad[topology]
         if meas_on:                       # the meters sample the step start
             for d in range(n_dc):
                 meas_sample(meas_state, meas_ring, d, dc_params_flat, d * N_PARAMS + P_MEAS0, 1,
@@ -682,7 +621,9 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
         _rotate_all(rotor_cos, rotor_sin, d_rotor, 1.0, n_mach)
         for g in range(n_mach):
             s0 = det_off + g * N_DET
-            psi_d, psi_q = _air_gap_flux(det.kind[g], gp, g, x, s0, det.psi_d0)
+            psi_d, psi_q = _air_gap_flux(mach_kind[g], gp[g, GP_GD1], gp[g, GP_GQ1],
+                                         x[s0 + DS_E1Q], x[s0 + DS_E1D], x[s0 + DS_E2D],
+                                         x[s0 + DS_E2Q], psi_d0[g])
             rot[g] = complex(rotor_sin[g], -rotor_cos[g])     # exp(j(delta - pi/2))
             e_mach[g] = complex(psi_q, psi_d) * rot[g]
             v_re[n_bus + g] = e_mach[g].real
@@ -697,15 +638,14 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                 du[c] = u_now[c] - u_prev[c]
             for d in range(n_dc):
                 du[3 * n_mach + d] = (p_dc_mw[d] - p_dc_prev_mw[d]) * inv_base
+            for r in range(y_lin.shape[0]):
+                y_lin[r] = 0.0
+            for c in range(n_in):
+                du_c = du[c]
+                for r in range(y_lin.shape[0]):
+                    y_lin[r] += dy_du_t[c, r] * du_c
             for r in range(n_y):
-                acc = 0.0
-                for c in range(3 * n_mach):
-                    acc += dy_du[r, c] * du[c]
-                for d in range(n_dc):
-                    acc += dy_du[r, 3 * n_mach + dc_bus[d]] * du[3 * n_mach + d]
-                if carry:
-                    acc += y_pred_err[r]
-                y_step[r] = acc
+                y_step[r] = y_lin[r] + y_pred_err[r] if carry else y_lin[r]
             _rotate_all(bus_cos, bus_sin, y_step, 1.0, n_bus)
             for r in range(n_y):
                 y[r] += y_step[r]
@@ -717,7 +657,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
         if need_refresh:
             if not refresh_detailed(y_red, y, e_mach, rot, load_zip, pv_units, in_service, pq2z,
                                     vmin, vmax, v_bus, i_bus, jac, pivots, jac_inv, jac_u,
-                                    dy_du, didq_du, u_cols):
+                                    dy_du, didq_du, u_cols, dy_du_t, didq_du_t):
                 out.status[si] = STATUS_NETWORK
                 out.fail_time_s[si] = t
                 break
@@ -742,7 +682,8 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                     break
                 if not refresh_detailed(y_red, y, e_mach, rot, load_zip, pv_units, in_service,
                                         pq2z, vmin, vmax, v_bus, i_bus, jac, pivots, jac_inv,
-                                        jac_u, dy_du, didq_du, u_cols):
+                                        jac_u, dy_du, didq_du, u_cols, dy_du_t,
+                                        didq_du_t):
                     ok = False
                     break
                 stats[ST_REFRESH] += 1.0
@@ -785,7 +726,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                 rotor_sin[g] = math.sin(x[g])
             if not refresh_detailed(y_red, y, e_mach, rot, load_zip, pv_units, in_service, pq2z,
                                     vmin, vmax, v_bus, i_bus, jac, pivots, jac_inv, jac_u,
-                                    dy_du, didq_du, u_cols):
+                                    dy_du, didq_du, u_cols, dy_du_t, didq_du_t):
                 out.status[si] = STATUS_NETWORK
                 out.fail_time_s[si] = t
                 break
@@ -800,7 +741,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
             r = n_bus + g
             ir = 0.0
             ii = 0.0
-            for j in range(n_node):
+            for j in range(n_node_pad):
                 ir += g_red[r, j] * v_re[j] - b_red[r, j] * v_im[j]
                 ii += g_red[r, j] * v_im[j] + b_red[r, j] * v_re[j]
             idq = complex(ir, ii) * rot[g].conjugate()
@@ -870,13 +811,23 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                     dc_out_stage, d * N_OUT, 1, 0, row_connected_fraction(
                         dc_trip, d, stage_time_s(t, h, stage, settings.method == METHOD_RK4), t))
             for g in range(n_mach):
-                psi_d, psi_q = _air_gap_flux(det.kind[g], gp, g, x_stage, det_off + g * N_DET,
-                                             det.psi_d0)
+                sd = det_off + g * N_DET
+                psi_d, psi_q = _air_gap_flux(mach_kind[g], gp[g, GP_GD1], gp[g, GP_GQ1],
+                                             x_stage[sd + DS_E1Q], x_stage[sd + DS_E1D],
+                                             x_stage[sd + DS_E2D], x_stage[sd + DS_E2Q],
+                                             psi_d0[g])
                 du[g] = x_stage[g] - u_step[g]
                 du[n_mach + g] = psi_d - u_step[n_mach + g]
                 du[2 * n_mach + g] = psi_q - u_step[2 * n_mach + g]
             for d in range(n_dc):
                 du[3 * n_mach + d] = (p_dc_stage_mw[d] - p_dc_step_mw[d]) * inv_base
+            for r in range(2 * n_mach):
+                idq_lin[r] = idq_step[r]
+            if stage > 0:                   # the first stage is at the step start: du = 0
+                for c in range(n_in):
+                    du_c = du[c]
+                    for r in range(idq_lin.shape[0]):
+                        idq_lin[r] += didq_du_t[c, r] * du_c
             for g in range(n_mach):
                 s0 = gov_off + g * N_GOV_STATES
                 sd = det_off + g * N_DET
@@ -888,25 +839,96 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                     for j in range(N_DET):
                         dx_stage[sd + j] = 0.0
                     continue
-                id_sys = idq_step[g]
-                iq_sys = idq_step[n_mach + g]
-                if stage > 0:               # the first stage is at the step start: du = 0
-                    for c in range(3 * n_mach):
-                        id_sys += didq_du[g, c] * du[c]
-                        iq_sys += didq_du[n_mach + g, c] * du[c]
-                    for d in range(n_dc):
-                        id_sys += didq_du[g, 3 * n_mach + dc_bus[d]] * du[3 * n_mach + d]
-                        iq_sys += (didq_du[n_mach + g, 3 * n_mach + dc_bus[d]]
-                                   * du[3 * n_mach + d])
-                id_ = id_sys * inv_mbase[g]
-                iq = iq_sys * inv_mbase[g]
+                id_ = idq_lin[g] * inv_mbase[g]       # machine base
+                iq = idq_lin[n_mach + g] * inv_mbase[g]
                 psi_d = u_step[n_mach + g] + du[n_mach + g]
                 psi_q = u_step[2 * n_mach + g] + du[2 * n_mach + g]
                 pe = psi_d * iq + psi_q * id_           # air-gap power [pu machine base]
                 dw = x_stage[n_mach + g]
                 vt = _terminal_voltage(ra[g], xpp[g], psi_d, psi_q, id_, iq)
-                _machine_detail(g, det, det_recip, x_stage, dx_stage, sd, id_, iq, psi_d, psi_q,
-                                dw, pe, vt)
+                # ---- detail derivatives of machine g (docs/machines.md §7), written out here:
+                # as an inlined helper with array arguments they cost ~30 reference-count
+                # updates per machine and stage (callgrind: 16 % of a run's instructions)
+                vs = 0.0                    # stabiliser output (IEEEST, filter A1..A6 bypassed)
+                if pss_kind[g] == PSS_IEEEST:
+                    mode = int(pp[g, PP_MODE])
+                    if mode == PSS_SPEED:
+                        sig = dw
+                    elif mode == PSS_POWER:
+                        sig = pe
+                    else:
+                        sig = vt
+                    y1, dx_stage[sd + DS_LL1] = _lead_lag(x_stage[sd + DS_LL1], sig,
+                                                          dr[g, DR_PSS1_INV], dr[g, DR_PSS1_RATIO])
+                    y2, dx_stage[sd + DS_LL2] = _lead_lag(x_stage[sd + DS_LL2], y1,
+                                                          dr[g, DR_PSS2_INV], dr[g, DR_PSS2_RATIO])
+                    vks = pp[g, PP_KS] * y2
+                    xw = x_stage[sd + DS_WO]
+                    dx_stage[sd + DS_WO] = (vks - xw) * dr[g, DR_INV_T6]
+                    wo = dr[g, DR_T5_T6] * (vks - xw) if pp[g, PP_T5] > 0.0 else xw
+                    vss = min(max(wo, pp[g, PP_LSMIN]), pp[g, PP_LSMAX])
+                    if pp[g, PP_VCL] < vt < pp[g, PP_VCU]:
+                        vs = vss
+                ek = exc_kind[g]            # exciter -> field voltage vf
+                if ek == EXC_IEEEX1:
+                    if xp[g, XP_TR] > 0.0:
+                        dx_stage[sd + DS_TR] = (vt - x_stage[sd + DS_TR]) * dr[g, DR_INV_TR]
+                        v_meas = x_stage[sd + DS_TR]
+                    else:
+                        v_meas = vt
+                    efd = x_stage[sd + DS_EFD]
+                    rate = dr[g, DR_KF_TF1] * (efd - x_stage[sd + DS_RATE])
+                    dx_stage[sd + DS_RATE] = (efd - x_stage[sd + DS_RATE]) * dr[g, DR_INV_TF1]
+                    vi = vref[g] - v_meas - rate + vs
+                    yll, dx_stage[sd + DS_LL] = _lead_lag(x_stage[sd + DS_LL], vi,
+                                                          dr[g, DR_LL_INV], dr[g, DR_LL_RATIO])
+                    vr = x_stage[sd + DS_VR]
+                    dvr = (xp[g, XP_KA] * yll - vr) * dr[g, DR_INV_TA]
+                    if (vr >= xp[g, XP_VRMAX] and dvr > 0.0) or (vr <= xp[g, XP_VRMIN]
+                                                                 and dvr < 0.0):
+                        dvr = 0.0
+                    dx_stage[sd + DS_VR] = dvr
+                    sat = 0.0
+                    if efd > xp[g, XP_SAT_A]:
+                        sat = xp[g, XP_SAT_B] * (efd - xp[g, XP_SAT_A]) ** 2
+                    dx_stage[sd + DS_EFD] = (vr - xp[g, XP_KE] * efd - sat) * dr[g, DR_INV_TE]
+                    vf = efd
+                elif ek == EXC_SEXS:
+                    vi = vref[g] - vt + vs
+                    yll, dx_stage[sd + DS_LL] = _lead_lag(x_stage[sd + DS_LL], vi,
+                                                          dr[g, DR_LL_INV], dr[g, DR_LL_RATIO])
+                    if xp[g, SP_TE] > 0.0:
+                        vf = x_stage[sd + DS_VR]
+                        dvf = (xp[g, SP_K] * yll - vf) * dr[g, DR_INV_TE]
+                        if (vf >= xp[g, SP_EMAX] and dvf > 0.0) or (vf <= xp[g, SP_EMIN]
+                                                                    and dvf < 0.0):
+                            dvf = 0.0
+                        dx_stage[sd + DS_VR] = dvf
+                    else:
+                        vf = min(max(xp[g, SP_K] * yll, xp[g, SP_EMIN]), xp[g, SP_EMAX])
+                else:
+                    vf = vf0[g]
+                if mach_kind[g] == MK_GENROU:   # GENROU fluxes
+                    psi = math.sqrt(psi_d * psi_d + psi_q * psi_q)
+                    se = 0.0
+                    if psi > gp[g, GP_SAT_A]:
+                        se = gp[g, GP_SAT_B] * (psi - gp[g, GP_SAT_A]) ** 2 / psi
+                    e1q = x_stage[sd + DS_E1Q]
+                    e1d = x_stage[sd + DS_E1D]
+                    e2d = x_stage[sd + DS_E2D]
+                    e2q = x_stage[sd + DS_E2Q]
+                    xad_ifd = e1q + (gp[g, GP_XD] - gp[g, GP_XDP]) * (
+                        gp[g, GP_GD1] * id_ - gp[g, GP_GD2] * e2d + gp[g, GP_GD2] * e1q) \
+                        + se * psi_d
+                    xaq_i1q = e1d + (gp[g, GP_XQ] - gp[g, GP_XQP]) * (
+                        gp[g, GP_GQ2] * e1d - gp[g, GP_GQ2] * e2q - gp[g, GP_GQ1] * iq) \
+                        + se * psi_q * gp[g, GP_GQD]
+                    dx_stage[sd + DS_E1Q] = (vf - xad_ifd) * dr[g, DR_INV_TD0P]
+                    dx_stage[sd + DS_E1D] = -xaq_i1q * dr[g, DR_INV_TQ0P]
+                    dx_stage[sd + DS_E2D] = ((-e2d + e1q - (gp[g, GP_XDP] - gp[g, GP_XL]) * id_)
+                                             * dr[g, DR_INV_TD0PP])
+                    dx_stage[sd + DS_E2Q] = ((-e2q + e1d + (gp[g, GP_XQP] - gp[g, GP_XL]) * iq)
+                                             * dr[g, DR_INV_TQ0PP])
                 pm = (_governor(gov_kind[g], gov_par, gov_recip, g, x_stage, dx_stage, s0, dw,
                                 pm0[g]) - pm_step[g])
                 dx_stage[g] = omega0 * dw
@@ -950,8 +972,12 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                 stage += 1
         for g in range(n_mach):
             _clamp_governor(gov_kind[g], gov_par, g, x, gov_off + g * N_GOV_STATES)
-            if in_service[g] > 0:
-                _clamp_detail(g, det, x, det_off + g * N_DET)
+            if in_service[g] > 0:     # non-windup limits of the exciter states
+                sv = det_off + g * N_DET + DS_VR
+                if exc_kind[g] == EXC_IEEEX1:
+                    x[sv] = min(max(x[sv], xp[g, XP_VRMIN]), xp[g, XP_VRMAX])
+                elif exc_kind[g] == EXC_SEXS and xp[g, SP_TE] > 0.0:
+                    x[sv] = min(max(x[sv], xp[g, SP_EMIN]), xp[g, SP_EMAX])
         for d in range(n_dc):
             dc_clamp(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, 1)
         bad = False
