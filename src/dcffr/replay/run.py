@@ -30,6 +30,7 @@ from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
 from .battery import SOC_FLOOR_TOLERANCE, BatteryTally, pool
 from .delivery import DeliveryTally
+from .temperature import TemperatureTally, replay_temperature
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
 ABS_DF_BIN_HZ = 0.01
@@ -298,15 +299,18 @@ class _Buckets:
 
 
 def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
-           interpolation: str = "hold", temperature_c: float = 25.0, chemistry: str = "lfp",
-           chunk_samples: int | None = None, buckets: int = DEFAULT_BUCKETS,
+           interpolation: str = "hold", temperature_c: float | None = None,
+           chemistry: str = "lfp", chunk_samples: int | None = None,
+           buckets: int = DEFAULT_BUCKETS,
            prices=None) -> ReplayResult:
     """Replay ``recording`` through every data center of every site (one lane each).
 
     The site model steps at each sample's interval (cut into sub-steps of at most 1 s), the
     frequency held (or, ``interpolation="linear"``, the mean of the straight line to the next
     sample held) over it. Gaps: with ``gap_policy = "skip"`` the state is carried across
-    unchanged and the gap's time is in no statistic. ``prices``
+    unchanged and the gap's time is in no statistic. ``temperature_c``: the constant cell
+    temperature [°C] (default 25), or None to use the recording's temperature column
+    (:mod:`dcffr.replay.temperature`). ``prices``
     (:class:`~dcffr.replay.money.Prices`): availability revenue of the product sites.
     ``chunk_samples``: samples per chunk (default: CHUNK_LANE_SAMPLES / lanes, at least
     MIN_CHUNK); any chunking gives the same figures (to rounding). Returns a :class:`ReplayResult`.
@@ -314,10 +318,11 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     if interpolation not in INTERPOLATIONS:
         raise ScenarioError(f"interpolation = {interpolation!r}: must be one of "
                             + ", ".join(map(repr, INTERPOLATIONS)))
-    if not (isinstance(temperature_c, (int, float)) and -40.0 <= temperature_c <= 80.0):
-        raise ScenarioError(f"temperature_c = {temperature_c!r}: must be within [-40, 80] °C")
+    temps = TemperatureTally(recording, replay_temperature(recording, temperature_c))
     if not sites:
         raise ScenarioError("site: none given")
+    if prices is not None:
+        prices.check(sites, unused=False)
     step_s = min(recording.sampling_interval_s, MAX_STEP_S)
     for s in sites:
         check_site_step(s, step_s)
@@ -346,7 +351,6 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     chunk = max(size, (int(chunk_samples) // size) * size)
     series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
     abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
-    temperature = np.array([float(temperature_c)])
     out = None
     analysed = 0.0
     for a in range(0, recording.samples, chunk):
@@ -360,7 +364,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         f_min, f_max = np.empty(-(-f.size // size)), np.empty(-(-f.size // size))
         K.fold_frequency(f, hold, recording.nominal_hz, ABS_DF_BIN_HZ, abs_time, size, f_min,
                          f_max)
-        series.add(t, f_min, f_max, stats.add(r, hold, held, tally, series, temperature))
+        series.add(t, f_min, f_max,
+                   stats.add(r, hold, held, tally, series, temps.chunk(a, b, hold)))
         if delivery.lanes:
             delivery.add(t, f, hold, r[O_P_DC], r[O_SOC], r[O_P_IT] + r[O_P_COOL],
                          r[O_BACKLOG], None if prices is None else prices.at(t))
@@ -375,7 +380,7 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         row["interpolation"] = interpolation
         row["replay_step_s"] = step_s
         row["delay_samples"] = int(lanes.rows[k, P_DELAY_STEPS])
-        row["temperature_c"] = float(temperature_c)
+        row.update(temps.summary())
         row.update(battery[k])
         row.update(stats.summary(k, analysed))
         row.update(delivery.summary(k, analysed))
