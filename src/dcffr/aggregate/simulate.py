@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import aggregate as aggregate_kernel
-from ..kernels.aggregate_fused import fused_shape, simulate_block_fused
+from ..kernels.aggregate_fused import (fused_shape, simulate_batch_fused, simulate_block_batch,
+                                       simulate_block_fused)
 from ..kernels.datacenter import N_OUT, OUTPUT_NAMES
 from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
 from ..results import BatchResult, datacenter_prefix, status_text
@@ -35,9 +36,15 @@ def run_packed(pb: PackedBatch, record: bool):
                                int(pb.record_every), bool(record), rocof_lag_steps(pb.step_s))
     outputs = aggregate_kernel.Outputs(rec, mg, md, status, fail_t)
     products = aggregate_kernel.products_token(pb.dc)   # service code only if needed
-    if fused_shape(pb.gov, pb.dc, pb.n_prof, pb.trip, pb.method):   # one run, common shape
-        # (inputs without its last field, the trip rows: fused_shape admits no trip)
+    fused = fused_shape(pb.gov, pb.dc, pb.n_prof, pb.trip, pb.method)  # the common shape
+    # (the fused kernels take the inputs without their last field, the trip rows: fused_shape
+    # admits no trip)
+    if fused and n == 1:                    # one run: one lane, its step in registers
         simulate_block_fused(0, aggregate_kernel.ONE_LANE, *inputs[:-1], *run, *outputs)
+    elif fused and n <= aggregate_kernel.LANES:   # one block, no thread pool
+        simulate_block_batch(0, aggregate_kernel.BLOCK_LANES, *inputs[:-1], *run, *outputs)
+    elif fused:
+        simulate_batch_fused(inputs, run, outputs)
     elif n == 1:                            # one scenario: one lane
         aggregate_kernel.simulate_block(0, aggregate_kernel.ONE_LANE, products, *inputs, *run,
                                         *outputs)

@@ -1,34 +1,43 @@
-"""Fused-step kernel of the aggregated grid for a single scenario of its common shape: one
-governor group, one data center, RK4, no power profile, an ideal meter without delay, no
-trip, no product controller.
+"""Fused-step kernels of the aggregated grid for scenarios of its common shape: one governor
+group, one data center, RK4, no power profile, an ideal meter without delay, no trip, no
+product controller (:func:`fused_shape`; ``aggregate.simulate.run_packed`` chooses the kernel).
 
 The general kernel (:mod:`dcffr.kernels.aggregate`) evaluates each RK4 stage as a sequence of
 lane loops over state rows in memory (the number of governor groups and data centers is a
-run-time value). Here one lane loop per step does a lane's whole step -- its four stages, the
-limits after the step, the divergence check and the metrics of the sample -- so that the
-lane's states and stage derivatives stay in registers across the stages, as in the
-speed-of-light kernel ``../shared/bench/limit_sfr.py`` (docs/kernels.md). The physics is the
-general kernel's, called through the same functions (:func:`~.aggregate.agc_rate`,
-:func:`~.aggregate.governor_rates`, :func:`~.aggregate.swing_rate`,
-:func:`~.datacenter.dc_measured`, :func:`~.datacenter.dc_response`,
-:func:`~.datacenter.dc_limit_lane`, the metric samplers); arguments, layout and outputs are
-those of :func:`~.aggregate.simulate_block` with one lane. :func:`fused_shape` says whether
-a packed batch qualifies (``aggregate.simulate.run_packed`` chooses the kernel). Batches stay
-on the general kernel: a 16-lane fused block measured no faster per CPU and its parallel
-specialisation compiled for minutes (docs/kernels.md). Results agree with the general
-kernel to rounding.
+run-time value). Here the shape is known, and a lane's stage is one inlined right-hand side
+(:func:`_stage`):
+
+* a single run (:func:`simulate_block_fused`, one lane): one loop per step does the lane's
+  whole step -- its four stages with the states and stage derivatives in registers, the
+  limits after the step, the divergence check and the metrics of the sample;
+* a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, on
+  numba's threads by :func:`simulate_batch_fused`): per step, the four stages are a loop
+  over one lane loop each, then two lane loops for the sample and the end of the step and
+  one for the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
+  the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters (P),
+  work rows (W) and grid metric accumulators (G) are three flat buffers with compile-time
+  row offsets, used through their data pointers (:func:`_data_pointer`): docs/kernels.md
+  says why each of these choices is needed for LLVM to vectorise.
+
+The physics is the general kernel's, called through the same functions
+(:func:`~.aggregate.agc_rate`, :func:`~.aggregate.governor_rates`,
+:func:`~.aggregate.swing_rate`, :func:`~.datacenter.dc_measured`,
+:func:`~.datacenter.dc_response`, :func:`~.datacenter.dc_limit_lane`, the metric samplers);
+arguments and outputs are those of :func:`~.aggregate.simulate_block`. Results agree with the
+general kernel to rounding.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
-from .aggregate import (GR_AGC_MAX, GR_AGC_MIN, GR_BASE, GR_F0, GR_N_GOV,
+from .aggregate import (BLOCK_LANES, LANES, GR_AGC_MAX, GR_AGC_MIN, GR_BASE, GR_F0, GR_N_GOV,
                         GR_T_EVENT, GV_PREF, GV_T1, GV_VMAX, GV_VMIN, N_GOV, N_GRID,
                         N_GRID_SIG, WITHOUT_PRODUCTS, agc_rate, governor_rates,
                         products_token, swing_rate)
-from .blocks import clip, flush_tiny, lane
+from .blocks import clip, flush_tiny, lane, set_lane
 from .common import FASTMATH, MAX_DEVIATION_PU, METHOD_RK4, STATUS_DIVERGED, STATUS_OK
 from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_F_MEAS,
                          O_P_COOL, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_DELAY_STEPS, P_MEAS0, P_P0,
@@ -48,11 +57,11 @@ _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
 
 def fused_shape(gov: np.ndarray, dc: np.ndarray, n_prof: np.ndarray, trip: np.ndarray,
                 method: int) -> bool:
-    """True if a packed batch (rows of :class:`~.aggregate.Inputs`) is one scenario of the
-    shape of this kernel: one governor group, one data-center slot without a product
+    """True if a packed batch (rows of :class:`~.aggregate.Inputs`) has the shape of this
+    kernel in every scenario: one governor group, one data-center slot without a product
     controller, a measurement delay, a meter other than the ideal one (kernels.measurement,
     central dispatch included) or a trip, no power profile, RK4."""
-    return (gov.shape[0] == 1 and gov.shape[1] == 1 and dc.shape[1] == 1
+    return (gov.shape[1] == 1 and dc.shape[1] == 1
             and method == METHOD_RK4 and not np.any(n_prof > 0)
             and not np.any(dc[..., P_DELAY_STEPS] > 0.0)
             and not np.any(dc[..., P_MEAS0 + M_METHOD] != 0.0)
@@ -71,74 +80,103 @@ def _add_scaled(s, a, k):
 
 
 @njit(inline="always", **_JIT)
-def _stage(s, p_dist_mw, gr, gv, pb, L, b):
+def _stage(s, p_dist_mw, gr, gv, go, pb, po, L, b):
     """Derivatives of lane b's state tuple ``s`` (entries 0..10, order of :data:`N_FUSED`),
     then its outputs (from :data:`STAGE_OUT`: data-center outputs O_* without the backlog, the
     mechanical power change [pu]) -- one flat tuple: numba's parfor analysis fails on nested
-    tuples returned by an inlined function."""
+    tuples returned by an inlined function. The governor group's rows start at row ``go`` of
+    ``gv``, the data center's at row ``po`` of ``pb``; the grid rows at row 0 of ``gr``."""
     omega = s[0]
     p_agc = s[1]
     d_agc = agc_rate(omega, p_agc, gr, L, b)
-    dv, dz, p_mech = governor_rates(omega, p_agc, s[2], s[3], gr, gv, 0, L, b)
-    d_meas, df = dc_measured(s[4], omega * lane(gr, GR_F0, L, b), 0.0, pb, 0, L, b)
+    dv, dz, p_mech = governor_rates(omega, p_agc, s[2], s[3], gr, gv, go, L, b)
+    d_meas, df = dc_measured(s[4], omega * lane(gr, GR_F0, L, b), 0.0, pb, po, L, b)
     (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups, soc, command,
-     active, r_it) = dc_response(df, s[5], s[6], s[7], s[8], s[9], s[10], 0.0, False, pb, 0,
+     active, r_it) = dc_response(df, s[5], s[6], s[7], s[8], s[9], s[10], 0.0, False, pb, po,
                                  L, b, False)
-    d_omega = swing_rate(omega, p_mech, p_dist_mw, p_dc - lane(pb, P_P0, L, b), gr, L, b)
+    d_omega = swing_rate(omega, p_mech, p_dist_mw, p_dc - lane(pb, po + P_P0, L, b), gr, L, b)
     return (d_omega, d_agc, dv, dz, d_meas, d_fast, d_sched, d_ups, d_cool, d_e, d_backlog,
             p_dc, p_it, p_cool, p_ups, soc, command, active, df, r_it, p_mech)
 
 
 @njit(inline="always", **_JIT)
-def _finish_lane(x, s, n, o1, dist, gr, gv, pb, k, t, h, advance, lag, gm, dm, out, sig, alive,
-                 ftime, L, b):
-    """Lane b after its four stages: the outputs ``o1[STAGE_OUT:]`` of sample k (time t,
-    state ``s``) into ``out``/``sig`` and the metrics; the RK4 result ``n`` limited (:func:`.aggregate._clamp`),
-    checked and stored into ``x`` (if ``advance``, a lane that turns non-finite or runs away is
-    marked dead in ``alive``, its failure time in ``ftime``, and its states set to 0, as in
-    :func:`~.aggregate.simulate_block`)."""
-    out[O_P_DC * L + b] = o1[STAGE_OUT + 0]
-    out[O_P_IT * L + b] = o1[STAGE_OUT + 1]
-    out[O_P_COOL * L + b] = o1[STAGE_OUT + 2]
-    out[O_P_UPS * L + b] = o1[STAGE_OUT + 3]
-    out[O_SOC * L + b] = o1[STAGE_OUT + 4]
-    out[O_BACKLOG * L + b] = s[10]
-    out[O_CMD * L + b] = o1[STAGE_OUT + 5]
-    out[O_ACTIVE * L + b] = o1[STAGE_OUT + 6]
-    out[O_F_MEAS * L + b] = o1[STAGE_OUT + 7]
-    out[O_DEFER * L + b] = o1[STAGE_OUT + 8]
+def _stage_outputs(r):
+    """The outputs of a :func:`_stage` result ``r`` (its entries from :data:`STAGE_OUT`, with
+    literal indices: numba compiles a tuple index it cannot see as a constant into a switch,
+    which stops vectorisation)."""
+    return (r[11], r[12], r[13], r[14], r[15], r[16], r[17], r[18], r[19], r[20])
+
+
+@njit(inline="always", **_JIT)
+def _sample_lane(o, s, dist, gr, pb, po, out, oo, sig, so, dm, mo, t, h, L, b):
+    """Sample at time t (state ``s``) of lane b: the stage-1 outputs ``o``
+    (:func:`_stage_outputs`) into the rows from ``oo`` of ``out`` (datacenter O_*) and from
+    ``so`` of ``sig`` (GRID_SIGNALS), and into the data center's metric accumulator (slots
+    ``dm[mo + j * L]``). The grid metrics are the caller's (:func:`grid_metrics_sample` of the
+    frequency in ``sig``; in a loop of their own for a block: their RoCoF ring has a run-time
+    offset, and with it in the loop LLVM needs too many alias checks to vectorise)."""
+    set_lane(out, oo + O_P_DC, L, b, o[0])
+    set_lane(out, oo + O_P_IT, L, b, o[1])
+    set_lane(out, oo + O_P_COOL, L, b, o[2])
+    set_lane(out, oo + O_P_UPS, L, b, o[3])
+    set_lane(out, oo + O_SOC, L, b, o[4])
+    set_lane(out, oo + O_BACKLOG, L, b, s[10])
+    set_lane(out, oo + O_CMD, L, b, o[5])
+    set_lane(out, oo + O_ACTIVE, L, b, o[6])
+    set_lane(out, oo + O_F_MEAS, L, b, o[7])
+    set_lane(out, oo + O_DEFER, L, b, o[8])
     f_hz = lane(gr, GR_F0, L, b) * (1.0 + s[0])
     base = lane(gr, GR_BASE, L, b)
-    sig[b] = f_hz
-    sig[L + b] = o1[STAGE_OUT + 9] * base
-    sig[2 * L + b] = dist
-    sig[3 * L + b] = s[1] * base
-    grid_metrics_sample(gm, b, L, k, t, f_hz, lane(gr, GR_F0, L, b), lag, h)
-    dc_metrics_sample(dm, b, L, t, h, out, 0, pb, 0, L, b)
+    set_lane(sig, so, L, b, f_hz)
+    set_lane(sig, so + 1, L, b, o[9] * base)
+    set_lane(sig, so + 2, L, b, dist)
+    set_lane(sig, so + 3, L, b, s[1] * base)
+    dc_metrics_sample(dm, mo, L, t, h, out, oo, pb, po, L, b)
 
+
+@njit(inline="always", **_JIT)
+def _limited_lane(n, gr, gv, go, pb, po, L, b):
+    """The RK4 result ``n`` of lane b with the limits after a step (:func:`.aggregate._clamp`)
+    and the subnormal flush, then whether it is finite and not running away (the divergence
+    check of :func:`~.aggregate.simulate_block`): one flat tuple of N_FUSED states and a bool
+    (entry 11)."""
     p_agc = clip(n[1], lane(gr, GR_AGC_MIN, L, b), lane(gr, GR_AGC_MAX, L, b))
-    valve = clip(n[2], lane(gv, GV_VMIN, L, b), lane(gv, GV_VMAX, L, b)) \
-        if lane(gv, GV_T1, L, b) > 0.0 else n[2]
+    valve = clip(n[2], lane(gv, go + GV_VMIN, L, b), lane(gv, go + GV_VMAX, L, b)) \
+        if lane(gv, go + GV_T1, L, b) > 0.0 else n[2]
     f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_lane(
-        n[4], n[5], n[6], n[7], n[8], n[9], n[10], pb, 0, L, b)
+        n[4], n[5], n[6], n[7], n[8], n[9], n[10], pb, po, L, b)
     omega = flush_tiny(n[0])
     total = (omega + p_agc + valve + n[3] + f_meas + r_fast + r_sched + x_ups + x_cool
              + e_batt + backlog)
     finite = (abs(omega) < MAX_DEVIATION_PU) & (total - total == 0.0)
-    fail = advance & alive[b] & (not finite)
+    return (omega, p_agc, valve, n[3], f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog,
+            finite)
+
+
+@njit(inline="always", **_JIT)
+def _finish_lane(x, s, n, o1, dist, gr, gv, pb, k, t, h, advance, lag, gm, dm, out, sig, alive,
+                 ftime, L, b):
+    """Lane b after its four stages: sample k (:func:`_sample_lane`); the RK4 result ``n``
+    limited and checked (:func:`_limited_lane`) and stored into ``x`` (if ``advance``, a lane
+    that turns non-finite or runs away is marked dead in ``alive``, its failure time in
+    ``ftime``, and its states set to 0, as in :func:`~.aggregate.simulate_block`)."""
+    _sample_lane(_stage_outputs(o1), s, dist, gr, pb, 0, out, 0, sig, 0, dm, b, t, h, L, b)
+    grid_metrics_sample(gm, b, L, k, t, sig[b], lane(gr, GR_F0, L, b), lag, h)
+    m = _limited_lane(n, gr, gv, 0, pb, 0, L, b)
+    fail = advance & alive[b] & (not m[11])
     alive[b] = alive[b] & (not fail)
     ftime[b] = t + h if fail else ftime[b]
-    x[b] = 0.0 if fail else omega
-    x[L + b] = 0.0 if fail else p_agc
-    x[2 * L + b] = 0.0 if fail else valve
-    x[3 * L + b] = 0.0 if fail else n[3]
-    x[4 * L + b] = 0.0 if fail else f_meas
-    x[5 * L + b] = 0.0 if fail else r_fast
-    x[6 * L + b] = 0.0 if fail else r_sched
-    x[7 * L + b] = 0.0 if fail else x_ups
-    x[8 * L + b] = 0.0 if fail else x_cool
-    x[9 * L + b] = 0.0 if fail else e_batt
-    x[10 * L + b] = 0.0 if fail else backlog
+    x[b] = 0.0 if fail else m[0]
+    x[L + b] = 0.0 if fail else m[1]
+    x[2 * L + b] = 0.0 if fail else m[2]
+    x[3 * L + b] = 0.0 if fail else m[3]
+    x[4 * L + b] = 0.0 if fail else m[4]
+    x[5 * L + b] = 0.0 if fail else m[5]
+    x[6 * L + b] = 0.0 if fail else m[6]
+    x[7 * L + b] = 0.0 if fail else m[7]
+    x[8 * L + b] = 0.0 if fail else m[8]
+    x[9 * L + b] = 0.0 if fail else m[9]
+    x[10 * L + b] = 0.0 if fail else m[10]
 
 
 @njit(inline="always", **_JIT)
@@ -163,7 +201,7 @@ def _fused_step_one_lane(x, gr, gv, pb, p_dist, k, t, h, advance, lag, gm, dm, o
     k1 = k_stage
     for st in range(4):
         a = 0.5 * h if st < 3 else h
-        k_stage = _stage(_add_scaled(s, a, k_stage), dist, gr, gv, pb, L, 0)
+        k_stage = _stage(_add_scaled(s, a, k_stage), dist, gr, gv, 0, pb, 0, L, 0)
         k1 = k_stage if st == 0 else k1
         k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
     n = _add_scaled(s, h / 6.0, k_sum)
@@ -257,3 +295,277 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             dm_lane[0, j] = dm[j * L + b]
         write_scenario_metrics(gm_lane, dm_lane, n_dc[i], dcp[i], h, alive[b], i, metrics_grid,
                                metrics_dc)
+
+
+# --- batches of the common shape: flat buffers per block ------------------------------------
+# Row r of lane b of a buffer is at [r * L + b], L the constant block width. Every row a lane
+# loop touches is at a compile-time offset of its buffer, so LLVM proves the rows of one
+# buffer disjoint (as limit_sfr's ``make_blocked``); between the buffers it checks once at
+# run time. The parameters are a buffer of their own: the data-center model reads some of
+# them through a select of two rows (a gather), and a gather from a buffer that the loop also
+# writes stops the vectorisation ("unsafe indirect dependence").
+# Rows of the block's parameter buffer P, read-only in the lane loops. The grid rows come
+# first: agc_rate and swing_rate read them from row 0.
+P_GRID = 0                                    # N_GRID rows, aggregate.GR_*
+P_GOV = P_GRID + N_GRID                       # N_GOV rows, aggregate.GV_*
+P_DC = P_GOV + N_GOV                          # N_PARAMS rows, datacenter.P_*
+N_P_ROWS = P_DC + N_PARAMS
+# Rows of the block's work buffer W (written in the lane loops)
+W_X = 0                                       # DC_ROW + N_STATES states (N_FUSED in use)
+W_K = W_X + DC_ROW + N_STATES                 # N_FUSED derivatives of the last stage
+W_KSUM = W_K + N_FUSED                        # N_FUSED: k1 + 2 k2 + 2 k3 + k4 so far
+W_O1 = W_KSUM + N_FUSED                       # the stage-1 outputs (a _stage result's tail)
+N_STAGE_OUT = 10
+W_OUT = W_O1 + N_STAGE_OUT                    # N_OUT data-center outputs of the sample
+W_SIG = W_OUT + N_OUT                         # N_GRID_SIG grid signals of the sample
+W_DIST = W_SIG + N_GRID_SIG                   # disturbance held over the step [MW]
+W_ALIVE = W_DIST + 1                          # 1.0 while the lane has not diverged
+W_FTIME = W_ALIVE + 1                         # failure time [s] (NaN)
+W_DM = W_FTIME + 1                            # D_SIZE data-center metric slots
+N_W_ROWS = W_DM + D_SIZE
+# the grid metric accumulators (metrics.G_*, then the RoCoF ring) are a third buffer G
+
+
+@intrinsic
+def _data_pointer(typingctx, arr):
+    """The data pointer of a contiguous array (a numba ``CPointer``; index it as the array).
+
+    Why the block buffer is used through its pointer: numba's IR inlining
+    (``inline="always"``) hands an array to an inlined function as a new variable with an
+    incref/decref pair (calls into the runtime); in a lane loop those calls sit among the
+    branches of the inlined body, numba's reference-count pruning (which runs before LLVM
+    turns the branches into selects) keeps them, and a call in the loop stops LLVM's loop
+    vectoriser (docs/kernels.md). A pointer has no reference count. The caller keeps the
+    array alive while it uses the pointer."""
+    sig = types.CPointer(arr.dtype)(arr)
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(arr)(context, builder, args[0]).data
+
+    return sig, codegen
+
+
+@njit(**_JIT)
+def _load_rows(W, r, L, b):
+    """Lane b's N_FUSED entries from rows r, r + 1, ... of W."""
+    return (lane(W, r, L, b), lane(W, r + 1, L, b), lane(W, r + 2, L, b), lane(W, r + 3, L, b),
+            lane(W, r + 4, L, b), lane(W, r + 5, L, b), lane(W, r + 6, L, b),
+            lane(W, r + 7, L, b), lane(W, r + 8, L, b), lane(W, r + 9, L, b),
+            lane(W, r + 10, L, b))
+
+
+@njit(**_JIT)
+def _store_rows(W, r, L, b, v):
+    """The first N_FUSED entries of tuple v into lane b of rows r, r + 1, ... of W."""
+    set_lane(W, r, L, b, v[0])
+    set_lane(W, r + 1, L, b, v[1])
+    set_lane(W, r + 2, L, b, v[2])
+    set_lane(W, r + 3, L, b, v[3])
+    set_lane(W, r + 4, L, b, v[4])
+    set_lane(W, r + 5, L, b, v[5])
+    set_lane(W, r + 6, L, b, v[6])
+    set_lane(W, r + 7, L, b, v[7])
+    set_lane(W, r + 8, L, b, v[8])
+    set_lane(W, r + 9, L, b, v[9])
+    set_lane(W, r + 10, L, b, v[10])
+
+
+@njit(inline="always", **_JIT)
+def _stage_lanes(P, W, st, h, L):
+    """RK4 stage ``st`` (0..3) of all lanes of the block buffer W: the right-hand side at
+    x + a k_{st-1} (a = h/2, h/2, h; the W_K rows are 0 at stage 0), its derivatives into the
+    W_K rows and, with weight 1, 2, 2, 1, into the running sum of the W_KSUM rows (0 at stage
+    0), stage 0's outputs into the W_O1 rows -- the arithmetic of the one-lane step. One
+    inlined copy of the model serves the four stages; the lane loop is branch-free (the stage
+    only picks constants outside it, and the W_O1 rows are a select of loaded values)."""
+    first = st == 0
+    a = h if st == 3 else 0.5 * h
+    w = 1.0 if (st == 0) | (st == 3) else 2.0
+    for b in range(L):
+        s = _add_scaled(_load_rows(W, W_X, L, b), a, _load_rows(W, W_K, L, b))
+        r = _stage(s, lane(W, W_DIST, L, b), P, P, P_GOV, P, P_DC, L, b)
+        _store_rows(W, W_K, L, b, r)
+        _store_rows(W, W_KSUM, L, b, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r))
+        o_new = _stage_outputs(r)
+        o_old = _load_outputs(W, W_O1, L, b)
+        _store_outputs(W, W_O1, L, b, (o_new[0] if first else o_old[0],
+                                       o_new[1] if first else o_old[1],
+                                       o_new[2] if first else o_old[2],
+                                       o_new[3] if first else o_old[3],
+                                       o_new[4] if first else o_old[4],
+                                       o_new[5] if first else o_old[5],
+                                       o_new[6] if first else o_old[6],
+                                       o_new[7] if first else o_old[7],
+                                       o_new[8] if first else o_old[8],
+                                       o_new[9] if first else o_old[9]))
+
+
+@njit(**_JIT)
+def _load_outputs(W, r, L, b):
+    """Lane b's N_STAGE_OUT entries from rows r, r + 1, ... of W."""
+    return (lane(W, r, L, b), lane(W, r + 1, L, b), lane(W, r + 2, L, b), lane(W, r + 3, L, b),
+            lane(W, r + 4, L, b), lane(W, r + 5, L, b), lane(W, r + 6, L, b),
+            lane(W, r + 7, L, b), lane(W, r + 8, L, b), lane(W, r + 9, L, b))
+
+
+@njit(**_JIT)
+def _store_outputs(W, r, L, b, o):
+    """The N_STAGE_OUT entries of tuple o into lane b of rows r, r + 1, ... of W."""
+    set_lane(W, r, L, b, o[0])
+    set_lane(W, r + 1, L, b, o[1])
+    set_lane(W, r + 2, L, b, o[2])
+    set_lane(W, r + 3, L, b, o[3])
+    set_lane(W, r + 4, L, b, o[4])
+    set_lane(W, r + 5, L, b, o[5])
+    set_lane(W, r + 6, L, b, o[6])
+    set_lane(W, r + 7, L, b, o[7])
+    set_lane(W, r + 8, L, b, o[8])
+    set_lane(W, r + 9, L, b, o[9])
+
+
+@njit(inline="always", **_JIT)
+def _finish_lanes(P, W, t, h, advance, L):
+    """All lanes of the block after the four stages of the step from time t: the sample at t
+    into the W_OUT/W_SIG rows and the data-center metric rows (:func:`_sample_lane`); then,
+    in a second lane loop (one loop for both needs more run-time alias checks than LLVM
+    allows), the RK4 result limited and checked (:func:`_limited_lane`) into the W_X rows
+    (if ``advance``, a lane that turns non-finite or runs away gets W_ALIVE 0, its failure
+    time in W_FTIME and its states set to 0) and the W_K and W_KSUM rows reset to 0."""
+    h6 = h / 6.0
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for b in range(L):
+        _sample_lane(_load_outputs(W, W_O1, L, b), _load_rows(W, W_X, L, b),
+                     lane(W, W_DIST, L, b), P, P, P_DC, W, W_OUT, W, W_SIG, W, W_DM * L + b, t, h,
+                     L, b)
+    for b in range(L):
+        s = _load_rows(W, W_X, L, b)
+        m = _limited_lane(_add_scaled(s, h6, _load_rows(W, W_KSUM, L, b)), P, P, P_GOV, P,
+                          P_DC, L, b)
+        _store_rows(W, W_K, L, b, zero)             # the next step starts from 0
+        _store_rows(W, W_KSUM, L, b, zero)
+        alive = lane(W, W_ALIVE, L, b) > 0.0
+        fail = advance & alive & (not m[11])
+        ftime = lane(W, W_FTIME, L, b)
+        set_lane(W, W_ALIVE, L, b, 0.0 if fail | (not alive) else 1.0)
+        set_lane(W, W_FTIME, L, b, t + h if fail else ftime)
+        _store_rows(W, W_X, L, b, (0.0 if fail else m[0], 0.0 if fail else m[1],
+                                   0.0 if fail else m[2], 0.0 if fail else m[3],
+                                   0.0 if fail else m[4], 0.0 if fail else m[5],
+                                   0.0 if fail else m[6], 0.0 if fail else m[7],
+                                   0.0 if fail else m[8], 0.0 if fail else m[9],
+                                   0.0 if fail else m[10]))
+
+
+@njit(**_JIT)
+def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw,
+                         n_prof, step_s, n_steps, method, record_every, record, rocof_lag,
+                         rec, metrics_grid, metrics_dc, status, fail_time):
+    """:func:`simulate_block_fused` for a block of ``len(lanes)`` lanes (a batch of
+    :func:`fused_shape`): the block's parameters in the buffer P (rows P_*), its states,
+    stage derivatives, outputs and data-center metric accumulators in W (rows W_*), its grid
+    metric accumulators in G (metrics.G_*, then the RoCoF ring); the four RK4 stages a loop
+    over one lane loop each (:func:`_stage_lanes`), then the sample and the step's end
+    (:func:`_finish_lanes`) and the grid metrics.
+
+    Not inlined into the parallel loop of :func:`simulate_batch_fused`: the same compiled body
+    serves a block of up to 16 scenarios and every block of a batch, and numba's parfor
+    passes see only the call (a small parallel function to compile). The buffers are
+    allocated here, so their lane loops need no ``noalias`` arguments.
+    """
+    n = grid.shape[0]
+    n_stp = step_t.shape[1]
+    L = len(lanes)
+    nl = min(L, n - i0)
+    P_owner = np.zeros(N_P_ROWS * L)
+    W_owner = np.zeros(N_W_ROWS * L)
+    G_owner = np.zeros((G_HEADER + rocof_lag) * L)
+    P = _data_pointer(P_owner)                 # the owners are used to the end (below)
+    W = _data_pointer(W_owner)
+    G = _data_pointer(G_owner)
+    stt = np.empty(n_stp * L)
+    stm = np.empty(n_stp * L)
+    for b in range(L):
+        i = i0 + min(b, nl - 1)               # a short block repeats its last scenario
+        for j in range(N_GRID):
+            P[(P_GRID + j) * L + b] = grid[i, j]
+        for j in range(N_GOV):
+            P[(P_GOV + j) * L + b] = gov[i, 0, j]
+        for j in range(N_PARAMS):
+            P[(P_DC + j) * L + b] = dcp[i, 0, j]
+        for j in range(n_stp):
+            stt[j * L + b] = step_t[i, j]
+            stm[j * L + b] = step_mw[i, j]
+        if P[(P_GRID + GR_N_GOV) * L + b] >= 1.0:
+            W[(W_X + 2) * L + b] = P[(P_GOV + GV_PREF) * L + b]
+            W[(W_X + 3) * L + b] = P[(P_GOV + GV_PREF) * L + b]
+        dc_initial_state(W, W_X + DC_ROW, P, P_DC, L, b)
+        t_event = P[(P_GRID + GR_T_EVENT) * L + b]
+        dc_metrics_reset(W, W_DM * L + b, L, t_event)
+        grid_metrics_reset(G, b, L, t_event)
+        W[W_ALIVE * L + b] = 1.0
+        W[W_FTIME * L + b] = np.nan
+    was_alive = np.ones(L, dtype=np.bool_)
+    h = step_s
+    for k in range(n_steps + 1):
+        t = k * h
+        for b in range(L):                     # step events act from the step at their time
+            W[W_DIST * L + b] = 0.0
+        for j in range(n_stp):
+            for b in range(L):
+                size = stm[j * L + b]
+                W[W_DIST * L + b] += size if t >= stt[j * L + b] - 1e-9 else 0.0
+        for b in range(L):
+            was_alive[b] = W[W_ALIVE * L + b] > 0.0
+        for st in range(4):
+            _stage_lanes(P, W, st, h, L)
+        _finish_lanes(P, W, t, h, k < n_steps, L)
+        for b in range(L):
+            grid_metrics_sample(G, b, L, k, t, lane(W, W_SIG, L, b), lane(P, P_GRID + GR_F0, L, b),
+                                rocof_lag, h)
+        if record and k % record_every == 0:     # recording: the lanes live at sample k
+            r = k // record_every
+            for b in range(nl):
+                if not was_alive[b]:
+                    continue
+                for j in range(N_GRID_SIG):
+                    rec[i0 + b, r, j] = W[(W_SIG + j) * L + b]
+                if n_dc[i0 + b] > 0:
+                    for j in range(N_OUT):
+                        rec[i0 + b, r, N_GRID_SIG + j] = W[(W_OUT + j) * L + b]
+        n_alive = 0
+        for b in range(nl):
+            n_alive += 1 if W[W_ALIVE * L + b] > 0.0 else 0
+        if n_alive == 0:
+            break
+    gsz = G_HEADER + rocof_lag
+    gm_lane = np.empty(gsz)
+    dm_lane = np.empty((1, D_SIZE))
+    for b in range(nl):
+        i = i0 + b
+        ok = W_owner[W_ALIVE * L + b] > 0.0
+        status[i] = STATUS_OK if ok else STATUS_DIVERGED
+        fail_time[i] = W_owner[W_FTIME * L + b]
+        for j in range(gsz):
+            gm_lane[j] = G_owner[j * L + b]
+        for j in range(D_SIZE):
+            dm_lane[0, j] = W_owner[(W_DM + j) * L + b]
+        write_scenario_metrics(gm_lane, dm_lane, n_dc[i], dcp[i], h, ok, i, metrics_grid,
+                               metrics_dc)
+    P_owner[0] = 0.0                           # P and W are not used after this line
+    W_owner[0] = 0.0
+
+
+@njit(parallel=True, **_JIT)
+def simulate_batch_fused(inputs, run, outputs):
+    """All scenarios of a batch of :func:`fused_shape` (:class:`~.aggregate.Inputs`,
+    :class:`~.aggregate.Run`, :class:`~.aggregate.Outputs`), in blocks of
+    :data:`~.aggregate.LANES` on numba's threads (:func:`simulate_block_batch`)."""
+    grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof, trip = inputs
+    step_s, n_steps, method, record_every, record, rocof_lag = run
+    rec, metrics_grid, metrics_dc, status, fail_time = outputs
+    n_blocks = (grid.shape[0] + LANES - 1) // LANES
+    for blk in prange(n_blocks):
+        simulate_block_batch(blk * LANES, BLOCK_LANES, grid, gov, dcp, n_dc, step_t, step_mw,
+                             prof_t, prof_mw, n_prof, step_s, n_steps, method, record_every,
+                             record, rocof_lag, rec, metrics_grid, metrics_dc, status,
+                             fail_time)
