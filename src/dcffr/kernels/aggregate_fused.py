@@ -71,6 +71,25 @@ def fused_shape(gov: np.ndarray, dc: np.ndarray, n_prof: np.ndarray, trip: np.nd
             and products_token(dc) == WITHOUT_PRODUCTS)
 
 
+@intrinsic
+def _data_pointer(typingctx, arr):
+    """The data pointer of a contiguous array (a numba ``CPointer``; index it as the array).
+
+    Why the block buffer is used through its pointer: numba's IR inlining
+    (``inline="always"``) hands an array to an inlined function as a new variable with an
+    incref/decref pair (calls into the runtime); in a lane loop those calls sit among the
+    branches of the inlined body, numba's reference-count pruning (which runs before LLVM
+    turns the branches into selects) keeps them, and a call in the loop stops LLVM's loop
+    vectoriser (docs/kernels.md). A pointer has no reference count. The caller keeps the
+    array alive while it uses the pointer."""
+    sig = types.CPointer(arr.dtype)(arr)
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(arr)(context, builder, args[0]).data
+
+    return sig, codegen
+
+
 @njit(**_JIT)
 def _add_scaled(s, a, k):
     """s + a * k for the N_FUSED entries of a lane's state tuple."""
@@ -266,8 +285,12 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
                 p_dist[b] += size if t >= stt[j * L + b] - 1e-9 else 0.0
         for b in range(L):
             was_alive[b] = alive[b]
-        _fused_step_one_lane(x, gr, gv, pb, p_dist, k, t, h, k < n_steps, rocof_lag, gm, dm,
-                             out, sig, alive, ftime, L)
+        # the arrays through their data pointers: no reference counts in the inlined step
+        # (see _data_pointer); the arrays themselves stay alive through the loop
+        _fused_step_one_lane(_data_pointer(x), _data_pointer(gr), _data_pointer(gv),
+                             _data_pointer(pb), _data_pointer(p_dist), k, t, h, k < n_steps,
+                             rocof_lag, _data_pointer(gm), _data_pointer(dm), _data_pointer(out),
+                             _data_pointer(sig), alive, _data_pointer(ftime), L)
         if record and k % record_every == 0:     # recording: the lanes live at sample k
             r = k // record_every
             for b in range(nl):
@@ -324,25 +347,6 @@ W_FTIME = W_ALIVE + 1                         # failure time [s] (NaN)
 W_DM = W_FTIME + 1                            # D_SIZE data-center metric slots
 N_W_ROWS = W_DM + D_SIZE
 # the grid metric accumulators (metrics.G_*, then the RoCoF ring) are a third buffer G
-
-
-@intrinsic
-def _data_pointer(typingctx, arr):
-    """The data pointer of a contiguous array (a numba ``CPointer``; index it as the array).
-
-    Why the block buffer is used through its pointer: numba's IR inlining
-    (``inline="always"``) hands an array to an inlined function as a new variable with an
-    incref/decref pair (calls into the runtime); in a lane loop those calls sit among the
-    branches of the inlined body, numba's reference-count pruning (which runs before LLVM
-    turns the branches into selects) keeps them, and a call in the loop stops LLVM's loop
-    vectoriser (docs/kernels.md). A pointer has no reference count. The caller keeps the
-    array alive while it uses the pointer."""
-    sig = types.CPointer(arr.dtype)(arr)
-
-    def codegen(context, builder, signature, args):
-        return context.make_array(arr)(context, builder, args[0]).data
-
-    return sig, codegen
 
 
 @njit(**_JIT)
