@@ -7,9 +7,11 @@ whose record views numba compiles separately, are both loaded), then ``dcffr rep
 :func:`dcffr.cli.main`, timed: wall and CPU time (user + system), peak resident memory
 (VmHWM) of that process. Site variants: the default coordinated site with UPS energy 2–5 MWh
 and droop 10–25 MW/Hz. In the same invocation the prescribed kernel alone is timed on the
-year (lane-steps/s) and ``../shared/bench/limit_sfr.py``'s fastest variant ``c`` (RK4
-scenario-steps/s of the reference SFR model, N = 1000), and their ratio is printed; both depend
-on the host's load, the ratio less. Run:
+year (lane-steps/s per second of wall time and of process CPU time, 1 lane and 16 lanes) and
+``../shared/bench/limit_sfr.py``'s fastest variant ``c`` (RK4 scenario-steps/s of the reference
+SFR model, N = 1000), and their ratio (1 lane, wall) is printed; all depend on the host's load,
+the ratio and the CPU rates less (on a loaded host the thread pool's waiting counts as CPU
+time of the 16 lanes). Run:
 .venv/bin/python benchmarks/bench_replay.py [--days 365] [--variants 1 16] [--json out.json]
 """
 
@@ -82,8 +84,9 @@ def run_case(year: Path, warm: Path, sites: list[str], out: Path) -> dict:
     return json.loads(line[len("RESULT "):])
 
 
-def kernel_steps_per_s(year: Path, variants: int) -> float:
-    """Lane-steps/s of the prescribed kernel alone on the year (one call per day chunk)."""
+def kernel_steps_per_s(year: Path, variants: int) -> tuple[float, float]:
+    """Lane-steps/s of the prescribed kernel alone on the year (one call per day chunk):
+    (per second of wall time, per second of the process's CPU time)."""
     from dcffr.io.frequency import read_frequency
     from dcffr.models.datacenter import DataCenter
     from dcffr.prescribed.engine import PrescribedLanes
@@ -94,11 +97,19 @@ def kernel_steps_per_s(year: Path, variants: int) -> float:
     hold, df = hold_and_input(rec, 0, 3600, "hold")
     lanes.run(df, hold)                                        # compile / load
     lanes = PrescribedLanes([DataCenter()] * variants, 1.0)
-    out, chunk, t0 = None, 86400, time.perf_counter()
+    out, chunk = None, 86400
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in range(0, rec.samples, chunk):
         hold, df = hold_and_input(rec, a, min(a + chunk, rec.samples), "hold")
         out = lanes.run(df, hold, out)
-    return rec.samples * variants / (time.perf_counter() - t0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return rec.samples * variants / wall, rec.samples * variants / cpu
+
+
+def numba_threads() -> int:
+    import numba
+
+    return numba.get_num_threads()
 
 
 def limit_sfr_steps_per_s(n: int = 1000) -> float | None:
@@ -131,11 +142,17 @@ def main() -> None:
             report[f"replay_{v}_variants"] = res
             print(f"dcffr replay, {v:2d} variant(s): {res['wall_s']:.2f} s wall, "
                   f"{res['cpu_s']:.2f} s CPU, peak {res['peak_gb']:.2f} GB (exit {res['code']})")
-        kernel = kernel_steps_per_s(year, 1)
+        kernel, kernel_cpu = kernel_steps_per_s(year, 1)
+        kernel16, kernel16_cpu = kernel_steps_per_s(year, 16)
     sfr = limit_sfr_steps_per_s()
-    report.update(kernel_lane_steps_per_s=kernel, limit_sfr_c_scenario_steps_per_s=sfr,
-                  load_average_end=os.getloadavg())
-    print(f"prescribed kernel: {kernel / 1e6:.2f} M lane-steps/s (1 lane)")
+    report.update(kernel_lane_steps_per_s=kernel, kernel_lane_steps_per_cpu_s=kernel_cpu,
+                  kernel_16_lanes_lane_steps_per_s=kernel16,
+                  kernel_16_lanes_lane_steps_per_cpu_s=kernel16_cpu,
+                  limit_sfr_c_scenario_steps_per_s=sfr, load_average_end=os.getloadavg())
+    print(f"prescribed kernel: {kernel / 1e6:.2f} M lane-steps/s (1 lane), "
+          f"{kernel_cpu / 1e6:.2f} M per CPU-second")
+    print(f"prescribed kernel: {kernel16 / 1e6:.2f} M lane-steps/s (16 lanes, "
+          f"{numba_threads()} threads), {kernel16_cpu / 1e6:.2f} M per CPU-second")
     if sfr is not None:
         report["kernel_to_limit_sfr_ratio"] = kernel / sfr
         print(f"limit_sfr.py variant c: {sfr / 1e6:.2f} M RK4 scenario-steps/s (N = 1000); "

@@ -40,11 +40,14 @@ from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_SLOTS, N_STATES, O_ACTIVE,
                          O_F_MEAS, O_P_DC, O_P_IT, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
                          P_INV_ETA_DIS, P_INV_TAU_IT, P_INV_TAU_COOL, P_INV_TAU_MEAS,
                          P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS, P_SLOT0, P_STRATEGY,
+                         P_TAU_MEAS,
                          S_BACKLOG, S_E_BATT, S_FMEAS, S_P_COOL, S_P_UPS, S_R_FAST, S_R_SCHED,
                          S_SLOT0, SL_DEADBAND, SL_FULL, SL_HOLD_S, SL_INV_TAU, SL_KNEE,
                          SL_KNEE_FRACTION, SL_MW, SL_ON, SL_RATE_DOWN, SL_RATE_UP, SL_SIDE,
                          SL_STEP, SL_TRIGGER, SLOT_SIZE, curve_fraction, dc_clamp, dc_eval,
+                         dc_limit_lane, dc_measured, dc_response,
                          dc_initial_state, measured_hz, P_MEAS0)
+from .blocks import lane, set_lane
 from .measurement import MS_HOLD, meas_sample, meas_value, meas_width
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
@@ -199,6 +202,50 @@ def _advance_services(p, x, dx, out, lanes, b, h):
             x[it] = timer + h if running else timer
 
 
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def lag_step(f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched, d_cool,
+             d_ups, active, p, coef, L, b, h):
+    """One (sub-)step of ``h`` [s] of lane b's lags, exact for targets held over it: each
+    ``x + dx * phi`` (``coef``: phi and psi of the N_RATES rates at ``h``, row ``2 r`` and
+    ``2 r + 1``). The IT fast loop runs at tau_it while a coordinated or product controller is
+    ``active`` (dc_eval's fast_on), else at restore_tau. The work queue integrates the two IT
+    reduction lags exactly (never below empty: catch-up beyond the queue is not counted as work
+    done). Returns the states (measurement [Hz], fast and scheduled IT reduction, UPS and
+    cooling power [MW], queue [MWh]), the integral of the UPS power [MW s] and the change of
+    the queue [MWh]."""
+    strategy = lane(p, P_STRATEGY, L, b)
+    fast = ((strategy == 2.0) | (strategy == _STRATEGY_PRODUCT)) & (active > 0.5)
+    ph_fast = lane(coef, 2, L, b) if fast else lane(coef, 4, L, b)
+    ps_fast = lane(coef, 3, L, b) if fast else lane(coef, 5, L, b)
+    total = x_ups * h + d_ups * lane(coef, 9, L, b)
+    q = (r_fast * h + d_fast * ps_fast + r_sched * h + d_sched * lane(coef, 7, L, b)) * (
+        1.0 / 3600.0)
+    q1 = max(backlog + q, 0.0)
+    return (f_meas + d_meas * lane(coef, 0, L, b), r_fast + d_fast * ph_fast,
+            r_sched + d_sched * lane(coef, 6, L, b), x_ups + d_ups * lane(coef, 8, L, b),
+            x_cool + d_cool * lane(coef, 10, L, b), q1, total, q1 - backlog)
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def battery_step(e_batt, u0, du, u1, total, p, L, b):
+    """Lane b's battery energy [MWh] after a (sub-)step in which the UPS power went
+    exponentially from ``u0`` to ``u1`` [MW] (derivative ``du`` [MW/s] at the start, integral
+    ``total`` [MW s]): discharge divided by eta_dis, charge times eta_ch, split at the zero
+    crossing if there is one."""
+    if u0 * u1 < 0.0:                                 # zero crossing at t_zero
+        a_ups = lane(p, P_INV_TAU_UPS, L, b)
+        t_zero = -math.log1p(a_ups * u0 / du) / a_ups
+        ph0, ps0 = _phi_psi(a_ups, t_zero)
+        first = u0 * t_zero + du * ps0
+        dis = first if u0 > 0.0 else total - first
+        chg = dis - total
+    else:
+        dis = max(total, 0.0)
+        chg = max(-total, 0.0)
+    return e_batt - (dis * lane(p, P_INV_ETA_DIS, L, b) - chg * lane(p, P_ETA_CH, L, b)) * (
+        1.0 / 3600.0)
+
+
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def prescribed_init(p, lanes, x, clock, ring, held):
     """Initial (steady pre-event) state of every lane; clears the delay ring and the clock."""
@@ -236,7 +283,7 @@ def lane_blocks(p, lanes, threads):
 
 @njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef, rec,
-                   mst, mring, starts):
+                   mst, mring, starts, fast):
     """Step all lanes through the samples of ``df_hz`` ((n_traces, n) deviations [Hz], lane b
     reads row ``trace[b]``) held for ``hold_s`` [s] each; write ``rec`` (N_REC, lanes, n).
 
@@ -247,7 +294,9 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
 
     The lanes are independent: they run in blocks of lanes ``starts[c]..starts[c + 1] - 1``
     (:func:`lane_blocks`), a thread per block, each block's whole time loop in
-    :func:`run_lanes` with the lane loop innermost (SIMD).
+    :func:`run_lanes` with the lane loop innermost (SIMD) — or, where ``fast[c]`` (no lane
+    of the block has a product controller or a meter model), lane after lane in
+    :func:`run_one_lane`.
     """
     n_blocks = starts.size - 1
     clocks = np.zeros((n_blocks, N_CLOCK))
@@ -255,6 +304,12 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
         lo = starts[c]
         hi = starts[c + 1]
         m = hi - lo
+        if fast[c]:                            # lane by lane, in place
+            for b in range(lo, hi):
+                clocks[c, :] = clock
+                run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clocks[c],
+                             ring, held, coef, rec)
+            continue
         p1 = np.empty(N_PARAMS * m)
         x1 = np.empty(N_STATES * m)
         coef1 = np.empty(2 * N_RATES * m)
@@ -333,11 +388,8 @@ def run_lanes(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, 
                 m = max(m, int(math.ceil(h_total / h_product - 1e-9)))
         h = h_total / m
         if h != clock[C_STEP_S]:                   # the lags' step coefficients at this h
-            for r in range(N_RATES):
-                for b in range(lanes):
-                    ph, ps = _phi_psi(p[_RATES[r] * lanes + b], h)
-                    coef[(2 * r) * lanes + b] = ph
-                    coef[(2 * r + 1) * lanes + b] = ps
+            for b in range(lanes):
+                step_coefficients(p, coef, lanes, b, h)
             clock[C_STEP_S] = h
         for b in range(lanes):
             ups_e[b] = 0.0
@@ -355,56 +407,27 @@ def run_lanes(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, 
                         _advance_services(p, x, dx, out, lanes, b, h)
                 dc_eval(x, 0, p, 0, raw, 0, held, 0, dx, out, 0, lanes)
             for b in range(lanes):
-                strategy = p[P_STRATEGY * lanes + b]
-                # the IT fast loop runs at tau_it while a coordinated or product controller is
-                # active (dc_eval's fast_on), else at restore_tau
-                fast = ((strategy == 2.0) | (strategy == _STRATEGY_PRODUCT)) & (
-                    out[O_ACTIVE * lanes + b] > 0.5)
-                rf = 1 if fast else 2
-                # lags: x(h) = x + dx * phi
-                x[S_FMEAS * lanes + b] += dx[S_FMEAS * lanes + b] * coef[0 * lanes + b]
-                r_fast0 = x[S_R_FAST * lanes + b]
-                d_fast = dx[S_R_FAST * lanes + b]
-                x[S_R_FAST * lanes + b] = r_fast0 + d_fast * coef[(2 * rf) * lanes + b]
-                r_sched0 = x[S_R_SCHED * lanes + b]
-                d_sched = dx[S_R_SCHED * lanes + b]
-                x[S_R_SCHED * lanes + b] = r_sched0 + d_sched * coef[6 * lanes + b]
-                x[S_P_COOL * lanes + b] += dx[S_P_COOL * lanes + b] * coef[10 * lanes + b]
-                # UPS power; the battery energy it moves is the next loop's
                 u0 = x[S_P_UPS * lanes + b]
                 du = dx[S_P_UPS * lanes + b]
+                (x[S_FMEAS * lanes + b], x[S_R_FAST * lanes + b], x[S_R_SCHED * lanes + b],
+                 x[S_P_UPS * lanes + b], x[S_P_COOL * lanes + b], x[S_BACKLOG * lanes + b],
+                 total, dq) = lag_step(
+                    x[S_FMEAS * lanes + b], x[S_R_FAST * lanes + b], x[S_R_SCHED * lanes + b],
+                    u0, x[S_P_COOL * lanes + b], x[S_BACKLOG * lanes + b],
+                    dx[S_FMEAS * lanes + b], dx[S_R_FAST * lanes + b],
+                    dx[S_R_SCHED * lanes + b], dx[S_P_COOL * lanes + b], du,
+                    out[O_ACTIVE * lanes + b], p, coef, lanes, b, h)
                 ups_u0[b] = u0
                 ups_du[b] = du
-                total = u0 * h + du * coef[9 * lanes + b]       # integral of P_ups [MW s]
                 ups_total[b] = total
-                x[S_P_UPS * lanes + b] = u0 + du * coef[8 * lanes + b]
                 ups_e[b] += total
-                # work queue: the integral of the two IT reduction lags [MWh]
-                q = (r_fast0 * h + d_fast * coef[(2 * rf + 1) * lanes + b]
-                     + r_sched0 * h + d_sched * coef[7 * lanes + b]) * (1.0 / 3600.0)
-                # (never below empty: catch-up beyond the queue is not counted as work done)
-                q0 = x[S_BACKLOG * lanes + b]
-                q1 = max(q0 + q, 0.0)
-                x[S_BACKLOG * lanes + b] = q1
-                defer_e[b] += q1 - q0
-            # the battery energy, each part of the UPS power with its efficiency (a loop of its
-            # own: the zero crossing's logarithm would keep the loop above from vectorising)
+                defer_e[b] += dq
+            # the battery energy (a loop of its own: the zero crossing's logarithm would keep
+            # the loop above from vectorising)
             for b in range(lanes):
-                a_ups = p[P_INV_TAU_UPS * lanes + b]
-                u0 = ups_u0[b]
-                du = ups_du[b]
-                total = ups_total[b]
-                if u0 * x[S_P_UPS * lanes + b] < 0.0:        # zero crossing at t_zero
-                    t_zero = -math.log1p(a_ups * u0 / du) / a_ups
-                    ph0, ps0 = _phi_psi(a_ups, t_zero)
-                    first = u0 * t_zero + du * ps0
-                    dis = first if u0 > 0.0 else total - first
-                    chg = dis - total
-                else:
-                    dis = max(total, 0.0)
-                    chg = max(-total, 0.0)
-                x[S_E_BATT * lanes + b] -= (dis * p[P_INV_ETA_DIS * lanes + b]
-                                            - chg * p[P_ETA_CH * lanes + b]) * (1.0 / 3600.0)
+                x[S_E_BATT * lanes + b] = battery_step(
+                    x[S_E_BATT * lanes + b], ups_u0[b], ups_du[b], x[S_P_UPS * lanes + b],
+                    ups_total[b], p, lanes, b)
             dc_clamp(x, 0, p, 0, lanes)
         for b in range(lanes):
             blk[kb, O_UPS_MEAN, b] = ups_e[b] / h_total if h_total > 0.0 else blk[kb, O_P_UPS, b]
@@ -415,6 +438,110 @@ def run_lanes(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, 
                 for b in range(lanes):
                     for i in range(kb + 1):
                         rec[j, b, k0 + i] = blk[i, j, b]
+
+
+# --- the fast path: lanes without a product controller, with an ideal meter ----------------
+# The same steps as run_lanes (one dc_response per sub-step, lag_step, battery_step,
+# dc_limit_lane: the same operations, so the same results), without its general parts: no
+# service slots, no meter models, no derivative and output arrays (the record is written from
+# the values), and the sub-step count and coefficients recomputed only when a sample's hold
+# changes.
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _plain_response(f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, raw, held, p,
+                    L, b):
+    """dc_eval of lane b without a product controller, from its states: the derivatives
+    (measurement, fast and scheduled IT reduction, cooling, UPS) and the N_OUT outputs in
+    O_* order."""
+    d_meas, df = dc_measured(f_meas, raw, held, p, 0, L, b)
+    (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups, soc, command,
+     active, r_it) = dc_response(df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, 0.0,
+                                 False, p, 0, L, b, False)
+    return (d_meas, d_fast, d_sched, d_cool, d_ups,
+            (p_dc, p_it, p_cool, p_ups, soc, backlog, command, active, df, r_it))
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def step_coefficients(p, coef, L, b, h):
+    """phi and psi of lane b's N_RATES rates at the step ``h`` [s] into ``coef``."""
+    for r in range(N_RATES):
+        ph, ps = _phi_psi(lane(p, _RATES[r], L, b), h)
+        coef[(2 * r) * L + b] = ph
+        coef[(2 * r + 1) * L + b] = ps
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef,
+                 rec):
+    """:func:`run_lanes` for lane ``b`` alone, a lane without a product controller and with an
+    ideal meter (same arguments but the meter's; ``clock`` this lane's): its states stay in
+    registers through the time loop, its record is written sample by sample. The lanes of a
+    block stepped together cost more per lane than this (docs/replay.md, "Speed")."""
+    L = lanes
+    n = hold_s.shape[0]
+    f_meas = lane(x, S_FMEAS, L, b)
+    r_fast = lane(x, S_R_FAST, L, b)
+    r_sched = lane(x, S_R_SCHED, L, b)
+    x_ups = lane(x, S_P_UPS, L, b)
+    x_cool = lane(x, S_P_COOL, L, b)
+    e_batt = lane(x, S_E_BATT, L, b)
+    backlog = lane(x, S_BACKLOG, L, b)
+    row = trace[b]
+    dd = int(lane(p, P_DELAY_STEPS, L, b))
+    filtered = lane(p, P_TAU_MEAS, L, b) > 0.0
+    held_hz = held[b]
+    sample = int(clock[C_SAMPLE])
+    h_coef = clock[C_STEP_S]                   # the step of the coefficients in coef
+    h_last = -1.0                              # the last hold, its sub-steps m of h
+    m = 1
+    h = 0.0
+    for k in range(n):
+        raw = df_hz[row, k]
+        if dd > 0:                             # delayed controller input, held over the sample
+            ring[b, sample % (dd + 1)] = f_meas if filtered else raw
+            held_hz = ring[b, (sample + 1) % (dd + 1)] if sample >= dd else 0.0
+        sample += 1
+        h_total = hold_s[k]
+        if h_total != h_last:
+            h_last = h_total
+            m = max(1, int(math.ceil(h_total / max_step_s - 1e-9))) if h_total > 0.0 else 1
+            h = h_total / m
+            if h_total > 0.0 and h != h_coef:
+                step_coefficients(p, coef, L, b, h)
+                h_coef = h
+        ups_e = 0.0
+        defer_e = 0.0
+        for sub in range(m):
+            d_meas, d_fast, d_sched, d_cool, d_ups, o = _plain_response(
+                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, raw, held_hz, p, L, b)
+            if sub == 0:
+                for j in range(N_OUT):
+                    rec[j, b, k] = o[j]
+                rec[O_UPS_MEAN, b, k] = o[O_P_UPS]
+            if h_total <= 0.0:
+                break
+            u0 = x_ups
+            f_meas, r_fast, r_sched, x_ups, x_cool, backlog, total, dq = lag_step(
+                f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched,
+                d_cool, d_ups, o[O_ACTIVE], p, coef, L, b, h)
+            ups_e += total
+            defer_e += dq
+            e_batt = battery_step(e_batt, u0, d_ups, x_ups, total, p, L, b)
+            f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_lane(
+                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, p, 0, L, b)
+        if h_total > 0.0:
+            rec[O_UPS_MEAN, b, k] = ups_e / h_total
+        rec[O_DEFER_MWH, b, k] = defer_e
+    set_lane(x, S_FMEAS, L, b, f_meas)
+    set_lane(x, S_R_FAST, L, b, r_fast)
+    set_lane(x, S_R_SCHED, L, b, r_sched)
+    set_lane(x, S_P_UPS, L, b, x_ups)
+    set_lane(x, S_P_COOL, L, b, x_cool)
+    set_lane(x, S_E_BATT, L, b, e_batt)
+    set_lane(x, S_BACKLOG, L, b, backlog)
+    held[b] = held_hz
+    clock[C_SAMPLE] = float(sample)
+    clock[C_STEP_S] = h_coef
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)

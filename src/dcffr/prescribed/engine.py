@@ -10,8 +10,9 @@ import numba
 import numpy as np
 
 from ..kernels import prescribed as K
-from ..kernels.datacenter import N_PARAMS, N_STATES, P_DELAY_STEPS, P_MEAS0, pack_datacenter
-from ..kernels.measurement import N_MEAS_STATES, ring_width
+from ..kernels.datacenter import (N_PARAMS, N_STATES, P_DELAY_STEPS, P_MEAS0, P_STRATEGY,
+                                  STRATEGIES, pack_datacenter)
+from ..kernels.measurement import N_MEAS_STATES, meas_width, ring_width
 from ..models.datacenter import DataCenter
 
 #: the site model's longest step [s]: a longer hold is cut into equal sub-steps
@@ -46,6 +47,11 @@ class PrescribedLanes:
         self.meas_ring = np.zeros((self.lanes, 2, ring_width(rows, P_MEAS0)))
         K.prescribed_init(self.p, self.lanes, self.x, self.clock, self.ring, self.held)
         self.blocks = K.lane_blocks(self.p, self.lanes, numba.get_num_threads())
+        # the fast path (kernels.prescribed.run_one_lane): no product controller, ideal meter
+        fast = [r[P_STRATEGY] != STRATEGIES["product"] and not meas_width(r, 1, 0, P_MEAS0, 1)[0]
+                for r in rows]
+        self.fast_blocks = np.array([all(fast[a:b]) for a, b in
+                                     zip(self.blocks[:-1], self.blocks[1:])], dtype=np.bool_)
         assert rows.shape[1] == N_PARAMS
 
     def run(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray | None = None
@@ -61,8 +67,11 @@ class PrescribedLanes:
             rec = np.empty((K.N_REC, self.lanes, n))
         args = (self.p, self.lanes, df, self.trace, hold, self.max_step_s, self.x, self.clock,
                 self.ring, self.held, self.coef, rec, self.meas_state, self.meas_ring)
-        if self.blocks.size == 2:                 # one block: no thread start per call
-            K.run_lanes(*args)
+        if self.lanes == 1 and self.fast_blocks[0]:   # no thread start per call
+            K.run_one_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
+                           self.clock, self.ring, self.held, self.coef, rec)
+        elif self.blocks.size == 2 and not self.fast_blocks[0]:
+            K.run_lanes(*args)                    # one block: no thread start per call
         else:
-            K.prescribed_run(*args, self.blocks)
+            K.prescribed_run(*args, self.blocks, self.fast_blocks)
         return rec[:, :, :n]
