@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -432,9 +433,10 @@ def _probe(path, mode):
 @pytest.mark.slow
 def test_long_file_read_in_chunks_with_bounded_memory(tmp_path):
     """2 M rows of ISO timestamps (59 MB of text) read in 1 MB chunks. Besides the result
-    arrays (16 B/sample) the reader holds the float32 intervals (4 B/sample) and a constant
-    few tens of MB (block temporaries, the unit-check sample), never the text or a string
-    column; reading the whole file with pandas needs several times as much."""
+    arrays (16 B/sample) the reader holds a constant few tens of MB (block temporaries, the
+    unit-check sample), never the text, a string column or the intervals (4 B/sample: the
+    median is a radix selection block by block); reading the whole file with pandas needs
+    several times as much."""
     n = 2_000_000
     seconds = np.arange(n, dtype=np.int64)
     stamps = pa.array((seconds + 1_700_000_000) * 1_000_000_000, type=pa.timestamp("ns", "UTC"))
@@ -447,7 +449,7 @@ def test_long_file_read_in_chunks_with_bounded_memory(tmp_path):
     assert got["first"] == freq[0] and got["last"] == freq[-1]
     assert got["start"] == "2023-11-14T22:13:20+00:00"
     assert got["peak_arrow"] < 16e6                           # a few 1 MB chunks in flight
-    assert got["peak_numpy"] < 1.1 * 16 * n + 4 * n + 24e6
+    assert got["peak_numpy"] < 1.1 * 16 * n + 24e6
     naive = _probe(path, "naive")
     assert naive["rss_bytes"] > 16 * n                         # the probe sees the memory
     assert got["rss_bytes"] < 0.5 * naive["rss_bytes"], (got["rss_bytes"], naive["rss_bytes"])
@@ -481,3 +483,26 @@ def test_real_one_day_recording():
     grid = grid[grid <= rec.duration_s]
     outside = np.abs(rec.frequency_at(grid) - 50.0) > 0.015
     assert 100.0 * outside.mean() == pytest.approx(manifest["pct_outside_0.015"], abs=0.01)
+
+
+def test_median_interval_by_radix_selection_equals_numpy_median(monkeypatch):
+    """The block-wise radix selection gives np.median of the whole float32 interval array
+    exactly (rounded to 7 digits as before): odd and even counts, negative and zero intervals,
+    the positive-only median of an out-of-order file; the interval scan as the array's."""
+    import dcffr.io.frequency as fr
+    monkeypatch.setattr(fr, "_BLOCK", 1000)
+    rng = np.random.default_rng(5)
+    for trial in range(100):
+        n = int(rng.integers(2, 5000))
+        steps = [np.full(n, 1.0), rng.choice([0.0, 0.5, 1.0, 1.0, 2.0], n),
+                 rng.normal(1.0, 0.7, n), rng.exponential(0.013, n)][trial % 4]
+        t = np.cumsum(steps) + (1e6 if trial % 4 == 3 else 0.0)
+        d32 = np.diff(t).astype(np.float32)
+        for positive, sel in ((False, d32), (True, d32[d32 > 0])):
+            want = float(f"{float(np.median(sel)):.7g}") if sel.size else math.nan
+            got = fr._median_interval(t, positive_only=positive)
+            assert got == want or (math.isnan(got) and math.isnan(want))
+        backward, worst, worst_dt, dups = fr._interval_scan(t)
+        assert backward == np.count_nonzero(d32 < 0) and worst == np.argmin(d32)
+        assert worst_dt == float(d32[worst])
+        np.testing.assert_array_equal(dups, np.flatnonzero(d32 == 0) + 1)
