@@ -36,8 +36,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_SLOTS, N_STATES, O_ACTIVE, O_BACKLOG,
-                         O_F_MEAS, O_P_DC, O_P_IT, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
+from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_SLOTS, N_STATES, O_ACTIVE,
+                         O_F_MEAS, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
                          P_INV_ETA_DIS, P_INV_TAU_IT, P_INV_TAU_COOL, P_INV_TAU_MEAS,
                          P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS, P_SLOT0, P_STRATEGY,
                          P_TAU_MEAS,
@@ -570,94 +570,3 @@ def prescribed_metrics(rec, lane, n_dc, rows, f_hz, f0_hz, t_event_s, step_s, ro
                     out[j] = rec[j, lane[i, d], k]
                 dc_metrics_update(mf, d * D_SIZE, k * step_s, step_s, out, 0, p_sc[d], 0, 1, 0)
         write_scenario_metrics(g, m, n_dc[i], p_sc, step_s, True, i, metrics_grid, metrics_dc)
-
-
-# --- streaming statistics of a replay (``dcffr.replay.run``) ------------------------------
-(A_BACKLOG_MAX, A_DEFERRED_TIME, A_DEFERRED, A_CAUGHT_UP, A_REBOUND, A_IT_REBOUND,
- A_ACTIVE_TIME, A_ACTIVATIONS, A_PREV_ACTIVE, A_OPEN_START) = range(10)
-N_ACC = 10
-BACKLOG_DECADES = (-9.0, 3.0)   #: log bins of the backlog histogram [log10 MWh]
-BACKLOG_BINS_PER_DECADE = 100
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def replay_scan(rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, acc, ups_hist,
-                backlog_hist, durations, n_durations):
-    """Fold one chunk of the record (N_REC, lanes, n) into the per-lane accumulators.
-
-    acc (N_ACC, lanes): A_* slots; ups_hist (lanes, bins): time [s] per uniform UPS power bin
-    on [ups_lo, ups_hi] (clipped into it); backlog_hist (lanes, 2 + decades * bins/decade):
-    time per backlog bin ([0, 1e-9), then log bins, then >= 1e3 MWh); durations (lanes, n):
-    the activations that ended in this chunk [s of analysed time], n_durations (lanes) their
-    count. ``clock_s`` is the analysed time at the chunk start. Samples hold ``hold`` [s].
-    """
-    lanes = rec.shape[1]
-    n = hold.shape[0]
-    nb_ups = ups_hist.shape[1]
-    nb_b = backlog_hist.shape[1]
-    lo_dec = BACKLOG_DECADES[0]
-    for b in range(lanes):
-        n_durations[b] = 0
-        t = clock_s
-        span = ups_hi[b] - ups_lo[b]
-        for k in range(n):
-            h = hold[k]
-            q = rec[O_BACKLOG, b, k]
-            if q > acc[A_BACKLOG_MAX, b]:
-                acc[A_BACKLOG_MAX, b] = q
-            if q > deferred_mwh:
-                acc[A_DEFERRED_TIME, b] += h
-            if q < 10.0 ** lo_dec:
-                kb = 0
-            else:
-                kb = 1 + int(math.floor((math.log10(q) - lo_dec) * BACKLOG_BINS_PER_DECADE))
-                kb = min(kb, nb_b - 1)
-            backlog_hist[b, kb] += h
-            dq = rec[O_DEFER_MWH, b, k]
-            if dq > 0.0:
-                acc[A_DEFERRED, b] += dq
-            else:
-                acc[A_CAUGHT_UP, b] -= dq
-            acc[A_REBOUND, b] = max(acc[A_REBOUND, b], rec[O_P_DC, b, k] - p0[b])
-            acc[A_IT_REBOUND, b] = max(acc[A_IT_REBOUND, b], rec[O_P_IT, b, k] - it0[b])
-            u = rec[O_UPS_MEAN, b, k]
-            ku = int((u - ups_lo[b]) / span * nb_ups) if span > 0.0 else 0
-            ups_hist[b, min(max(ku, 0), nb_ups - 1)] += h
-            active = rec[O_ACTIVE, b, k] > 0.5
-            was = acc[A_PREV_ACTIVE, b] > 0.5
-            if active and not was:
-                acc[A_ACTIVATIONS, b] += 1.0
-                acc[A_OPEN_START, b] = t
-            elif was and not active:
-                durations[b, n_durations[b]] = t - acc[A_OPEN_START, b]
-                n_durations[b] += 1
-            if active:
-                acc[A_ACTIVE_TIME, b] += h
-            acc[A_PREV_ACTIVE, b] = 1.0 if active else 0.0
-            t += h
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def bucket_stats(rec, rows, size, out):
-    """Min, max and mean of the record rows ``rows`` of each lane over buckets of ``size``
-    consecutive samples (the last may be shorter): ``out`` (lanes, rows.size, 3, buckets)."""
-    lanes = rec.shape[1]
-    n = rec.shape[2]
-    buckets = out.shape[3]
-    for b in range(lanes):
-        for r in range(rows.size):
-            j = rows[r]
-            for c in range(buckets):
-                a = c * size
-                e = min(a + size, n)
-                lo = rec[j, b, a]
-                hi = lo
-                total = 0.0
-                for k in range(a, e):
-                    v = rec[j, b, k]
-                    lo = min(lo, v)
-                    hi = max(hi, v)
-                    total += v
-                out[b, r, 0, c] = lo
-                out[b, r, 1, c] = hi
-                out[b, r, 2, c] = total / (e - a)
