@@ -16,6 +16,7 @@ import pytest
 from scipy import signal, stats
 from scipy.linalg import expm
 
+import dcffr.aggregate.simulate as aggregate_simulate
 from dcffr import ScenarioError, scenario_from_dict, simulate
 from dcffr.kernels.datacenter import P_MEAS0, pack_datacenter
 from dcffr.kernels.measurement import M_SEED, gaussian, measure_series, pll_coefficients
@@ -201,14 +202,15 @@ def test_aggregate_kernel_feeds_the_estimator_the_grid_frequency(measurement):
     assert np.allclose(ts["f_meas_dev_hz"].to_numpy(), expected, rtol=0, atol=1e-9)
 
 
-def test_ideal_site_in_a_measured_block_is_bit_identical():
+def test_ideal_site_in_a_measured_block_is_bit_identical(monkeypatch):
     """A block with a measured lane runs the measurement code for every lane; an ideal one
-    must give exactly what it gives in a block without (the general kernel's default path;
-    a single run would take the fused single-run kernel, equal to it only to rounding)."""
+    must give exactly what it gives in a block without, both on the general kernel (a batch
+    of ideal sites alone would take the fused kernels, equal to it only to rounding)."""
     ideal = _scenario({})
     window = _scenario({"method": "window"})
-    alone = simulate([ideal, ideal]).timeseries(0)
     mixed = simulate([ideal, window]).timeseries(0)
+    monkeypatch.setattr(aggregate_simulate, "fused_shape", lambda *args: False)
+    alone = simulate([ideal, ideal]).timeseries(0)
     assert np.array_equal(alone.to_numpy(), mixed.to_numpy())
 
 
