@@ -326,13 +326,16 @@ def _rotate(c, s, d):
     return c * cd - s * sd, s * cd + c * sd
 
 
-@njit(cache=True, error_model='numpy', inline='always')
+@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
 def _rotate_all(c, s, d, sign, n):
     """``(c[i], s[i])`` rotated by ``sign * d[i]`` for ``i < n``, as :func:`_rotate`.
 
     When every angle is small (the normal case) one branch-free Taylor loop does all of them
     (it vectorises and calls no library function); a loop calling :func:`_rotate` per
-    element gets if-converted by LLVM into cos/sin calls for every element."""
+    element gets if-converted by LLVM into cos/sin calls for every element. A plain call, not
+    ``inline='always'``: inlined at numba's IR level, its three array arguments cost six
+    reference-count updates per call (callgrind, docs/machines.md §9); the fastmath flags are
+    those of the kernels that inlined it before."""
     small = True
     for i in range(n):
         if abs(d[i]) >= 0.02:
@@ -604,12 +607,26 @@ def _governor(kind, par, recip, g, x, dx, s0, dw, pm0):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _clamp_governor(kind, par, g, x, s0):
-    """Non-windup limits of the governor states of machine ``g`` after a step."""
+def _governor_limit(kind, par, g):
+    """(slot, lower, upper): the governor state of machine ``g`` (offset from its first
+    governor state) held in [lower, upper] after a step (the non-windup valve limit);
+    slot -1: none."""
     if kind == GOV_TGOV1 and par[g, TG_T1] > 0.0:
-        x[s0] = min(max(x[s0], par[g, TG_VMIN]), par[g, TG_VMAX])
-    elif kind == GOV_IEEEG1:
-        x[s0 + 1] = min(max(x[s0 + 1], par[g, IG_PMIN]), par[g, IG_PMAX])
+        return 0, par[g, TG_VMIN], par[g, TG_VMAX]
+    if kind == GOV_IEEEG1:
+        return 1, par[g, IG_PMIN], par[g, IG_PMAX]
+    return -1, 0.0, 0.0
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _clamp_governor(kind, par, g, x, s0):
+    """Non-windup limits of the governor states of machine ``g`` after a step
+    (:func:`_governor_limit`). Inlined with its array arguments it costs four reference-count
+    updates per call (callgrind); the detailed kernel takes :func:`_governor_limit` once per
+    run and clamps with scalars instead (docs/machines.md §9)."""
+    slot, lower, upper = _governor_limit(kind, par, g)
+    if slot >= 0:
+        x[s0 + slot] = min(max(x[s0 + slot], lower), upper)
 
 
 @njit(cache=True, error_model='numpy', inline='always')

@@ -55,7 +55,7 @@ from .datacenter import (N_OUT, N_PARAMS, N_STATES, P_DELAY_STEPS, P_MEAS0, P_P0
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
 from .network import (EV_FAULT_OFF, EV_FAULT_ON, INCREMENT_FACTOR, N_GOV_STATES, ST_MAXIT, ST_NEWTON, ST_REFRESH,
-                      _apply_event, _clamp_governor, _rotate_all, _coi_dev_pu, _dc_signal_hz, _governor,
+                      _apply_event, _governor_limit, _rotate_all, _coi_dev_pu, _dc_signal_hz, _governor,
                       _governor_recip, _meter_dev_pu, lu_factor, lu_inverse, matvec)
 from .trip import row_connected_fraction, scale_to_connected, stage_time_s
 
@@ -160,15 +160,17 @@ def mismatch_detailed(G, B, y, load_zip, p_gen, q_gen, pv_units, v_set, p_draw, 
 
 @njit(cache=True, error_model='numpy')
 def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, vmax, v, i_bus,
-                     jac, pivots, jac_inv, jac_u, dy_du, didq_du, u_cols, dy_du_t, didq_du_t):
+                     jac, pivots, jac_inv, jac_u, dy_du, didq_du, u_cols, dy_du_in, didq_du_in):
     """Factor the network Jacobian at ``y`` and fill columns ``u_cols`` of ``dy_du`` and of
     ``didq_du`` (rows ``g``: d Id_g, rows ``n_mach + g``: d Iq_g; system base) for
-    ``u = [delta, psi''d, psi''q (n_mach each), P_draw at each retained bus]``, and their
-    transposes ``dy_du_t[ci] = dy_du[:, u_cols[ci]]``, ``didq_du_t[ci] = didq_du[:, u_cols[ci]]``
-    (rows padded with zeros), which the step adds as ``du[ci]`` times a contiguous row.
+    ``u = [delta, psi''d, psi''q (n_mach each), P_draw at each retained bus]``, and the
+    columns in use side by side, ``dy_du_in[:, ci] = dy_du[:, u_cols[ci]]``,
+    ``didq_du_in[:, ci] = didq_du[:, u_cols[ci]]`` (columns past ``u_cols`` stay 0), which the
+    step multiplies by the contiguous ``du`` row by row.
 
     ``e``: machine EMF nodes E'' (complex), ``rot``: exp(j(delta - pi/2)) per machine.
-    Returns False if the Jacobian is singular.
+    ``jac_u`` (n_u, n_y): dF/du transposed, so that ``dy_du = -J^-1 dF/du`` takes contiguous
+    dot products. Returns False if the Jacobian is singular.
     """
     n_bus = pv_units.shape[0]
     n_mach = e.shape[0]
@@ -214,14 +216,14 @@ def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, v
             ds_delta = vi * (yig * 1j * e[g]).conjugate()
             ds_psid = vi * (yig * 1j * rot[g]).conjugate()
             ds_psiq = vi * (yig * rot[g]).conjugate()
-            jac_u[i, g] = ds_delta.real
-            jac_u[i, n_mach + g] = ds_psid.real
-            jac_u[i, 2 * n_mach + g] = ds_psiq.real
+            jac_u[g, i] = ds_delta.real
+            jac_u[n_mach + g, i] = ds_psid.real
+            jac_u[2 * n_mach + g, i] = ds_psiq.real
             if pv_units[i] == 0:
-                jac_u[n_bus + i, g] = ds_delta.imag
-                jac_u[n_bus + i, n_mach + g] = ds_psid.imag
-                jac_u[n_bus + i, 2 * n_mach + g] = ds_psiq.imag
-        jac_u[i, 3 * n_mach + i] = 1.0     # dF_P,i / dP_draw,i
+                jac_u[g, n_bus + i] = ds_delta.imag
+                jac_u[n_mach + g, n_bus + i] = ds_psid.imag
+                jac_u[2 * n_mach + g, n_bus + i] = ds_psiq.imag
+        jac_u[3 * n_mach + i, i] = 1.0     # dF_P,i / dP_draw,i
     if not lu_factor(jac, pivots):
         return False
     lu_inverse(jac, pivots, jac_inv)
@@ -230,9 +232,17 @@ def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, v
         for r in range(n_y):
             acc = 0.0
             for q in range(n_y):
-                acc -= jac_inv[r, q] * jac_u[q, c]
+                acc -= jac_inv[r, q] * jac_u[c, q]
             dy_du[r, c] = acc
-    # machine currents in the rotor frame: I_dq,g = conj(rot_g) (Y_gN V + Y_gG E)
+    # machine currents in the rotor frame: I_dq,g = conj(rot_g) (Y_gN V + Y_gG E); the factors
+    # of d V_j = j V_j d theta_j + V_j / |V_j| d|V_j| once per bus, conj(rot_g) Y_gj once per
+    # machine and bus (the same products as written in the sum, out of the input loop)
+    v_rot = np.empty(n_bus, dtype=np.complex128)
+    v_mag = np.empty(n_bus, dtype=np.complex128)
+    cy = np.empty(n_bus, dtype=np.complex128)
+    for j in range(n_bus):
+        v_rot[j] = 1j * v[j]
+        v_mag[j] = v[j] / y[n_bus + j]
     for g in range(n_mach):
         for ci in range(u_cols.shape[0]):
             didq_du[g, u_cols[ci]] = 0.0
@@ -247,12 +257,13 @@ def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, v
         for hh in range(n_mach):
             acc += Y[r, n_bus + hh] * e[hh]
         idq = cr * acc
+        for j in range(n_bus):
+            cy[j] = cr * Y[r, j]
         for ci in range(u_cols.shape[0]):
             c = u_cols[ci]
             d = 0j
             for j in range(n_bus):
-                d += cr * Y[r, j] * (1j * v[j] * dy_du[j, c]
-                                     + v[j] / y[n_bus + j] * dy_du[n_bus + j, c])
+                d += cy[j] * (v_rot[j] * dy_du[j, c] + v_mag[j] * dy_du[n_bus + j, c])
             if c < n_mach:
                 d += cr * Y[r, n_bus + c] * 1j * e[c]
                 if c == g:
@@ -263,11 +274,12 @@ def refresh_detailed(Y, y, e, rot, load_zip, pv_units, in_service, pq2z, vmin, v
                 d += cr * Y[r, n_bus + c - 2 * n_mach] * rot[c - 2 * n_mach]
             didq_du[g, c] = d.real
             didq_du[n_mach + g, c] = d.imag
-    for ci in range(u_cols.shape[0]):
-        for r in range(n_y):
-            dy_du_t[ci, r] = dy_du[r, u_cols[ci]]
-        for r in range(2 * n_mach):
-            didq_du_t[ci, r] = didq_du[r, u_cols[ci]]
+    for r in range(n_y):
+        for ci in range(u_cols.shape[0]):
+            dy_du_in[r, ci] = dy_du[r, u_cols[ci]]
+    for r in range(2 * n_mach):
+        for ci in range(u_cols.shape[0]):
+            didq_du_in[r, ci] = didq_du[r, u_cols[ci]]
     return True
 
 
@@ -448,14 +460,17 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
     jac = np.zeros((n_y, n_y))
     pivots = np.zeros(n_y, dtype=np.int64)
     jac_inv = np.zeros((n_y, n_y))
-    jac_u = np.zeros((n_y, n_u))
+    jac_u = np.zeros((n_u, n_y))       # dF/du transposed (refresh_detailed)
     dy_du = np.zeros((n_y, n_u))
     didq_du = np.zeros((2 * n_mach, n_u))
     n_in = 3 * n_mach + n_dc           # inputs in use (u_cols)
-    dy_du_t = np.zeros((n_in, (n_y + 7) // 8 * 8))               # transposed, rows padded
-    didq_du_t = np.zeros((n_in, (2 * n_mach + 7) // 8 * 8))
-    y_lin = np.zeros(dy_du_t.shape[1])       # dy_du du (predictor)
-    idq_lin = np.zeros(didq_du_t.shape[1])   # I_dq at a stage: idq_step + didq_du du
+    # the sensitivities to the inputs in use, one contiguous row per output, padded with zero
+    # columns to a multiple of 8: the predictor and the stages take one dot product per row
+    # with ``du`` (vectorised reduction, ``du`` held in registers, no store in the loop)
+    n_in_pad = (n_in + 7) // 8 * 8
+    dy_du_in = np.zeros((n_y, n_in_pad))
+    didq_du_in = np.zeros((2 * n_mach, n_in_pad))
+    idq_lin = np.zeros(2 * n_mach)           # I_dq at a stage: idq_step + didq_du du
     y_step = np.zeros(n_y)
     y_pred = np.zeros(n_y)
     y_pred_err = np.zeros(n_y)
@@ -471,7 +486,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
     u_now = np.zeros(3 * n_mach)       # [delta, psi''d, psi''q] now, at the step start, at
     u_step = np.zeros(3 * n_mach)      # the last network solve
     u_prev = np.zeros(3 * n_mach)
-    du = np.zeros(3 * n_mach + n_dc_max)
+    du = np.zeros(max(3 * n_mach + n_dc_max, n_in_pad))    # 0 past the inputs in use
     idq_step = np.zeros(2 * n_mach)    # machine currents at the step start [pu system base]
     p_dc_mw = np.zeros(n_dc_max)
     p_dc_stage_mw = np.zeros(n_dc_max)
@@ -509,6 +524,14 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
         ra[g] = gp[g, GP_RA]
         xpp[g] = gp[g, GP_XDPP]
     gov_recip = _governor_recip(gov_kind, gov_par)
+    # the governors' non-windup valve limits as scalars per machine, once per run: the limits
+    # after a step then take no array-argument helper (kernels.network._clamp_governor costs
+    # four reference-count updates per machine and step)
+    gov_lim_slot = np.full(n_mach, -1, dtype=np.int64)
+    gov_lim_lo = np.zeros(n_mach)
+    gov_lim_hi = np.zeros(n_mach)
+    for g in range(n_mach):
+        gov_lim_slot[g], gov_lim_lo[g], gov_lim_hi[g] = _governor_limit(gov_kind[g], gov_par, g)
     dr = _detail_recip(det)            # DR_* slots, once per run
     inv_base = 1.0 / network.base_mva
     inv_tf = 1.0 / meters.tf_s
@@ -638,14 +661,11 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                 du[c] = u_now[c] - u_prev[c]
             for d in range(n_dc):
                 du[3 * n_mach + d] = (p_dc_mw[d] - p_dc_prev_mw[d]) * inv_base
-            for r in range(y_lin.shape[0]):
-                y_lin[r] = 0.0
-            for c in range(n_in):
-                du_c = du[c]
-                for r in range(y_lin.shape[0]):
-                    y_lin[r] += dy_du_t[c, r] * du_c
             for r in range(n_y):
-                y_step[r] = y_lin[r] + y_pred_err[r] if carry else y_lin[r]
+                y_lin = 0.0                  # dy_du du
+                for c in range(n_in_pad):
+                    y_lin += dy_du_in[r, c] * du[c]
+                y_step[r] = y_lin + y_pred_err[r] if carry else y_lin
             _rotate_all(bus_cos, bus_sin, y_step, 1.0, n_bus)
             for r in range(n_y):
                 y[r] += y_step[r]
@@ -657,7 +677,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
         if need_refresh:
             if not refresh_detailed(y_red, y, e_mach, rot, load_zip, pv_units, in_service, pq2z,
                                     vmin, vmax, v_bus, i_bus, jac, pivots, jac_inv, jac_u,
-                                    dy_du, didq_du, u_cols, dy_du_t, didq_du_t):
+                                    dy_du, didq_du, u_cols, dy_du_in, didq_du_in):
                 out.status[si] = STATUS_NETWORK
                 out.fail_time_s[si] = t
                 break
@@ -682,8 +702,8 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                     break
                 if not refresh_detailed(y_red, y, e_mach, rot, load_zip, pv_units, in_service,
                                         pq2z, vmin, vmax, v_bus, i_bus, jac, pivots, jac_inv,
-                                        jac_u, dy_du, didq_du, u_cols, dy_du_t,
-                                        didq_du_t):
+                                        jac_u, dy_du, didq_du, u_cols, dy_du_in,
+                                        didq_du_in):
                     ok = False
                     break
                 stats[ST_REFRESH] += 1.0
@@ -726,7 +746,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                 rotor_sin[g] = math.sin(x[g])
             if not refresh_detailed(y_red, y, e_mach, rot, load_zip, pv_units, in_service, pq2z,
                                     vmin, vmax, v_bus, i_bus, jac, pivots, jac_inv, jac_u,
-                                    dy_du, didq_du, u_cols, dy_du_t, didq_du_t):
+                                    dy_du, didq_du, u_cols, dy_du_in, didq_du_in):
                 out.status[si] = STATUS_NETWORK
                 out.fail_time_s[si] = t
                 break
@@ -821,13 +841,15 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                 du[2 * n_mach + g] = psi_q - u_step[2 * n_mach + g]
             for d in range(n_dc):
                 du[3 * n_mach + d] = (p_dc_stage_mw[d] - p_dc_step_mw[d]) * inv_base
-            for r in range(2 * n_mach):
-                idq_lin[r] = idq_step[r]
             if stage > 0:                   # the first stage is at the step start: du = 0
-                for c in range(n_in):
-                    du_c = du[c]
-                    for r in range(idq_lin.shape[0]):
-                        idq_lin[r] += didq_du_t[c, r] * du_c
+                for r in range(2 * n_mach):
+                    acc = idq_step[r]
+                    for c in range(n_in_pad):
+                        acc += didq_du_in[r, c] * du[c]
+                    idq_lin[r] = acc
+            else:
+                for r in range(2 * n_mach):
+                    idq_lin[r] = idq_step[r]
             for g in range(n_mach):
                 s0 = gov_off + g * N_GOV_STATES
                 sd = det_off + g * N_DET
@@ -936,10 +958,8 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
             for m in range(n_meter):
                 row = meter_bus_pos[m]
                 theta = theta_meter_step[m]
-                for c in range(3 * n_mach):
-                    theta += dy_du[row, c] * du[c]
-                for d in range(n_dc):
-                    theta += dy_du[row, 3 * n_mach + dc_bus[d]] * du[3 * n_mach + d]
+                for c in range(n_in_pad):
+                    theta += dy_du_in[row, c] * du[c]
                 s0 = meter_off + 2 * m
                 dx_stage[s0] = ((theta - theta0_meter[m]) - x_stage[s0]) * inv_tf
                 dx_stage[s0 + 1] = (x_stage[s0] - x_stage[s0 + 1]) * inv_tw
@@ -971,7 +991,9 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                         break
                 stage += 1
         for g in range(n_mach):
-            _clamp_governor(gov_kind[g], gov_par, g, x, gov_off + g * N_GOV_STATES)
+            if gov_lim_slot[g] >= 0:
+                sg = gov_off + g * N_GOV_STATES + gov_lim_slot[g]
+                x[sg] = min(max(x[sg], gov_lim_lo[g]), gov_lim_hi[g])
             if in_service[g] > 0:     # non-windup limits of the exciter states
                 sv = det_off + g * N_DET + DS_VR
                 if exc_kind[g] == EXC_IEEEX1:
@@ -980,12 +1002,12 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
                     x[sv] = min(max(x[sv], xp[g, SP_EMIN]), xp[g, SP_EMAX])
         for d in range(n_dc):
             dc_clamp(x, dc_off + d * N_STATES, dc_params_flat, d * N_PARAMS, 1)
-        bad = False
+        n_bad = 0                         # branch-free: the loop vectorises
         for j in range(n_states):
-            if abs(x[j]) < 1e-150:
-                x[j] = 0.0
-            if not math.isfinite(x[j]):
-                bad = True
+            xj = x[j]
+            x[j] = 0.0 if abs(xj) < 1e-150 else xj
+            n_bad += not math.isfinite(xj)
+        bad = n_bad > 0
         for g in range(n_mach):
             if in_service[g] > 0 and abs(x[n_mach + g]) > MAX_DEVIATION_PU:
                 bad = True
