@@ -466,7 +466,7 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
     n_in = 3 * n_mach + n_dc           # inputs in use (u_cols)
     # the sensitivities to the inputs in use, one contiguous row per output, padded with zero
     # columns to a multiple of 8: the predictor and the stages take one dot product per row
-    # with ``du`` (vectorised reduction, ``du`` held in registers, no store in the loop)
+    # with ``du`` (a vectorised reduction with no store in the loop, so no run-time alias check)
     n_in_pad = (n_in + 7) // 8 * 8
     dy_du_in = np.zeros((n_y, n_in_pad))
     didq_du_in = np.zeros((2 * n_mach, n_in_pad))
