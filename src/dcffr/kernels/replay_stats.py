@@ -18,7 +18,7 @@ from numba import njit
 from .battery import throughput_sample
 from .common import FASTMATH
 from .datacenter import O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC
-from .prescribed import O_DEFER_MWH, O_UPS_MEAN
+from .prescribed import O_DEFER_MWH, O_UPS_MEAN, run_one_lane
 
 #: accumulator slots of :func:`fold_chunk` (``acc`` rows)
 (A_BACKLOG_MAX, A_DEFERRED_TIME, A_DEFERRED, A_CAUGHT_UP, A_REBOUND, A_IT_REBOUND,
@@ -55,6 +55,22 @@ def fold_chunk(lane_lo, lane_hi, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, de
         _fold_lane(b, rec, hold, clock_s, p0[b], it0[b], ups_lo[b], ups_hi[b], deferred_mwh,
                    product[b], soc_floor[b], bucket_size, acc, ups_hist,
                    backlog_hist, durations, n_durations, energy, soc_range, series)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def step_fold_lane(p, lanes, b, df_hz, trace, hold, max_step_s, x, clock, ring, held, coef, rec,
+                   clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, product, soc_floor,
+                   bucket_size, acc, ups_hist, backlog_hist, durations, n_durations, energy,
+                   soc_range, series):
+    """Step lane ``b`` through the chunk (:func:`~dcffr.kernels.prescribed.run_one_lane`,
+    its arguments first: a lane without a product controller, ideal meter) and fold its
+    record at once (:func:`fold_chunk`'s arguments after ``rec``): the lane's record (N_REC ×
+    chunk × 8 B, ≈ 2 MB) is read back while still in the core's cache, and the lanes of a
+    chunk are independent tasks (the GIL is released)."""
+    run_one_lane(p, lanes, b, df_hz, trace, hold, max_step_s, x, clock, ring, held, coef, rec)
+    _fold_lane(b, rec, hold, clock_s, p0[b], it0[b], ups_lo[b], ups_hi[b], deferred_mwh,
+               product[b], soc_floor[b], bucket_size, acc, ups_hist, backlog_hist, durations,
+               n_durations, energy, soc_range, series)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)

@@ -54,6 +54,33 @@ class PrescribedLanes:
                                      zip(self.blocks[:-1], self.blocks[1:])], dtype=np.bool_)
         assert rows.shape[1] == N_PARAMS
 
+    @property
+    def all_fast(self) -> bool:
+        """Whether every lane takes the fast path (``kernels.prescribed.run_one_lane``)."""
+        return bool(self.fast_blocks.all())
+
+    def lane_args(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray):
+        """For a caller that steps the lanes itself, one at a time (every lane fast, see
+        :attr:`all_fast`; distinct lanes may run side by side on threads): a function of the
+        lane b giving ``run_one_lane``'s arguments for stepping lane b through the samples
+        into ``rec`` (N_REC, lanes, >= n), each lane from the chunk's first clock. Every lane
+        must be stepped once per chunk; then call :meth:`lanes_stepped`."""
+        df = np.ascontiguousarray(np.atleast_2d(df_hz), dtype=np.float64)
+        hold = np.ascontiguousarray(hold_s, dtype=np.float64)
+        clocks = np.tile(self.clock, (self.lanes, 1))
+        self._lane_clocks = clocks
+
+        def args(b: int) -> tuple:
+            return (self.p, self.lanes, b, df, self.trace, hold, self.max_step_s, self.x,
+                    clocks[b], self.ring, self.held, self.coef, rec)
+        return args
+
+    def lanes_stepped(self) -> None:
+        """After every lane of the chunk of :meth:`lane_args` was stepped: advance the clock
+        (every lane's clock ends the same; :func:`~dcffr.kernels.prescribed.prescribed_run`
+        keeps the first)."""
+        self.clock[:] = self._lane_clocks[0]
+
     def run(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray | None = None
             ) -> np.ndarray:
         """Step through ``hold_s.size`` samples: ``df_hz`` (n_traces, n) frequency deviation

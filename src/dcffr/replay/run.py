@@ -25,6 +25,7 @@ from ..kernels.datacenter import (O_BACKLOG, O_P_COOL, O_P_DC, O_P_IT, O_SOC,
 from ..kernels import replay_stats as K
 from ..models.datacenter import DataCenter
 from ..params import ScenarioError
+from ..kernels.prescribed import N_REC
 from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
 from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
@@ -127,13 +128,6 @@ def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
     return hold, df
 
 
-def _lane_blocks(lanes: int) -> list[range]:
-    """Contiguous blocks of lanes, one per core numba uses (at most one per lane)."""
-    k = max(1, min(numba.get_num_threads(), lanes))
-    edges = np.linspace(0, lanes, k + 1).round().astype(int)
-    return [range(a, b) for a, b in zip(edges[:-1], edges[1:])]
-
-
 class ValueCounts:
     """A multiset of floats kept as its distinct values and their counts, fed chunk by chunk:
     exact mean, max and percentiles (numpy's default linear rule) in memory bounded by the
@@ -205,27 +199,35 @@ class _Stats:
         self.clock_s = 0.0
 
     def add(self, r: np.ndarray, hold: np.ndarray, held_s: float, tally: BatteryTally,
-            series: "_Buckets", temperature_c: np.ndarray) -> np.ndarray:
-        """Fold one chunk of the record (``held_s``: the sum of ``hold``) and feed the
-        tally's cycling and ageing, blocks of lanes side by side on the cores; returns the
-        chunk's (lanes, rows, 3, buckets) min / max / mean of the series' rows."""
+            series: "_Buckets", temperature_c: np.ndarray, lane_args=None) -> np.ndarray:
+        """Fold one chunk of the record ``r`` (N_REC, lanes, >= n; ``held_s``: the sum of
+        ``hold``) and feed the tally's cycling and ageing, one task per lane on the pool's
+        threads (a thread takes the next lane when done: no lane waits for a slow thread's
+        block); with ``lane_args`` (:meth:`PrescribedLanes.lane_args`, every lane fast) each
+        task first steps its lane into ``r`` (:func:`~dcffr.kernels.replay_stats
+        .step_fold_lane`). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean of
+        the series' rows."""
         lanes, n = r.shape[1], hold.size
         dur = np.empty((lanes, n))
         count = np.zeros(lanes, dtype=np.int64)
         out = np.empty((lanes, len(K.SERIES_ROWS), 3, -(-n // series.size)))
-        floor = tally.floor + SOC_FLOOR_TOLERANCE
+        fold = (self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi, DEFERRED_WORK_MWH,
+                self.product, tally.floor + SOC_FLOOR_TOLERANCE, series.size, self.acc,
+                self.ups_time, self.backlog_time, dur, count, tally.energy, tally.soc_range,
+                out)
+        soc = r[O_SOC, :, :n]
 
-        def block(lanes_range):
-            K.fold_chunk(lanes_range.start, lanes_range.stop, r, hold, self.clock_s, self.p0,
-                         self.it0, self.ups_lo, self.ups_hi, DEFERRED_WORK_MWH, self.product,
-                         floor, series.size, self.acc, self.ups_time, self.backlog_time, dur,
-                         count, tally.energy, tally.soc_range, out)
-            tally.add_cycling(r[O_SOC], hold, temperature_c, lanes_range)
-        blocks = _lane_blocks(lanes)
-        if len(blocks) == 1:
-            block(blocks[0])
+        def lane(b):
+            if lane_args is None:
+                K.fold_chunk(b, b + 1, r, hold, *fold)
+            else:
+                K.step_fold_lane(*lane_args(b), *fold)
+            tally.add_cycling(soc, hold, temperature_c, range(b, b + 1))
+        if lanes == 1 or numba.get_num_threads() == 1:
+            for b in range(lanes):
+                lane(b)
         else:
-            list(pool().map(block, blocks))
+            list(pool().map(lane, range(lanes)))
         for b in range(lanes):
             self.durations[b].add(dur[b, :count[b]])
         self.clock_s += held_s
@@ -357,15 +359,21 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         b = min(a + chunk, recording.samples)
         hold, df = hold_and_input(recording, a, b, interpolation)
         held = float(hold.sum())
-        out = lanes.run(df, hold, out)
-        r = out[:, :, :b - a]
+        if lanes.all_fast:            # each lane stepped and folded in one task (_Stats.add)
+            out = np.empty((N_REC, lanes.lanes, chunk)) if out is None else out
+            lane_args = lanes.lane_args(df, hold, out)
+        else:
+            out, lane_args = lanes.run(df, hold, out), None
         f = recording.frequency_hz[a:b]
         t = recording.time_s[a:b]
         f_min, f_max = np.empty(-(-f.size // size)), np.empty(-(-f.size // size))
         K.fold_frequency(f, hold, recording.nominal_hz, ABS_DF_BIN_HZ, abs_time, size, f_min,
                          f_max)
-        series.add(t, f_min, f_max,
-                   stats.add(r, hold, held, tally, series, temps.chunk(a, b, hold)))
+        series.add(t, f_min, f_max, stats.add(out, hold, held, tally, series,
+                                              temps.chunk(a, b, hold), lane_args))
+        if lane_args is not None:
+            lanes.lanes_stepped()
+        r = out[:, :, :b - a]
         if delivery.lanes:
             delivery.add(t, f, hold, r[O_P_DC], r[O_SOC], r[O_P_IT] + r[O_P_COOL],
                          r[O_BACKLOG], None if prices is None else prices.at(t))
