@@ -159,3 +159,24 @@ def test_sweep_over_the_product_prices_each_variant_with_its_own_column(case):
         6 * dr["availability_time_s"] / 3600)
     assert dr["availability_revenue"] == pytest.approx(
         (3 * 10 + 6) * dr["availability_time_s"] / 3600)
+
+
+def test_report_shows_each_services_revenue(case, capsys):
+    """report.html has a row per priced service (over the period and per year), next to the
+    total; the cells are summary.json's figures."""
+    from test_replay_temperature import report_row
+
+    tmp, analysed = case
+    row = _run(tmp, f"time,{LF},{HF}\n0,10,4\n600,30,4\n", capsys)
+    out = tmp / "out"
+    for pid in ("gb-dc-lf", "gb-dc-hf"):
+        for key in (f"availability_revenue_{pid}", f"availability_revenue_per_year_{pid}"):
+            assert report_row(out, key) == [f"{row[key]:.0f}"], key
+    html = (out / "report.html").read_text()
+    keys = [k for k in ("availability_revenue_per_year", "availability_revenue_gb-dc-lf",
+                        "availability_revenue_per_year_gb-dc-lf",
+                        "availability_revenue_gb-dc-hf", "battery_wear_cost_per_year")]
+    positions = [html.index(f'data-key="{k}"') for k in keys]
+    assert positions == sorted(positions)
+    hf = 1.0 * 4 * analysed / 3600                            # 1 MW at 4 per MW h, by hand
+    assert report_row(out, "availability_revenue_gb-dc-hf") == [f"{hf:.0f}"]

@@ -242,3 +242,35 @@ def test_sweep_temperature_column_equals_the_replay(tmp_path, capsys):
     assert ("replay.temperature_c = 20.0 and replay.temperature_column = 'cell_temp_c'"
             in capsys.readouterr().err)
     assert not (tmp_path / "out2").exists()
+
+
+def report_row(out, key):
+    """The cells after the label of the report table's row ``key`` (report.html)."""
+    import re
+
+    html = (out / "report.html").read_text()
+    row = re.search(rf'<tr data-key="{re.escape(key)}">(.*?)</tr>', html)
+    assert row, key
+    return re.findall(r"<td>(.*?)</td>", row.group(1))[1:]
+
+
+def test_report_shows_the_temperature_columns_lowest_mean_and_highest(tmp_path, capsys):
+    """report.html carries the column's time-weighted mean, lowest and highest value over the
+    held samples (the last sample, held 0 s, is in none): by hand from the column."""
+    n = 900
+    t = np.arange(n, dtype=float)
+    temp = 25.0 + 10.0 * np.sin(t / 60.0)
+    temp[-1] = 70.0                      # held 0 s: in no figure
+    trace = write_trace(tmp_path / "f.csv", t, excursions(n), temp)
+    site = tmp_path / "site.toml"
+    site.write_text(SITE_TOML)
+    out = tmp_path / "out"
+    assert main(["replay", str(trace), "--site", str(site), "--out", str(out), "--json",
+                 "--temperature-column", "cell_temp_c"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    held = temp[:-1]
+    assert doc["temperature_c"] == pytest.approx(held.mean(), rel=1e-12)
+    assert (doc["temperature_min_c"], doc["temperature_max_c"]) == (held.min(), held.max())
+    for key, value in (("temperature_min_c", held.min()), ("temperature_c", held.mean()),
+                       ("temperature_max_c", held.max())):
+        assert report_row(out, key) == [f"{value:.2f}"], key

@@ -25,6 +25,9 @@ HEADLINE = (("samples", "samples", 0), ("duration_s", "duration [s]", 0),
             ("energy_charged_mwh", "UPS energy charged [MWh]", 4),
             ("equivalent_full_cycles", "equivalent full cycles", 3),
             ("soc_min", "lowest SOC", 4), ("time_at_soc_floor_s", "time at the SOC floor [s]", 0),
+            ("temperature_min_c", "cell temperature, lowest [°C]", 2),
+            ("temperature_c", "cell temperature, time-weighted mean [°C]", 2),
+            ("temperature_max_c", "cell temperature, highest [°C]", 2),
             ("rainflow_cycles", "rainflow cycles", 1),
             ("capacity_fade_fraction", "capacity fade over the period", 6),
             ("years_to_80_percent", "years to 80 % capacity", 1),
@@ -67,6 +70,24 @@ def summary_document(result: ReplayResult, extra: dict | None = None,
     if len(rows) == 1:
         return {**rows[0], **curve}
     return {"dcffr_version": __version__, "variants": rows, **curve}
+
+
+def headline_rows(summaries: list[dict]) -> list[tuple[str, str, int]]:
+    """The report table's rows (key, label, decimals): :data:`HEADLINE`, with each priced
+    service's availability revenue (``availability_revenue_<product id>`` over the period,
+    and per year when the net value is computed) after the total revenue per year."""
+    products = list(dict.fromkeys(svc["product"] for s in summaries
+                                  for svc in s.get("services", ())
+                                  if f"availability_revenue_{svc['product']}" in s))
+    per_service = []
+    for pid in products:
+        per_service.append((f"availability_revenue_{pid}",
+                            f"availability revenue, `{pid}` (over the period)", 0))
+        if any(f"availability_revenue_per_year_{pid}" in s for s in summaries):
+            per_service.append((f"availability_revenue_per_year_{pid}",
+                                f"availability revenue per year, `{pid}`", 0))
+    k = [key for key, _, _ in HEADLINE].index("availability_revenue_per_year") + 1
+    return list(HEADLINE[:k]) + per_service + list(HEADLINE[k:])
 
 
 def _tables(result: ReplayResult) -> dict[str, pd.DataFrame]:
@@ -145,9 +166,10 @@ def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -
                      f"`{first['interpolation']}` between samples; dcffr {__version__}.")
     report.bullets([f"`{s['path']}` sha256 `{s['sha256']}`" for s in first["sources"]])
     header = ["figure"] + result.lane_names
+    headline = headline_rows(result.summaries)
     rows = [[label] + [format_value(s.get(key), dec) for s in result.summaries]
-            for key, label, dec in HEADLINE]
-    report.table(header, rows, table_id="summary", row_keys=[k for k, _, _ in HEADLINE],
+            for key, label, dec in headline]
+    report.table(header, rows, table_id="summary", row_keys=[k for k, _, _ in headline],
                  caption="Headline figures (all of them, with units: summary.json)")
     for name, plot, caption in figures:
         csv = f"{name}.csv"
