@@ -34,7 +34,7 @@ from .datacenter import (N_OUT, N_PARAMS, N_STATES, P_DELAY_STEPS, P_MEAS0, P_P0
                          dc_rhs_lanes, measured_hz)
 from .measurement import N_MEAS_STATES, meas_sample, meas_value, meas_width
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
-                      grid_metrics_sample, write_scenario_metrics)
+                      grid_metrics_sample, write_lane_metrics)
 from .trip import N_TRIP, lane_connected_fraction, scale_to_connected
 
 (GR_F0, GR_BASE, GR_H, GR_D, GR_AGC_ON, GR_AGC_KI, GR_AGC_BETA, GR_AGC_MIN, GR_AGC_MAX,
@@ -434,19 +434,12 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
             n_alive += 1 if (alive[b] and b < nl) else 0
         if n_alive == 0:
             break
-    gm_lane = np.empty(gsz)
-    dm_lane = np.empty((nd, D_SIZE))
     for b in range(nl):
         i = i0 + b
         status[i] = STATUS_OK if alive[b] else STATUS_DIVERGED
         fail_time[i] = ftime[b]
-        for j in range(gsz):
-            gm_lane[j] = gm[j * L + b]
-        for d in range(nd):
-            for j in range(D_SIZE):
-                dm_lane[d, j] = dm[(d * D_SIZE + j) * L + b]
-        write_scenario_metrics(gm_lane, dm_lane, n_dc[i], dcp[i], h, alive[b], i, metrics_grid,
-                               metrics_dc)
+        write_lane_metrics(gm, dm, L, b, nd, n_dc[i], dcp[i], h, alive[b], i, metrics_grid,
+                           metrics_dc)
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FASTMATH)

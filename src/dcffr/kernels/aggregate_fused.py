@@ -176,15 +176,13 @@ def _limited_lane(n, gr, gv, go, pb, po, L, b):
 def _finish_lane(x, s, n, o1, dist, gr, gv, pb, k, t, h, advance, lag, gm, dm, out, sig, alive,
                  ftime, L, b):
     """Lane b after its four stages: sample k (:func:`_sample_lane`); the RK4 result ``n``
-    limited and checked (:func:`_limited_lane`) and stored into ``x`` (if ``advance``, a lane
-    that turns non-finite or runs away is marked dead in ``alive``, its failure time in
-    ``ftime``, and its states set to 0, as in :func:`~.aggregate.simulate_block`)."""
+    limited and checked (:func:`_limited_lane`) and stored into ``x``. Returns the lane's
+    (alive, failure time): if ``advance``, a lane that turns non-finite or runs away dies at
+    t + h and its states are set to 0, as in :func:`~.aggregate.simulate_block`."""
     _sample_lane(_stage_outputs(o1), s, dist, gr, pb, 0, out, 0, sig, 0, dm, b, t, h, L, b)
     grid_metrics_sample(gm, b, L, k, t, sig[b], lane(gr, GR_F0, L, b), lag, h)
     m = _limited_lane(n, gr, gv, 0, pb, 0, L, b)
-    fail = advance & alive[b] & (not m[11])
-    alive[b] = alive[b] & (not fail)
-    ftime[b] = t + h if fail else ftime[b]
+    fail = advance & alive & (not m[11])
     x[b] = 0.0 if fail else m[0]
     x[L + b] = 0.0 if fail else m[1]
     x[2 * L + b] = 0.0 if fail else m[2]
@@ -196,6 +194,7 @@ def _finish_lane(x, s, n, o1, dist, gr, gv, pb, k, t, h, advance, lag, gm, dm, o
     x[8 * L + b] = 0.0 if fail else m[8]
     x[9 * L + b] = 0.0 if fail else m[9]
     x[10 * L + b] = 0.0 if fail else m[10]
+    return alive & (not fail), (t + h if fail else ftime)
 
 
 @njit(inline="always", **_JIT)
@@ -206,118 +205,83 @@ def _load_lane(x, L, b):
 
 
 @njit(inline="always", **_JIT)
-def _fused_step_one_lane(x, gr, gv, pb, p_dist, k, t, h, advance, lag, gm, dm, out, sig, alive,
-                         ftime, L):
-    """Sample k (time t) and, if ``advance``, the RK4 step to k + 1 of a one-lane block, its
-    stages a loop over one inlined right-hand side (a quarter of the model to compile; four
-    copies ran 0.66 ms instead of 1.0 ms but compiled 31 s instead of 15 s, docs/kernels.md).
-    The update is s + h/6 (k1 + 2 k2 + 2 k3 + k4), summed in that order."""
-    s = _load_lane(x, L, 0)
-    dist = p_dist[0]
-    k_sum = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    k_stage = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-               0.0, 0.0, 0.0, 0.0, 0.0)            # a _stage result; stage 1 is at s + 0 = s
-    k1 = k_stage
-    for st in range(4):
-        a = 0.5 * h if st < 3 else h
-        k_stage = _stage(_add_scaled(s, a, k_stage), dist, gr, gv, 0, pb, 0, L, 0)
-        k1 = k_stage if st == 0 else k1
-        k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
-    n = _add_scaled(s, h / 6.0, k_sum)
-    _finish_lane(x, s, n, k1, dist, gr, gv, pb, k, t, h, advance, lag, gm, dm, out, sig, alive,
-                 ftime, L, 0)
-
-
-@njit(inline="always", **_JIT)
 def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw,
                          n_prof, step_s, n_steps, method, record_every, record, rocof_lag,
                          rec, metrics_grid, metrics_dc, status, fail_time):
-    """:func:`~.aggregate.simulate_block` (without its product token) for a batch of
-    :func:`fused_shape`: the block of at most ``len(lanes)`` scenarios from i0."""
-    n = grid.shape[0]
-    n_stp = step_t.shape[1]
-    L = len(lanes)
+    """:func:`~.aggregate.simulate_block` (without its product token) for scenario i0 of a
+    batch of :func:`fused_shape`, as one lane (``lanes`` is :data:`~.aggregate.ONE_LANE`).
+
+    With one lane, the lane-innermost rows of a block are the scenario's own rows: the
+    parameters are used in place (``grid[i0]``, ``gov[i0, 0]``, ``dcp[i0, 0]``), and the
+    lane's liveness, failure time and disturbance are scalars."""
+    L = len(lanes)                             # 1: the rows below are the lane's entries
     gsz = G_HEADER + rocof_lag
-    nl = min(L, n - i0)
-    scen = np.empty(L, dtype=np.int64)
-    for b in range(L):
-        scen[b] = i0 + min(b, nl - 1)
-    gr = np.empty(N_GRID * L)
-    gv = np.empty(N_GOV * L)
-    pb = np.empty(N_PARAMS * L)
-    stt = np.empty(n_stp * L)
-    stm = np.empty(n_stp * L)
-    for b in range(L):
-        i = scen[b]
-        for j in range(N_GRID):
-            gr[j * L + b] = grid[i, j]
-        for j in range(N_GOV):
-            gv[j * L + b] = gov[i, 0, j]
-        for j in range(N_PARAMS):
-            pb[j * L + b] = dcp[i, 0, j]
-        for j in range(n_stp):
-            stt[j * L + b] = step_t[i, j]
-            stm[j * L + b] = step_mw[i, j]
+    n_stp = step_t.shape[1]
+    gr_row = grid[i0]
+    gv_row = gov[i0, 0]
+    pb_row = dcp[i0, 0]
     x = np.zeros((DC_ROW + N_STATES) * L)     # the service rows stay 0 (dc_initial_state)
     out = np.zeros(N_OUT * L)
     sig = np.zeros(N_GRID_SIG * L)
-    p_dist = np.zeros(L)
-    gm = np.zeros(gsz * L)                     # metric accumulators, lanes innermost
-    dm = np.zeros(D_SIZE * L)
-    alive = np.ones(L, dtype=np.bool_)
-    was_alive = np.ones(L, dtype=np.bool_)
-    ftime = np.full(L, np.nan)
-    for b in range(L):
-        if gr[GR_N_GOV * L + b] >= 1.0:
-            x[2 * L + b] = gv[GV_PREF * L + b]
-            x[3 * L + b] = gv[GV_PREF * L + b]
-        dc_initial_state(x, DC_ROW, pb, 0, L, b)
-        dc_metrics_reset(dm, b, L, gr[GR_T_EVENT * L + b])
-        grid_metrics_reset(gm, b, L, gr[GR_T_EVENT * L + b])
+    gm = np.zeros(gsz * L)                     # metric accumulators
+    dm = np.zeros((1, D_SIZE * L))            # (data centers, slots): write_scenario_metrics
+    if gr_row[GR_N_GOV] >= 1.0:
+        x[2] = gv_row[GV_PREF]
+        x[3] = gv_row[GV_PREF]
+    dc_initial_state(x, DC_ROW, pb_row, 0, L, 0)
+    dc_metrics_reset(dm[0], 0, L, gr_row[GR_T_EVENT])
+    grid_metrics_reset(gm, 0, L, gr_row[GR_T_EVENT])
+    alive = True
+    ftime = np.nan
+    with_dc = n_dc[i0] > 0
     h = step_s
+    to_record = 0                              # samples until the next recorded one
     for k in range(n_steps + 1):
         t = k * h
-        for b in range(L):                     # step events act from the step at their time
-            p_dist[b] = 0.0
+        dist = 0.0                             # step events act from the step at their time
         for j in range(n_stp):
-            for b in range(L):
-                size = stm[j * L + b]
-                p_dist[b] += size if t >= stt[j * L + b] - 1e-9 else 0.0
-        for b in range(L):
-            was_alive[b] = alive[b]
-        # the arrays through their data pointers: no reference counts in the inlined step
-        # (see _data_pointer); the arrays themselves stay alive through the loop
-        _fused_step_one_lane(_data_pointer(x), _data_pointer(gr), _data_pointer(gv),
-                             _data_pointer(pb), _data_pointer(p_dist), k, t, h, k < n_steps,
-                             rocof_lag, _data_pointer(gm), _data_pointer(dm), _data_pointer(out),
-                             _data_pointer(sig), alive, _data_pointer(ftime), L)
-        if record and k % record_every == 0:     # recording: the lanes live at sample k
-            r = k // record_every
-            for b in range(nl):
-                if not was_alive[b]:
-                    continue
+            size = step_mw[i0, j]
+            dist += size if t >= step_t[i0, j] - 1e-9 else 0.0
+        was_alive = alive
+        # sample k and, if k < n_steps, the RK4 step to k + 1: the four stages a loop over one
+        # inlined right-hand side (a quarter of the model to compile; four copies ran 0.66 ms
+        # instead of 1.0 ms but compiled 31 s instead of 15 s, docs/kernels.md), the update
+        # s + h/6 (k1 + 2 k2 + 2 k3 + k4) summed in that order. The arrays are used through
+        # their data pointers: no reference counts in the inlined code (see _data_pointer);
+        # the arrays themselves stay alive through the loop.
+        xp = _data_pointer(x)
+        s = _load_lane(xp, L, 0)
+        k_sum = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        k_stage = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                   0.0, 0.0, 0.0, 0.0, 0.0, 0.0)    # a _stage result; stage 1 is at s + 0 = s
+        k1 = k_stage
+        for st in range(4):
+            a = 0.5 * h if st < 3 else h
+            k_stage = _stage(_add_scaled(s, a, k_stage), dist, _data_pointer(gr_row),
+                             _data_pointer(gv_row), 0, _data_pointer(pb_row), 0, L, 0)
+            k1 = k_stage if st == 0 else k1
+            k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
+        alive, ftime = _finish_lane(
+            xp, s, _add_scaled(s, h / 6.0, k_sum), k1, dist, _data_pointer(gr_row),
+            _data_pointer(gv_row), _data_pointer(pb_row), k, t, h, k < n_steps, rocof_lag,
+            _data_pointer(gm), _data_pointer(dm), _data_pointer(out), _data_pointer(sig), alive,
+            ftime, L, 0)
+        if record and to_record == 0:          # recording: the lane live at sample k
+            to_record = record_every
+            if was_alive:
+                r = k // record_every
                 for j in range(N_GRID_SIG):
-                    rec[i0 + b, r, j] = sig[j * L + b]
-                if n_dc[scen[b]] > 0:
+                    rec[i0, r, j] = sig[j]
+                if with_dc:
                     for j in range(N_OUT):
-                        rec[i0 + b, r, N_GRID_SIG + j] = out[j * L + b]
-        n_alive = 0
-        for b in range(nl):
-            n_alive += 1 if alive[b] else 0
-        if n_alive == 0:
+                        rec[i0, r, N_GRID_SIG + j] = out[j]
+        to_record -= 1
+        if not alive:
             break
-    gm_lane = np.empty(gsz)
-    dm_lane = np.empty((1, D_SIZE))
-    for b in range(nl):
-        i = i0 + b
-        status[i] = STATUS_OK if alive[b] else STATUS_DIVERGED
-        fail_time[i] = ftime[b]
-        for j in range(gsz):
-            gm_lane[j] = gm[j * L + b]
-        for j in range(D_SIZE):
-            dm_lane[0, j] = dm[j * L + b]
-        write_scenario_metrics(gm_lane, dm_lane, n_dc[i], dcp[i], h, alive[b], i, metrics_grid,
-                               metrics_dc)
+    status[i0] = STATUS_OK if alive else STATUS_DIVERGED
+    fail_time[i0] = ftime
+    # one lane: the accumulators are the scenario's own slots (no copy, metrics.write_lane_metrics)
+    write_scenario_metrics(gm, dm, n_dc[i0], dcp[i0], h, alive, i0, metrics_grid, metrics_dc)
 
 
 # --- batches of the common shape: flat buffers per block ------------------------------------

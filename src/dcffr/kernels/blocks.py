@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 from .common import FASTMATH
 
@@ -19,9 +20,13 @@ from .common import FASTMATH
 FLUSH_BELOW = 1e-150
 
 _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
+#: the lane accessors are typed once per argument type, not once per constant row: numba
+#: compiles a plain ``@njit`` function called with constant arguments once for each constant
+#: (``Literal`` types), ~0.05 s each, ~50 of them in a cold ``dcffr run`` (docs/kernels.md)
+_ACCESSOR = register_jitable(error_model="numpy", fastmath=FASTMATH)
 
 
-@njit(**_JIT)
+@_ACCESSOR
 def lane(a, row, lanes, b):
     """Entry of lane ``b`` in row ``row`` of a structure-of-arrays block: ``a[row * lanes + b]``.
 
@@ -31,7 +36,7 @@ def lane(a, row, lanes, b):
     return a[np.uint64(row * lanes + b)]
 
 
-@njit(**_JIT)
+@_ACCESSOR
 def set_lane(a, row, lanes, b, value):
     """Write ``value`` to lane ``b`` of row ``row``: ``a[row * lanes + b] = value``."""
     a[np.uint64(row * lanes + b)] = value

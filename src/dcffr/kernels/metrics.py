@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 from .common import FASTMATH
 from .datacenter import O_ACTIVE, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_IT0, P_P0
@@ -48,7 +49,7 @@ def rocof_lag_steps(step_s: float) -> int:
     return max(1, int(round(ROCOF_WINDOW_S / step_s)))
 
 
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+@register_jitable(error_model="numpy", fastmath=FASTMATH)   # typed once, not per constant slot
 def _slot(offset, j, stride):
     """Index of accumulator slot ``j``: offset + j * stride, unsigned (numba then does not wrap
     negative indices, a select that would stop the vectorisation of a lane loop)."""
@@ -244,3 +245,21 @@ def write_scenario_metrics(g, m, n_dc, p, step_s, ok, row, metrics_grid, metrics
         dc_metrics_finish(m, d, p, resd)
         for j in range(len(DC_METRICS)):
             metrics_dc[row, d, j] = resd[j] if ok else np.nan
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def write_lane_metrics(g, m, stride, b, n_slots, n_dc, p, step_s, ok, row, metrics_grid,
+                       metrics_dc):
+    """:func:`write_scenario_metrics` for lane b of a block whose accumulators have the lanes
+    innermost: grid slot j at ``g[j * stride + b]``, slot j of data center d at
+    ``m[(d * D_SIZE + j) * stride + b]`` (``n_slots`` data-center slots per lane; the grid
+    accumulator's length is a multiple of ``stride``)."""
+    gsz = len(g) // stride
+    g_lane = np.empty(gsz)
+    m_lane = np.empty((n_slots, D_SIZE))
+    for j in range(gsz):
+        g_lane[j] = g[j * stride + b]
+    for d in range(n_slots):
+        for j in range(D_SIZE):
+            m_lane[d, j] = m[(d * D_SIZE + j) * stride + b]
+    write_scenario_metrics(g_lane, m_lane, n_dc, p, step_s, ok, row, metrics_grid, metrics_dc)
