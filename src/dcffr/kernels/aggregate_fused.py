@@ -14,10 +14,11 @@ run-time value). Here the shape is known, and a lane's stage is one inlined righ
   numba's threads by :func:`simulate_batch_fused`): per step, the four stages are a loop
   over one lane loop each, then two lane loops for the sample and the end of the step and
   one for the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
-  the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters (P),
-  work rows (W) and grid metric accumulators (G) are three flat buffers with compile-time
-  row offsets, used through their data pointers (:func:`_data_pointer`): docs/kernels.md
-  says why each of these choices is needed for LLVM to vectorise.
+  the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters and
+  work rows are one flat buffer with compile-time row offsets, its grid metric accumulators
+  and their RoCoF ring two more, all used through their data pointers
+  (:func:`_data_pointer`): docs/kernels.md says why each of these choices is needed for
+  LLVM to vectorise.
 
 The physics is the general kernel's, called through the same functions
 (:func:`~.aggregate.agc_rate`, :func:`~.aggregate.governor_rates`,
@@ -44,7 +45,7 @@ from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, 
                          S_SLOT0, dc_initial_state, dc_limit_lane, dc_measured, dc_response)
 from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
-                      grid_metrics_sample, write_scenario_metrics)
+                      grid_metrics_sample, grid_metrics_sample_at, write_scenario_metrics)
 
 #: states of a lane: omega, p_agc, valve, lead-lag, then the data center's S_* before its
 #: service slots (which stay 0 without a product controller)
@@ -321,20 +322,23 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
 
 
 # --- batches of the common shape: flat buffers per block ------------------------------------
-# Row r of lane b of a buffer is at [r * L + b], L the constant block width. Every row a lane
-# loop touches is at a compile-time offset of its buffer, so LLVM proves the rows of one
-# buffer disjoint (as limit_sfr's ``make_blocked``); between the buffers it checks once at
-# run time. The parameters are a buffer of their own: the data-center model reads some of
-# them through a select of two rows (a gather), and a gather from a buffer that the loop also
-# writes stops the vectorisation ("unsafe indirect dependence").
-# Rows of the block's parameter buffer P, read-only in the lane loops. The grid rows come
-# first: agc_rate and swing_rate read them from row 0.
+# Row r of lane b of a buffer is at [r * L + b], L the constant block width. The block's
+# parameters (rows P_*) and work rows (W_*) are one buffer: every row a lane loop of the
+# model touches is at a compile-time offset of it, so LLVM proves the rows disjoint (as
+# limit_sfr's ``make_blocked``) and vectorises those loops without a run-time alias check or
+# a scalar fallback copy. This needs every parameter to be loaded unconditionally: a select
+# of two parameter rows would be a gather, which LLVM cannot prove independent of the stores
+# ("unsafe indirect dependence"; datacenter.dc_response selects loaded values). The grid
+# metric accumulators G and their RoCoF ring R are buffers of their own (the ring's row is a
+# run-time value), checked against the block buffer once per loop at run time.
+# Parameter rows, read-only in the lane loops. The grid rows come first: agc_rate and
+# swing_rate read them from row 0.
 P_GRID = 0                                    # N_GRID rows, aggregate.GR_*
 P_GOV = P_GRID + N_GRID                       # N_GOV rows, aggregate.GV_*
 P_DC = P_GOV + N_GOV                          # N_PARAMS rows, datacenter.P_*
 N_P_ROWS = P_DC + N_PARAMS
-# Rows of the block's work buffer W (written in the lane loops)
-W_X = 0                                       # DC_ROW + N_STATES states (N_FUSED in use)
+# Work rows (written in the lane loops), after the parameters
+W_X = N_P_ROWS                                # DC_ROW + N_STATES states (N_FUSED in use)
 W_K = W_X + DC_ROW + N_STATES                 # N_FUSED derivatives of the last stage
 W_KSUM = W_K + N_FUSED                        # N_FUSED: k1 + 2 k2 + 2 k3 + k4 so far
 W_O1 = W_KSUM + N_FUSED                       # the stage-1 outputs (a _stage result's tail)
@@ -428,19 +432,27 @@ def _store_outputs(W, r, L, b, o):
 
 
 @njit(inline="always", **_JIT)
-def _finish_lanes(P, W, t, h, advance, L):
+def _sample_lanes(P, W, t, h, L):
     """All lanes of the block after the four stages of the step from time t: the sample at t
-    into the W_OUT/W_SIG rows and the data-center metric rows (:func:`_sample_lane`); then,
-    in a second lane loop (one loop for both needs more run-time alias checks than LLVM
-    allows), the RK4 result limited and checked (:func:`_limited_lane`) into the W_X rows
-    (if ``advance``, a lane that turns non-finite or runs away gets W_ALIVE 0, its failure
-    time in W_FTIME and its states set to 0) and the W_K and W_KSUM rows reset to 0."""
-    h6 = h / 6.0
-    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    into the W_OUT/W_SIG rows and the data-center metric rows (:func:`_sample_lane`)."""
     for b in range(L):
         _sample_lane(_load_outputs(W, W_O1, L, b), _load_rows(W, W_X, L, b),
                      lane(W, W_DIST, L, b), P, P, P_DC, W, W_OUT, W, W_SIG, W, W_DM * L + b, t, h,
                      L, b)
+
+
+@njit(**_JIT)
+def _end_step_lanes(P, W, t, h, advance, L):
+    """All lanes of the block at the end of the step from time t: the RK4 result limited and
+    checked (:func:`_limited_lane`) into the W_X rows (if ``advance``, a lane that turns
+    non-finite or runs away gets W_ALIVE 0, its failure time in W_FTIME and its states set to
+    0) and the W_K and W_KSUM rows reset to 0.
+
+    A function of its own, not inlined: inlined into the block's step loop, this loop was
+    left scalar (LLVM: "value that could not be identified as reduction is used outside the
+    loop"); compiled alone it is vectorised (docs/kernels.md)."""
+    h6 = h / 6.0
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for b in range(L):
         s = _load_rows(W, W_X, L, b)
         m = _limited_lane(_add_scaled(s, h6, _load_rows(W, W_KSUM, L, b)), P, P, P_GOV, P,
@@ -465,11 +477,11 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
                          n_prof, step_s, n_steps, method, record_every, record, rocof_lag,
                          rec, metrics_grid, metrics_dc, status, fail_time):
     """:func:`simulate_block_fused` for a block of ``len(lanes)`` lanes (a batch of
-    :func:`fused_shape`): the block's parameters in the buffer P (rows P_*), its states,
-    stage derivatives, outputs and data-center metric accumulators in W (rows W_*), its grid
-    metric accumulators in G (metrics.G_*, then the RoCoF ring); the four RK4 stages a loop
-    over one lane loop each (:func:`_stage_lanes`), then the sample and the step's end
-    (:func:`_finish_lanes`) and the grid metrics.
+    :func:`fused_shape`): the block's parameters (rows P_*) and its states, stage
+    derivatives, outputs and data-center metric accumulators (rows W_*) in one buffer, its
+    grid metric accumulators in G (metrics.G_*) and their RoCoF ring in R; the four RK4
+    stages a loop over one lane loop each (:func:`_stage_lanes`), then the sample
+    (:func:`_sample_lanes`), the step's end (:func:`_end_step_lanes`) and the grid metrics.
 
     Not inlined into the parallel loop of :func:`simulate_batch_fused`: the same compiled body
     serves a block of up to 16 scenarios and every block of a batch, and numba's parfor
@@ -480,12 +492,13 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     n_stp = step_t.shape[1]
     L = len(lanes)
     nl = min(L, n - i0)
-    P_owner = np.zeros(N_P_ROWS * L)
-    W_owner = np.zeros(N_W_ROWS * L)
-    G_owner = np.zeros((G_HEADER + rocof_lag) * L)
-    P = _data_pointer(P_owner)                 # the owners are used to the end (below)
-    W = _data_pointer(W_owner)
+    W_owner = np.zeros(N_W_ROWS * L)          # the parameter and work rows
+    G_owner = np.zeros(G_HEADER * L)
+    R_owner = np.zeros(rocof_lag * L)
+    W = _data_pointer(W_owner)                 # the owners are used to the end (below)
+    P = W                                      # P: the parameter rows (the name says which)
     G = _data_pointer(G_owner)
+    R = _data_pointer(R_owner)
     stt = np.empty(n_stp * L)
     stm = np.empty(n_stp * L)
     for b in range(L):
@@ -522,10 +535,14 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             was_alive[b] = W[W_ALIVE * L + b] > 0.0
         for st in range(4):
             _stage_lanes(P, W, st, h, L)
-        _finish_lanes(P, W, t, h, k < n_steps, L)
+        _sample_lanes(P, W, t, h, L)
+        _end_step_lanes(P, W, t, h, k < n_steps, L)
+        ring = (k % rocof_lag) * L              # the ring row of this sample, outside the loop
+        past_lag = k >= rocof_lag
         for b in range(L):
-            grid_metrics_sample(G, b, L, k, t, lane(W, W_SIG, L, b), lane(P, P_GRID + GR_F0, L, b),
-                                rocof_lag, h)
+            grid_metrics_sample_at(G, b, L, R, np.uint64(ring + b), past_lag, t,
+                                   lane(W, W_SIG, L, b), lane(P, P_GRID + GR_F0, L, b),
+                                   rocof_lag, h)
         if record and k % record_every == 0:     # recording: the lanes live at sample k
             r = k // record_every
             for b in range(nl):
@@ -549,14 +566,17 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
         ok = W_owner[W_ALIVE * L + b] > 0.0
         status[i] = STATUS_OK if ok else STATUS_DIVERGED
         fail_time[i] = W_owner[W_FTIME * L + b]
-        for j in range(gsz):
+        for j in range(G_HEADER):
             gm_lane[j] = G_owner[j * L + b]
+        for j in range(rocof_lag):
+            gm_lane[G_HEADER + j] = R_owner[j * L + b]
         for j in range(D_SIZE):
             dm_lane[0, j] = W_owner[(W_DM + j) * L + b]
         write_scenario_metrics(gm_lane, dm_lane, n_dc[i], dcp[i], h, ok, i, metrics_grid,
                                metrics_dc)
-    P_owner[0] = 0.0                           # P and W are not used after this line
-    W_owner[0] = 0.0
+    W_owner[0] = 0.0                           # W, G and R are not used after this line
+    G_owner[0] = 0.0
+    R_owner[0] = 0.0
 
 
 @njit(parallel=True, **_JIT)

@@ -415,8 +415,9 @@ def dc_response(df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, request, re
     fast_on = (coordinated | product) & active
     c_fast = clip(s_it, -resume, curtail) if fast_on else 0.0
     c_fast = c_it_product if (product & active) else c_fast
-    inv_tau_fast = lane(p, po + P_INV_TAU_IT, L, b) if fast_on else \
-        lane(p, po + P_INV_TAU_RESTORE, L, b)
+    inv_tau_it = lane(p, po + P_INV_TAU_IT, L, b)      # both loaded, then a select of values:
+    inv_tau_restore = lane(p, po + P_INV_TAU_RESTORE, L, b)   # no gather in a lane loop
+    inv_tau_fast = inv_tau_it if fast_on else inv_tau_restore
     d_fast = (c_fast - r_fast) * inv_tau_fast
 
     # slow scheduler: takes over the UPS share by deferring work; catches up when in band
@@ -455,7 +456,9 @@ def dc_response(df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, request, re
     d_ups = nonwindup_lag(x_ups, c_ups, lane(p, po + P_INV_TAU_UPS, L, b), lo_u, hi_u)
 
     # battery energy [MWh/s]: discharge draws P/eta_dis from the cells, charge stores eta_ch*P
-    eff = lane(p, po + P_INV_ETA_DIS, L, b) if p_ups > 0.0 else lane(p, po + P_ETA_CH, L, b)
+    inv_eta_dis = lane(p, po + P_INV_ETA_DIS, L, b)
+    eta_ch = lane(p, po + P_ETA_CH, L, b)
+    eff = inv_eta_dis if p_ups > 0.0 else eta_ch
     d_e = -p_ups * eff * (1.0 / 3600.0)
 
     # work queue [MWh of IT energy]: grows by deferred work, drains by catch-up

@@ -102,10 +102,20 @@ def grid_metrics_sample(g, go, stride, k, t_s, f_hz, f0_hz, lag, step_s):
     RoCoF is |f(t) - f(t - lag*step_s)| / (lag*step_s) over the whole run. Branch-free
     (selects of values already loaded), so that a loop over the lanes of a block vectorises.
     """
-    slot = _slot(go, G_HEADER + k % lag, stride)   # ring of the last ``lag`` samples
+    grid_metrics_sample_at(g, go, stride, g, _slot(go, G_HEADER + k % lag, stride), k >= lag,
+                           t_s, f_hz, f0_hz, lag, step_s)
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def grid_metrics_sample_at(g, go, stride, r, slot, past_lag, t_s, f_hz, f0_hz, lag, step_s):
+    """:func:`grid_metrics_sample` with the sample's RoCoF ring slot given: ``r[slot]`` holds
+    the frequency of sample k - lag and gets sample k's, ``past_lag`` = k >= lag. A lane loop
+    of a block keeps its ring in a buffer ``r`` of its own, at a row chosen outside the loop:
+    with a modulo in the loop, or the ring at a run-time row of ``g``, LLVM cannot prove the
+    loop's memory accesses independent and leaves it scalar."""
     i_rocof = _slot(go, G_ROCOF, stride)
-    g[i_rocof] = max_if(k >= lag, abs(f_hz - g[slot]) / (lag * step_s), g[i_rocof])
-    g[slot] = f_hz
+    g[i_rocof] = max_if(past_lag, abs(f_hz - r[slot]) / (lag * step_s), g[i_rocof])
+    r[slot] = f_hz
     t_event = g[_slot(go, G_T_EVENT, stride)]
     in_win = t_s >= t_event - 1e-9
     i_nadir = _slot(go, G_NADIR, stride)
