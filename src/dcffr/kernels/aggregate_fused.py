@@ -45,7 +45,8 @@ from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, 
                          S_SLOT0, dc_initial_state, dc_limit_lane, dc_measured, dc_response)
 from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
-                      grid_metrics_sample, grid_metrics_sample_at, write_scenario_metrics)
+                      grid_metrics_sample, grid_metrics_sample_at, write_lane_metrics,
+                      write_scenario_metrics)
 
 #: states of a lane: omega, p_agc, valve, lead-lag, then the data center's S_* before its
 #: service slots (which stay 0 without a product controller)
@@ -522,22 +523,14 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             n_alive += 1 if W[W_ALIVE * L + b] > 0.0 else 0
         if n_alive == 0:
             break
-    gsz = G_HEADER + rocof_lag
-    gm_lane = np.empty(gsz)
-    dm_lane = np.empty((1, D_SIZE))
+    metrics_rows = W_owner[W_DM * L:]          # the ring R is not needed to finish them
     for b in range(nl):
         i = i0 + b
         ok = W_owner[W_ALIVE * L + b] > 0.0
         status[i] = STATUS_OK if ok else STATUS_DIVERGED
         fail_time[i] = W_owner[W_FTIME * L + b]
-        for j in range(G_HEADER):
-            gm_lane[j] = G_owner[j * L + b]
-        for j in range(rocof_lag):
-            gm_lane[G_HEADER + j] = R_owner[j * L + b]
-        for j in range(D_SIZE):
-            dm_lane[0, j] = W_owner[(W_DM + j) * L + b]
-        write_scenario_metrics(gm_lane, dm_lane, n_dc[i], dcp[i], h, ok, i, metrics_grid,
-                               metrics_dc)
+        write_lane_metrics(G_owner, metrics_rows, L, b, 1, n_dc[i], dcp[i], h, ok, i,
+                           metrics_grid, metrics_dc)
     W_owner[0] = 0.0                           # W, G and R are not used after this line
     G_owner[0] = 0.0
     R_owner[0] = 0.0
