@@ -69,6 +69,7 @@ from .datacenter import (N_OUT, N_PARAMS, N_STATES, P_DELAY_STEPS, P_MEAS0, P_P0
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
 from .trip import row_connected_fraction, scale_to_connected, stage_time_s
+from .borrowed import borrowed, keep_alive
 
 # event kinds
 EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_LINE_TRIP = 1, 2, 3, 4, 5
@@ -929,6 +930,65 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
     next_event = 0
     y_red = network.y_cfg[0]    # the current topology's matrix, re-taken at events
     topology_now = -1           # topology held in g_red, b_red
+    # ---- the step loop works on borrowed views (kernels.borrowed): the helpers inlined into
+    # it then cost no atomic reference-count updates (27 % of a batch, and the shared
+    # arrays' counts moved between the cores of a parallel batch); the owners live to the end
+    owners = (x, x_stage, dx_stage, dx_sum, dx_dc_unused, dx_gov_unused, in_service, pm_step,
+              y, e_mach, v_re, v_im, g_red, b_red, bus_cos, bus_sin, rotor_cos, rotor_sin,
+              rotor_trig_angle, mismatch, y_step, p_dc_bus, pe_step, delta_step, delta_prev,
+              theta_meter_step, theta0_meter, inertia_weight, gov_recip, inv_2h, inv_mbase,
+              y_pred_err, y_pred, du, dy_du, dpe_du, jac_inv, load_zip, p_gen, q_gen, pv_units)
+    x = borrowed(x)
+    x_stage = borrowed(x_stage)
+    dx_stage = borrowed(dx_stage)
+    dx_sum = borrowed(dx_sum)
+    dx_dc_unused = borrowed(dx_dc_unused)
+    dx_gov_unused = borrowed(dx_gov_unused)
+    in_service = borrowed(in_service)
+    pm_step = borrowed(pm_step)
+    y = borrowed(y)
+    e_mach = borrowed(e_mach)
+    v_re = borrowed(v_re)
+    v_im = borrowed(v_im)
+    g_red = borrowed(g_red)
+    b_red = borrowed(b_red)
+    bus_cos = borrowed(bus_cos)
+    bus_sin = borrowed(bus_sin)
+    rotor_cos = borrowed(rotor_cos)
+    rotor_sin = borrowed(rotor_sin)
+    rotor_trig_angle = borrowed(rotor_trig_angle)
+    mismatch = borrowed(mismatch)
+    y_step = borrowed(y_step)
+    p_dc_bus = borrowed(p_dc_bus)
+    pe_step = borrowed(pe_step)
+    delta_step = borrowed(delta_step)
+    delta_prev = borrowed(delta_prev)
+    theta_meter_step = borrowed(theta_meter_step)
+    theta0_meter = borrowed(theta0_meter)
+    inertia_weight = borrowed(inertia_weight)
+    gov_recip = borrowed(gov_recip)
+    inv_2h = borrowed(inv_2h)
+    inv_mbase = borrowed(inv_mbase)
+    y_pred_err = borrowed(y_pred_err)
+    y_pred = borrowed(y_pred)
+    du = borrowed(du)
+    dy_du = borrowed(dy_du)
+    dpe_du = borrowed(dpe_du)
+    jac_inv = borrowed(jac_inv)
+    load_zip = borrowed(load_zip)
+    p_gen = borrowed(p_gen)
+    q_gen = borrowed(q_gen)
+    pv_units = borrowed(pv_units)
+    gov_kind = borrowed(gov_kind)           # the batch's arrays (the kernel's caller owns them)
+    gov_par = borrowed(gov_par)
+    pm0 = borrowed(pm0)
+    damping = borrowed(damping)
+    meter_bus_pos = borrowed(meter_bus_pos)
+    emf = borrowed(machines.emf)
+    v_set = borrowed(network.v_set)
+    dc_bus = borrowed(dc_bus)
+    dc_meter = borrowed(dc_meter)
+    stats = borrowed(stats)
     for k in range(n_steps + 1):
         t = k * h
         # ---- events due at this step
@@ -990,8 +1050,8 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
             rotor_trig_angle[g] = x[g]
         _rotate_all(rotor_cos, rotor_sin, du, 1.0, n_mach)
         for g in range(n_mach):
-            e_re = machines.emf[g] * rotor_cos[g]
-            e_im = machines.emf[g] * rotor_sin[g]
+            e_re = emf[g] * rotor_cos[g]
+            e_im = emf[g] * rotor_sin[g]
             e_mach[g] = complex(e_re, e_im)
             v_re[n_bus + g] = e_re
             v_im[n_bus + g] = e_im
@@ -1034,7 +1094,7 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
         ok = True
         while True:
             err = network_mismatch_re(g_red, b_red, y, load_zip, p_gen, q_gen, pv_units,
-                                      network.v_set, p_dc_bus, v_re, v_im, mismatch)
+                                      v_set, p_dc_bus, v_re, v_im, mismatch)
             if err < tol_pu:
                 break
             if not math.isfinite(err):
@@ -1209,6 +1269,7 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
 
     write_scenario_metrics(grid_acc, dc_acc.reshape((n_dc_max, D_SIZE)), n_dc, dc_params, h,
                            out.status[si] == STATUS_OK, si, out.metrics_grid, out.metrics_dc)
+    keep_alive(owners)
 
 
 @njit(parallel=True, cache=True, error_model='numpy')
