@@ -70,6 +70,7 @@ from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid
                       grid_metrics_update, write_scenario_metrics)
 from .trip import row_connected_fraction, scale_to_connected, stage_time_s
 from .borrowed import borrowed, keep_alive
+from .work_queue import take_next
 
 # event kinds
 EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_LINE_TRIP = 1, 2, 3, 4, 5
@@ -1279,6 +1280,15 @@ def simulate_network_batch(network, machines, meters, datacenters, events, setti
     The arguments are the named groups above (:class:`NetworkArrays`, :class:`MachineArrays`,
     :class:`MeterArrays`, :class:`DataCenterArrays`, :class:`EventArrays`,
     :class:`RunSettings`, :class:`OutputArrays`); their docstrings give shapes and units.
+    Each thread takes the next scenario when it is done with one (:func:`take_next`), so
+    that a slower thread (another process on its core) does not hold the batch up.
     """
-    for si in prange(network.load_zip.shape[0]):
-        _simulate_one(si, network, machines, meters, datacenters, events, settings, out)
+    n_scen = network.load_zip.shape[0]
+    next_scenario = np.zeros(1, dtype=np.int64)
+    # the first iteration of each thread runs scenarios until none is left; the others find
+    # none (the thread count is not asked for: numba cannot cache a function that asks)
+    for _ in prange(n_scen):
+        si = take_next(next_scenario)
+        while si < n_scen:
+            _simulate_one(si, network, machines, meters, datacenters, events, settings, out)
+            si = take_next(next_scenario)
