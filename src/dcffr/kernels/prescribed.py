@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_SLOTS, N_STATES, O_ACTIVE,
                          O_F_MEAS, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
@@ -62,6 +63,7 @@ N_CLOCK = 2
 _RATES = (P_INV_TAU_MEAS, P_INV_TAU_IT, P_INV_TAU_RESTORE, P_INV_TAU_SCHED, P_INV_TAU_UPS,
           P_INV_TAU_COOL)
 N_RATES = 6
+N_COEF = 2 * N_RATES   #: rows of ``coef``: phi and psi of each rate
 _SERIES_BELOW = 1e-3   # a*h below this: phi and psi from their Taylor series (no cancellation)
 #: product sub-steps (docs/replay.md): a service's request moves at most this fraction of its
 #: contracted MW per sub-step, and a sample is sub-stepped so while any request is farther than
@@ -471,6 +473,15 @@ def step_coefficients(p, coef, L, b, h):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def _lane_row(a, rows, L, b):
+    """Lane b's entries of the first ``rows`` rows of a structure-of-arrays block, contiguous."""
+    out = np.empty(rows)
+    for j in range(rows):
+        out[j] = lane(a, j, L, b)
+    return out
+
+
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef,
                  rec):
     """:func:`run_lanes` for lane ``b`` alone, a lane without a product controller and with an
@@ -487,6 +498,11 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
     e_batt = lane(x, S_E_BATT, L, b)
     backlog = lane(x, S_BACKLOG, L, b)
     row = trace[b]
+    # the lane's parameters and step coefficients as tuples: values in registers (or the
+    # stack) for the whole loop, where rows of ``p`` and ``coef`` would be reloaded after
+    # every record store (the compiler cannot tell the arrays apart); read as lane(., ., 1, 0)
+    pt = to_fixed_tuple(_lane_row(p, N_PARAMS, L, b), N_PARAMS)
+    ct = to_fixed_tuple(_lane_row(coef, N_COEF, L, b), N_COEF)
     dd = int(lane(p, P_DELAY_STEPS, L, b))
     filtered = lane(p, P_TAU_MEAS, L, b) > 0.0
     held_hz = held[b]
@@ -508,12 +524,13 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
             h = h_total / m
             if h_total > 0.0 and h != h_coef:
                 step_coefficients(p, coef, L, b, h)
+                ct = to_fixed_tuple(_lane_row(coef, N_COEF, L, b), N_COEF)
                 h_coef = h
         ups_e = 0.0
         defer_e = 0.0
         for sub in range(m):
             d_meas, d_fast, d_sched, d_cool, d_ups, o = _plain_response(
-                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, raw, held_hz, p, L, b)
+                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, raw, held_hz, pt, 1, 0)
             if sub == 0:
                 for j in range(N_OUT):
                     rec[j, b, k] = o[j]
@@ -523,12 +540,12 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
             u0 = x_ups
             f_meas, r_fast, r_sched, x_ups, x_cool, backlog, total, dq = lag_step(
                 f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched,
-                d_cool, d_ups, o[O_ACTIVE], p, coef, L, b, h)
+                d_cool, d_ups, o[O_ACTIVE], pt, ct, 1, 0, h)
             ups_e += total
             defer_e += dq
-            e_batt = battery_step(e_batt, u0, d_ups, x_ups, total, p, L, b)
+            e_batt = battery_step(e_batt, u0, d_ups, x_ups, total, pt, 1, 0)
             f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_lane(
-                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, p, 0, L, b)
+                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, pt, 0, 1, 0)
         if h_total > 0.0:
             rec[O_UPS_MEAN, b, k] = ups_e / h_total
         rec[O_DEFER_MWH, b, k] = defer_e
