@@ -35,7 +35,6 @@ import math
 
 import numpy as np
 from numba import njit, prange
-from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_SLOTS, N_STATES, O_ACTIVE,
                          O_F_MEAS, O_P_UPS, P_DELAY_STEPS, P_ETA_CH,
@@ -498,11 +497,10 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
     e_batt = lane(x, S_E_BATT, L, b)
     backlog = lane(x, S_BACKLOG, L, b)
     row = trace[b]
-    # the lane's parameters and step coefficients as tuples: values in registers (or the
-    # stack) for the whole loop, where rows of ``p`` and ``coef`` would be reloaded after
-    # every record store (the compiler cannot tell the arrays apart); read as lane(., ., 1, 0)
-    pt = to_fixed_tuple(_lane_row(p, N_PARAMS, L, b), N_PARAMS)
-    ct = to_fixed_tuple(_lane_row(coef, N_COEF, L, b), N_COEF)
+    # the lane's parameters and step coefficients, contiguous (read as lane(., ., 1, 0)):
+    # addresses at constant offsets instead of one index per parameter kept on the stack
+    pt = _lane_row(p, N_PARAMS, L, b)
+    ct = _lane_row(coef, N_COEF, L, b)
     dd = int(lane(p, P_DELAY_STEPS, L, b))
     filtered = lane(p, P_TAU_MEAS, L, b) > 0.0
     held_hz = held[b]
@@ -524,7 +522,7 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
             h = h_total / m
             if h_total > 0.0 and h != h_coef:
                 step_coefficients(p, coef, L, b, h)
-                ct = to_fixed_tuple(_lane_row(coef, N_COEF, L, b), N_COEF)
+                ct = _lane_row(coef, N_COEF, L, b)
                 h_coef = h
         ups_e = 0.0
         defer_e = 0.0
