@@ -17,7 +17,7 @@ run-time value). Here the shape is known, and a lane's stage is one inlined righ
   the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters and
   work rows are one flat buffer with compile-time row offsets, its grid metric accumulators
   and their RoCoF ring two more, all used through their data pointers
-  (:func:`_data_pointer`): docs/kernels.md says why each of these choices is needed for
+  (:func:`data_pointer`): docs/kernels.md says why each of these choices is needed for
   LLVM to vectorise.
 
 The physics is the general kernel's, called through the same functions
@@ -31,14 +31,14 @@ general kernel to rounding.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange, types
-from numba.extending import intrinsic
+from numba import njit, prange
 
 from .aggregate import (BLOCK_LANES, LANES, GR_AGC_MAX, GR_AGC_MIN, GR_BASE, GR_F0, GR_N_GOV,
                         GR_T_EVENT, GV_PREF, GV_T1, GV_VMAX, GV_VMIN, N_GOV, N_GRID,
                         N_GRID_SIG, WITHOUT_PRODUCTS, agc_rate, governor_rates,
                         products_token, swing_rate)
 from .blocks import clip, flush_tiny, lane, set_lane
+from .borrowed import data_pointer
 from .common import FASTMATH, MAX_DEVIATION_PU, METHOD_RK4, STATUS_DIVERGED, STATUS_OK
 from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_F_MEAS,
                          O_P_COOL, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_DELAY_STEPS, P_MEAS0, P_P0,
@@ -71,25 +71,6 @@ def fused_shape(gov: np.ndarray, dc: np.ndarray, n_prof: np.ndarray, trip: np.nd
             and not np.any(dc[..., P_MEAS0 + M_RESOLUTION_HZ] > 0.0)
             and not np.any(trip[..., 0] != 0.0)
             and products_token(dc) == WITHOUT_PRODUCTS)
-
-
-@intrinsic
-def _data_pointer(typingctx, arr):
-    """The data pointer of a contiguous array (a numba ``CPointer``; index it as the array).
-
-    Why the block buffer is used through its pointer: numba's IR inlining
-    (``inline="always"``) hands an array to an inlined function as a new variable with an
-    incref/decref pair (calls into the runtime); in a lane loop those calls sit among the
-    branches of the inlined body, numba's reference-count pruning (which runs before LLVM
-    turns the branches into selects) keeps them, and a call in the loop stops LLVM's loop
-    vectoriser (docs/kernels.md). A pointer has no reference count. The caller keeps the
-    array alive while it uses the pointer."""
-    sig = types.CPointer(arr.dtype)(arr)
-
-    def codegen(context, builder, signature, args):
-        return context.make_array(arr)(context, builder, args[0]).data
-
-    return sig, codegen
 
 
 @njit(**_JIT)
@@ -249,9 +230,9 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
         # inlined right-hand side (a quarter of the model to compile; four copies ran 0.66 ms
         # instead of 1.0 ms but compiled 31 s instead of 15 s, docs/kernels.md), the update
         # s + h/6 (k1 + 2 k2 + 2 k3 + k4) summed in that order. The arrays are used through
-        # their data pointers: no reference counts in the inlined code (see _data_pointer);
+        # their data pointers: no reference counts in the inlined code (see data_pointer);
         # the arrays themselves stay alive through the loop.
-        xp = _data_pointer(x)
+        xp = data_pointer(x)
         s = _load_lane(xp, L, 0)
         k_sum = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         k_stage = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -259,14 +240,14 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
         k1 = k_stage
         for st in range(4):
             a = 0.5 * h if st < 3 else h
-            k_stage = _stage(_add_scaled(s, a, k_stage), dist, _data_pointer(gr_row),
-                             _data_pointer(gv_row), 0, _data_pointer(pb_row), 0, L, 0)
+            k_stage = _stage(_add_scaled(s, a, k_stage), dist, data_pointer(gr_row),
+                             data_pointer(gv_row), 0, data_pointer(pb_row), 0, L, 0)
             k1 = k_stage if st == 0 else k1
             k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
         alive, ftime = _finish_lane(
-            xp, s, _add_scaled(s, h / 6.0, k_sum), k1, dist, _data_pointer(gr_row),
-            _data_pointer(gv_row), _data_pointer(pb_row), k, t, h, k < n_steps, rocof_lag,
-            _data_pointer(gm), _data_pointer(dm), _data_pointer(out), _data_pointer(sig), alive,
+            xp, s, _add_scaled(s, h / 6.0, k_sum), k1, dist, data_pointer(gr_row),
+            data_pointer(gv_row), data_pointer(pb_row), k, t, h, k < n_steps, rocof_lag,
+            data_pointer(gm), data_pointer(dm), data_pointer(out), data_pointer(sig), alive,
             ftime, L, 0)
         if record and to_record == 0:          # recording: the lane live at sample k
             to_record = record_every
@@ -460,10 +441,10 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     W_owner = np.zeros(N_W_ROWS * L)          # the parameter and work rows
     G_owner = np.zeros(G_HEADER * L)
     R_owner = np.zeros(rocof_lag * L)
-    W = _data_pointer(W_owner)                 # the owners are used to the end (below)
+    W = data_pointer(W_owner)                 # the owners are used to the end (below)
     P = W                                      # P: the parameter rows (the name says which)
-    G = _data_pointer(G_owner)
-    R = _data_pointer(R_owner)
+    G = data_pointer(G_owner)
+    R = data_pointer(R_owner)
     stt = np.empty(n_stp * L)
     stm = np.empty(n_stp * L)
     for b in range(L):

@@ -1,4 +1,5 @@
-"""Borrowed array views for the hot loops of the compiled kernels (no reference count).
+"""Borrowed array views and data pointers for the hot loops of the compiled kernels (no
+reference count).
 
 numba's IR inlining (``inline="always"``) hands every array argument of an inlined helper to
 its body as a new variable, with an ``NRT_incref``/``NRT_decref`` pair around it; numba's
@@ -13,7 +14,9 @@ threads write, so its cache line moves between the cores at every call.
 without a ``MemInfo``: numba's reference-count calls on it return at once. The caller must
 keep the owning array alive while it uses the view: views of the kernel's arguments are
 safe (the caller of the kernel owns them), views of arrays the kernel allocates need the
-owner used after the last use of the view (:func:`keep_alive`).
+owner used after the last use of the view (:func:`keep_alive`). :func:`data_pointer`
+returns a contiguous array's data pointer, which LLVM can vectorise lane loops over
+(the aggregate kernel's block buffers).
 """
 
 from __future__ import annotations
@@ -42,6 +45,25 @@ def borrowed(typingctx, arr):
         view.shape = src.shape
         view.strides = src.strides
         return view._getvalue()
+
+    return sig, codegen
+
+
+@intrinsic
+def data_pointer(typingctx, arr):
+    """The data pointer of a contiguous array (a numba ``CPointer``; index it as the array).
+
+    Why the aggregate kernel's block buffers are used through their pointers: numba's IR inlining
+    (``inline="always"``) hands an array to an inlined function as a new variable with an
+    incref/decref pair (calls into the runtime); in a lane loop those calls sit among the
+    branches of the inlined body, numba's reference-count pruning (which runs before LLVM
+    turns the branches into selects) keeps them, and a call in the loop stops LLVM's loop
+    vectoriser (docs/kernels.md). A pointer has no reference count. The caller keeps the
+    array alive while it uses the pointer."""
+    sig = types.CPointer(arr.dtype)(arr)
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(arr)(context, builder, args[0]).data
 
     return sig, codegen
 
