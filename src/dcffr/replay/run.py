@@ -113,18 +113,19 @@ def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
     skipped, the last sample before each gap) and the deviation held over it [Hz]."""
     t, f = rec.time_s, rec.frequency_hz
     end = min(b + 1, rec.samples)
-    hold = np.zeros(b - a)
-    hold[:end - a - 1] = np.diff(t[a:end])
+    n_next = end - a - 1                       # samples with a successor in the recording
+    hold = np.empty(b - a)
+    np.subtract(t[a + 1:end], t[a:end - 1], out=hold[:n_next])
+    hold[n_next:] = 0.0
     df = f[a:b] - rec.nominal_hz
-    gap = np.zeros(b - a, dtype=bool)
-    g = rec.gap_index[(rec.gap_index >= a) & (rec.gap_index < b)] - a
-    gap[g] = True
+    # the gaps starting in a..b-1 (gap_index is sorted): no pass over the chunk for them
+    gaps = rec.gap_index[np.searchsorted(rec.gap_index, a):np.searchsorted(rec.gap_index, b)] - a
     if interpolation == "linear":
-        n_next = end - a - 1
         mean = 0.5 * (f[a:a + n_next] + f[a + 1:end]) - rec.nominal_hz
-        df[:n_next] = np.where(gap[:n_next], df[:n_next], mean)
+        mean[gaps[gaps < n_next]] = df[gaps[gaps < n_next]]
+        df[:n_next] = mean
     if rec.gap_policy == "skip":
-        hold[gap] = 0.0
+        hold[gaps] = 0.0
     return hold, df
 
 
