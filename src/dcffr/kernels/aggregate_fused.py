@@ -47,6 +47,7 @@ from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
                       grid_metrics_sample, grid_metrics_sample_at, write_lane_metrics,
                       write_scenario_metrics)
+from .work_queue import take_next
 
 #: states of a lane: omega, p_agc, valve, lead-lag, then the data center's S_* before its
 #: service slots (which stay 0 without a product controller)
@@ -521,13 +522,20 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
 def simulate_batch_fused(inputs, run, outputs):
     """All scenarios of a batch of :func:`fused_shape` (:class:`~.aggregate.Inputs`,
     :class:`~.aggregate.Run`, :class:`~.aggregate.Outputs`), in blocks of
-    :data:`~.aggregate.LANES` on numba's threads (:func:`simulate_block_batch`)."""
+    :data:`~.aggregate.LANES` on numba's threads (:func:`simulate_block_batch`), each thread
+    taking the next block when it is done with one."""
     grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof, trip = inputs
     step_s, n_steps, method, record_every, record, rocof_lag = run
     rec, metrics_grid, metrics_dc, status, fail_time = outputs
     n_blocks = (grid.shape[0] + LANES - 1) // LANES
-    for blk in prange(n_blocks):
-        simulate_block_batch(blk * LANES, BLOCK_LANES, grid, gov, dcp, n_dc, step_t, step_mw,
-                             prof_t, prof_mw, n_prof, step_s, n_steps, method, record_every,
-                             record, rocof_lag, rec, metrics_grid, metrics_dc, status,
-                             fail_time)
+    next_block = np.zeros(1, dtype=np.int64)
+    # each thread takes the next block when it is done with one (work_queue.take_next): the
+    # first iteration of each thread runs blocks until none is left, the others find none
+    for _ in prange(n_blocks):
+        blk = take_next(next_block)
+        while blk < n_blocks:
+            simulate_block_batch(blk * LANES, BLOCK_LANES, grid, gov, dcp, n_dc, step_t,
+                                 step_mw, prof_t, prof_mw, n_prof, step_s, n_steps, method,
+                                 record_every, record, rocof_lag, rec, metrics_grid,
+                                 metrics_dc, status, fail_time)
+            blk = take_next(next_block)
