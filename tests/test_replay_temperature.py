@@ -194,16 +194,22 @@ def test_constant_and_column_together_refused(tmp_path):
 
 # --- the CLI and the sweep ----------------------------------------------------------------------
 
-def test_cli_temperature_column_and_its_errors(tmp_path, capsys):
-    n = 600
-    t = np.arange(n, dtype=float)
-    trace = write_trace(tmp_path / "f.csv", t, excursions(n), np.full(n, 40.0))
+def replay_cli_with_column(tmp_path, capsys, temp):
+    """``dcffr replay --json --temperature-column`` of a 1 s trace with excursions and the
+    cell temperatures ``temp`` [°C]: (trace, site file, output folder, the printed summary)."""
+    n = len(temp)
+    trace = write_trace(tmp_path / "f.csv", np.arange(n, dtype=float), excursions(n), temp)
     site = tmp_path / "site.toml"
     site.write_text(SITE_TOML)
     out = tmp_path / "out"
     assert main(["replay", str(trace), "--site", str(site), "--out", str(out), "--json",
                  "--temperature-column", "cell_temp_c"]) == 0
-    doc = json.loads(capsys.readouterr().out)
+    return trace, site, out, json.loads(capsys.readouterr().out)
+
+
+def test_cli_temperature_column_and_its_errors(tmp_path, capsys):
+    n = 600
+    trace, site, _, doc = replay_cli_with_column(tmp_path, capsys, np.full(n, 40.0))
     assert doc["temperature_c"] == 40.0 and doc["temperature_column"] == "cell_temp_c"
     assert main(["replay", str(trace), "--site", str(site), "--out", str(tmp_path / "o2"),
                  "--temperature-column", "T"]) == 2
@@ -258,16 +264,9 @@ def test_report_shows_the_temperature_columns_lowest_mean_and_highest(tmp_path, 
     """report.html carries the column's time-weighted mean, lowest and highest value over the
     held samples (the last sample, held 0 s, is in none): by hand from the column."""
     n = 900
-    t = np.arange(n, dtype=float)
-    temp = 25.0 + 10.0 * np.sin(t / 60.0)
+    temp = 25.0 + 10.0 * np.sin(np.arange(n) / 60.0)
     temp[-1] = 70.0                      # held 0 s: in no figure
-    trace = write_trace(tmp_path / "f.csv", t, excursions(n), temp)
-    site = tmp_path / "site.toml"
-    site.write_text(SITE_TOML)
-    out = tmp_path / "out"
-    assert main(["replay", str(trace), "--site", str(site), "--out", str(out), "--json",
-                 "--temperature-column", "cell_temp_c"]) == 0
-    doc = json.loads(capsys.readouterr().out)
+    _, _, out, doc = replay_cli_with_column(tmp_path, capsys, temp)
     held = temp[:-1]
     assert doc["temperature_c"] == pytest.approx(held.mean(), rel=1e-12)
     assert (doc["temperature_min_c"], doc["temperature_max_c"]) == (held.min(), held.max())
