@@ -15,24 +15,7 @@ from dcffr.params import ScenarioError
 from dcffr.replay.battery import SECONDS_PER_YEAR
 from dcffr.replay.money import parse_contracted_mw, scale_first_service
 from dcffr.replay.run import load_site, replay
-
-SITE = """name = "s"
-[datacenter]
-name = "dc"
-power_mw = 20.0
-[datacenter.ups]
-energy_mwh = 20.0
-soc_initial = 0.5
-soc_max = 0.9
-[datacenter.control]
-strategy = "product"
-[[datacenter.control.service]]
-product = "gb-dc-lf"
-contracted_mw = {mw}
-[[datacenter.control.service]]
-product = "gb-dc-hf"
-contracted_mw = 1.0
-"""
+from tests.conftest import product_site_toml
 
 
 def _trace(n=3000, seed=2):
@@ -44,7 +27,7 @@ def _trace(n=3000, seed=2):
 
 def _site(tmp_path, mw):
     path = tmp_path / f"site_{mw:g}.toml"
-    path.write_text(SITE.format(mw=mw))
+    path.write_text(product_site_toml(lf_mw=mw))
     return load_site(path)
 
 
@@ -76,7 +59,7 @@ def test_revenue_on_a_constant_price_by_hand(tmp_path, capsys):
     prices = tmp_path / "p.csv"
     prices.write_text("time,price_per_mw_h\n0,12.5\n")
     site = tmp_path / "site.toml"
-    site.write_text(SITE.format(mw=3.0))
+    site.write_text(product_site_toml())
     out = tmp_path / "out"
     assert main(["replay", str(trace), "--site", str(site), "--out", str(out), "--json",
                  "--prices", str(prices), "--battery-cost", "200", "--currency", "EUR",
@@ -110,7 +93,7 @@ def test_iso_prices_are_aligned_to_the_trace_start(tmp_path, capsys):
     prices = tmp_path / "p.csv"
     prices.write_text("time,price_per_mw_h\n2023-12-31T23:00:00Z,10\n2024-01-01T00:10:00Z,30\n")
     site = tmp_path / "site.toml"
-    site.write_text(SITE.format(mw=3.0))
+    site.write_text(product_site_toml())
     assert main(["replay", str(trace), "--site", str(site), "--out", str(tmp_path / "o"),
                  "--json", "--prices", str(prices), "--battery-cost", "0", "--currency",
                  "EUR"]) == 0
@@ -150,7 +133,7 @@ def test_bad_prices_exit_2_and_write_nothing(tmp_path, capsys, prices, extra, ma
     p = tmp_path / "p.csv"
     p.write_text(prices)
     site = tmp_path / "site.toml"
-    site.write_text(SITE.format(mw=3.0))
+    site.write_text(product_site_toml())
     out = tmp_path / "out"
     cost = [] if extra == ["--no-cost"] else ["--battery-cost", "100"]
     assert main(["replay", str(trace), "--site", str(site), "--out", str(out), "--prices",

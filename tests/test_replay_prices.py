@@ -14,24 +14,8 @@ import pytest
 from dcffr.cli import main
 from dcffr.replay.battery import SECONDS_PER_YEAR
 from dcffr.sweep import run_sweep_file
+from tests.conftest import product_site_toml
 
-SITE = """name = "s"
-[datacenter]
-name = "dc"
-power_mw = 20.0
-[datacenter.ups]
-energy_mwh = 20.0
-soc_initial = 0.5
-soc_max = 0.9
-[datacenter.control]
-strategy = "product"
-[[datacenter.control.service]]
-product = "gb-dc-lf"
-contracted_mw = 3.0
-[[datacenter.control.service]]
-product = "gb-dc-hf"
-contracted_mw = 1.0
-"""
 LF, HF = "price_per_mw_h_gb-dc-lf", "price_per_mw_h_gb-dc-hf"
 
 
@@ -43,7 +27,7 @@ def case(tmp_path):
     f = 50.0 + np.clip(np.cumsum(rng.normal(0.0, 0.004, n)), -0.4, 0.4)
     pd.DataFrame({"time_s": np.arange(n, dtype=float), "frequency_hz": f}).to_csv(
         tmp_path / "f.csv", index=False)
-    (tmp_path / "site.toml").write_text(SITE)
+    (tmp_path / "site.toml").write_text(product_site_toml())
     return tmp_path, float(n - 1)
 
 

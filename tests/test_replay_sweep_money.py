@@ -14,28 +14,16 @@ from dcffr.replay.money import add_net_value, read_prices
 from dcffr.replay.money import add_wear_cost
 from dcffr.replay.run import load_site, replay
 from dcffr.sweep import parse_replay_sweep, run_sweep_file
+from tests.conftest import product_site_toml
 
-SITE = """name = "s"
-[datacenter]
-name = "dc"
-power_mw = 20.0
-[datacenter.ups]
-energy_mwh = {e}
-soc_initial = 0.5
-soc_max = 0.9
-[datacenter.control]
-strategy = "product"
-[[datacenter.control.service]]
-product = "gb-dc-lf"
-contracted_mw = 4.0
-"""
 E_VALUES = (10.0, 20.0)
 MONEY = 'prices = "prices.csv"\nbattery_cost = 300.0\ncurrency = "EUR"\n'
 
 
 @pytest.fixture()
 def case(tmp_path):
-    (tmp_path / "site.toml").write_text(SITE.format(e=E_VALUES[0]))
+    site = product_site_toml(energy_mwh=E_VALUES[0], lf_mw=4.0, hf_mw=None)
+    (tmp_path / "site.toml").write_text(site)
     rng = np.random.default_rng(3)
     n = 2400
     f = 50.0 + np.clip(np.cumsum(rng.normal(0.0, 0.004, n)), -0.4, 0.4)
@@ -57,7 +45,7 @@ def test_sweep_table_carries_the_single_replays_net_value(case):
     rec = read_frequency(tmp / "a.csv")
     for e, (_, row) in zip(E_VALUES, table.iterrows()):
         path = tmp / f"site_{e:g}.toml"
-        path.write_text(SITE.format(e=e))
+        path.write_text(product_site_toml(energy_mwh=e, lf_mw=4.0, hf_mw=None))
         result = replay(rec, [load_site(path)], prices=read_prices(tmp / "prices.csv", rec))
         add_wear_cost(result, 300.0, "EUR")
         add_net_value(result.summaries, "EUR")
