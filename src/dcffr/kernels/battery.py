@@ -79,9 +79,10 @@ def reversal_indices(x):
     return out[:k].copy()
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def half_variation(x):
-    """sum |x[i+1] − x[i]| / 2: equivalent full cycles of a SOC series (nominal capacity)."""
+    """sum |x[i+1] − x[i]| / 2: equivalent full cycles of a SOC series (nominal capacity; any
+    summation order: it sizes the ageing scan's output, with a margin)."""
     total = 0.0
     for i in range(x.size - 1):
         total += abs(x[i + 1] - x[i])
@@ -110,13 +111,8 @@ def new_scan_state(soc0):
 @njit(cache=True)
 def close_segment(state, seg_out, k):
     """Write the open segment's stressors into column ``k`` and start a new one."""
-    dt = state[ST_SEG_DT]
-    seg_out[SEG_DT, k] = dt
-    seg_out[SEG_EFC, k] = state[ST_SEG_EFC]
-    seg_out[SEG_DOD, k] = state[ST_SEG_HI] - state[ST_SEG_LO]
-    seg_out[SEG_CRATE, k] = state[ST_CRATE_INT] / dt if dt > 0.0 else 0.0
-    seg_out[SEG_CCHG, k] = state[ST_CHG_INT] / state[ST_CHG_TIME] \
-        if state[ST_CHG_TIME] > 0.0 else 0.0
+    _emit_segment(seg_out, k, state[ST_SEG_DT], state[ST_SEG_EFC], state[ST_SEG_LO],
+                  state[ST_SEG_HI], state[ST_CRATE_INT], state[ST_CHG_INT], state[ST_CHG_TIME])
     for slot in (ST_SEG_DT, ST_SEG_EFC, ST_CRATE_INT, ST_CHG_INT, ST_CHG_TIME, ST_SEG_STEPS):
         state[slot] = 0.0
 
@@ -124,17 +120,9 @@ def close_segment(state, seg_out, k):
 @njit(cache=True)
 def close_block(state, blk_out, b, segment):
     """Write the open block's means into column ``b`` (if it holds time); return b + 1 or b."""
-    dt = state[ST_BLK_DT]
-    if dt <= 0.0:
-        return b
-    blk_out[BLK_SEG, b] = segment
-    blk_out[BLK_DT, b] = dt
-    blk_out[BLK_SOC, b] = state[ST_BLK_SOC] / dt
-    blk_out[BLK_TEMP, b] = state[ST_BLK_TEMP] / dt
-    state[ST_BLK_DT] = 0.0
-    state[ST_BLK_SOC] = 0.0
-    state[ST_BLK_TEMP] = 0.0
-    return b + 1
+    b, state[ST_BLK_DT], state[ST_BLK_SOC], state[ST_BLK_TEMP] = _emit_block(
+        blk_out, b, segment, state[ST_BLK_DT], state[ST_BLK_SOC], state[ST_BLK_TEMP])
+    return b
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
@@ -156,6 +144,13 @@ def segment_scan(soc, interval_s, temperature_c, state, max_segment_s, max_segme
     (a block's segment index counts from this chunk's first, still open, segment).
     """
     const_t = temperature_c.size == 1
+    # the carried state as locals for the loop (an array slot per sample would be a store and
+    # a reload on every dependency chain), written back at the end
+    seg_dt, seg_efc = state[ST_SEG_DT], state[ST_SEG_EFC]
+    seg_lo, seg_hi = state[ST_SEG_LO], state[ST_SEG_HI]
+    crate_int, chg_int, chg_time = state[ST_CRATE_INT], state[ST_CHG_INT], state[ST_CHG_TIME]
+    direction, seg_steps = state[ST_DIRECTION], state[ST_SEG_STEPS]
+    blk_dt, blk_soc, blk_temp = state[ST_BLK_DT], state[ST_BLK_SOC], state[ST_BLK_TEMP]
     k = 0
     b = 0
     for j in range(soc.size - 1):
@@ -163,41 +158,74 @@ def segment_scan(soc, interval_s, temperature_c, state, max_segment_s, max_segme
         dt = interval_s[j]
         if d != 0.0:
             s = 1.0 if d > 0.0 else -1.0
-            direction = state[ST_DIRECTION]
-            if (direction != 0.0 and s != direction and state[ST_SEG_EFC] > max_segment_efc
-                    and state[ST_SEG_STEPS] > 0.0):
-                b = close_block(state, blk_out, b, k)
-                close_segment(state, seg_out, k)
+            if (direction != 0.0 and s != direction and seg_efc > max_segment_efc
+                    and seg_steps > 0.0):
+                b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt, blk_soc,
+                                                           blk_temp)
+                _emit_segment(seg_out, k, seg_dt, seg_efc, seg_lo, seg_hi, crate_int, chg_int,
+                              chg_time)
+                seg_dt = seg_efc = crate_int = chg_int = chg_time = seg_steps = 0.0
                 k += 1
-                state[ST_SEG_LO] = soc[j]
-                state[ST_SEG_HI] = soc[j]
-            state[ST_DIRECTION] = s
-        state[ST_SEG_STEPS] += 1.0
-        state[ST_SEG_EFC] += 0.5 * abs(d)
-        state[ST_SEG_LO] = min(state[ST_SEG_LO], soc[j + 1])
-        state[ST_SEG_HI] = max(state[ST_SEG_HI], soc[j + 1])
-        state[ST_SEG_DT] += dt
+                seg_lo = soc[j]
+                seg_hi = soc[j]
+            direction = s
+        seg_steps += 1.0
+        seg_efc += 0.5 * abs(d)
+        seg_lo = min(seg_lo, soc[j + 1])
+        seg_hi = max(seg_hi, soc[j + 1])
+        seg_dt += dt
         if dt > 0.0:
             c = d / (dt / 3600.0)
             if abs(c) >= REST_C_RATE_PER_H:
-                state[ST_CRATE_INT] += abs(c) * dt
+                crate_int += abs(c) * dt
                 if c > 0.0:
-                    state[ST_CHG_INT] += c * dt
-                    state[ST_CHG_TIME] += dt
+                    chg_int += c * dt
+                    chg_time += dt
             t0 = temperature_c[0] if const_t else temperature_c[j]
             t1 = temperature_c[0] if const_t else temperature_c[j + 1]
-            state[ST_BLK_SOC] += 0.5 * (soc[j] + soc[j + 1]) * dt
-            state[ST_BLK_TEMP] += 0.5 * (t0 + t1) * dt
-            state[ST_BLK_DT] += dt
-            if state[ST_BLK_DT] >= block_s:
-                b = close_block(state, blk_out, b, k)
-        if state[ST_SEG_DT] >= max_segment_s:
-            b = close_block(state, blk_out, b, k)
-            close_segment(state, seg_out, k)
+            blk_soc += 0.5 * (soc[j] + soc[j + 1]) * dt
+            blk_temp += 0.5 * (t0 + t1) * dt
+            blk_dt += dt
+            if blk_dt >= block_s:
+                b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt, blk_soc,
+                                                           blk_temp)
+        if seg_dt >= max_segment_s:
+            b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt, blk_soc,
+                                                       blk_temp)
+            _emit_segment(seg_out, k, seg_dt, seg_efc, seg_lo, seg_hi, crate_int, chg_int,
+                          chg_time)
+            seg_dt = seg_efc = crate_int = chg_int = chg_time = seg_steps = 0.0
             k += 1
-            state[ST_SEG_LO] = soc[j + 1]
-            state[ST_SEG_HI] = soc[j + 1]
+            seg_lo = soc[j + 1]
+            seg_hi = soc[j + 1]
+    state[ST_SEG_DT], state[ST_SEG_EFC] = seg_dt, seg_efc
+    state[ST_SEG_LO], state[ST_SEG_HI] = seg_lo, seg_hi
+    state[ST_CRATE_INT], state[ST_CHG_INT], state[ST_CHG_TIME] = crate_int, chg_int, chg_time
+    state[ST_DIRECTION], state[ST_SEG_STEPS] = direction, seg_steps
+    state[ST_BLK_DT], state[ST_BLK_SOC], state[ST_BLK_TEMP] = blk_dt, blk_soc, blk_temp
     return k, b
+
+
+@njit(cache=True, inline="always")
+def _emit_block(blk_out, b, segment, dt, soc_int, temp_int):
+    """:func:`close_block` on the scan's locals: (b + 1 or b, and the block's reset sums)."""
+    if dt <= 0.0:
+        return b, dt, soc_int, temp_int
+    blk_out[BLK_SEG, b] = segment
+    blk_out[BLK_DT, b] = dt
+    blk_out[BLK_SOC, b] = soc_int / dt
+    blk_out[BLK_TEMP, b] = temp_int / dt
+    return b + 1, 0.0, 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def _emit_segment(seg_out, k, dt, efc, lo, hi, crate_int, chg_int, chg_time):
+    """:func:`close_segment` on the scan's locals (the caller resets them)."""
+    seg_out[SEG_DT, k] = dt
+    seg_out[SEG_EFC, k] = efc
+    seg_out[SEG_DOD, k] = hi - lo
+    seg_out[SEG_CRATE, k] = crate_int / dt if dt > 0.0 else 0.0
+    seg_out[SEG_CCHG, k] = chg_int / chg_time if chg_time > 0.0 else 0.0
 
 
 @njit(cache=True)

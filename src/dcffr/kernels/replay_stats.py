@@ -28,6 +28,9 @@ BACKLOG_DECADES = (-9.0, 3.0)   #: log bins of the backlog histogram [log10 MWh]
 BACKLOG_BINS_PER_DECADE = 100
 #: record rows of the downsampled series, in the order of ``series``' second axis
 SERIES_ROWS = (O_SOC, O_P_UPS, O_P_DC, O_BACKLOG, O_DEFER)
+#: samples per sub-chunk of :func:`step_fold_lanes`: a lane's record of a sub-chunk,
+#: N_REC × 8 B × this (0.8 MB), is folded while in the core's L2 (2 MB on this host)
+SUB_CHUNK = 8192
 #: slots of the energy accumulator (``energy`` rows, :func:`dcffr.kernels.battery.throughput_scan`)
 N_ENERGY = 4
 
@@ -42,52 +45,115 @@ def fold_chunk(lane_lo, lane_hi, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, de
 
     acc (N_ACC, lanes): A_* slots; ups_hist (lanes, bins): time [s] per uniform bin of the
     mean UPS power on [ups_lo, ups_hi] (clipped into it); backlog_hist (lanes, 2 + decades ×
-    bins/decade): time per backlog bin ([0, 1e-9), log bins, >= 1e3 MWh); durations (lanes, n):
-    the activations that ended in this chunk [s of analysed time], n_durations (lanes) their
-    count; ``clock_s`` is the analysed time at the chunk start. energy (N_ENERGY, lanes): the
-    sums of :func:`~dcffr.kernels.battery.throughput_scan` (requested UPS power: the services'
-    request less IT's share, ``O_CMD − O_DEFER``, on ``product`` lanes, else the delivered
-    mean); soc_range (2, lanes): SOC min and max. series (lanes, 5, 3, buckets): min, max
-    and mean of the record rows SERIES_ROWS over buckets of ``bucket_size`` samples (the
-    last may be shorter).
+    bins/decade): time per backlog bin ([0, 1e-9), log bins, >= 1e3 MWh); durations
+    (lanes, >= (n + 1) // 2): the activations that ended in this chunk [s of analysed time],
+    n_durations (lanes) their count; ``clock_s`` is the analysed time at the chunk start.
+    energy (N_ENERGY, lanes): the sums of :func:`~dcffr.kernels.battery.throughput_scan`
+    (requested UPS power: the services' request less IT's share, ``O_CMD − O_DEFER``, on
+    ``product`` lanes, else the delivered mean); soc_range (2, lanes): SOC min and max.
+    series (lanes, 5, 3, buckets): min, max and mean of the record rows SERIES_ROWS over
+    buckets of ``bucket_size`` samples (the last may be shorter).
     """
+    n = hold.shape[0]
+    soc = rec[O_SOC]                  # the fold's SOC copy lands on itself (_fold_span)
     for b in range(lane_lo, lane_hi):
-        _fold_lane(b, rec, hold, clock_s, p0[b], it0[b], ups_lo[b], ups_hi[b], deferred_mwh,
-                   product[b], soc_floor[b], bucket_size, acc, ups_hist,
-                   backlog_hist, durations, n_durations, energy, soc_range, series)
+        carry = _fold_start(clock_s)
+        _fold_span(b, rec, 0, n, hold, p0[b], it0[b], ups_lo[b], ups_hi[b], deferred_mwh,
+                   product[b], soc_floor[b], bucket_size, acc, ups_hist, backlog_hist,
+                   durations, soc_range, series, soc, carry)
+        _fold_end(b, carry, n_durations, energy)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def step_fold_lane(p, lanes, b, df_hz, trace, hold, max_step_s, x, clock, ring, held, coef, rec,
-                   clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, product, soc_floor,
-                   bucket_size, acc, ups_hist, backlog_hist, durations, n_durations, energy,
-                   soc_range, series):
-    """Step lane ``b`` through the chunk (:func:`~dcffr.kernels.prescribed.run_one_lane`,
-    its arguments first: a lane without a product controller, ideal meter) and fold its
-    record at once (:func:`fold_chunk`'s arguments after ``rec``): the lane's record (N_REC ×
-    chunk × 8 B, ≈ 2 MB) is read back while still in the core's cache, and the lanes of a
-    chunk are independent tasks (the GIL is released)."""
-    run_one_lane(p, lanes, b, df_hz, trace, hold, max_step_s, x, clock, ring, held, coef, rec)
-    _fold_lane(b, rec, hold, clock_s, p0[b], it0[b], ups_lo[b], ups_hi[b], deferred_mwh,
-               product[b], soc_floor[b], bucket_size, acc, ups_hist, backlog_hist, durations,
-               n_durations, energy, soc_range, series)
+def step_fold_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring, held,
+                    coef, rec, soc_out, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh,
+                    product, soc_floor, bucket_size, acc, ups_hist, backlog_hist, durations,
+                    n_durations, energy, soc_range, series):
+    """Step lanes ``b0..b1-1`` through the chunk and fold them (:func:`fold_chunk`'s
+    accumulators, after ``soc_out``), sub-chunk by sub-chunk: ``rec`` (N_REC, lanes, sub) is
+    the record of one sub-chunk of ``sub`` samples (lane b writes ``rec[:, b]``, ≈ 0.8 MB at
+    8 192 samples: still in the core's L2 when folded), ``soc_out`` (lanes, >= n) receives
+    each lane's SOC for the cycling and ageing feeds. The kernel's arguments as
+    :func:`~dcffr.kernels.prescribed.run_one_lane`'s (lanes without a product controller,
+    ideal meter), ``clocks`` (lanes, N_CLOCK) each lane's clock. The fold's running sums
+    carry across the sub-chunks, so that the figures are those of one pass over the chunk.
+    Lanes of a chunk are independent tasks (the GIL is released)."""
+    n = hold.shape[0]
+    sub = rec.shape[2]
+    carry = np.empty((b1 - b0, N_CARRY))
+    for b in range(b0, b1):
+        carry[b - b0] = _fold_start(clock_s)
+    for s0 in range(0, n, sub):
+        s1 = min(s0 + sub, n)
+        _step_lanes(b0, b1, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring,
+                    held, coef, rec)
+        for b in range(b0, b1):
+            _fold_span(b, rec, s0, s1, hold, p0[b], it0[b], ups_lo[b], ups_hi[b],
+                       deferred_mwh, product[b], soc_floor[b], bucket_size, acc, ups_hist,
+                       backlog_hist, durations, soc_range, series, soc_out, carry[b - b0])
+    for b in range(b0, b1):
+        _fold_end(b, carry[b - b0], n_durations, energy)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, product, floor,
-               bucket_size, acc, ups_hist, backlog_hist, durations, n_durations, energy,
-               soc_range, series):
+def _step_lanes(b0, b1, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring,
+                held, coef, rec):
+    """Lanes b0..b1-1 through samples s0..s1-1 of the chunk into ``rec[:, b, :s1 - s0]``, one
+    lane after the other (each lane's state, ring and coefficients carry over: the same bits
+    as one call over the chunk)."""
+    one_trace = np.zeros(lanes, np.int64)    # the (1, m) view below is lane b's trace row
+    for b in range(b0, b1):
+        df = df_hz[trace[b], s0:s1].reshape((1, s1 - s0))
+        run_one_lane(p, lanes, b, df, one_trace, hold[s0:s1], max_step_s, x, clocks[b], ring,
+                     held, coef, rec)
+
+
+#: slots of a lane's fold state carried across sub-chunks (:func:`_fold_span`): analysed
+#: time [s], the chunk's energy sums (throughput_sample's), the count of ended activations,
+#: and the open bucket's min, max and sum of each SERIES_ROWS row
+(C_T, C_DIS, C_CHG, C_AT_FLOOR, C_SHORT, C_COUNT) = range(6)
+C_LO, C_HI, C_SUM = 6, 11, 16
+N_CARRY = 21
+
+
+@njit(cache=True, inline="always")
+def _fold_start(clock_s):
+    carry = np.zeros(N_CARRY)
+    carry[C_T] = clock_s
+    return carry
+
+
+@njit(cache=True, inline="always")
+def _fold_end(b, carry, n_durations, energy):
+    n_durations[b] = int(carry[C_COUNT])
+    energy[0, b] += carry[C_DIS] / 3600.0
+    energy[1, b] += carry[C_CHG] / 3600.0
+    energy[2, b] += carry[C_AT_FLOOR]
+    energy[3, b] += carry[C_SHORT] / 3600.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, product, floor,
+               bucket_size, acc, ups_hist, backlog_hist, durations, soc_range, series, soc_out,
+               carry):
+    """Fold samples s0..s1-1 of the chunk (n = hold.size samples), their record at
+    ``rec[:, b, k - s0]``, into lane b's accumulators; ``carry`` (N_CARRY) holds what runs on
+    to the next span (the open bucket, the chunk's sums); the accumulators are locals within
+    the span, so one span or many give the same bits. Copies the SOC into ``soc_out[b, k]``."""
     n = hold.shape[0]
     nb_ups = ups_hist.shape[1]
     nb_b = backlog_hist.shape[1]
     lo_dec = BACKLOG_DECADES[0]
     span = ups_hi - ups_lo
     log_edge = 10.0 ** lo_dec
-    dis, chg, at_floor, short = 0.0, 0.0, 0.0, 0.0
+    t = carry[C_T]
+    dis = carry[C_DIS]
+    chg = carry[C_CHG]
+    at_floor = carry[C_AT_FLOOR]
+    short = carry[C_SHORT]
+    count = int(carry[C_COUNT])
     soc_lo = soc_range[0, b]
     soc_hi = soc_range[1, b]
-    count = 0
-    t = clock_s
     # the accumulators as locals: no store per sample, no false sharing between lanes
     backlog_max = acc[A_BACKLOG_MAX, b]
     deferred_time = acc[A_DEFERRED_TIME, b]
@@ -99,20 +165,32 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
     activations = acc[A_ACTIVATIONS, b]
     was = acc[A_PREV_ACTIVE, b] > 0.5
     open_start = acc[A_OPEN_START, b]
-    for c in range(series.shape[3]):
-        a = c * bucket_size
-        e = min(a + bucket_size, n)
+    a = s0
+    while a < s1:
+        c = a // bucket_size
+        start = c * bucket_size
+        end = min(start + bucket_size, n)      # the bucket's end in the chunk
+        e = min(end, s1)
         # the series' rows as locals (SERIES_ROWS order): soc, p_ups, p_dc, backlog, defer
-        lo0 = hi0 = rec[O_SOC, b, a]
-        lo1 = hi1 = rec[O_P_UPS, b, a]
-        lo2 = hi2 = rec[O_P_DC, b, a]
-        lo3 = hi3 = rec[O_BACKLOG, b, a]
-        lo4 = hi4 = rec[O_DEFER, b, a]
-        sum0 = sum1 = sum2 = sum3 = sum4 = 0.0
+        if a == start:
+            lo0 = hi0 = rec[O_SOC, b, a - s0]
+            lo1 = hi1 = rec[O_P_UPS, b, a - s0]
+            lo2 = hi2 = rec[O_P_DC, b, a - s0]
+            lo3 = hi3 = rec[O_BACKLOG, b, a - s0]
+            lo4 = hi4 = rec[O_DEFER, b, a - s0]
+            sum0 = sum1 = sum2 = sum3 = sum4 = 0.0
+        else:                                  # the bucket began in an earlier span
+            lo0, lo1, lo2, lo3, lo4 = (carry[C_LO], carry[C_LO + 1], carry[C_LO + 2],
+                                       carry[C_LO + 3], carry[C_LO + 4])
+            hi0, hi1, hi2, hi3, hi4 = (carry[C_HI], carry[C_HI + 1], carry[C_HI + 2],
+                                       carry[C_HI + 3], carry[C_HI + 4])
+            sum0, sum1, sum2, sum3, sum4 = (carry[C_SUM], carry[C_SUM + 1], carry[C_SUM + 2],
+                                            carry[C_SUM + 3], carry[C_SUM + 4])
         for k in range(a, e):
+            i = k - s0
             h = hold[k]
             # compute service and activity
-            q = rec[O_BACKLOG, b, k]
+            q = rec[O_BACKLOG, b, i]
             backlog_max = max(backlog_max, q)
             if q > deferred_mwh:
                 deferred_time += h
@@ -122,16 +200,16 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
                 kb = 1 + int(math.floor((math.log10(q) - lo_dec) * BACKLOG_BINS_PER_DECADE))
                 kb = min(kb, nb_b - 1)
             backlog_hist[b, kb] += h
-            dq = rec[O_DEFER_MWH, b, k]
+            dq = rec[O_DEFER_MWH, b, i]
             deferred += max(dq, 0.0)        # branch-free: the sign flips at random
             caught_up += max(-dq, 0.0)
-            p_dc = rec[O_P_DC, b, k]
+            p_dc = rec[O_P_DC, b, i]
             rebound = max(rebound, p_dc - p0)
-            it_rebound = max(it_rebound, rec[O_P_IT, b, k] - it0)
-            u = rec[O_UPS_MEAN, b, k]
+            it_rebound = max(it_rebound, rec[O_P_IT, b, i] - it0)
+            u = rec[O_UPS_MEAN, b, i]
             ku = int((u - ups_lo) / span * nb_ups) if span > 0.0 else 0
             ups_hist[b, min(max(ku, 0), nb_ups - 1)] += h
-            active = rec[O_ACTIVE, b, k] > 0.5
+            active = rec[O_ACTIVE, b, i] > 0.5
             if active and not was:
                 activations += 1.0
                 open_start = t
@@ -143,8 +221,9 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
             was = active
             t += h
             # battery throughput and SOC range
-            s = rec[O_SOC, b, k]
-            asked = rec[O_CMD, b, k] - rec[O_DEFER, b, k] if product else u
+            s = rec[O_SOC, b, i]
+            soc_out[b, k] = s
+            asked = rec[O_CMD, b, i] - rec[O_DEFER, b, i] if product else u
             dis, chg, at_floor, short = throughput_sample(u, asked, s, h, floor, dis, chg,
                                                           at_floor, short)
             soc_lo = min(soc_lo, s)
@@ -153,7 +232,7 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
             lo0 = min(lo0, s)
             hi0 = max(hi0, s)
             sum0 += s
-            v = rec[O_P_UPS, b, k]
+            v = rec[O_P_UPS, b, i]
             lo1 = min(lo1, v)
             hi1 = max(hi1, v)
             sum1 += v
@@ -163,16 +242,25 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
             lo3 = min(lo3, q)
             hi3 = max(hi3, q)
             sum3 += q
-            v = rec[O_DEFER, b, k]
+            v = rec[O_DEFER, b, i]
             lo4 = min(lo4, v)
             hi4 = max(hi4, v)
             sum4 += v
-        m = e - a
-        _bucket(series, b, 0, c, lo0, hi0, sum0 / m)
-        _bucket(series, b, 1, c, lo1, hi1, sum1 / m)
-        _bucket(series, b, 2, c, lo2, hi2, sum2 / m)
-        _bucket(series, b, 3, c, lo3, hi3, sum3 / m)
-        _bucket(series, b, 4, c, lo4, hi4, sum4 / m)
+        if e == end:
+            m = end - start
+            _bucket(series, b, 0, c, lo0, hi0, sum0 / m)
+            _bucket(series, b, 1, c, lo1, hi1, sum1 / m)
+            _bucket(series, b, 2, c, lo2, hi2, sum2 / m)
+            _bucket(series, b, 3, c, lo3, hi3, sum3 / m)
+            _bucket(series, b, 4, c, lo4, hi4, sum4 / m)
+        else:                                  # the bucket goes on in the next span
+            carry[C_LO], carry[C_LO + 1], carry[C_LO + 2] = lo0, lo1, lo2
+            carry[C_LO + 3], carry[C_LO + 4] = lo3, lo4
+            carry[C_HI], carry[C_HI + 1], carry[C_HI + 2] = hi0, hi1, hi2
+            carry[C_HI + 3], carry[C_HI + 4] = hi3, hi4
+            carry[C_SUM], carry[C_SUM + 1], carry[C_SUM + 2] = sum0, sum1, sum2
+            carry[C_SUM + 3], carry[C_SUM + 4] = sum3, sum4
+        a = e
     acc[A_BACKLOG_MAX, b] = backlog_max
     acc[A_DEFERRED_TIME, b] = deferred_time
     acc[A_DEFERRED, b] = deferred
@@ -183,13 +271,14 @@ def _fold_lane(b, rec, hold, clock_s, p0, it0, ups_lo, ups_hi, deferred_mwh, pro
     acc[A_ACTIVATIONS, b] = activations
     acc[A_PREV_ACTIVE, b] = 1.0 if was else 0.0
     acc[A_OPEN_START, b] = open_start
-    n_durations[b] = count
     soc_range[0, b] = soc_lo
     soc_range[1, b] = soc_hi
-    energy[0, b] += dis / 3600.0
-    energy[1, b] += chg / 3600.0
-    energy[2, b] += at_floor
-    energy[3, b] += short / 3600.0
+    carry[C_T] = t
+    carry[C_DIS] = dis
+    carry[C_CHG] = chg
+    carry[C_AT_FLOOR] = at_floor
+    carry[C_SHORT] = short
+    carry[C_COUNT] = count
 
 
 @njit(cache=True, inline="always")

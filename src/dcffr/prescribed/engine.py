@@ -59,21 +59,19 @@ class PrescribedLanes:
         """Whether every lane takes the fast path (``kernels.prescribed.run_one_lane``)."""
         return bool(self.fast_blocks.all())
 
-    def lane_args(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray):
-        """For a caller that steps the lanes itself, one at a time (every lane fast, see
-        :attr:`all_fast`; distinct lanes may run side by side on threads): a function of the
-        lane b giving ``run_one_lane``'s arguments for stepping lane b through the samples
-        into ``rec`` (N_REC, lanes, >= n), each lane from the chunk's first clock. Every lane
-        must be stepped once per chunk; then call :meth:`lanes_stepped`."""
+    def lane_args(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray) -> tuple:
+        """For a caller that steps the lanes itself (every lane fast, see :attr:`all_fast`;
+        distinct lanes may run side by side on threads): ``run_one_lane``'s arguments for the
+        chunk's samples without the lane index, each lane's clock a row of ``clocks`` (lanes,
+        N_CLOCK), all from the chunk's first clock
+        (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`). Every lane must be stepped
+        through the chunk; then call :meth:`lanes_stepped`."""
         df = np.ascontiguousarray(np.atleast_2d(df_hz), dtype=np.float64)
         hold = np.ascontiguousarray(hold_s, dtype=np.float64)
         clocks = np.tile(self.clock, (self.lanes, 1))
         self._lane_clocks = clocks
-
-        def args(b: int) -> tuple:
-            return (self.p, self.lanes, b, df, self.trace, hold, self.max_step_s, self.x,
-                    clocks[b], self.ring, self.held, self.coef, rec)
-        return args
+        return (self.p, self.lanes, df, self.trace, hold, self.max_step_s, self.x, clocks,
+                self.ring, self.held, self.coef, rec)
 
     def lanes_stepped(self) -> None:
         """After every lane of the chunk of :meth:`lane_args` was stepped: advance the clock

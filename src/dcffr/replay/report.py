@@ -124,6 +124,21 @@ def _net_value_table(doc: dict) -> pd.DataFrame | None:
     return pd.DataFrame(curve).assign(currency=rows[0].get("currency"))
 
 
+def csv_text(table: pd.DataFrame) -> str:
+    """``table.to_csv(index=False, float_format="%.9g")``, the same text: a table of float
+    columns without NaN (soc.csv: 5 000 rows × 1 + 2 × variants columns) is formatted by one
+    ``%`` over all its values (pandas formats each value through a Python call: 5× slower);
+    any other table goes through pandas."""
+    values = table.to_numpy()
+    plain = (values.dtype.kind == "f" and not np.isnan(values).any()
+             and all(isinstance(c, str) and not set(c) & set(',"\r\n') for c in table.columns))
+    if not plain or not values.size:
+        return table.to_csv(index=False, float_format="%.9g")
+    row = ",".join(["%.9g"] * values.shape[1]) + "\n"
+    text = (row * values.shape[0]) % tuple(values.ravel().tolist())
+    return ",".join(table.columns) + "\n" + text
+
+
 def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -> None:
     """Write every output of a replay into ``out_dir`` (created if needed)."""
     out = Path(out_dir)
@@ -173,7 +188,7 @@ def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -
                  caption="Headline figures (all of them, with units: summary.json)")
     for name, plot, caption in figures:
         csv = f"{name}.csv"
-        atomic_write_text(out / csv, tables[name].to_csv(index=False, float_format="%.9g"))
+        atomic_write_text(out / csv, csv_text(tables[name]))
         fig = plot(tables[name])
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=plotting.DPI, bbox_inches="tight")

@@ -44,8 +44,15 @@ BACKLOG_PERCENTILES = (50.0, 95.0, 99.0)
 DEFERRED_WORK_MWH = 1e-9        #: backlog above this counts as deferred work [MWh]
 UPS_POWER_BINS = 40
 MIN_CHUNK = 21_600              #: samples per chunk at least (6 h at 1 s)
-#: lane-samples per chunk: the record of a chunk is N_REC × 8 B × this (≈ 25 MB)
+#: lane-samples per chunk when the kernel records the whole chunk (product lanes, meter
+#: models): the record of a chunk is N_REC × 8 B × this (≈ 25 MB)
 CHUNK_LANE_SAMPLES = 1 << 18
+#: samples per chunk of plain lanes (stepped and folded per sub-chunk, ``K.SUB_CHUNK``): the
+#: Python per chunk (input, cycling and ageing feeds) is paid 120 times a year at 1 s
+STEP_CHUNK = 1 << 18
+#: lane-samples of the plain lanes' SOC kept per chunk (8 B each: 16 MB; 16 lanes step
+#: 2^17 samples per chunk)
+SOC_LANE_SAMPLES = 1 << 21
 DEFAULT_BUCKETS = 5_000         #: buckets of the downsampled time series
 
 
@@ -199,30 +206,33 @@ class _Stats:
         self.durations = [ValueCounts() for _ in range(n)]
         self.clock_s = 0.0
 
-    def add(self, r: np.ndarray, hold: np.ndarray, held_s: float, tally: BatteryTally,
-            series: "_Buckets", temperature_c: np.ndarray, lane_args=None) -> np.ndarray:
-        """Fold one chunk of the record ``r`` (N_REC, lanes, >= n; ``held_s``: the sum of
-        ``hold``) and feed the tally's cycling and ageing, one task per lane on the pool's
-        threads (a thread takes the next lane when done: no lane waits for a slow thread's
-        block); with ``lane_args`` (:meth:`PrescribedLanes.lane_args`, every lane fast) each
-        task first steps its lane into ``r`` (:func:`~dcffr.kernels.replay_stats
-        .step_fold_lane`). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean of
-        the series' rows."""
-        lanes, n = r.shape[1], hold.size
-        dur = np.empty((lanes, n))
+    def add(self, hold: np.ndarray, held_s: float, tally: BatteryTally, series: "_Buckets",
+            temperature_c: np.ndarray, record: np.ndarray | None = None,
+            step: tuple | None = None, soc: np.ndarray | None = None) -> np.ndarray:
+        """Fold one chunk (``held_s``: the sum of ``hold``) and feed the tally's cycling and
+        ageing, one task per lane on the pool's threads (a thread takes the next lane when
+        done: no lane waits for a slow thread's block). Either ``record`` (N_REC, lanes, >= n),
+        the kernel's record of the chunk, or ``step`` (:meth:`PrescribedLanes.lane_args` with
+        a sub-chunk record, every lane fast): each task steps its lane and folds it sub-chunk
+        by sub-chunk (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into
+        ``soc`` (lanes, >= n). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean
+        of the series' rows."""
+        lanes, n = self.acc.shape[1], hold.size
+        # an activation ends at an inactive sample after an active one: at most every other
+        dur = np.empty((lanes, (n + 1) // 2 + 1))
         count = np.zeros(lanes, dtype=np.int64)
         out = np.empty((lanes, len(K.SERIES_ROWS), 3, -(-n // series.size)))
         fold = (self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi, DEFERRED_WORK_MWH,
                 self.product, tally.floor + SOC_FLOOR_TOLERANCE, series.size, self.acc,
                 self.ups_time, self.backlog_time, dur, count, tally.energy, tally.soc_range,
                 out)
-        soc = r[O_SOC, :, :n]
+        soc = record[O_SOC, :, :n] if step is None else soc[:, :n]
 
         def lane(b):
-            if lane_args is None:
-                K.fold_chunk(b, b + 1, r, hold, *fold)
+            if step is None:
+                K.fold_chunk(b, b + 1, record, hold, *fold)
             else:
-                K.step_fold_lane(*lane_args(b), *fold)
+                K.step_fold_lanes(b, b + 1, *step, soc, *fold)
             tally.add_cycling(soc, hold, temperature_c, range(b, b + 1))
         if lanes == 1 or numba.get_num_threads() == 1:
             for b in range(lanes):
@@ -347,35 +357,42 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     tally = BatteryTally([dc.ups for dc in dcs], chemistry=chemistry)
     stats = _Stats(lanes)
     delivery = DeliveryTally(dcs, recording.sampling_interval_s)
+    # plain lanes: stepped and folded per sub-chunk (only their SOC is kept per chunk);
+    # else the kernel's record of the whole chunk
+    stepped = lanes.all_fast and not delivery.lanes
     single = len(dcs) == 1
     size = max(1, int(math.ceil(recording.samples / buckets)))
     if chunk_samples is None:
-        chunk_samples = max(MIN_CHUNK, CHUNK_LANE_SAMPLES // len(dcs))
+        chunk_samples = max(MIN_CHUNK, min(STEP_CHUNK, SOC_LANE_SAMPLES // len(dcs))) \
+            if stepped else max(MIN_CHUNK, CHUNK_LANE_SAMPLES // len(dcs))
     chunk = max(size, (int(chunk_samples) // size) * size)
     series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
     abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
-    out = None
+    if stepped:
+        record = np.empty((N_REC, lanes.lanes, min(K.SUB_CHUNK, chunk)))
+        soc = np.empty((lanes.lanes, chunk))
+    else:
+        record = soc = None
     analysed = 0.0
     for a in range(0, recording.samples, chunk):
         b = min(a + chunk, recording.samples)
         hold, df = hold_and_input(recording, a, b, interpolation)
         held = float(hold.sum())
-        if lanes.all_fast:            # each lane stepped and folded in one task (_Stats.add)
-            out = np.empty((N_REC, lanes.lanes, chunk)) if out is None else out
-            lane_args = lanes.lane_args(df, hold, out)
-        else:
-            out, lane_args = lanes.run(df, hold, out), None
+        step = lanes.lane_args(df, hold, record) if stepped else None
+        if not stepped:
+            record = lanes.run(df, hold, record)
         f = recording.frequency_hz[a:b]
         t = recording.time_s[a:b]
         f_min, f_max = np.empty(-(-f.size // size)), np.empty(-(-f.size // size))
         K.fold_frequency(f, hold, recording.nominal_hz, ABS_DF_BIN_HZ, abs_time, size, f_min,
                          f_max)
-        series.add(t, f_min, f_max, stats.add(out, hold, held, tally, series,
-                                              temps.chunk(a, b, hold), lane_args))
-        if lane_args is not None:
+        series.add(t, f_min, f_max, stats.add(hold, held, tally, series,
+                                              temps.chunk(a, b, hold),
+                                              None if stepped else record, step, soc))
+        if stepped:
             lanes.lanes_stepped()
-        r = out[:, :, :b - a]
-        if delivery.lanes:
+        elif delivery.lanes:
+            r = record[:, :, :b - a]
             delivery.add(t, f, hold, r[O_P_DC], r[O_SOC], r[O_P_IT] + r[O_P_COOL],
                          r[O_BACKLOG], None if prices is None else prices.at(t))
         analysed += held
