@@ -3,10 +3,11 @@
 :func:`fold_chunk` folds one chunk of the prescribed kernel's record (N_REC, lanes, n) into
 every per-lane accumulator at once — compute service and activity, UPS energy throughput and
 the SOC range, the downsampled time series — in a single read of the record, for a range of
-lanes (the GIL is released: the caller's threads take blocks of lanes side by side; a
-``prange`` team started per chunk had cost 10–25 ms per chunk on the loaded host). :func:`fold_frequency` does the same for
-the lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``.
-"""
+lanes (the GIL is released: the caller's threads take lanes side by side; a ``prange`` team
+started per chunk had cost 10–25 ms per chunk on the loaded host). :func:`step_fold_lanes`
+steps plain lanes and folds them sub-chunk by sub-chunk with the same fold (the record of a
+sub-chunk stays in the core's cache). :func:`fold_frequency` does the same for the
+lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``."""
 
 from __future__ import annotations
 

@@ -3,8 +3,9 @@
 :func:`replay` streams the recording chunk by chunk through the prescribed-frequency kernel
 (:class:`~dcffr.prescribed.engine.PrescribedLanes`, one lane per data center of each site
 variant) and every chunk's outputs into the battery tally, the compute-service and activity
-statistics and the downsampled time series; memory is bounded by the chunk
-(``chunk_samples`` × lanes × 12 float64). Definitions of every figure: ``docs/replay.md``.
+statistics and the downsampled time series; memory is bounded by the chunk (plain lanes:
+their SOC, ``chunk`` × lanes float64, and a sub-chunk record; other lanes: the record,
+``chunk`` × lanes × 12 float64). Definitions of every figure: ``docs/replay.md``.
 """
 
 from __future__ import annotations
