@@ -153,6 +153,39 @@ def test_chunked_equals_one_pass():
     pd.testing.assert_frame_equal(one.timeseries, many.timeseries, rtol=1e-12)
 
 
+def test_sub_chunks_fold_like_one_span(monkeypatch):
+    """Plain lanes are stepped and folded per sub-chunk (kernels.replay_stats.step_fold_lanes):
+    sub-chunks of 5 samples, cutting the series' buckets of 13 samples anywhere, give the same
+    bits as sub-chunks holding the whole chunk."""
+    from dcffr.kernels import replay_stats
+    t, f = excursions()
+    rec = frequency_profile(np.arange(3 * t.size, dtype=float), np.tile(f, 3))
+    sites = [site(DataCenter(), name="a"),
+             site(DataCenter(measurement=MeasurementParams(delay_s=2.0, filter_tau_s=0.5),
+                             ups=UPS), name="b"), site(UPS_ONLY, name="c")]
+    assert PrescribedLanes([s.datacenters[0] for s in sites], 1.0).all_fast
+    whole = replay(rec, sites, buckets=26)   # 13 samples each
+    monkeypatch.setattr(replay_stats, "SUB_CHUNK", 5)
+    cut = replay(rec, sites, buckets=26)   # 13 samples each
+    assert whole.summaries[0]["activations"] >= 3
+    assert cut.summaries == whole.summaries
+    pd.testing.assert_frame_equal(cut.timeseries, whole.timeseries, check_exact=True)
+
+
+def test_csv_text_is_pandas_text():
+    """soc.csv's fast writer (one % over the values) gives pandas' to_csv text; a table with
+    NaN, text or integer columns goes through pandas."""
+    from dcffr.replay.report import csv_text
+    rng = np.random.default_rng(2)
+    values = rng.standard_normal((40, 5)) * 10.0 ** rng.integers(-12, 12, (40, 5))
+    values[0, 0], values[1, 1], values[2, 2] = -0.0, np.inf, 1e300
+    frames = [pd.DataFrame(values, columns=["time_s", "v0_soc_min", "a", "b", "c"]),
+              pd.DataFrame({"x": [1.0, np.nan], "y": [1, 2]}),
+              pd.DataFrame({"variant": ["a", "b"], "years": [0.1, 2.0]})]
+    for df in frames:
+        assert csv_text(df) == df.to_csv(index=False, float_format="%.9g")
+
+
 def test_delay_is_counted_in_samples():
     t, f = excursions()
     rec = frequency_profile(t, f)
