@@ -153,3 +153,46 @@ def test_partial_blocks_equal_lane_by_lane(reference, nb):
 
 def test_group_width_is_covered():
     assert GROUP_LANES < 16        # the 16-lane case above runs more than one group
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_prescribed_run_fast_blocks_equal_lane_by_lane(reference, threads):
+    """PrescribedLanes.run (kernels.prescribed.prescribed_run: its fast blocks go through
+    run_plain_block, on numba's threads) gives the lane-by-lane result."""
+    import numba
+
+    dcs, trace, chunks, (recs, state) = reference
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        pl = _fresh(dcs, trace)
+        assert pl.all_fast and pl.blocks.size - 1 == numba.get_num_threads()
+        got_recs = [pl.run(df, hold).copy() for df, hold in chunks]
+    finally:
+        numba.set_num_threads(old)
+    for r, g in zip(recs, got_recs):
+        assert _same_bits(r, g)
+    got = _state(pl)
+    for key in state:
+        assert _same_bits(state[key], got[key]), key
+
+
+def test_sub_chunk_views_equal_whole_chunks(reference):
+    """Sub-chunks of a chunk (views of the input and of the record, as a replay's
+    step-then-fold loop passes them) give the whole chunks' results."""
+    dcs, trace, chunks, (recs, state) = reference
+    pl = _fresh(dcs, trace)
+    b0, nb = 3, 11
+    for (df, hold), r in zip(chunks, recs):
+        rec = np.full((K.N_REC, pl.lanes, hold.size), np.nan)
+        for a in range(0, hold.size, 700):
+            e = min(a + 700, hold.size)
+            run_plain_block(pl.p, pl.lanes, b0, nb, df[:, a:e], pl.trace, hold[a:e],
+                            pl.max_step_s, pl.x, pl.clock, pl.ring, pl.held, pl.coef,
+                            rec[:, :, a:e])
+        assert _same_bits(r[:, b0:b0 + nb], rec[:, b0:b0 + nb])
+    got = _state(pl)
+    lanes = len(dcs)
+    assert _same_bits(state["x"].reshape(-1, lanes)[:, b0:b0 + nb],
+                      got["x"].reshape(-1, lanes)[:, b0:b0 + nb])
+    assert _same_bits(state["clock"], got["clock"])

@@ -296,8 +296,9 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
     The lanes are independent: they run in blocks of lanes ``starts[c]..starts[c + 1] - 1``
     (:func:`lane_blocks`), a thread per block, each block's whole time loop in
     :func:`run_lanes` with the lane loop innermost (SIMD) — or, where ``fast[c]`` (no lane
-    of the block has a product controller or a meter model), lane after lane in
-    :func:`run_one_lane`.
+    of the block has a product controller or a meter model), in
+    :func:`~dcffr.kernels.prescribed_block.run_plain_block` (the results of
+    :func:`run_one_lane` lane by lane, the lanes in SIMD groups).
     """
     n_blocks = starts.size - 1
     clocks = np.zeros((n_blocks, N_CLOCK))
@@ -305,11 +306,10 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
         lo = starts[c]
         hi = starts[c + 1]
         m = hi - lo
-        if fast[c]:                            # lane by lane, in place
-            for b in range(lo, hi):
-                clocks[c, :] = clock
-                run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clocks[c],
-                             ring, held, coef, rec)
+        if fast[c]:                            # the lanes in SIMD groups, in place
+            clocks[c, :] = clock
+            run_plain_block(p, lanes, lo, m, df_hz, trace, hold_s, max_step_s, x, clocks[c],
+                            ring, held, coef, rec)
             continue
         p1 = np.empty(N_PARAMS * m)
         x1 = np.empty(N_STATES * m)
@@ -585,3 +585,7 @@ def prescribed_metrics(rec, lane, n_dc, rows, f_hz, f0_hz, t_event_s, step_s, ro
                     out[j] = rec[j, lane[i, d], k]
                 dc_metrics_update(mf, d * D_SIZE, k * step_s, step_s, out, 0, p_sc[d], 0, 1, 0)
         write_scenario_metrics(g, m, n_dc[i], p_sc, step_s, True, i, metrics_grid, metrics_dc)
+
+
+# the fast blocks' kernel (prescribed_run) imports this module's functions: imported last
+from .prescribed_block import run_plain_block  # noqa: E402

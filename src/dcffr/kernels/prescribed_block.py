@@ -65,7 +65,7 @@ N_ROWS = R_OUT + N_REC
 #: samples of the record buffered before they are written out, row by row: a sample written
 #: into all N_REC x lanes rows of the record at once (rows far apart in memory) ran at half the
 #: speed on a day's chunk
-REC_SAMPLES = 1024
+REC_SAMPLES = 256
 #: the buffer's row stride: one cache line more than REC_SAMPLES, so that its rows fall into
 #: different cache sets (rows a multiple of 1 KiB apart share 4 sets of the L1 cache)
 _REC_STRIDE = REC_SAMPLES + 8
