@@ -165,8 +165,9 @@ def test_sub_chunks_fold_like_one_span(monkeypatch):
                              ups=UPS), name="b"), site(UPS_ONLY, name="c")]
     assert PrescribedLanes([s.datacenters[0] for s in sites], 1.0).all_fast
     whole = replay(rec, sites, buckets=26)   # 13 samples each
-    monkeypatch.setattr(replay_stats, "SUB_CHUNK", 5)
-    cut = replay(rec, sites, buckets=26)   # 13 samples each
+    # the three lanes are one task (a SIMD group): sub-chunks of 15 lane-samples, 5 samples
+    monkeypatch.setattr(replay_stats, "SUB_CHUNK_LANE_SAMPLES", 15)
+    cut = replay(rec, sites, buckets=26)
     assert whole.summaries[0]["activations"] >= 3
     assert cut.summaries == whole.summaries
     pd.testing.assert_frame_equal(cut.timeseries, whole.timeseries, check_exact=True)

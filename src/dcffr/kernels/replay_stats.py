@@ -20,6 +20,7 @@ from .battery import throughput_sample
 from .common import FASTMATH
 from .datacenter import O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC
 from .prescribed import O_DEFER_MWH, O_UPS_MEAN, run_one_lane
+from .prescribed_block import GROUP_LANES, run_plain_block
 
 #: accumulator slots of :func:`fold_chunk` (``acc`` rows)
 (A_BACKLOG_MAX, A_DEFERRED_TIME, A_DEFERRED, A_CAUGHT_UP, A_REBOUND, A_IT_REBOUND,
@@ -29,9 +30,11 @@ BACKLOG_DECADES = (-9.0, 3.0)   #: log bins of the backlog histogram [log10 MWh]
 BACKLOG_BINS_PER_DECADE = 100
 #: record rows of the downsampled series, in the order of ``series``' second axis
 SERIES_ROWS = (O_SOC, O_P_UPS, O_P_DC, O_BACKLOG, O_DEFER)
-#: samples per sub-chunk of :func:`step_fold_lanes`: a lane's record of a sub-chunk,
+#: lanes one task of :func:`step_fold_lanes` steps together (run_plain_block's SIMD group)
+TASK_LANES = GROUP_LANES
+#: lane-samples per sub-chunk of :func:`step_fold_lanes`: a task's record of a sub-chunk,
 #: N_REC × 8 B × this (0.8 MB), is folded while in the core's L2 (2 MB on this host)
-SUB_CHUNK = 8192
+SUB_CHUNK_LANE_SAMPLES = 8192
 #: slots of the energy accumulator (``energy`` rows, :func:`dcffr.kernels.battery.throughput_scan`)
 N_ENERGY = 4
 
@@ -99,14 +102,21 @@ def step_fold_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks,
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def _step_lanes(b0, b1, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring,
                 held, coef, rec):
-    """Lanes b0..b1-1 through samples s0..s1-1 of the chunk into ``rec[:, b, :s1 - s0]``, one
-    lane after the other (each lane's state, ring and coefficients carry over: the same bits
-    as one call over the chunk)."""
-    one_trace = np.zeros(lanes, np.int64)    # the (1, m) view below is lane b's trace row
-    for b in range(b0, b1):
-        df = df_hz[trace[b], s0:s1].reshape((1, s1 - s0))
-        run_one_lane(p, lanes, b, df, one_trace, hold[s0:s1], max_step_s, x, clocks[b], ring,
-                     held, coef, rec)
+    """Lanes b0..b1-1 through samples s0..s1-1 of the chunk into ``rec[:, b, :s1 - s0]``
+    (each lane's state, ring and coefficients carry over: the same bits as one call over the
+    chunk): one lane alone by :func:`~dcffr.kernels.prescribed.run_one_lane`, several
+    together in SIMD groups by :func:`~dcffr.kernels.prescribed_block.run_plain_block` (the
+    same bits lane by lane); every lane's clock ends as the first's."""
+    if b1 - b0 == 1:
+        one_trace = np.zeros(lanes, np.int64)    # the (1, m) view below is lane b0's trace row
+        df = df_hz[trace[b0], s0:s1].reshape((1, s1 - s0))
+        run_one_lane(p, lanes, b0, df, one_trace, hold[s0:s1], max_step_s, x, clocks[b0],
+                     ring, held, coef, rec)
+        return
+    run_plain_block(p, lanes, b0, b1 - b0, df_hz[:, s0:s1], trace, hold[s0:s1], max_step_s,
+                    x, clocks[b0], ring, held, coef, rec)
+    for b in range(b0 + 1, b1):
+        clocks[b, :] = clocks[b0, :]
 
 
 #: slots of a lane's fold state carried across sub-chunks (:func:`_fold_span`): analysed

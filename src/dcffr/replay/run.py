@@ -48,7 +48,7 @@ MIN_CHUNK = 21_600              #: samples per chunk at least (6 h at 1 s)
 #: lane-samples per chunk when the kernel records the whole chunk (product lanes, meter
 #: models): the record of a chunk is N_REC × 8 B × this (≈ 25 MB)
 CHUNK_LANE_SAMPLES = 1 << 18
-#: samples per chunk of plain lanes (stepped and folded per sub-chunk, ``K.SUB_CHUNK``): the
+#: samples per chunk of plain lanes (stepped and folded per sub-chunk, ``K.SUB_CHUNK_LANE_SAMPLES``): the
 #: Python per chunk (input, cycling and ageing feeds) is paid 120 times a year at 1 s
 STEP_CHUNK = 1 << 18
 #: lane-samples of the plain lanes' SOC kept per chunk (8 B each: 16 MB; 16 lanes step
@@ -137,6 +137,12 @@ def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
     return hold, df
 
 
+def task_lanes(lanes: int) -> int:
+    """Lanes per task of a chunk of plain lanes: one lane alone, else a SIMD group
+    (:data:`~dcffr.kernels.replay_stats.TASK_LANES`; a short last group is fine)."""
+    return 1 if lanes == 1 else min(K.TASK_LANES, lanes)
+
+
 class ValueCounts:
     """A multiset of floats kept as its distinct values and their counts, fed chunk by chunk:
     exact mean, max and percentiles (numpy's default linear rule) in memory bounded by the
@@ -211,11 +217,11 @@ class _Stats:
             temperature_c: np.ndarray, record: np.ndarray | None = None,
             step: tuple | None = None, soc: np.ndarray | None = None) -> np.ndarray:
         """Fold one chunk (``held_s``: the sum of ``hold``) and feed the tally's cycling and
-        ageing, one task per lane on the pool's threads (a thread takes the next lane when
-        done: no lane waits for a slow thread's block). Either ``record`` (N_REC, lanes, >= n),
-        the kernel's record of the chunk, or ``step`` (:meth:`PrescribedLanes.lane_args` with
-        a sub-chunk record, every lane fast): each task steps its lane and folds it sub-chunk
-        by sub-chunk (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into
+        ageing, tasks on the pool's threads (a thread takes the next task when done: no task
+        waits for a slow thread's block). Either ``record`` (N_REC, lanes, >= n), the kernel's
+        record of the chunk (one task per lane), or ``step`` (:meth:`PrescribedLanes.lane_args`
+        with a sub-chunk record, every lane fast): each task steps its lanes
+        (:func:`task_lanes`: a SIMD group) and folds them sub-chunk by sub-chunk (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into
         ``soc`` (lanes, >= n). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean
         of the series' rows."""
         lanes, n = self.acc.shape[1], hold.size
@@ -229,17 +235,20 @@ class _Stats:
                 out)
         soc = record[O_SOC, :, :n] if step is None else soc[:, :n]
 
-        def lane(b):
+        def task(b0):
+            b1 = min(b0 + width, lanes)
             if step is None:
-                K.fold_chunk(b, b + 1, record, hold, *fold)
+                K.fold_chunk(b0, b1, record, hold, *fold)
             else:
-                K.step_fold_lanes(b, b + 1, *step, soc, *fold)
-            tally.add_cycling(soc, hold, temperature_c, range(b, b + 1))
-        if lanes == 1 or numba.get_num_threads() == 1:
-            for b in range(lanes):
-                lane(b)
+                K.step_fold_lanes(b0, b1, *step, soc, *fold)
+            tally.add_cycling(soc, hold, temperature_c, range(b0, b1))
+        width = 1 if step is None else task_lanes(lanes)
+        starts = range(0, lanes, width)
+        if len(starts) == 1 or numba.get_num_threads() == 1:
+            for b0 in starts:
+                task(b0)
         else:
-            list(pool().map(lane, range(lanes)))
+            list(pool().map(task, starts))
         for b in range(lanes):
             self.durations[b].add(dur[b, :count[b]])
         self.clock_s += held_s
@@ -370,7 +379,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
     abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
     if stepped:
-        record = np.empty((N_REC, lanes.lanes, min(K.SUB_CHUNK, chunk)))
+        record = np.empty((N_REC, lanes.lanes,
+                           min(K.SUB_CHUNK_LANE_SAMPLES // task_lanes(lanes.lanes), chunk)))
         soc = np.empty((lanes.lanes, chunk))
     else:
         record = soc = None
