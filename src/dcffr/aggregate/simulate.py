@@ -25,7 +25,14 @@ def run_packed(pb: PackedBatch, record: bool):
     nd = pb.dc.shape[1]
     n_rec = pb.n_steps // pb.record_every + 1
     n_sig = aggregate_kernel.N_GRID_SIG + nd * N_OUT
-    rec = np.full((n, n_rec, n_sig), np.nan) if record else np.zeros((1, 1, 1))
+    fused = fused_shape(pb.gov, pb.dc, pb.n_prof, pb.trip, pb.method)  # the common shape
+    one_lane = fused and n == 1
+    if not record:
+        rec = np.zeros((1, 1, 1))
+    elif one_lane:                             # writes every entry of its recording
+        rec = np.empty((n, n_rec, n_sig))
+    else:
+        rec = np.full((n, n_rec, n_sig), np.nan)
     mg = np.full((n, len(GRID_METRICS)), np.nan)
     md = np.full((n, nd, len(DC_METRICS)), np.nan)
     status = np.zeros(n, dtype=np.int64)
@@ -35,24 +42,24 @@ def run_packed(pb: PackedBatch, record: bool):
     run = aggregate_kernel.Run(float(pb.step_s), int(pb.n_steps), int(pb.method),
                                int(pb.record_every), bool(record), rocof_lag_steps(pb.step_s))
     outputs = aggregate_kernel.Outputs(rec, mg, md, status, fail_t)
-    products = aggregate_kernel.products_token(pb.dc)   # service code only if needed
-    fused = fused_shape(pb.gov, pb.dc, pb.n_prof, pb.trip, pb.method)  # the common shape
     # (the fused kernels take the inputs without their last field, the trip rows: fused_shape
     # admits no trip)
-    if fused and n == 1:                    # one run: one lane, its step in registers
+    if one_lane:                            # one run: one lane, its step in registers
         simulate_block_fused(0, aggregate_kernel.ONE_LANE, *inputs[:-1], *run, *outputs)
     elif fused and n <= aggregate_kernel.LANES:   # one block, no thread pool
         simulate_block_batch(0, aggregate_kernel.BLOCK_LANES, *inputs[:-1], *run, *outputs)
     elif fused:
         simulate_batch_fused(inputs, run, outputs)
-    elif n == 1:                            # one scenario: one lane
-        aggregate_kernel.simulate_block(0, aggregate_kernel.ONE_LANE, products, *inputs, *run,
-                                        *outputs)
-    elif n <= aggregate_kernel.LANES:     # one block: no thread pool (nor its compilation) needed
-        aggregate_kernel.simulate_block(0, aggregate_kernel.BLOCK_LANES, products, *inputs,
-                                        *run, *outputs)
     else:
-        aggregate_kernel.simulate_batch(products, inputs, run, outputs)
+        products = aggregate_kernel.products_token(pb.dc)   # service code only if needed
+        if n == 1:                          # one scenario: one lane
+            aggregate_kernel.simulate_block(0, aggregate_kernel.ONE_LANE, products, *inputs,
+                                            *run, *outputs)
+        elif n <= aggregate_kernel.LANES:   # one block: no thread pool (nor its compilation)
+            aggregate_kernel.simulate_block(0, aggregate_kernel.BLOCK_LANES, products, *inputs,
+                                            *run, *outputs)
+        else:
+            aggregate_kernel.simulate_batch(products, inputs, run, outputs)
     return rec, mg, md, status, fail_t
 
 
@@ -71,7 +78,10 @@ def simulate_packed(pb: PackedBatch, dc_names: tuple[tuple[str, ...], ...],
     n = pb.grid.shape[0]
     rec, mg, md, status, fail_t = run_packed(pb, record)
     signals: dict[str, np.ndarray] = {}
-    time_s = np.arange(pb.n_steps // pb.record_every + 1) * pb.step_s * pb.record_every
+    # (arange * step_s) * record_every, the product skipped when it is the identity (x * 1 = x)
+    time_s = np.arange(pb.n_steps // pb.record_every + 1, dtype=np.float64) * pb.step_s
+    if pb.record_every != 1:
+        time_s *= pb.record_every
     if record:
         single = all(len(names) <= 1 for names in dc_names)
         names = signal_names(dc_names[0], pb.dc.shape[1], single)

@@ -35,18 +35,17 @@ from numba import njit, prange
 
 from .aggregate import (BLOCK_LANES, LANES, GR_AGC_MAX, GR_AGC_MIN, GR_BASE, GR_F0, GR_N_GOV,
                         GR_T_EVENT, GV_PREF, GV_T1, GV_VMAX, GV_VMIN, N_GOV, N_GRID,
-                        N_GRID_SIG, WITHOUT_PRODUCTS, agc_rate, governor_rates,
-                        products_token, swing_rate)
+                        N_GRID_SIG, STRATEGY_PRODUCT, agc_rate, governor_rates, swing_rate)
 from .blocks import clip, flush_tiny, lane, set_lane
 from .borrowed import data_pointer
 from .common import FASTMATH, MAX_DEVIATION_PU, METHOD_RK4, STATUS_DIVERGED, STATUS_OK
 from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_F_MEAS,
                          O_P_COOL, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_DELAY_STEPS, P_MEAS0, P_P0,
-                         S_SLOT0, dc_initial_state, dc_limit_lane, dc_measured, dc_response)
+                         P_STRATEGY, S_SLOT0, dc_initial_state, dc_limit_lane, dc_measured,
+                         dc_response)
 from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
-                      grid_metrics_sample, grid_metrics_sample_at, write_lane_metrics,
-                      write_scenario_metrics)
+                      grid_metrics_sample_at, write_lane_metrics, write_scenario_metrics)
 from .work_queue import take_next
 
 #: states of a lane: omega, p_agc, valve, lead-lag, then the data center's S_* before its
@@ -58,20 +57,26 @@ STAGE_OUT = N_FUSED                           # first output entry of a _stage r
 _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
 
 
+#: packed data-center columns that are > 0 outside the common shape (a measurement delay, a
+#: meter's noise and resolution), and the ones that are != 0 (a meter other than the ideal
+#: one); a product controller is the strategy STRATEGY_PRODUCT (kernels.aggregate.products_token)
+_ABOVE_ZERO = np.array([P_DELAY_STEPS, P_MEAS0 + M_NOISE_HZ, P_MEAS0 + M_RESOLUTION_HZ])
+_NONZERO = np.array([P_MEAS0 + M_METHOD])
+
+
 def fused_shape(gov: np.ndarray, dc: np.ndarray, n_prof: np.ndarray, trip: np.ndarray,
                 method: int) -> bool:
     """True if a packed batch (rows of :class:`~.aggregate.Inputs`) has the shape of this
     kernel in every scenario: one governor group, one data-center slot without a product
     controller, a measurement delay, a meter other than the ideal one (kernels.measurement,
     central dispatch included) or a trip, no power profile, RK4."""
-    return (gov.shape[1] == 1 and dc.shape[1] == 1
-            and method == METHOD_RK4 and not np.any(n_prof > 0)
-            and not np.any(dc[..., P_DELAY_STEPS] > 0.0)
-            and not np.any(dc[..., P_MEAS0 + M_METHOD] != 0.0)
-            and not np.any(dc[..., P_MEAS0 + M_NOISE_HZ] > 0.0)
-            and not np.any(dc[..., P_MEAS0 + M_RESOLUTION_HZ] > 0.0)
-            and not np.any(trip[..., 0] != 0.0)
-            and products_token(dc) == WITHOUT_PRODUCTS)
+    if gov.shape[1] != 1 or dc.shape[1] != 1 or method != METHOD_RK4:
+        return False
+    # one test of the packed columns (eight np.any calls cost ~20 us, as much as the packing)
+    row = dc[:, 0]
+    return not ((n_prof > 0).any() or (row[:, _ABOVE_ZERO] > 0.0).any()
+                or (row[:, _NONZERO] != 0.0).any() or (trip[..., 0] != 0.0).any()
+                or (row[:, P_STRATEGY] == STRATEGY_PRODUCT).any())
 
 
 @njit(**_JIT)
@@ -157,14 +162,16 @@ def _limited_lane(n, gr, gv, go, pb, po, L, b):
 
 
 @njit(inline="always", **_JIT)
-def _finish_lane(x, s, n, o1, dist, gr, gv, pb, k, t, h, advance, lag, gm, dm, out, sig, alive,
-                 ftime, L, b):
-    """Lane b after its four stages: sample k (:func:`_sample_lane`); the RK4 result ``n``
-    limited and checked (:func:`_limited_lane`) and stored into ``x``. Returns the lane's
-    (alive, failure time): if ``advance``, a lane that turns non-finite or runs away dies at
-    t + h and its states are set to 0, as in :func:`~.aggregate.simulate_block`."""
+def _finish_lane(x, s, n, o1, dist, gr, gv, pb, ring_slot, past_lag, t, h, advance, lag, gm, dm,
+                 out, sig, alive, ftime, L, b):
+    """Lane b after its four stages: sample k (:func:`_sample_lane`; its RoCoF ring slot of
+    ``gm`` and whether k >= lag given, :func:`~.metrics.grid_metrics_sample_at`); the RK4
+    result ``n`` limited and checked (:func:`_limited_lane`) and stored into ``x``. Returns the
+    lane's (alive, failure time): if ``advance``, a lane that turns non-finite or runs away
+    dies at t + h and its states are set to 0, as in :func:`~.aggregate.simulate_block`."""
     _sample_lane(_stage_outputs(o1), s, dist, gr, pb, 0, out, 0, sig, 0, dm, b, t, h, L, b)
-    grid_metrics_sample(gm, b, L, k, t, sig[b], lane(gr, GR_F0, L, b), lag, h)
+    grid_metrics_sample_at(gm, b, L, gm, ring_slot, past_lag, t, sig[b], lane(gr, GR_F0, L, b),
+                           lag, h)
     m = _limited_lane(n, gr, gv, 0, pb, 0, L, b)
     fail = advance & alive & (not m[11])
     x[b] = 0.0 if fail else m[0]
@@ -197,7 +204,9 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
 
     With one lane, the lane-innermost rows of a block are the scenario's own rows: the
     parameters are used in place (``grid[i0]``, ``gov[i0, 0]``, ``dcp[i0, 0]``), and the
-    lane's liveness, failure time and disturbance are scalars."""
+    lane's liveness, failure time and disturbance are scalars. If ``record``, every entry of
+    the scenario's recording is written (NaN after a divergence and without a data center):
+    ``rec`` needs no NaN fill before the call."""
     L = len(lanes)                             # 1: the rows below are the lane's entries
     gsz = G_HEADER + rocof_lag
     n_stp = step_t.shape[1]
@@ -220,13 +229,14 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     with_dc = n_dc[i0] > 0
     h = step_s
     to_record = 0                              # samples until the next recorded one
+    r = 0                                      # its row of the recording
+    ring = 0                                   # k % rocof_lag, counted (no division per step)
     for k in range(n_steps + 1):
         t = k * h
         dist = 0.0                             # step events act from the step at their time
         for j in range(n_stp):
             size = step_mw[i0, j]
             dist += size if t >= step_t[i0, j] - 1e-9 else 0.0
-        was_alive = alive
         # sample k and, if k < n_steps, the RK4 step to k + 1: the four stages a loop over one
         # inlined right-hand side (a quarter of the model to compile; four copies ran 0.66 ms
         # instead of 1.0 ms but compiled 31 s instead of 15 s, docs/kernels.md), the update
@@ -247,21 +257,23 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
         alive, ftime = _finish_lane(
             xp, s, _add_scaled(s, h / 6.0, k_sum), k1, dist, data_pointer(gr_row),
-            data_pointer(gv_row), data_pointer(pb_row), k, t, h, k < n_steps, rocof_lag,
+            data_pointer(gv_row), data_pointer(pb_row), np.uint64(G_HEADER + ring),
+            k >= rocof_lag, t, h, k < n_steps, rocof_lag,
             data_pointer(gm), data_pointer(dm), data_pointer(out), data_pointer(sig), alive,
             ftime, L, 0)
-        if record and to_record == 0:          # recording: the lane live at sample k
-            to_record = record_every
-            if was_alive:
-                r = k // record_every
-                for j in range(N_GRID_SIG):
-                    rec[i0, r, j] = sig[j]
-                if with_dc:
-                    for j in range(N_OUT):
-                        rec[i0, r, N_GRID_SIG + j] = out[j]
+        ring = ring + 1 if ring + 1 < rocof_lag else 0
+        if record and to_record == 0:          # recording (the lane is live at sample k: the
+            to_record = record_every           # loop ends after the step it dies in)
+            for j in range(N_GRID_SIG):
+                rec[i0, r, j] = sig[j]
+            for j in range(N_OUT):
+                rec[i0, r, N_GRID_SIG + j] = out[j] if with_dc else np.nan
+            r += 1
         to_record -= 1
         if not alive:
             break
+    if record:                                 # the samples after a divergence
+        rec[i0, r:] = np.nan
     status[i0] = STATUS_OK if alive else STATUS_DIVERGED
     fail_time[i0] = ftime
     # one lane: the accumulators are the scenario's own slots (no copy, metrics.write_lane_metrics)
