@@ -31,7 +31,10 @@ general kernel to rounding.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .aggregate import (BLOCK_LANES, LANES, GR_AGC_MAX, GR_AGC_MIN, GR_BASE, GR_F0, GR_N_GOV,
                         GR_T_EVENT, GV_PREF, GV_T1, GV_VMAX, GV_VMIN, N_GOV, N_GRID,
@@ -41,8 +44,8 @@ from .borrowed import data_pointer
 from .common import FASTMATH, MAX_DEVIATION_PU, METHOD_RK4, STATUS_DIVERGED, STATUS_OK
 from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_F_MEAS,
                          O_P_COOL, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_DELAY_STEPS, P_MEAS0, P_P0,
-                         P_STRATEGY, S_SLOT0, dc_initial_state, dc_limit_lane, dc_measured,
-                         dc_response)
+                         P_SLOT0, P_STRATEGY, S_SLOT0, dc_initial_state, dc_limit_lane,
+                         dc_measured, dc_response)
 from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
                       grid_metrics_sample_at, write_lane_metrics, write_scenario_metrics)
@@ -162,30 +165,41 @@ def _limited_lane(n, gr, gv, go, pb, po, L, b):
 
 
 @njit(inline="always", **_JIT)
-def _finish_lane(x, s, n, o1, dist, gr, gv, pb, ring_slot, past_lag, t, h, advance, lag, gm, dm,
-                 out, sig, alive, ftime, L, b):
+def _finish_lane(s, n, o1, dist, gr, gv, pb, ring_slot, past_lag, t, h, lag, gm, dm, out, sig,
+                 L, b):
     """Lane b after its four stages: sample k (:func:`_sample_lane`; its RoCoF ring slot of
-    ``gm`` and whether k >= lag given, :func:`~.metrics.grid_metrics_sample_at`); the RK4
-    result ``n`` limited and checked (:func:`_limited_lane`) and stored into ``x``. Returns the
-    lane's (alive, failure time): if ``advance``, a lane that turns non-finite or runs away
-    dies at t + h and its states are set to 0, as in :func:`~.aggregate.simulate_block`."""
+    ``gm`` and whether k >= lag given, :func:`~.metrics.grid_metrics_sample_at`), then the RK4
+    result ``n`` limited and checked (:func:`_limited_lane`: the N_FUSED states and whether
+    they are finite and not running away)."""
     _sample_lane(_stage_outputs(o1), s, dist, gr, pb, 0, out, 0, sig, 0, dm, b, t, h, L, b)
     grid_metrics_sample_at(gm, b, L, gm, ring_slot, past_lag, t, sig[b], lane(gr, GR_F0, L, b),
                            lag, h)
-    m = _limited_lane(n, gr, gv, 0, pb, 0, L, b)
-    fail = advance & alive & (not m[11])
-    x[b] = 0.0 if fail else m[0]
-    x[L + b] = 0.0 if fail else m[1]
-    x[2 * L + b] = 0.0 if fail else m[2]
-    x[3 * L + b] = 0.0 if fail else m[3]
-    x[4 * L + b] = 0.0 if fail else m[4]
-    x[5 * L + b] = 0.0 if fail else m[5]
-    x[6 * L + b] = 0.0 if fail else m[6]
-    x[7 * L + b] = 0.0 if fail else m[7]
-    x[8 * L + b] = 0.0 if fail else m[8]
-    x[9 * L + b] = 0.0 if fail else m[9]
-    x[10 * L + b] = 0.0 if fail else m[10]
-    return alive & (not fail), (t + h if fail else ftime)
+    return _limited_lane(n, gr, gv, 0, pb, 0, L, b)
+
+
+@intrinsic
+def _stack_copy(typingctx, row, n):
+    """A copy of the first ``n`` (a literal) entries of the contiguous row ``row`` on the
+    stack, as a pointer (index it as the row). The one-lane loop reads its parameters from
+    such copies: LLVM knows that no store of the loop (states, outputs, metric accumulators,
+    recording) writes to a stack object whose address is not passed on, so it loads each
+    parameter once before the loop instead of once per step (it cannot prove that for the
+    caller's arrays)."""
+    if not (isinstance(row, types.Array) and row.ndim == 1 and row.layout == "C"
+            and isinstance(n, types.IntegerLiteral)):
+        return None
+    size = n.literal_value
+    sig = types.CPointer(row.dtype)(row, n)
+
+    def codegen(context, builder, signature, args):
+        src = context.make_array(row)(context, builder, args[0]).data
+        dst = cgutils.alloca_once(builder, context.get_value_type(row.dtype), size=size)
+        for j in range(size):
+            at = ir.Constant(ir.IntType(64), j)
+            builder.store(builder.load(builder.gep(src, [at])), builder.gep(dst, [at]))
+        return dst
+
+    return sig, codegen
 
 
 @njit(inline="always", **_JIT)
@@ -224,6 +238,10 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     dc_initial_state(x, DC_ROW, pb_row, 0, L, 0)
     dc_metrics_reset(dm[0], 0, L, gr_row[GR_T_EVENT])
     grid_metrics_reset(gm, 0, L, gr_row[GR_T_EVENT])
+    s = _load_lane(x, L, 0)                    # the states, carried in registers
+    grp = _stack_copy(gr_row, N_GRID)          # the parameters (see _stack_copy)
+    gvp = _stack_copy(gv_row, N_GOV)
+    pbp = _stack_copy(pb_row, P_SLOT0)         # without the service slots (no product)
     alive = True
     ftime = np.nan
     with_dc = n_dc[i0] > 0
@@ -243,24 +261,24 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
         # s + h/6 (k1 + 2 k2 + 2 k3 + k4) summed in that order. The arrays are used through
         # their data pointers: no reference counts in the inlined code (see data_pointer);
         # the arrays themselves stay alive through the loop.
-        xp = data_pointer(x)
-        s = _load_lane(xp, L, 0)
         k_sum = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         k_stage = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                    0.0, 0.0, 0.0, 0.0, 0.0, 0.0)    # a _stage result; stage 1 is at s + 0 = s
         k1 = k_stage
         for st in range(4):
             a = 0.5 * h if st < 3 else h
-            k_stage = _stage(_add_scaled(s, a, k_stage), dist, data_pointer(gr_row),
-                             data_pointer(gv_row), 0, data_pointer(pb_row), 0, L, 0)
+            k_stage = _stage(_add_scaled(s, a, k_stage), dist, grp, gvp, 0, pbp, 0, L, 0)
             k1 = k_stage if st == 0 else k1
             k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
-        alive, ftime = _finish_lane(
-            xp, s, _add_scaled(s, h / 6.0, k_sum), k1, dist, data_pointer(gr_row),
-            data_pointer(gv_row), data_pointer(pb_row), np.uint64(G_HEADER + ring),
-            k >= rocof_lag, t, h, k < n_steps, rocof_lag,
-            data_pointer(gm), data_pointer(dm), data_pointer(out), data_pointer(sig), alive,
-            ftime, L, 0)
+        m = _finish_lane(s, _add_scaled(s, h / 6.0, k_sum), k1, dist, grp, gvp, pbp,
+                         np.uint64(G_HEADER + ring),
+                         k >= rocof_lag, t, h, rocof_lag, data_pointer(gm), data_pointer(dm),
+                         data_pointer(out), data_pointer(sig), L, 0)
+        # a lane that turns non-finite or runs away in a step dies at its end (the general
+        # kernel also sets its states to 0: here the loop ends after this sample instead)
+        alive = (k == n_steps) | m[11]
+        ftime = ftime if alive else t + h
+        s = (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10])
         ring = ring + 1 if ring + 1 < rocof_lag else 0
         if record and to_record == 0:          # recording (the lane is live at sample k: the
             to_record = record_every           # loop ends after the step it dies in)
