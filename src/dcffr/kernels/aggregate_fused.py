@@ -31,7 +31,6 @@ general kernel to rounding.
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir
 from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
@@ -44,8 +43,8 @@ from .borrowed import data_pointer
 from .common import FASTMATH, MAX_DEVIATION_PU, METHOD_RK4, STATUS_DIVERGED, STATUS_OK
 from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_F_MEAS,
                          O_P_COOL, O_P_DC, O_P_IT, O_P_UPS, O_SOC, P_DELAY_STEPS, P_MEAS0, P_P0,
-                         P_SLOT0, P_STRATEGY, S_SLOT0, dc_initial_state, dc_limit_lane,
-                         dc_measured, dc_response)
+                         P_STRATEGY, S_SLOT0, dc_initial_state, dc_limit_lane, dc_measured,
+                         dc_response)
 from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
                       grid_metrics_sample_at, write_lane_metrics, write_scenario_metrics)
@@ -195,7 +194,7 @@ def _stack_copy(typingctx, row, n):
         src = context.make_array(row)(context, builder, args[0]).data
         dst = cgutils.alloca_once(builder, context.get_value_type(row.dtype), size=size)
         for j in range(size):
-            at = ir.Constant(ir.IntType(64), j)
+            at = context.get_constant(types.intp, j)
             builder.store(builder.load(builder.gep(src, [at])), builder.gep(dst, [at]))
         return dst
 
@@ -217,7 +216,8 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     batch of :func:`fused_shape`, as one lane (``lanes`` is :data:`~.aggregate.ONE_LANE`).
 
     With one lane, the lane-innermost rows of a block are the scenario's own rows: the
-    parameters are used in place (``grid[i0]``, ``gov[i0, 0]``, ``dcp[i0, 0]``), and the
+    parameters are read from stack copies of ``grid[i0]``, ``gov[i0, 0]`` and ``dcp[i0, 0]``
+    (:func:`_stack_copy`), the states are carried in registers from step to step, and the
     lane's liveness, failure time and disturbance are scalars. If ``record``, every entry of
     the scenario's recording is written (NaN after a divergence and without a data center):
     ``rec`` needs no NaN fill before the call."""
@@ -241,7 +241,7 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     s = _load_lane(x, L, 0)                    # the states, carried in registers
     grp = _stack_copy(gr_row, N_GRID)          # the parameters (see _stack_copy)
     gvp = _stack_copy(gv_row, N_GOV)
-    pbp = _stack_copy(pb_row, P_SLOT0)         # without the service slots (no product)
+    pbp = _stack_copy(pb_row, N_PARAMS)
     alive = True
     ftime = np.nan
     with_dc = n_dc[i0] > 0
@@ -256,8 +256,8 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             size = step_mw[i0, j]
             dist += size if t >= step_t[i0, j] - 1e-9 else 0.0
         # sample k and, if k < n_steps, the RK4 step to k + 1: the four stages a loop over one
-        # inlined right-hand side (a quarter of the model to compile; four copies ran 0.66 ms
-        # instead of 1.0 ms but compiled 31 s instead of 15 s, docs/kernels.md), the update
+        # inlined right-hand side (a quarter of the model to compile; four copies ran 7 %
+        # faster but compile four copies of the model, docs/kernels.md), the update
         # s + h/6 (k1 + 2 k2 + 2 k3 + k4) summed in that order. The arrays are used through
         # their data pointers: no reference counts in the inlined code (see data_pointer);
         # the arrays themselves stay alive through the loop.
@@ -271,9 +271,9 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             k1 = k_stage if st == 0 else k1
             k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
         m = _finish_lane(s, _add_scaled(s, h / 6.0, k_sum), k1, dist, grp, gvp, pbp,
-                         np.uint64(G_HEADER + ring),
-                         k >= rocof_lag, t, h, rocof_lag, data_pointer(gm), data_pointer(dm),
-                         data_pointer(out), data_pointer(sig), L, 0)
+                         np.uint64(G_HEADER + ring), k >= rocof_lag, t, h, rocof_lag,
+                         data_pointer(gm), data_pointer(dm), data_pointer(out),
+                         data_pointer(sig), L, 0)
         # a lane that turns non-finite or runs away in a step dies at its end (the general
         # kernel also sets its states to 0: here the loop ends after this sample instead)
         alive = (k == n_steps) | m[11]
