@@ -288,7 +288,7 @@ N_P_ROWS = P_DC + N_PARAMS
 W_X = N_P_ROWS                                # DC_ROW + N_STATES states (N_FUSED in use)
 W_K = W_X + DC_ROW + N_STATES                 # N_FUSED derivatives of the last stage
 W_KSUM = W_K + N_FUSED                        # N_FUSED: k1 + 2 k2 + 2 k3 + k4 so far
-W_O1 = W_KSUM + N_FUSED                       # the stage-1 outputs (a _stage result's tail)
+W_O1 = W_KSUM + N_FUSED                       # a stage's outputs (a _stage result's tail)
 N_STAGE_OUT = 10
 W_OUT = W_O1 + N_STAGE_OUT                    # N_OUT data-center outputs of the sample
 W_SIG = W_OUT + N_OUT                         # N_GRID_SIG grid signals of the sample
@@ -330,10 +330,9 @@ def _stage_lanes(P, W, st, h, L):
     """RK4 stage ``st`` (0..3) of all lanes of the block buffer W: the right-hand side at
     x + a k_{st-1} (a = h/2, h/2, h; the W_K rows are 0 at stage 0), its derivatives into the
     W_K rows and, with weight 1, 2, 2, 1, into the running sum of the W_KSUM rows (0 at stage
-    0), stage 0's outputs into the W_O1 rows -- the arithmetic of the one-lane step. One
-    inlined copy of the model serves the four stages; the lane loop is branch-free (the stage
-    only picks constants outside it, and the W_O1 rows are a select of loaded values)."""
-    first = st == 0
+    0), its outputs into the W_O1 rows (the caller samples them after stage 0) -- the
+    arithmetic of the one-lane step. One inlined copy of the model serves the four stages;
+    the lane loop is branch-free (the stage only picks constants outside it)."""
     a = h if st == 3 else 0.5 * h
     w = 1.0 if (st == 0) | (st == 3) else 2.0
     for b in range(L):
@@ -341,18 +340,7 @@ def _stage_lanes(P, W, st, h, L):
         r = _stage(s, lane(W, W_DIST, L, b), P, P, P_GOV, P, P_DC, L, b)
         _store_rows(W, W_K, L, b, r)
         _store_rows(W, W_KSUM, L, b, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r))
-        o_new = _stage_outputs(r)
-        o_old = _load_outputs(W, W_O1, L, b)
-        _store_outputs(W, W_O1, L, b, (o_new[0] if first else o_old[0],
-                                       o_new[1] if first else o_old[1],
-                                       o_new[2] if first else o_old[2],
-                                       o_new[3] if first else o_old[3],
-                                       o_new[4] if first else o_old[4],
-                                       o_new[5] if first else o_old[5],
-                                       o_new[6] if first else o_old[6],
-                                       o_new[7] if first else o_old[7],
-                                       o_new[8] if first else o_old[8],
-                                       o_new[9] if first else o_old[9]))
+        _store_outputs(W, W_O1, L, b, _stage_outputs(r))
 
 
 @njit(**_JIT)
@@ -380,8 +368,9 @@ def _store_outputs(W, r, L, b, o):
 
 @njit(inline="always", **_JIT)
 def _sample_lanes(P, W, t, h, L):
-    """All lanes of the block after the four stages of the step from time t: the sample at t
-    into the W_OUT/W_SIG rows and the data-center metric rows (:func:`_sample_lane`)."""
+    """All lanes of the block after the first stage of the step from time t (its outputs in
+    the W_O1 rows): the sample at t into the W_OUT/W_SIG rows and the data-center metric rows
+    (:func:`_sample_lane`)."""
     for b in range(L):
         _sample_lane(_load_outputs(W, W_O1, L, b), _load_rows(W, W_X, L, b),
                      lane(W, W_DIST, L, b), P, P, P_DC, W, W_OUT, W, W_SIG, W, W_DM * L + b, t, h,
@@ -482,7 +471,8 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             was_alive[b] = W[W_ALIVE * L + b] > 0.0
         for st in range(4):
             _stage_lanes(P, W, st, h, L)
-        _sample_lanes(P, W, t, h, L)
+            if st == 0:                         # the sample at t: stage 1's outputs, before
+                _sample_lanes(P, W, t, h, L)    # stages 2-4 overwrite them (no select)
         _end_step_lanes(P, W, t, h, k < n_steps, L)
         ring = (k % rocof_lag) * L              # the ring row of this sample, outside the loop
         past_lag = k >= rocof_lag

@@ -374,7 +374,7 @@ def dc_response(df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, request, re
     Returns the derivatives (fast and scheduled reduction, cooling, UPS [MW/s], battery
     energy, backlog [MWh/s]) and the outputs (grid draw, IT, cooling, UPS power [MW], SOC,
     command [MW], active (1/0), deferred IT power [MW]). Branch-free (selects), so that a lane
-    loop around it vectorises.
+    loop around it vectorises. ``with_products`` False: no lane has the product strategy.
     """
     strategy = lane(p, po + P_STRATEGY, L, b)
     db = lane(p, po + P_DEADBAND, L, b)
@@ -382,7 +382,9 @@ def dc_response(df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, request, re
     it0 = lane(p, po + P_IT0, L, b)
     curtail = lane(p, po + P_CURTAIL, L, b)
     inv_taper = lane(p, po + P_INV_TAPER, L, b)
-    product = strategy == 3.0
+    # a caller without products (with_products a literal False) has no lane of the product
+    # strategy: the product code below is compiled out (one select fewer per use)
+    product = with_products & (strategy == 3.0)
     product_active = required | (abs(request) > PRODUCT_IDLE_MW)
 
     # deadband (Fig. 4): e is the deviation the droop acts on
