@@ -326,20 +326,35 @@ def _store_rows(W, r, L, b, v):
 
 
 @njit(inline="always", **_JIT)
+def _first_or(first, u, v):
+    """The N_FUSED entries of u if ``first``, else of v (selects)."""
+    return (u[0] if first else v[0], u[1] if first else v[1], u[2] if first else v[2],
+            u[3] if first else v[3], u[4] if first else v[4], u[5] if first else v[5],
+            u[6] if first else v[6], u[7] if first else v[7], u[8] if first else v[8],
+            u[9] if first else v[9], u[10] if first else v[10])
+
+
+@njit(inline="always", **_JIT)
 def _stage_lanes(P, W, st, h, L):
-    """RK4 stage ``st`` (0..3) of all lanes of the block buffer W: the right-hand side at
-    x + a k_{st-1} (a = h/2, h/2, h; the W_K rows are 0 at stage 0), its derivatives into the
-    W_K rows and, with weight 1, 2, 2, 1, into the running sum of the W_KSUM rows (0 at stage
-    0), its outputs into the W_O1 rows (the caller samples them after stage 0) -- the
-    arithmetic of the one-lane step. One inlined copy of the model serves the four stages;
-    the lane loop is branch-free (the stage only picks constants outside it)."""
+    """RK4 stage ``st`` (0..3) of all lanes of the block buffer W: the right-hand side at x
+    (stage 0) or x + a k_{st-1} (a = h/2, h/2, h), its derivatives into the W_K rows and
+    into the running sum of the W_KSUM rows (k1 at stage 0, then + 2 k2, + 2 k3, + k4), its
+    outputs into the W_O1 rows (the caller samples them after stage 0) -- the arithmetic of
+    the one-lane step, whose stage 1 adds h/2 * 0 and 0 + k1: selects of values here, so the
+    W_K and W_KSUM rows need no reset after a step. One inlined copy of the model serves the
+    four stages (a second copy for stage 1 alone was faster but not bit-identical: LLVM's
+    fast-math reassociation compiles the two copies differently, docs/kernels.md); the lane
+    loop is branch-free (the stage only picks constants outside it)."""
+    first = st == 0
     a = h if st == 3 else 0.5 * h
-    w = 1.0 if (st == 0) | (st == 3) else 2.0
+    w = 1.0 if st == 3 else 2.0
     for b in range(L):
-        s = _add_scaled(_load_rows(W, W_X, L, b), a, _load_rows(W, W_K, L, b))
+        x = _load_rows(W, W_X, L, b)
+        s = _first_or(first, x, _add_scaled(x, a, _load_rows(W, W_K, L, b)))
         r = _stage(s, lane(W, W_DIST, L, b), P, P, P_GOV, P, P_DC, L, b)
         _store_rows(W, W_K, L, b, r)
-        _store_rows(W, W_KSUM, L, b, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r))
+        _store_rows(W, W_KSUM, L, b,
+                    _first_or(first, r, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r)))
         _store_outputs(W, W_O1, L, b, _stage_outputs(r))
 
 
@@ -382,19 +397,16 @@ def _end_step_lanes(P, W, t, h, advance, L):
     """All lanes of the block at the end of the step from time t: the RK4 result limited and
     checked (:func:`_limited_lane`) into the W_X rows (if ``advance``, a lane that turns
     non-finite or runs away gets W_ALIVE 0, its failure time in W_FTIME and its states set to
-    0) and the W_K and W_KSUM rows reset to 0.
+    0).
 
     A function of its own, not inlined: inlined into the block's step loop, this loop was
     left scalar (LLVM: "value that could not be identified as reduction is used outside the
     loop"); compiled alone it is vectorised (docs/kernels.md)."""
     h6 = h / 6.0
-    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for b in range(L):
         s = _load_rows(W, W_X, L, b)
         m = _limited_lane(_add_scaled(s, h6, _load_rows(W, W_KSUM, L, b)), P, P, P_GOV, P,
                           P_DC, L, b)
-        _store_rows(W, W_K, L, b, zero)             # the next step starts from 0
-        _store_rows(W, W_KSUM, L, b, zero)
         alive = lane(W, W_ALIVE, L, b) > 0.0
         fail = advance & alive & (not m[11])
         ftime = lane(W, W_FTIME, L, b)
