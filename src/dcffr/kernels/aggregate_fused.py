@@ -12,8 +12,8 @@ run-time value). Here the shape is known, and a lane's stage is one inlined righ
   limits after the step, the divergence check and the metrics of the sample;
 * a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, on
   numba's threads by :func:`simulate_batch_fused`): per step, the four stages are a loop
-  over one lane loop each, then two lane loops for the sample and the end of the step and
-  one for the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
+  over one lane loop each, with the sample's lane loop after the first, then two lane loops
+  for the end of the step and the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
   the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters and
   work rows are one flat buffer with compile-time row offsets, its grid metric accumulators
   and their RoCoF ring two more, all used through their data pointers
@@ -428,8 +428,9 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     :func:`fused_shape`): the block's parameters (rows P_*) and its states, stage
     derivatives, outputs and data-center metric accumulators (rows W_*) in one buffer, its
     grid metric accumulators in G (metrics.G_*) and their RoCoF ring in R; the four RK4
-    stages a loop over one lane loop each (:func:`_stage_lanes`), then the sample
-    (:func:`_sample_lanes`), the step's end (:func:`_end_step_lanes`) and the grid metrics.
+    stages a loop over one lane loop each (:func:`_stage_lanes`; the sample,
+    :func:`_sample_lanes`, after the first), then the step's end (:func:`_end_step_lanes`)
+    and the grid metrics.
 
     Not inlined into the parallel loop of :func:`simulate_batch_fused`: the same compiled body
     serves a block of up to 16 scenarios and every block of a batch, and numba's parfor
