@@ -12,8 +12,8 @@ run-time value). Here the shape is known, and a lane's stage is one inlined righ
   limits after the step, the divergence check and the metrics of the sample;
 * a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, on
   numba's threads by :func:`simulate_batch_fused`): per step, the four stages are a loop
-  over one lane loop each, then two lane loops for the sample and the end of the step and
-  one for the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
+  over one lane loop each, with the sample's lane loop after the first, then two lane loops
+  for the end of the step and the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
   the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters and
   work rows are one flat buffer with compile-time row offsets, its grid metric accumulators
   and their RoCoF ring two more, all used through their data pointers
@@ -318,7 +318,7 @@ N_P_ROWS = P_DC + N_PARAMS
 W_X = N_P_ROWS                                # DC_ROW + N_STATES states (N_FUSED in use)
 W_K = W_X + DC_ROW + N_STATES                 # N_FUSED derivatives of the last stage
 W_KSUM = W_K + N_FUSED                        # N_FUSED: k1 + 2 k2 + 2 k3 + k4 so far
-W_O1 = W_KSUM + N_FUSED                       # the stage-1 outputs (a _stage result's tail)
+W_O1 = W_KSUM + N_FUSED                       # a stage's outputs (a _stage result's tail)
 N_STAGE_OUT = 10
 W_OUT = W_O1 + N_STAGE_OUT                    # N_OUT data-center outputs of the sample
 W_SIG = W_OUT + N_OUT                         # N_GRID_SIG grid signals of the sample
@@ -356,33 +356,36 @@ def _store_rows(W, r, L, b, v):
 
 
 @njit(inline="always", **_JIT)
+def _first_or(first, u, v):
+    """The N_FUSED entries of u if ``first``, else of v (selects)."""
+    return (u[0] if first else v[0], u[1] if first else v[1], u[2] if first else v[2],
+            u[3] if first else v[3], u[4] if first else v[4], u[5] if first else v[5],
+            u[6] if first else v[6], u[7] if first else v[7], u[8] if first else v[8],
+            u[9] if first else v[9], u[10] if first else v[10])
+
+
+@njit(inline="always", **_JIT)
 def _stage_lanes(P, W, st, h, L):
-    """RK4 stage ``st`` (0..3) of all lanes of the block buffer W: the right-hand side at
-    x + a k_{st-1} (a = h/2, h/2, h; the W_K rows are 0 at stage 0), its derivatives into the
-    W_K rows and, with weight 1, 2, 2, 1, into the running sum of the W_KSUM rows (0 at stage
-    0), stage 0's outputs into the W_O1 rows -- the arithmetic of the one-lane step. One
-    inlined copy of the model serves the four stages; the lane loop is branch-free (the stage
-    only picks constants outside it, and the W_O1 rows are a select of loaded values)."""
+    """RK4 stage ``st`` (0..3) of all lanes of the block buffer W: the right-hand side at x
+    (stage 0) or x + a k_{st-1} (a = h/2, h/2, h), its derivatives into the W_K rows and
+    into the running sum of the W_KSUM rows (k1 at stage 0, then + 2 k2, + 2 k3, + k4), its
+    outputs into the W_O1 rows (the caller samples them after stage 0) -- the arithmetic of
+    the one-lane step, whose stage 1 adds h/2 * 0 and 0 + k1: selects of values here, so the
+    W_K and W_KSUM rows need no reset after a step. One inlined copy of the model serves the
+    four stages (a second copy for stage 1 alone was faster but not bit-identical: LLVM's
+    fast-math reassociation compiles the two copies differently, docs/kernels.md); the lane
+    loop is branch-free (the stage only picks constants outside it)."""
     first = st == 0
     a = h if st == 3 else 0.5 * h
-    w = 1.0 if (st == 0) | (st == 3) else 2.0
+    w = 1.0 if st == 3 else 2.0
     for b in range(L):
-        s = _add_scaled(_load_rows(W, W_X, L, b), a, _load_rows(W, W_K, L, b))
+        x = _load_rows(W, W_X, L, b)
+        s = _first_or(first, x, _add_scaled(x, a, _load_rows(W, W_K, L, b)))
         r = _stage(s, lane(W, W_DIST, L, b), P, P, P_GOV, P, P_DC, L, b)
         _store_rows(W, W_K, L, b, r)
-        _store_rows(W, W_KSUM, L, b, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r))
-        o_new = _stage_outputs(r)
-        o_old = _load_outputs(W, W_O1, L, b)
-        _store_outputs(W, W_O1, L, b, (o_new[0] if first else o_old[0],
-                                       o_new[1] if first else o_old[1],
-                                       o_new[2] if first else o_old[2],
-                                       o_new[3] if first else o_old[3],
-                                       o_new[4] if first else o_old[4],
-                                       o_new[5] if first else o_old[5],
-                                       o_new[6] if first else o_old[6],
-                                       o_new[7] if first else o_old[7],
-                                       o_new[8] if first else o_old[8],
-                                       o_new[9] if first else o_old[9]))
+        _store_rows(W, W_KSUM, L, b,
+                    _first_or(first, r, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r)))
+        _store_outputs(W, W_O1, L, b, _stage_outputs(r))
 
 
 @njit(**_JIT)
@@ -410,8 +413,9 @@ def _store_outputs(W, r, L, b, o):
 
 @njit(inline="always", **_JIT)
 def _sample_lanes(P, W, t, h, L):
-    """All lanes of the block after the four stages of the step from time t: the sample at t
-    into the W_OUT/W_SIG rows and the data-center metric rows (:func:`_sample_lane`)."""
+    """All lanes of the block after the first stage of the step from time t (its outputs in
+    the W_O1 rows): the sample at t into the W_OUT/W_SIG rows and the data-center metric rows
+    (:func:`_sample_lane`)."""
     for b in range(L):
         _sample_lane(_load_outputs(W, W_O1, L, b), _load_rows(W, W_X, L, b),
                      lane(W, W_DIST, L, b), P, P, P_DC, W, W_OUT, W, W_SIG, W, W_DM * L + b, t, h,
@@ -423,19 +427,16 @@ def _end_step_lanes(P, W, t, h, advance, L):
     """All lanes of the block at the end of the step from time t: the RK4 result limited and
     checked (:func:`_limited_lane`) into the W_X rows (if ``advance``, a lane that turns
     non-finite or runs away gets W_ALIVE 0, its failure time in W_FTIME and its states set to
-    0) and the W_K and W_KSUM rows reset to 0.
+    0).
 
     A function of its own, not inlined: inlined into the block's step loop, this loop was
     left scalar (LLVM: "value that could not be identified as reduction is used outside the
     loop"); compiled alone it is vectorised (docs/kernels.md)."""
     h6 = h / 6.0
-    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for b in range(L):
         s = _load_rows(W, W_X, L, b)
         m = _limited_lane(_add_scaled(s, h6, _load_rows(W, W_KSUM, L, b)), P, P, P_GOV, P,
                           P_DC, L, b)
-        _store_rows(W, W_K, L, b, zero)             # the next step starts from 0
-        _store_rows(W, W_KSUM, L, b, zero)
         alive = lane(W, W_ALIVE, L, b) > 0.0
         fail = advance & alive & (not m[11])
         ftime = lane(W, W_FTIME, L, b)
@@ -457,8 +458,9 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     :func:`fused_shape`): the block's parameters (rows P_*) and its states, stage
     derivatives, outputs and data-center metric accumulators (rows W_*) in one buffer, its
     grid metric accumulators in G (metrics.G_*) and their RoCoF ring in R; the four RK4
-    stages a loop over one lane loop each (:func:`_stage_lanes`), then the sample
-    (:func:`_sample_lanes`), the step's end (:func:`_end_step_lanes`) and the grid metrics.
+    stages a loop over one lane loop each (:func:`_stage_lanes`; the sample,
+    :func:`_sample_lanes`, after the first), then the step's end (:func:`_end_step_lanes`)
+    and the grid metrics.
 
     Not inlined into the parallel loop of :func:`simulate_batch_fused`: the same compiled body
     serves a block of up to 16 scenarios and every block of a batch, and numba's parfor
@@ -512,7 +514,8 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             was_alive[b] = W[W_ALIVE * L + b] > 0.0
         for st in range(4):
             _stage_lanes(P, W, st, h, L)
-        _sample_lanes(P, W, t, h, L)
+            if st == 0:                         # the sample at t: stage 1's outputs, before
+                _sample_lanes(P, W, t, h, L)    # stages 2-4 overwrite them (no select)
         _end_step_lanes(P, W, t, h, k < n_steps, L)
         ring = (k % rocof_lag) * L              # the ring row of this sample, outside the loop
         past_lag = k >= rocof_lag
