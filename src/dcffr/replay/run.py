@@ -110,23 +110,12 @@ class ReplayResult:
 def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Samples a..b-1: how long each is held [s] (0 for the last sample and, with gaps
-    skipped, the last sample before each gap) and the deviation held over it [Hz]."""
-    t, f = rec.time_s, rec.frequency_hz
-    end = min(b + 1, rec.samples)
-    n_next = end - a - 1                       # samples with a successor in the recording
-    hold = np.empty(b - a)
-    np.subtract(t[a + 1:end], t[a:end - 1], out=hold[:n_next])
-    hold[n_next:] = 0.0
-    df = f[a:b] - rec.nominal_hz
-    # the gaps starting in a..b-1 (gap_index is sorted): no pass over the chunk for them
-    gaps = rec.gap_index[np.searchsorted(rec.gap_index, a):np.searchsorted(rec.gap_index, b)] - a
-    if interpolation == "linear":
-        mean = 0.5 * (f[a:a + n_next] + f[a + 1:end]) - rec.nominal_hz
-        mean[gaps[gaps < n_next]] = df[gaps[gaps < n_next]]
-        df[:n_next] = mean
-    if rec.gap_policy == "skip":
-        hold[gaps] = 0.0
-    return hold, df
+    skipped, the last sample before each gap) and the deviation held over it [Hz]
+    (one compiled pass, :func:`dcffr.kernels.replay_input.hold_and_deviation`)."""
+    from ..kernels.replay_input import hold_and_deviation
+
+    return hold_and_deviation(rec.time_s, rec.frequency_hz, rec.nominal_hz, rec.gap_index, a, b,
+                              interpolation == "linear", rec.gap_policy == "skip")
 
 
 class ValueCounts:
