@@ -513,14 +513,31 @@ def dc_eval(x, xo, p, po, df_raw_hz, ro, df_held_hz, ho, dx, out, oo, lanes):
 
 
 @njit(**_JIT)
+def battery_window(p, po, L, b):
+    """Lane b's battery energy window [MWh]: (min(soc_floor, soc_initial) E, soc_max E)."""
+    e_ups = lane(p, po + P_E_UPS, L, b)
+    return (min(lane(p, po + P_SOC_FLOOR, L, b) * e_ups, lane(p, po + P_SOC0, L, b) * e_ups),
+            lane(p, po + P_SOC_MAX, L, b) * e_ups)
+
+
+@njit(**_JIT)
 def dc_limit_lane(f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, p, po, L, b):
     """After a step, lane b: the states (measurement filter [Hz], fast and scheduled IT
     reduction, UPS and cooling power [MW], battery energy, backlog [MWh]) with the limits
     enforced exactly (battery window, IT reduction range, UPS limits at the new SOC, empty
     queue) and tiny values flushed to 0 (no subnormals)."""
-    e_ups = lane(p, po + P_E_UPS, L, b)
-    e_lo = min(lane(p, po + P_SOC_FLOOR, L, b) * e_ups, lane(p, po + P_SOC0, L, b) * e_ups)
-    e_hi = lane(p, po + P_SOC_MAX, L, b) * e_ups
+    e_lo, e_hi = battery_window(p, po, L, b)
+    return dc_limit_window(f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, e_lo, e_hi,
+                           True, p, po, L, b)
+
+
+@njit(**_JIT)
+def dc_limit_window(f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, e_lo, e_hi,
+                    flush_e, p, po, L, b):
+    """:func:`dc_limit_lane` with the battery window ``e_lo..e_hi`` [MWh] given
+    (:func:`battery_window`, e.g. once before a time loop); ``flush_e`` False leaves out the
+    battery energy's flush, for a caller that knows both ends >= FLUSH_BELOW (the clipped
+    energy is then never tiny: the flush would not change it)."""
     e_batt = clip(e_batt, e_lo, e_hi)
     backlog = 0.0 if backlog < 0.0 else backlog
     it0 = lane(p, po + P_IT0, L, b)
@@ -536,7 +553,7 @@ def dc_limit_lane(f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, p, po
     lo_u, hi_u = _ups_limits(soc, p_it + p_cool, p, po, L, b)
     x_ups = clip(x_ups, lo_u, hi_u)
     return (flush_tiny(f_meas), flush_tiny(r_fast), flush_tiny(r_sched), flush_tiny(x_ups),
-            flush_tiny(x_cool), flush_tiny(e_batt), flush_tiny(backlog))
+            flush_tiny(x_cool), flush_tiny(e_batt) if flush_e else e_batt, flush_tiny(backlog))
 
 
 @njit(**_JIT)

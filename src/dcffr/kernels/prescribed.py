@@ -45,9 +45,9 @@ from .datacenter import (FASTMATH, N_OUT, N_PARAMS, N_SLOTS, N_STATES, O_ACTIVE,
                          S_SLOT0, SL_DEADBAND, SL_FULL, SL_HOLD_S, SL_INV_TAU, SL_KNEE,
                          SL_KNEE_FRACTION, SL_MW, SL_ON, SL_RATE_DOWN, SL_RATE_UP, SL_SIDE,
                          SL_STEP, SL_TRIGGER, SLOT_SIZE, curve_fraction, dc_clamp, dc_eval,
-                         dc_limit_lane, dc_measured, dc_response,
+                         battery_window, dc_limit_window, dc_measured, dc_response,
                          dc_initial_state, measured_hz, P_MEAS0)
-from .blocks import lane, set_lane
+from .blocks import FLUSH_BELOW, lane, set_lane
 from .measurement import MS_HOLD, meas_sample, meas_value, meas_width
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid_metrics_init,
                       grid_metrics_update, write_scenario_metrics)
@@ -443,10 +443,10 @@ def run_lanes(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, 
 
 # --- the fast path: lanes without a product controller, with an ideal meter ----------------
 # The same steps as run_lanes (one dc_response per sub-step, lag_step, battery_step,
-# dc_limit_lane: the same operations, so the same results), without its general parts: no
-# service slots, no meter models, no derivative and output arrays (the record is written from
-# the values), and the sub-step count and coefficients recomputed only when a sample's hold
-# changes.
+# dc_limit_lane's body dc_limit_window: the same operations, so the same results), without its
+# general parts: no service slots, no meter models, no derivative and output arrays (the record
+# is written from the values), and the sub-step count and coefficients recomputed only when a
+# sample's hold changes.
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _plain_response(f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, raw, held, p,
@@ -488,24 +488,46 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
     registers through the time loop, its record is written sample by sample. The lanes of a
     block stepped together cost more per lane than this (docs/replay.md, "Speed")."""
     L = lanes
-    n = hold_s.shape[0]
-    f_meas = lane(x, S_FMEAS, L, b)
-    r_fast = lane(x, S_R_FAST, L, b)
-    r_sched = lane(x, S_R_SCHED, L, b)
-    x_ups = lane(x, S_P_UPS, L, b)
-    x_cool = lane(x, S_P_COOL, L, b)
-    e_batt = lane(x, S_E_BATT, L, b)
-    backlog = lane(x, S_BACKLOG, L, b)
-    row = trace[b]
     # the lane's parameters and step coefficients, contiguous (read as lane(., ., 1, 0)):
     # addresses at constant offsets instead of one index per parameter kept on the stack
     pt = _lane_row(p, N_PARAMS, L, b)
     ct = _lane_row(coef, N_COEF, L, b)
-    dd = int(lane(p, P_DELAY_STEPS, L, b))
-    filtered = lane(p, P_TAU_MEAS, L, b) > 0.0
-    held_hz = held[b]
-    sample = int(clock[C_SAMPLE])
-    h_coef = clock[C_STEP_S]                   # the step of the coefficients in coef
+    e_lo, e_hi = battery_window(pt, 0, 1, 0)
+    state = (lane(x, S_FMEAS, L, b), lane(x, S_R_FAST, L, b), lane(x, S_R_SCHED, L, b),
+             lane(x, S_P_UPS, L, b), lane(x, S_P_COOL, L, b), lane(x, S_E_BATT, L, b),
+             lane(x, S_BACKLOG, L, b), held[b], int(clock[C_SAMPLE]), clock[C_STEP_S])
+    # two compiled copies of the time loop: where the battery window's ends are both at least
+    # FLUSH_BELOW the clipped energy is never tiny, and its flush is left out (one compare and
+    # select less on the step's dependency chain); the same bits either way
+    if e_lo >= FLUSH_BELOW and e_hi >= FLUSH_BELOW:
+        state = _one_lane_steps(p, L, b, df_hz, trace[b], hold_s, max_step_s, ring, coef, rec,
+                                pt, ct, e_lo, e_hi, False, state)
+    else:
+        state = _one_lane_steps(p, L, b, df_hz, trace[b], hold_s, max_step_s, ring, coef, rec,
+                                pt, ct, e_lo, e_hi, True, state)
+    f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, held_hz, sample, h_coef = state
+    set_lane(x, S_FMEAS, L, b, f_meas)
+    set_lane(x, S_R_FAST, L, b, r_fast)
+    set_lane(x, S_R_SCHED, L, b, r_sched)
+    set_lane(x, S_P_UPS, L, b, x_ups)
+    set_lane(x, S_P_COOL, L, b, x_cool)
+    set_lane(x, S_E_BATT, L, b, e_batt)
+    set_lane(x, S_BACKLOG, L, b, backlog)
+    held[b] = held_hz
+    clock[C_SAMPLE] = float(sample)
+    clock[C_STEP_S] = h_coef
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _one_lane_steps(p, L, b, df_hz, row, hold_s, max_step_s, ring, coef, rec, pt, ct, e_lo,
+                    e_hi, flush_e, state):
+    """:func:`run_one_lane`'s time loop from ``state`` (the lane's seven states, the held
+    delayed input [Hz], the sample count, the step of the coefficients [s]); returns the
+    state after the last sample. ``e_lo``, ``e_hi``, ``flush_e``: :func:`dc_limit_window`'s."""
+    f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, held_hz, sample, h_coef = state
+    n = hold_s.shape[0]
+    dd = int(lane(pt, P_DELAY_STEPS, 1, 0))
+    filtered = lane(pt, P_TAU_MEAS, 1, 0) > 0.0
     h_last = -1.0                              # the last hold, its sub-steps m of h
     m = 1
     h = 0.0
@@ -526,13 +548,14 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
                 h_coef = h
         ups_e = 0.0
         defer_e = 0.0
+        p_ups0 = 0.0                           # UPS power at the sample [MW]
         for sub in range(m):
             d_meas, d_fast, d_sched, d_cool, d_ups, o = _plain_response(
                 f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, raw, held_hz, pt, 1, 0)
             if sub == 0:
                 for j in range(N_OUT):
                     rec[j, b, k] = o[j]
-                rec[O_UPS_MEAN, b, k] = o[O_P_UPS]
+                p_ups0 = o[O_P_UPS]
             if h_total <= 0.0:
                 break
             u0 = x_ups
@@ -542,21 +565,12 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
             ups_e += total
             defer_e += dq
             e_batt = battery_step(e_batt, u0, d_ups, x_ups, total, pt, 1, 0)
-            f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_lane(
-                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, pt, 0, 1, 0)
-        if h_total > 0.0:
-            rec[O_UPS_MEAN, b, k] = ups_e / h_total
+            f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_window(
+                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, e_lo, e_hi, flush_e,
+                pt, 0, 1, 0)
+        rec[O_UPS_MEAN, b, k] = ups_e / h_total if h_total > 0.0 else p_ups0
         rec[O_DEFER_MWH, b, k] = defer_e
-    set_lane(x, S_FMEAS, L, b, f_meas)
-    set_lane(x, S_R_FAST, L, b, r_fast)
-    set_lane(x, S_R_SCHED, L, b, r_sched)
-    set_lane(x, S_P_UPS, L, b, x_ups)
-    set_lane(x, S_P_COOL, L, b, x_cool)
-    set_lane(x, S_E_BATT, L, b, e_batt)
-    set_lane(x, S_BACKLOG, L, b, backlog)
-    held[b] = held_hz
-    clock[C_SAMPLE] = float(sample)
-    clock[C_STEP_S] = h_coef
+    return f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, held_hz, sample, h_coef
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
