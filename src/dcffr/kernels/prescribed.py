@@ -216,8 +216,12 @@ def lag_step(f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_
     the queue [MWh]."""
     strategy = lane(p, P_STRATEGY, L, b)
     fast = ((strategy == 2.0) | (strategy == _STRATEGY_PRODUCT)) & (active > 0.5)
-    ph_fast = lane(coef, 2, L, b) if fast else lane(coef, 4, L, b)
-    ps_fast = lane(coef, 3, L, b) if fast else lane(coef, 5, L, b)
+    # both rows loaded, then the values selected: a select of two rows would be one load from
+    # a selected address (a gather), which keeps prescribed_block's lane loops scalar
+    ph_on, ph_off = lane(coef, 2, L, b), lane(coef, 4, L, b)
+    ps_on, ps_off = lane(coef, 3, L, b), lane(coef, 5, L, b)
+    ph_fast = ph_on if fast else ph_off
+    ps_fast = ps_on if fast else ps_off
     total = x_ups * h + d_ups * lane(coef, 9, L, b)
     q = (r_fast * h + d_fast * ps_fast + r_sched * h + d_sched * lane(coef, 7, L, b)) * (
         1.0 / 3600.0)

@@ -34,11 +34,10 @@ from .blocks import lane, set_lane
 from .borrowed import data_pointer
 from .common import FASTMATH
 from .datacenter import (O_ACTIVE, O_P_UPS, P_DELAY_STEPS, P_ETA_CH, P_INV_ETA_DIS, P_P0,
-                         P_SLOT0, P_STRATEGY, P_TAU_MEAS, S_BACKLOG, S_E_BATT, S_FMEAS,
+                         P_SLOT0, P_TAU_MEAS, S_BACKLOG, S_E_BATT, S_FMEAS,
                          S_P_COOL, S_P_UPS, S_R_FAST, S_R_SCHED, S_SLOT0, dc_limit_lane)
 from .prescribed import (C_SAMPLE, C_STEP_S, N_COEF, N_REC, O_DEFER_MWH, O_UPS_MEAN,
-                         _STRATEGY_PRODUCT, _plain_response, battery_step,
-                         step_coefficients)
+                         _plain_response, battery_step, lag_step, step_coefficients)
 
 #: lanes of a group (a compile-time constant: the lane loops' trip count)
 GROUP_LANES = 8
@@ -98,31 +97,6 @@ def _battery_no_crossing(e_batt, total, p, L, b):
         1.0 / 3600.0)
 
 
-@njit(inline="always", **_JIT)
-def _lag_step_lanes(f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched,
-                    d_cool, d_ups, active, p, coef, L, b, h):
-    """:func:`~dcffr.kernels.prescribed.lag_step` (the same operations in the same order),
-    with the fast IT loop's phi and psi loaded from both rows and then selected: lag_step's
-    select of two rows is one load from a selected address, a gather, which LLVM cannot prove
-    independent of the lane loop's stores into the same buffer ("unsafe indirect
-    dependence"), and the loop stays scalar (docs/kernels.md)."""
-    strategy = lane(p, P_STRATEGY, L, b)
-    fast = ((strategy == 2.0) | (strategy == _STRATEGY_PRODUCT)) & (active > 0.5)
-    ph_on = lane(coef, 2, L, b)
-    ph_off = lane(coef, 4, L, b)
-    ps_on = lane(coef, 3, L, b)
-    ps_off = lane(coef, 5, L, b)
-    ph_fast = ph_on if fast else ph_off
-    ps_fast = ps_on if fast else ps_off
-    total = x_ups * h + d_ups * lane(coef, 9, L, b)
-    q = (r_fast * h + d_fast * ps_fast + r_sched * h + d_sched * lane(coef, 7, L, b)) * (
-        1.0 / 3600.0)
-    q1 = max(backlog + q, 0.0)
-    return (f_meas + d_meas * lane(coef, 0, L, b), r_fast + d_fast * ph_fast,
-            r_sched + d_sched * lane(coef, 6, L, b), x_ups + d_ups * lane(coef, 8, L, b),
-            x_cool + d_cool * lane(coef, 10, L, b), q1, total, q1 - backlog)
-
-
 @njit(**_JIT)
 def _respond_and_lag(B, first, h, group):
     """Lane loop 1 of a sub-step of ``h`` [s]: every lane's response at its states (rows
@@ -153,7 +127,7 @@ def _respond_and_lag(B, first, h, group):
         set_lane(B, R_OUT + 7, L, i, o[7] if first else lane(B, R_OUT + 7, L, i))
         set_lane(B, R_OUT + 8, L, i, o[8] if first else lane(B, R_OUT + 8, L, i))
         set_lane(B, R_OUT + 9, L, i, o[9] if first else lane(B, R_OUT + 9, L, i))
-        n_meas, n_fast, n_sched, n_ups, n_cool, n_backlog, total, dq = _lag_step_lanes(
+        n_meas, n_fast, n_sched, n_ups, n_cool, n_backlog, total, dq = lag_step(
             f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched, d_cool,
             d_ups, o[O_ACTIVE], B, C, L, i, h)
         set_lane(B, R_NEW + S_FMEAS, L, i, n_meas)
