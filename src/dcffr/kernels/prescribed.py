@@ -159,6 +159,13 @@ def _needs_substeps(p, x, dx, out, lanes, b, h_total):
     return False
 
 
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def substep_count(h_total, max_step_s):
+    """Equal sub-steps of a sample held ``h_total`` [s], each at most ``max_step_s`` [s]
+    (1 for a zero hold; a hold within 1e-9 of a multiple of the step takes that many)."""
+    return max(1, int(math.ceil(h_total / max_step_s - 1e-9))) if h_total > 0.0 else 1
+
+
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def product_step_s(p, lanes, b):
     """Lane b's product sub-step [s]: PRODUCT_STEP_FRACTION of a contracted MW over the fastest
@@ -383,7 +390,7 @@ def run_lanes(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, 
             for b in range(lanes):
                 blk[kb, j, b] = out[j * lanes + b]
         h_total = hold_s[k]
-        m = max(1, int(math.ceil(h_total / max_step_s - 1e-9))) if h_total > 0.0 else 1
+        m = substep_count(h_total, max_step_s)
         if h_product < math.inf and h_total > 0.0:
             fine = False
             for b in range(lanes):
@@ -544,7 +551,7 @@ def _one_lane_steps(p, L, b, df_hz, row, hold_s, max_step_s, ring, coef, rec, pt
         h_total = hold_s[k]
         if h_total != h_last:
             h_last = h_total
-            m = max(1, int(math.ceil(h_total / max_step_s - 1e-9))) if h_total > 0.0 else 1
+            m = substep_count(h_total, max_step_s)
             h = h_total / m
             if h_total > 0.0 and h != h_coef:
                 step_coefficients(p, coef, L, b, h)

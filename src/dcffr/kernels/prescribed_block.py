@@ -24,8 +24,6 @@ clock, ring, held, coef): ``tests/test_prescribed_block.py``.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
@@ -37,7 +35,8 @@ from .datacenter import (O_ACTIVE, O_P_UPS, P_DELAY_STEPS, P_ETA_CH, P_INV_ETA_D
                          P_SLOT0, P_TAU_MEAS, S_BACKLOG, S_E_BATT, S_FMEAS,
                          S_P_COOL, S_P_UPS, S_R_FAST, S_R_SCHED, S_SLOT0, dc_limit_lane)
 from .prescribed import (C_SAMPLE, C_STEP_S, N_COEF, N_REC, O_DEFER_MWH, O_UPS_MEAN,
-                         _plain_response, battery_step, lag_step, step_coefficients)
+                         _plain_response, battery_step, lag_step, step_coefficients,
+                         substep_count)
 
 #: lanes of a group (a compile-time constant: the lane loops' trip count)
 GROUP_LANES = 8
@@ -237,7 +236,7 @@ def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clo
         h_total = hold_s[k]
         if h_total != h_last:
             h_last = h_total
-            m = max(1, int(math.ceil(h_total / max_step_s - 1e-9))) if h_total > 0.0 else 1
+            m = substep_count(h_total, max_step_s)
             h = h_total / m
             if h_total > 0.0 and h != h_coef:
                 for i in range(ng):
