@@ -285,6 +285,11 @@ def _worker_chunk(job, cid: int, chunk_size: int, n_threads: int | None,
     return cid, table, traj
 
 
+def _job_itself(job):
+    """The job, as the result of a Dask task that can be recomputed (see ``_run_dask``)."""
+    return job
+
+
 def _write_chunk(out: Path, cid: int, table: pd.DataFrame, traj: dict | None) -> None:
     if traj is not None:
         atomic_write(_traj_path(out, cid), lambda fh: np.savez_compressed(fh, **traj))
@@ -525,7 +530,10 @@ def _connect(scheduler: str | None, workers: int | None):
 def _run_dask(job, out, todo, size, client, n_threads, bar, hook) -> None:
     from dask.distributed import as_completed
 
-    job_f = client.scatter(job, broadcast=True, hash=False)
+    # the job is a task, not scattered data: the scheduler can recompute a task whose worker
+    # died, but scattered data it cannot, and its Active Memory Manager keeps one replica of a
+    # broadcast (the killed-worker test once lost the job that way)
+    job_f = client.submit(_job_itself, job, key=f"dcffr-job-{job.input_hash[:12]}", pure=False)
     futures = [client.submit(_worker_chunk, job_f, cid, size, n_threads, hook,
                              key=f"dcffr-chunk-{job.input_hash[:12]}-{cid}", retries=2,
                              pure=False) for cid in todo]
