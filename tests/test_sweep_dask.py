@@ -73,6 +73,25 @@ def test_scheduler_address_and_a_killed_worker(sweep_and_reference):
     assert (tmp / "ref" / "metrics.csv").read_bytes() == (tmp / "dask" / "metrics.csv").read_bytes()
 
 
+def test_the_only_worker_killed_loses_nothing(sweep_and_reference):
+    """With one worker, the killed worker held the only copy of everything: the sweep's job
+    must be recomputed by the restarted worker (scattered data would be lost for good)."""
+    spec, ref, tmp = sweep_and_reference
+    from distributed import LocalCluster
+
+    marker = tmp / "killed-only.marker"
+    with dask.config.set({"distributed.comm.timeouts.connect": "120s",
+                          "distributed.comm.timeouts.tcp": "120s"}), \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None) as cluster:
+        hook = functools.partial(kill_worker_once, str(marker), 2)
+        run_sweep(spec, tmp / "dask-one", scheduler=cluster.scheduler_address, chunk_size=4,
+                  progress=False, verbose=False, _chunk_hook=hook)
+    assert marker.exists(), "the fault injection did not run"
+    got = pd.read_parquet(tmp / "dask-one" / "metrics.parquet")
+    pd.testing.assert_frame_equal(ref, got, check_exact=True)
+
+
 def test_workers_option_starts_a_loopback_cluster(sweep_and_reference):
     spec, ref, tmp = sweep_and_reference
     run_sweep(spec, tmp / "local", workers=2, chunk_size=6, progress=False, verbose=False)
