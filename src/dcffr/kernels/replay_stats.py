@@ -157,6 +157,8 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     lo_dec = BACKLOG_DECADES[0]
     span = ups_hi - ups_lo
     log_edge = 10.0 ** lo_dec
+    table = nb_b == BIN_BASE[-1] + 1         # the tables' bins (else the formula)
+    q_bits = rec[O_BACKLOG, b].view(np.int64)
     t = carry[C_T]
     dis = carry[C_DIS]
     chg = carry[C_CHG]
@@ -205,12 +207,7 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
             backlog_max = max(backlog_max, q)
             if q > deferred_mwh:
                 deferred_time += h
-            if q < log_edge:
-                kb = 0
-            else:
-                kb = 1 + int(math.floor((math.log10(q) - lo_dec) * BACKLOG_BINS_PER_DECADE))
-                kb = min(kb, nb_b - 1)
-            backlog_hist[b, kb] += h
+            backlog_hist[b, _backlog_bin(q, log_edge, nb_b, table, q_bits[i])] += h
             dq = rec[O_DEFER_MWH, b, i]
             deferred += max(dq, 0.0)        # branch-free: the sign flips at random
             caught_up += max(-dq, 0.0)
@@ -290,6 +287,56 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     carry[C_AT_FLOOR] = at_floor
     carry[C_SHORT] = short
     carry[C_COUNT] = count
+
+
+def _backlog_bin_tables():
+    """Tables of :func:`_backlog_bin`, per key ``bits(q) >> KEY_SHIFT`` from 1e-9 MWh to
+    ``BIN_KEY_TOP``: the base bin (the count of edges 10^(lo + m / BINS) below the key's
+    range widened by ``BIN_GUARD``, relative: the bin ``1 + floor(BINS × (log10 q − lo))``
+    of its points below an edge in it) and the guard band [lo, hi) of the one edge in the
+    widened range (none: an empty band at +inf)."""
+    lo_dec, hi_dec = BACKLOG_DECADES
+    m = np.arange(int(round((hi_dec - lo_dec) * BACKLOG_BINS_PER_DECADE)) + 1)
+    edges = 10.0 ** (lo_dec + m / BACKLOG_BINS_PER_DECADE)
+    k0 = np.array([edges[0]]).view(np.int64)[0] >> KEY_SHIFT
+    k1 = np.array([BIN_KEY_TOP]).view(np.int64)[0] >> KEY_SHIFT
+    bounds = (np.arange(k0, k1 + 1, dtype=np.int64) << KEY_SHIFT).view(np.float64)
+    first = np.searchsorted(edges, bounds[:-1] * (1.0 - BIN_GUARD))
+    after = np.searchsorted(edges, bounds[1:] * (1.0 + BIN_GUARD))
+    assert np.all(after - first <= 1), "a key spans two bin edges"
+    edge = np.where(after > first, edges[np.minimum(first, m.size - 1)], np.inf)
+    return k0, first, edge * (1.0 - BIN_GUARD), edge * (1.0 + BIN_GUARD)
+
+
+#: backlog bins by table (:func:`_backlog_bin`): key = the double's exponent and first
+#: 6 mantissa bits (a key spans ≤ 1.6 %, a bin 2.3 %: one edge at most)
+KEY_SHIFT = 46
+BIN_GUARD = 1e-12          #: relative band around an edge where the formula decides
+BIN_KEY_TOP = 2048.0       #: backlogs from here [MWh] by the formula (the top bin)
+BIN_KEY0, BIN_BASE, BIN_GUARD_LO, BIN_GUARD_HI = _backlog_bin_tables()
+
+
+@njit(cache=True, inline="always")
+def _backlog_bin_formula(q, nb_b):
+    """The backlog bin of q >= 1e-9 [MWh]: ``1 + floor(BINS × (log10 q − lo))``, clipped to
+    the top bin ``nb_b − 1``."""
+    kb = 1 + int(math.floor((math.log10(q) - BACKLOG_DECADES[0]) * BACKLOG_BINS_PER_DECADE))
+    return min(kb, nb_b - 1)
+
+
+@njit(cache=True, inline="always")
+def _backlog_bin(q, log_edge, nb_b, table, bits):
+    """The bin of :func:`_backlog_bin_formula` (0 below ``log_edge``) from the tables: the
+    key's base bin, + 1 above its edge's guard band; the formula itself in the band (a
+    relative 10⁻¹² around an edge, far wider than log10's error) and beyond the table."""
+    if q < log_edge:
+        return 0
+    key = (bits >> KEY_SHIFT) - BIN_KEY0
+    if table and key >= 0 and key < BIN_BASE.size:
+        hi = BIN_GUARD_HI[key]
+        if q < BIN_GUARD_LO[key] or q >= hi:
+            return BIN_BASE[key] + (1 if q >= hi else 0)
+    return _backlog_bin_formula(q, nb_b)
 
 
 @njit(cache=True, inline="always")
