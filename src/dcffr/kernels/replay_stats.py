@@ -150,15 +150,21 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     """Fold samples s0..s1-1 of the chunk (n = hold.size samples), their record at
     ``rec[:, b, k - s0]``, into lane b's accumulators; ``carry`` (N_CARRY) holds what runs on
     to the next span (the open bucket, the chunk's sums); the accumulators are locals within
-    the span, so one span or many give the same bits. Copies the SOC into ``soc_out[b, k]``."""
+    the span, so one span or many give the same bits. Copies the SOC into ``soc_out[b, k]``.
+
+    Each bucket's part of the span in two loops over its samples, each in the record's
+    order and with its running values in registers: the series (:func:`_series_part`), then
+    the histograms, the activations and the energy sums."""
     n = hold.shape[0]
     nb_ups = ups_hist.shape[1]
     nb_b = backlog_hist.shape[1]
-    lo_dec = BACKLOG_DECADES[0]
     span = ups_hi - ups_lo
-    log_edge = 10.0 ** lo_dec
+    log_edge = 10.0 ** BACKLOG_DECADES[0]
     table = nb_b == BIN_BASE[-1] + 1         # the tables' bins (else the formula)
-    q_bits = rec[O_BACKLOG, b].view(np.int64)
+    ups_bins = span > 0.0
+    ups_row = ups_hist[b]
+    backlog_row = backlog_hist[b]
+    dur_row = durations[b]
     t = carry[C_T]
     dis = carry[C_DIS]
     chg = carry[C_CHG]
@@ -184,13 +190,20 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
         start = c * bucket_size
         end = min(start + bucket_size, n)      # the bucket's end in the chunk
         e = min(end, s1)
-        # the series' rows as locals (SERIES_ROWS order): soc, p_ups, p_dc, backlog, defer
+        i0 = a - s0
+        i1 = e - s0
+        # this part's samples (views: indices from 0)
+        soc = rec[O_SOC, b, i0:i1]
+        q = rec[O_BACKLOG, b, i0:i1]
+        h = hold[a:e]
+        # the series' rows (SERIES_ROWS order: soc, p_ups, p_dc, backlog, defer): the open
+        # bucket's min, max and sum
         if a == start:
-            lo0 = hi0 = rec[O_SOC, b, a - s0]
-            lo1 = hi1 = rec[O_P_UPS, b, a - s0]
-            lo2 = hi2 = rec[O_P_DC, b, a - s0]
-            lo3 = hi3 = rec[O_BACKLOG, b, a - s0]
-            lo4 = hi4 = rec[O_DEFER, b, a - s0]
+            lo0 = hi0 = soc[0]
+            lo1 = hi1 = rec[O_P_UPS, b, i0]
+            lo2 = hi2 = rec[O_P_DC, b, i0]
+            lo3 = hi3 = q[0]
+            lo4 = hi4 = rec[O_DEFER, b, i0]
             sum0 = sum1 = sum2 = sum3 = sum4 = 0.0
         else:                                  # the bucket began in an earlier span
             lo0, lo1, lo2, lo3, lo4 = (carry[C_LO], carry[C_LO + 1], carry[C_LO + 2],
@@ -199,61 +212,64 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
                                        carry[C_HI + 3], carry[C_HI + 4])
             sum0, sum1, sum2, sum3, sum4 = (carry[C_SUM], carry[C_SUM + 1], carry[C_SUM + 2],
                                             carry[C_SUM + 3], carry[C_SUM + 4])
-        for k in range(a, e):
-            i = k - s0
-            h = hold[k]
-            # compute service and activity
-            q = rec[O_BACKLOG, b, i]
-            backlog_max = max(backlog_max, q)
-            if q > deferred_mwh:
-                deferred_time += h
-            backlog_hist[b, _backlog_bin(q, log_edge, nb_b, table, q_bits[i])] += h
-            dq = rec[O_DEFER_MWH, b, i]
+        # the part's min and max from +-inf: merged into a running min (max) as the samples
+        # one by one would be (Python's min keeps the first of equal values and passes a
+        # NaN sample over)
+        (m_soc, x_soc, m_ups, x_ups, m_dc, x_dc, m_q, x_q, m_def, x_def, x_it, sum0, sum1,
+         sum2, sum3, sum4) = _series_part(soc, rec[O_P_UPS, b, i0:i1], rec[O_P_DC, b, i0:i1],
+                                          q, rec[O_DEFER, b, i0:i1], rec[O_P_IT, b, i0:i1],
+                                          sum0, sum1, sum2, sum3, sum4)
+        lo0 = min(lo0, m_soc)
+        hi0 = max(hi0, x_soc)
+        soc_lo = min(soc_lo, m_soc)
+        soc_hi = max(soc_hi, x_soc)
+        lo1 = min(lo1, m_ups)
+        hi1 = max(hi1, x_ups)
+        lo2 = min(lo2, m_dc)
+        hi2 = max(hi2, x_dc)
+        rebound = max(rebound, x_dc - p0)      # rounding is monotone: max(p_dc - p0)
+        lo3 = min(lo3, m_q)
+        hi3 = max(hi3, x_q)
+        backlog_max = max(backlog_max, x_q)
+        lo4 = min(lo4, m_def)
+        hi4 = max(hi4, x_def)
+        it_rebound = max(it_rebound, x_it - it0)
+        # compute service, activity, battery throughput
+        dqs = rec[O_DEFER_MWH, b, i0:i1]
+        ups = rec[O_UPS_MEAN, b, i0:i1]
+        act = rec[O_ACTIVE, b, i0:i1]
+        cmd = rec[O_CMD, b, i0:i1]
+        defer = rec[O_DEFER, b, i0:i1]
+        q_bits = q.view(np.int64)
+        soc_copy = soc_out[b, a:e]
+        for j in range(e - a):
+            hj = h[j]
+            qj = q[j]
+            if qj > deferred_mwh:
+                deferred_time += hj
+            backlog_row[_backlog_bin(qj, log_edge, nb_b, table, q_bits[j])] += hj
+            dq = dqs[j]
             deferred += max(dq, 0.0)        # branch-free: the sign flips at random
             caught_up += max(-dq, 0.0)
-            p_dc = rec[O_P_DC, b, i]
-            rebound = max(rebound, p_dc - p0)
-            it_rebound = max(it_rebound, rec[O_P_IT, b, i] - it0)
-            u = rec[O_UPS_MEAN, b, i]
-            ku = int((u - ups_lo) / span * nb_ups) if span > 0.0 else 0
-            ups_hist[b, min(max(ku, 0), nb_ups - 1)] += h
-            active = rec[O_ACTIVE, b, i] > 0.5
+            u = ups[j]
+            ku = int((u - ups_lo) / span * nb_ups) if ups_bins else 0
+            ups_row[min(max(ku, 0), nb_ups - 1)] += hj
+            active = act[j] > 0.5
             if active and not was:
                 activations += 1.0
                 open_start = t
             elif was and not active:
-                durations[b, count] = t - open_start
+                dur_row[count] = t - open_start
                 count += 1
             if active:
-                active_time += h
+                active_time += hj
             was = active
-            t += h
-            # battery throughput and SOC range
-            s = rec[O_SOC, b, i]
-            soc_out[b, k] = s
-            asked = rec[O_CMD, b, i] - rec[O_DEFER, b, i] if product else u
-            dis, chg, at_floor, short = throughput_sample(u, asked, s, h, floor, dis, chg,
+            t += hj
+            s = soc[j]
+            soc_copy[j] = s
+            asked = cmd[j] - defer[j] if product else u
+            dis, chg, at_floor, short = throughput_sample(u, asked, s, hj, floor, dis, chg,
                                                           at_floor, short)
-            soc_lo = min(soc_lo, s)
-            soc_hi = max(soc_hi, s)
-            # downsampled series
-            lo0 = min(lo0, s)
-            hi0 = max(hi0, s)
-            sum0 += s
-            v = rec[O_P_UPS, b, i]
-            lo1 = min(lo1, v)
-            hi1 = max(hi1, v)
-            sum1 += v
-            lo2 = min(lo2, p_dc)
-            hi2 = max(hi2, p_dc)
-            sum2 += p_dc
-            lo3 = min(lo3, q)
-            hi3 = max(hi3, q)
-            sum3 += q
-            v = rec[O_DEFER, b, i]
-            lo4 = min(lo4, v)
-            hi4 = max(hi4, v)
-            sum4 += v
         if e == end:
             m = end - start
             _bucket(series, b, 0, c, lo0, hi0, sum0 / m)
@@ -287,6 +303,38 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     carry[C_AT_FLOOR] = at_floor
     carry[C_SHORT] = short
     carry[C_COUNT] = count
+
+
+@njit(cache=True, inline="always")
+def _series_part(soc, p_ups, p_dc, q, defer, p_it, sum0, sum1, sum2, sum3, sum4):
+    """Min and max (from +-inf, Python's min / max sample by sample) of the rows of one
+    bucket's part of a span, the max of ``p_it``, and the series' running sums continued."""
+    m_soc = m_ups = m_dc = m_q = m_def = np.inf
+    x_soc = x_ups = x_dc = x_q = x_def = x_it = -np.inf
+    for j in range(soc.size):
+        v = soc[j]
+        m_soc = min(m_soc, v)
+        x_soc = max(x_soc, v)
+        sum0 += v
+        v = p_ups[j]
+        m_ups = min(m_ups, v)
+        x_ups = max(x_ups, v)
+        sum1 += v
+        v = p_dc[j]
+        m_dc = min(m_dc, v)
+        x_dc = max(x_dc, v)
+        sum2 += v
+        v = q[j]
+        m_q = min(m_q, v)
+        x_q = max(x_q, v)
+        sum3 += v
+        v = defer[j]
+        m_def = min(m_def, v)
+        x_def = max(x_def, v)
+        sum4 += v
+        x_it = max(x_it, p_it[j])
+    return (m_soc, x_soc, m_ups, x_ups, m_dc, x_dc, m_q, x_q, m_def, x_def, x_it, sum0, sum1,
+            sum2, sum3, sum4)
 
 
 def _backlog_bin_tables():
