@@ -162,6 +162,7 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     log_edge = 10.0 ** BACKLOG_DECADES[0]
     table = nb_b == BIN_BASE[-1] + 1         # the tables' bins (else the formula)
     ups_bins = span > 0.0
+    ku = np.zeros(min(bucket_size, s1 - s0), np.int64)      # a part's UPS power bins
     ups_row = ups_hist[b]
     backlog_row = backlog_hist[b]
     dur_row = durations[b]
@@ -242,6 +243,8 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
         defer = rec[O_DEFER, b, i0:i1]
         q_bits = q.view(np.int64)
         soc_copy = soc_out[b, a:e]
+        if ups_bins:
+            _ups_bins(ups, ups_lo, span, nb_ups, ku)
         for j in range(e - a):
             hj = h[j]
             qj = q[j]
@@ -252,8 +255,7 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
             deferred += max(dq, 0.0)        # branch-free: the sign flips at random
             caught_up += max(-dq, 0.0)
             u = ups[j]
-            ku = int((u - ups_lo) / span * nb_ups) if ups_bins else 0
-            ups_row[min(max(ku, 0), nb_ups - 1)] += hj
+            ups_row[ku[j]] += hj
             active = act[j] > 0.5
             if active and not was:
                 activations += 1.0
@@ -303,6 +305,18 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     carry[C_AT_FLOOR] = at_floor
     carry[C_SHORT] = short
     carry[C_COUNT] = count
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ups_bins(u, lo, span, bins, out):
+    """The bins of UPS powers ``u`` [MW] on [lo, lo + span] (``bins`` of them, clipped into
+    it) into ``out``: ``((u − lo) · bins) · (1 / span)``, as fast-math compiles
+    ``(u − lo) / span · bins``, without fast-math so that these exact operations vectorise
+    (the fold is compiled with it)."""
+    scale = float(bins)
+    inv = 1.0 / span
+    for j in range(u.size):
+        out[j] = min(max(int(((u[j] - lo) * scale) * inv), 0), bins - 1)
 
 
 @njit(cache=True, inline="always")
