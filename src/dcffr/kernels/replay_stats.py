@@ -160,7 +160,7 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     nb_b = backlog_hist.shape[1]
     span = ups_hi - ups_lo
     log_edge = 10.0 ** BACKLOG_DECADES[0]
-    table = nb_b == BIN_BASE[-1] + 1         # the tables' bins (else the formula)
+    keys = BIN_BASE.size if nb_b == BIN_BASE[-1] + 1 else 0   # the tables' bins, else none
     ups_bins = span > 0.0
     ku = np.zeros(min(bucket_size, s1 - s0), np.int64)      # a part's UPS power bins
     ups_row = ups_hist[b]
@@ -250,7 +250,7 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
             qj = q[j]
             if qj > deferred_mwh:
                 deferred_time += hj
-            backlog_row[_backlog_bin(qj, log_edge, nb_b, table, q_bits[j])] += hj
+            backlog_row[_backlog_bin(qj, log_edge, nb_b, keys, q_bits[j])] += hj
             dq = dqs[j]
             deferred += max(dq, 0.0)        # branch-free: the sign flips at random
             caught_up += max(-dq, 0.0)
@@ -387,14 +387,15 @@ def _backlog_bin_formula(q, nb_b):
 
 
 @njit(cache=True, inline="always")
-def _backlog_bin(q, log_edge, nb_b, table, bits):
-    """The bin of :func:`_backlog_bin_formula` (0 below ``log_edge``) from the tables: the
-    key's base bin, + 1 above its edge's guard band; the formula itself in the band (a
-    relative 10⁻¹² around an edge, far wider than log10's error) and beyond the table."""
+def _backlog_bin(q, log_edge, nb_b, keys, bits):
+    """The bin of :func:`_backlog_bin_formula` (0 below ``log_edge``) from the tables (their
+    first ``keys`` keys; ``bits``: q's bits as int64): the key's base bin, + 1 above its
+    edge's guard band; the formula itself in the band (a relative 10⁻¹² around an edge, far
+    wider than log10's error) and beyond the table."""
     if q < log_edge:
         return 0
     key = (bits >> KEY_SHIFT) - BIN_KEY0
-    if table and key >= 0 and key < BIN_BASE.size:
+    if key >= 0 and key < keys:
         hi = BIN_GUARD_HI[key]
         if q < BIN_GUARD_LO[key] or q >= hi:
             return BIN_BASE[key] + (1 if q >= hi else 0)
@@ -413,21 +414,61 @@ def fold_frequency(f_hz, hold, nominal_hz, bin_hz, abs_df_time, bucket_size, f_m
     """Time [s] per |f − f0| bin of width ``bin_hz`` (the last bin open) added to
     ``abs_df_time``; min and max of the frequency over buckets of ``bucket_size`` samples
     into ``f_min``/``f_max``. Exact division (no fast-math): the bin of a sample on an edge is
-    the one ``floor(|f − f0| / bin_hz)`` gives."""
+    the one ``floor(|f − f0| / bin_hz)`` gives. The bins of a block of samples in one loop
+    (it vectorises), then their times added in the samples' order, the current bin's in a
+    register; the extrema of a bucket in two interleaved chains (:func:`_bucket_extrema`)."""
     nb = abs_df_time.size
     chunk_time = np.zeros(nb)
-    for k in range(f_hz.size):
-        kb = min(int(abs(f_hz[k] - nominal_hz) / bin_hz), nb - 1)
-        chunk_time[kb] += hold[k]
+    bins = np.empty(min(FREQUENCY_BLOCK, f_hz.size), np.int64)
+    current = 0                      # the bin of the last sample, its time in ``run``
+    run = chunk_time[0]
+    for a in range(0, f_hz.size, FREQUENCY_BLOCK):
+        m = min(FREQUENCY_BLOCK, f_hz.size - a)
+        for j in range(m):
+            bins[j] = min(int(abs(f_hz[a + j] - nominal_hz) / bin_hz), nb - 1)
+        for j in range(m):
+            if bins[j] != current:   # the frequency stays in a bin for several samples
+                chunk_time[current] = run
+                current = bins[j]
+                run = chunk_time[current]
+            run += hold[a + j]
+    chunk_time[current] = run
     for i in range(nb):
         abs_df_time[i] += chunk_time[i]
     for c in range(f_min.size):
         a = c * bucket_size
         e = min(a + bucket_size, f_hz.size)
-        lo = f_hz[a]
-        hi = lo
+        f_min[c], f_max[c] = _bucket_extrema(f_hz, a, e)
+
+
+#: samples per block of :func:`fold_frequency`'s bins (their int64 buffer: 32 kB, in L1)
+FREQUENCY_BLOCK = 4096
+
+
+@njit(cache=True, inline="always")
+def _bucket_extrema(f, a, e):
+    """Min and max of ``f[a:e]`` as Python's ``min``/``max`` from ``f[a]`` sample by sample
+    give them (the first of equal values stays, a NaN passed over unless ``f[a]`` is one):
+    two chains, samples a + 1, a + 3, ... and a + 2, a + 4, ..., merged (the same value; a
+    0, whose sign the merge could change, is redone in one chain)."""
+    lo = hi = f[a]
+    lo2 = np.inf
+    hi2 = -np.inf
+    k = a + 1
+    while k + 1 < e:
+        lo = min(lo, f[k])
+        hi = max(hi, f[k])
+        lo2 = min(lo2, f[k + 1])
+        hi2 = max(hi2, f[k + 1])
+        k += 2
+    if k < e:
+        lo = min(lo, f[k])
+        hi = max(hi, f[k])
+    lo = min(lo, lo2)
+    hi = max(hi, hi2)
+    if lo == 0.0 or hi == 0.0:
+        lo = hi = f[a]
         for k in range(a + 1, e):
-            lo = min(lo, f_hz[k])
-            hi = max(hi, f_hz[k])
-        f_min[c] = lo
-        f_max[c] = hi
+            lo = min(lo, f[k])
+            hi = max(hi, f[k])
+    return lo, hi
