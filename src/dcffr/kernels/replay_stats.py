@@ -307,12 +307,12 @@ def _fold_span(b, rec, s0, s1, hold, p0, it0, ups_lo, ups_hi, deferred_mwh, prod
     carry[C_COUNT] = count
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=False)
 def _ups_bins(u, lo, span, bins, out):
     """The bins of UPS powers ``u`` [MW] on [lo, lo + span] (``bins`` of them, clipped into
-    it) into ``out``: ``((u − lo) · bins) · (1 / span)``, as fast-math compiles
-    ``(u − lo) / span · bins``, without fast-math so that these exact operations vectorise
-    (the fold is compiled with it)."""
+    it) into ``out``: ``((u − lo) · bins) · (1 / span)``, the operations fast-math compiled
+    ``(u − lo) / span · bins`` to, in this order: ``fastmath=False`` set, as numba compiles a
+    callee with its caller's fast-math otherwise (the fold's, which would reassociate)."""
     scale = float(bins)
     inv = 1.0 / span
     for j in range(u.size):
