@@ -272,8 +272,7 @@ def test_fold_equals_a_plain_python_fold(spans):
 
 
 def test_fold_frequency_equals_numpy():
-    """|Δf| histogram (sample times added in order: numpy's bincount) and bucket extrema;
-    a bucket of zeros of both signs and one with a NaN keep Python's min / max."""
+    """|Δf| histogram (sample times added in order: numpy's bincount) and bucket extrema."""
     rng = np.random.default_rng(5)
     n, size, bin_hz = 20_000, 701, 0.01
     f = 50.0 + np.cumsum(rng.normal(0.0, 0.003, n))
@@ -285,12 +284,3 @@ def test_fold_frequency_equals_numpy():
     _same_bits(abs_time, 0.0 + np.bincount(kb, weights=hold, minlength=51))
     _same_bits(f_min, [f[a:a + size].min() for a in range(0, n, size)])
     _same_bits(f_max, [f[a:a + size].max() for a in range(0, n, size)])
-    g = np.array([0.0, -0.0, 1.0, -0.0, np.nan, 0.0, -1.0, 0.0, -0.0])
-    for a in range(g.size - 1):
-        for e in range(a + 1, g.size + 1):
-            lo, hi = K._bucket_extrema(g, a, e)
-            x = [float(v) for v in g[a:e]]
-            m, M = x[0], x[0]
-            for v in x:
-                m, M = min(m, v), max(M, v)
-            _same_bits([lo, hi], [m, M])

@@ -414,61 +414,21 @@ def fold_frequency(f_hz, hold, nominal_hz, bin_hz, abs_df_time, bucket_size, f_m
     """Time [s] per |f − f0| bin of width ``bin_hz`` (the last bin open) added to
     ``abs_df_time``; min and max of the frequency over buckets of ``bucket_size`` samples
     into ``f_min``/``f_max``. Exact division (no fast-math): the bin of a sample on an edge is
-    the one ``floor(|f − f0| / bin_hz)`` gives. The bins of a block of samples in one loop
-    (it vectorises), then their times added in the samples' order, the current bin's in a
-    register; the extrema of a bucket in two interleaved chains (:func:`_bucket_extrema`)."""
+    the one ``floor(|f − f0| / bin_hz)`` gives."""
     nb = abs_df_time.size
     chunk_time = np.zeros(nb)
-    bins = np.empty(min(FREQUENCY_BLOCK, f_hz.size), np.int64)
-    current = 0                      # the bin of the last sample, its time in ``run``
-    run = chunk_time[0]
-    for a in range(0, f_hz.size, FREQUENCY_BLOCK):
-        m = min(FREQUENCY_BLOCK, f_hz.size - a)
-        for j in range(m):
-            bins[j] = min(int(abs(f_hz[a + j] - nominal_hz) / bin_hz), nb - 1)
-        for j in range(m):
-            if bins[j] != current:   # the frequency stays in a bin for several samples
-                chunk_time[current] = run
-                current = bins[j]
-                run = chunk_time[current]
-            run += hold[a + j]
-    chunk_time[current] = run
+    for k in range(f_hz.size):
+        kb = min(int(abs(f_hz[k] - nominal_hz) / bin_hz), nb - 1)
+        chunk_time[kb] += hold[k]
     for i in range(nb):
         abs_df_time[i] += chunk_time[i]
     for c in range(f_min.size):
         a = c * bucket_size
         e = min(a + bucket_size, f_hz.size)
-        f_min[c], f_max[c] = _bucket_extrema(f_hz, a, e)
-
-
-#: samples per block of :func:`fold_frequency`'s bins (their int64 buffer: 32 kB, in L1)
-FREQUENCY_BLOCK = 4096
-
-
-@njit(cache=True, inline="always")
-def _bucket_extrema(f, a, e):
-    """Min and max of ``f[a:e]`` as Python's ``min``/``max`` from ``f[a]`` sample by sample
-    give them (the first of equal values stays, a NaN passed over unless ``f[a]`` is one):
-    two chains, samples a + 1, a + 3, ... and a + 2, a + 4, ..., merged (the same value; a
-    0, whose sign the merge could change, is redone in one chain)."""
-    lo = hi = f[a]
-    lo2 = np.inf
-    hi2 = -np.inf
-    k = a + 1
-    while k + 1 < e:
-        lo = min(lo, f[k])
-        hi = max(hi, f[k])
-        lo2 = min(lo2, f[k + 1])
-        hi2 = max(hi2, f[k + 1])
-        k += 2
-    if k < e:
-        lo = min(lo, f[k])
-        hi = max(hi, f[k])
-    lo = min(lo, lo2)
-    hi = max(hi, hi2)
-    if lo == 0.0 or hi == 0.0:
-        lo = hi = f[a]
+        lo = f_hz[a]
+        hi = lo
         for k in range(a + 1, e):
-            lo = min(lo, f[k])
-            hi = max(hi, f[k])
-    return lo, hi
+            lo = min(lo, f_hz[k])
+            hi = max(hi, f_hz[k])
+        f_min[c] = lo
+        f_max[c] = hi
