@@ -352,8 +352,9 @@ def test_bad_input_names_the_field(call, field):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_streamed_rainflow_equals_the_whole_series_count(seed):
-    """RainflowStream (the replay's chunked count) gives dod_histogram's counts exactly for
-    any chunking, plateaus, a constant series and a single sample included."""
+    """CyclingStream's rainflow count (the replay's chunked count) gives dod_histogram's counts
+    exactly for any chunking, plateaus, a constant series, a single sample and empty chunks
+    included."""
     rng = np.random.default_rng(seed)
     for trial in range(60):
         n = int(rng.integers(1, 400))
@@ -367,8 +368,8 @@ def test_streamed_rainflow_equals_the_whole_series_count(seed):
         else:
             x = 0.5 + 0.3 * np.sin(np.arange(n) * rng.uniform(0.01, 2)) * np.linspace(0, 1, n)
         edges = bat.DOD_BIN_EDGES if trial % 2 else (0.0, 0.005, 0.01, 0.03, 0.2)
-        stream = bat.RainflowStream(edges)
+        stream = bat.CyclingStream(bat.CELL_MODELS["lfp"], bin_edges=edges)
         for part in np.split(x, np.sort(rng.integers(0, n + 1, int(rng.integers(0, 6))))):
-            stream.add(np.ascontiguousarray(part))
+            stream.add(np.ascontiguousarray(part), np.ones(part.size), np.array([25.0]))
             stream.histogram()                       # a look in between changes nothing
         np.testing.assert_array_equal(stream.histogram(), bat.dod_histogram(x, edges)[0])

@@ -79,33 +79,19 @@ def reversal_indices(x):
     return out[:k].copy()
 
 
-@njit(cache=True, nogil=True, fastmath=FASTMATH)
-def half_variation(x):
-    """sum |x[i+1] − x[i]| / 2: equivalent full cycles of a SOC series (nominal capacity; any
-    summation order: it sizes the ageing scan's output, with a margin)."""
-    total = 0.0
-    for i in range(x.size - 1):
-        total += abs(x[i + 1] - x[i])
-    return 0.5 * total
-
-
-#: slots of the ageing scan's carried state (one float array per variant)
+#: slots of the cycling scan's carried state (one float array per variant): the open ageing
+#: segment and block, the last sample fed (SOC, held duration [s], temperature [°C]), the
+#: number of samples fed and the rainflow stack's bounds
 (ST_SEG_DT, ST_SEG_EFC, ST_SEG_LO, ST_SEG_HI, ST_CRATE_INT, ST_CHG_INT, ST_CHG_TIME,
- ST_DIRECTION, ST_SEG_STEPS, ST_BLK_DT, ST_BLK_SOC, ST_BLK_TEMP) = range(12)
-N_STATE = 12
+ ST_DIRECTION, ST_SEG_STEPS, ST_BLK_DT, ST_BLK_SOC, ST_BLK_TEMP, ST_LAST_SOC, ST_LAST_DT,
+ ST_LAST_TEMP, ST_SAMPLES, ST_RF_HEAD, ST_RF_TOP) = range(18)
+N_STATE = 18
 #: rows of the closed-segment output: duration [s], EFC, DOD, mean |C| [1/h], charge C [1/h]
 SEG_DT, SEG_EFC, SEG_DOD, SEG_CRATE, SEG_CCHG = range(5)
 #: rows of the closed-block output: segment index, duration [s], mean SOC, mean temperature
 BLK_SEG, BLK_DT, BLK_SOC, BLK_TEMP = range(4)
-
-
-@njit(cache=True)
-def new_scan_state(soc0):
-    """Ageing-scan state before the first interval, at SOC ``soc0``."""
-    state = np.zeros(N_STATE)
-    state[ST_SEG_LO] = soc0
-    state[ST_SEG_HI] = soc0
-    return state
+#: most segments, blocks and rainflow stack entries one sample can add (:func:`cycling_scan`)
+SEG_PER_SAMPLE, BLK_PER_SAMPLE, STACK_PER_SAMPLE = 2, 3, 1
 
 
 @njit(cache=True)
@@ -126,24 +112,50 @@ def close_block(state, blk_out, b, segment):
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
-def segment_scan(soc, interval_s, temperature_c, state, max_segment_s, max_segment_efc,
-                 block_s, seg_out, blk_out):
-    """Advance the ageing scan over the intervals ``soc[j] → soc[j+1]`` of held duration
-    ``interval_s[j]`` (``soc[0]`` is the previous chunk's last sample); ``state`` carries the
-    open segment and block between chunks.
+def cycling_scan(soc, start, interval_s, temperature_c, state, stack, edges, counts,
+                 max_segment_s, max_segment_efc, block_s, seg_out, k, blk_out, b):
+    """Feed samples ``start..`` of the next chunk of a SOC series to its rainflow count and its
+    ageing scan in one pass; ``state`` (N_STATE) carries both and the last sample fed, so that
+    the chunks need not overlap. Sample ``i`` holds ``interval_s[i]`` [s] (the interval to the
+    next sample, the last one's to the next chunk); ``temperature_c`` [°C] has one value
+    (constant) or one per sample.
 
-    BLAST-Lite's breakpoint rule: a segment ends at the first SOC reversal after more than
-    ``max_segment_efc`` equivalent full cycles (nominal capacity: sum |dSOC| / 2), or once it
-    holds ``max_segment_s``. Per segment: held time, EFC, depth of discharge (max − min SOC),
-    mean |C-rate| over the segment and mean charge C-rate over the charging time [1/h] (rest
-    below ``REST_C_RATE_PER_H`` counts as 0, as BLAST-Lite). Blocks of at most ``block_s``
-    inside a segment hold the time-weighted (trapezoidal) means of SOC and temperature [°C];
-    ``temperature_c`` has one value (constant) or one per sample of ``soc``.
+    Rainflow (ASTM E1049-85 §5.4.4): as one pass over the whole series would count
+    (:func:`reversal_indices`, then :func:`rainflow_turning_cycles`), each closed cycle added
+    to ``counts`` at its range's bin of ``edges`` (``np.histogram``'s rule: the last bin
+    includes its right edge, ranges outside are not counted), count 1 for a full cycle; the
+    turning points not yet closed are ``stack[head:top]`` (slots ST_RF_HEAD/TOP);
+    :func:`rainflow_finish` adds the last sample and the residue's half cycles.
 
-    Returns the number of closed segments and blocks written to ``seg_out``/``blk_out``
-    (a block's segment index counts from this chunk's first, still open, segment).
+    Ageing, BLAST-Lite's breakpoint rule: a segment ends at the first SOC reversal after more
+    than ``max_segment_efc`` equivalent full cycles (nominal capacity: sum |dSOC| / 2), or once
+    it holds ``max_segment_s``. Per segment: held time, EFC, depth of discharge (max − min
+    SOC), mean |C-rate| over the segment and mean charge C-rate over the charging time [1/h]
+    (rest below ``REST_C_RATE_PER_H`` counts as 0, as BLAST-Lite). Blocks of at most
+    ``block_s`` inside a segment hold the time-weighted (trapezoidal) means of SOC and
+    temperature. Closed segments are written to ``seg_out[:, k:]``, closed blocks to
+    ``blk_out[:, b:]`` (a block's segment index counts from the chunk's first, open, segment).
+
+    Returns (next sample, k, b): the next sample is ``soc.size`` unless ``seg_out``,
+    ``blk_out`` or ``stack`` ran short of room (``SEG_PER_SAMPLE``, ... per sample): the
+    caller then grows them and calls again from there (same bits as one call).
     """
+    n = soc.size
     const_t = temperature_c.size == 1
+    head = int(state[ST_RF_HEAD])
+    top = int(state[ST_RF_TOP])
+    for p in range(head, top):                   # compact: the stack starts at 0 again
+        stack[p - head] = stack[p]
+    top -= head
+    head = 0
+    i = start
+    if state[ST_SAMPLES] == 0.0 and i < n:       # the first sample: a turning point
+        head, top = _rainflow_push(soc[i], stack, head, top, edges, counts)
+        state[ST_SEG_LO] = state[ST_SEG_HI] = state[ST_LAST_SOC] = soc[i]
+        state[ST_LAST_DT] = interval_s[i]
+        state[ST_LAST_TEMP] = temperature_c[0] if const_t else temperature_c[i]
+        state[ST_SAMPLES] = 1.0
+        i += 1
     # the carried state as locals for the loop (an array slot per sample would be a store and
     # a reload on every dependency chain), written back at the end
     seg_dt, seg_efc = state[ST_SEG_DT], state[ST_SEG_EFC]
@@ -151,59 +163,80 @@ def segment_scan(soc, interval_s, temperature_c, state, max_segment_s, max_segme
     crate_int, chg_int, chg_time = state[ST_CRATE_INT], state[ST_CHG_INT], state[ST_CHG_TIME]
     direction, seg_steps = state[ST_DIRECTION], state[ST_SEG_STEPS]
     blk_dt, blk_soc, blk_temp = state[ST_BLK_DT], state[ST_BLK_SOC], state[ST_BLK_TEMP]
-    k = 0
-    b = 0
-    for j in range(soc.size - 1):
-        d = soc[j + 1] - soc[j]
-        dt = interval_s[j]
-        if d != 0.0:
-            s = 1.0 if d > 0.0 else -1.0
-            if (direction != 0.0 and s != direction and seg_efc > max_segment_efc
-                    and seg_steps > 0.0):
+    # the interval from the last sample x0 (held dt, temperature t0) to the next
+    x0, dt = state[ST_LAST_SOC], state[ST_LAST_DT]
+    t_const = temperature_c[0]
+    t0 = t_const if const_t else state[ST_LAST_TEMP]
+    t1 = t0
+    first = i
+    while i < n:
+        # samples that fit the outputs' room without a check per sample
+        m = min(n - i, (seg_out.shape[1] - k) // SEG_PER_SAMPLE,
+                (blk_out.shape[1] - b) // BLK_PER_SAMPLE, (stack.size - top) // STACK_PER_SAMPLE)
+        if m <= 0:
+            break
+        for j in range(i, i + m):
+            x1 = soc[j]
+            t1 = t_const if const_t else temperature_c[j]
+            d = x1 - x0
+            if d != 0.0:
+                s = 1.0 if d > 0.0 else -1.0
+                if direction != 0.0 and s != direction:         # x0 is a reversal
+                    head, top = _rainflow_push(x0, stack, head, top, edges, counts)
+                    if seg_efc > max_segment_efc and seg_steps > 0.0:
+                        b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt,
+                                                                   blk_soc, blk_temp)
+                        _emit_segment(seg_out, k, seg_dt, seg_efc, seg_lo, seg_hi, crate_int,
+                                      chg_int, chg_time)
+                        seg_dt = seg_efc = crate_int = chg_int = chg_time = seg_steps = 0.0
+                        k += 1
+                        seg_lo = x0
+                        seg_hi = x0
+                direction = s
+                # x0 is within [seg_lo, seg_hi]: a step of 0 changes neither these nor the EFC
+                seg_efc += 0.5 * abs(d)
+                seg_lo = min(seg_lo, x1)
+                seg_hi = max(seg_hi, x1)
+                if dt > 0.0:                                    # a step of 0 is rest
+                    c = d / (dt / 3600.0)
+                    if abs(c) >= REST_C_RATE_PER_H:
+                        crate_int += abs(c) * dt
+                        if c > 0.0:
+                            chg_int += c * dt
+                            chg_time += dt
+            seg_steps += 1.0
+            seg_dt += dt
+            if dt > 0.0:
+                blk_soc += 0.5 * (x0 + x1) * dt
+                blk_temp += 0.5 * (t0 + t1) * dt
+                blk_dt += dt
+                if blk_dt >= block_s:
+                    b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt, blk_soc,
+                                                               blk_temp)
+            if seg_dt >= max_segment_s:
                 b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt, blk_soc,
                                                            blk_temp)
                 _emit_segment(seg_out, k, seg_dt, seg_efc, seg_lo, seg_hi, crate_int, chg_int,
                               chg_time)
                 seg_dt = seg_efc = crate_int = chg_int = chg_time = seg_steps = 0.0
                 k += 1
-                seg_lo = soc[j]
-                seg_hi = soc[j]
-            direction = s
-        seg_steps += 1.0
-        seg_efc += 0.5 * abs(d)
-        seg_lo = min(seg_lo, soc[j + 1])
-        seg_hi = max(seg_hi, soc[j + 1])
-        seg_dt += dt
-        if dt > 0.0:
-            c = d / (dt / 3600.0)
-            if abs(c) >= REST_C_RATE_PER_H:
-                crate_int += abs(c) * dt
-                if c > 0.0:
-                    chg_int += c * dt
-                    chg_time += dt
-            t0 = temperature_c[0] if const_t else temperature_c[j]
-            t1 = temperature_c[0] if const_t else temperature_c[j + 1]
-            blk_soc += 0.5 * (soc[j] + soc[j + 1]) * dt
-            blk_temp += 0.5 * (t0 + t1) * dt
-            blk_dt += dt
-            if blk_dt >= block_s:
-                b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt, blk_soc,
-                                                           blk_temp)
-        if seg_dt >= max_segment_s:
-            b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt, blk_soc,
-                                                       blk_temp)
-            _emit_segment(seg_out, k, seg_dt, seg_efc, seg_lo, seg_hi, crate_int, chg_int,
-                          chg_time)
-            seg_dt = seg_efc = crate_int = chg_int = chg_time = seg_steps = 0.0
-            k += 1
-            seg_lo = soc[j + 1]
-            seg_hi = soc[j + 1]
+                seg_lo = x1
+                seg_hi = x1
+            x0 = x1
+            t0 = t1
+            dt = interval_s[j]
+        i += m
     state[ST_SEG_DT], state[ST_SEG_EFC] = seg_dt, seg_efc
     state[ST_SEG_LO], state[ST_SEG_HI] = seg_lo, seg_hi
     state[ST_CRATE_INT], state[ST_CHG_INT], state[ST_CHG_TIME] = crate_int, chg_int, chg_time
     state[ST_DIRECTION], state[ST_SEG_STEPS] = direction, seg_steps
     state[ST_BLK_DT], state[ST_BLK_SOC], state[ST_BLK_TEMP] = blk_dt, blk_soc, blk_temp
-    return k, b
+    if i > first:
+        state[ST_LAST_SOC], state[ST_LAST_DT], state[ST_LAST_TEMP] = x0, dt, t1
+    state[ST_SAMPLES] += i - first
+    state[ST_RF_HEAD] = head
+    state[ST_RF_TOP] = top
+    return i, k, b
 
 
 @njit(cache=True, inline="always")
@@ -311,58 +344,16 @@ def _cycle_row(x, i, j, count, out, m):
     return m + 1
 
 
-#: slots of the streamed rainflow count's state (:func:`rainflow_stream`)
-RF_SAMPLES, RF_LAST, RF_DIRECTION, RF_HEAD, RF_TOP = range(5)
-N_RF_STATE = 5
-
-
-@njit(cache=True, nogil=True)
-def rainflow_stream(x, state, stack, edges, counts):
-    """Rainflow-count the next chunk ``x`` of a series as one pass over the whole series
-    would (:func:`reversal_indices`, then :func:`rainflow_turning_cycles`), each closed cycle
-    added to ``counts`` at its range's bin of ``edges`` (``np.histogram``'s rule: the last bin
-    includes its right edge, ranges outside are not counted); count 1 for a full cycle.
-    ``state`` (N_RF_STATE) and the turning-point stack (values; ``stack[head:top]``, room for
-    ``top − head + x.size + 1`` values) carry over; :func:`rainflow_finish` adds the last
-    sample and the residue's half cycles."""
-    head = int(state[RF_HEAD])
-    top = int(state[RF_TOP])
-    for i in range(head, top):                   # compact: the stack starts at 0 again
-        stack[i - head] = stack[i]
-    top -= head
-    head = 0
-    samples = state[RF_SAMPLES]
-    last = state[RF_LAST]
-    direction = state[RF_DIRECTION]
-    for i in range(x.size):
-        v = x[i]
-        if samples == 0.0:                       # the first sample is a turning point
-            head, top = _rainflow_push(v, stack, head, top, edges, counts)
-        else:
-            d = v - last
-            if d != 0.0:
-                s = 1.0 if d > 0.0 else -1.0
-                if direction != 0.0 and s != direction:
-                    head, top = _rainflow_push(last, stack, head, top, edges, counts)
-                direction = s
-        last = v
-        samples += 1.0
-    state[RF_SAMPLES] = samples
-    state[RF_LAST] = last
-    state[RF_DIRECTION] = direction
-    state[RF_HEAD] = head
-    state[RF_TOP] = top
-
-
 @njit(cache=True, nogil=True)
 def rainflow_finish(state, stack, edges, counts):
-    """Close a :func:`rainflow_stream` count: the series' last sample is a turning point, the
-    points left on the stack are half cycles (0.5 each). ``state`` is left unchanged: the
-    stream may go on (``counts`` is then a copy's)."""
-    head = int(state[RF_HEAD])
-    top = int(state[RF_TOP])
-    if state[RF_SAMPLES] > 1.0:
-        head, top = _rainflow_push(state[RF_LAST], stack, head, top, edges, counts)
+    """Close the rainflow count of a :func:`cycling_scan`: the series' last sample is a
+    turning point, the points left on the stack are half cycles (0.5 each). ``state`` is left
+    unchanged: the stream may go on (``counts`` and ``stack``, room for one more, are then
+    copies)."""
+    head = int(state[ST_RF_HEAD])
+    top = int(state[ST_RF_TOP])
+    if state[ST_SAMPLES] > 1.0:
+        head, top = _rainflow_push(state[ST_LAST_SOC], stack, head, top, edges, counts)
     while top - head > 1:
         _histogram_add(abs(stack[head] - stack[head + 1]), 0.5, edges, counts)
         head += 1

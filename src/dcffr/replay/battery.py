@@ -26,11 +26,11 @@ from typing import Callable, Sequence
 import numba
 import numpy as np
 
-from ..kernels.battery import (BLK_DT, BLK_SEG, BLK_SOC, BLK_TEMP, N_RF_STATE, RF_HEAD, RF_TOP,
-                               SEG_CCHG, SEG_CRATE, SEG_DOD, SEG_DT, SEG_EFC, ST_SEG_STEPS,
-                               advance_fade, close_block, close_segment, half_variation,
-                               new_scan_state, rainflow_finish, rainflow_stream,
-                               rainflow_turning_cycles, reversal_indices, segment_scan,
+from ..kernels.battery import (BLK_DT, BLK_PER_SAMPLE, BLK_SEG, BLK_SOC, BLK_TEMP, N_STATE,
+                               SEG_CCHG, SEG_CRATE, SEG_DOD, SEG_DT, SEG_EFC, SEG_PER_SAMPLE,
+                               ST_RF_TOP, ST_SAMPLES, ST_SEG_STEPS, STACK_PER_SAMPLE,
+                               advance_fade, close_block, close_segment, cycling_scan,
+                               rainflow_finish, rainflow_turning_cycles, reversal_indices,
                                throughput_scan)
 from ..models.datacenter import UpsParams
 from ..params import ScenarioError
@@ -249,36 +249,6 @@ def dod_histogram(soc, bin_edges: Sequence[float] = DOD_BIN_EDGES) -> np.ndarray
     return out
 
 
-class RainflowStream:
-    """:func:`dod_histogram` of one SOC series fed chunk by chunk, in memory bounded by the
-    chunk and the rainflow residue (the turning points not yet closed into a cycle), not by
-    the series' length: :func:`~dcffr.kernels.battery.rainflow_stream` finds the turning
-    points and applies the three-point rule as they come (the same cycles as one pass, tested).
-    """
-
-    def __init__(self, bin_edges: Sequence[float] = DOD_BIN_EDGES):
-        self.edges = _dod_edges(bin_edges)
-        self.counts = np.zeros(self.edges.size - 1)
-        self.state = np.zeros(N_RF_STATE)
-        self.stack = np.empty(0)
-
-    def add(self, soc: np.ndarray) -> None:
-        need = int(self.state[RF_TOP] - self.state[RF_HEAD]) + soc.size + 1
-        if self.stack.size < need:
-            stack = np.empty(max(need, 2 * self.stack.size))
-            stack[:self.stack.size] = self.stack
-            self.stack = stack
-        rainflow_stream(soc, self.state, self.stack, self.edges, self.counts)
-
-    def histogram(self) -> np.ndarray:
-        """Cycle counts per bin so far, the residue closed as half cycles."""
-        counts = self.counts.copy()
-        stack = np.empty(self.stack.size + 1)
-        stack[:self.stack.size] = self.stack
-        rainflow_finish(self.state, stack, self.edges, counts)
-        return counts
-
-
 # ---------------------------------------------------------------------------------------------
 # capacity fade (NREL BLAST-Lite cell models)
 
@@ -380,21 +350,31 @@ END_OF_LIFE_CAPACITY = 0.8
 RATE_REFRESH_FADE = 0.005
 
 
-class AgeingStream:
-    """Ageing stressors of one trajectory, fed chunk by chunk (memory: the chunk).
+class CyclingStream:
+    """Rainflow count and ageing stressors of one SOC trajectory, fed chunk by chunk in one
+    compiled pass per chunk (:func:`~dcffr.kernels.battery.cycling_scan`; memory: the
+    rainflow residue, the closed segments and one chunk's blocks, not the series' length).
 
     :meth:`add` takes consecutive chunks of SOC, the held duration of each sample [s] (the
     last one: until the next chunk's first sample, 0 at the end) and the cell temperature
-    [°C] (one value, or one per sample); :meth:`finish` closes the last segment and returns
-    the per-segment stressors and rate-law averages :func:`fade_from_segments` needs.
+    [°C] (one value, or one per sample); :meth:`histogram` gives :func:`dod_histogram`'s
+    counts so far (the same cycles as one pass, tested), :meth:`finish` the per-segment
+    stressors and rate-law averages :func:`fade_from_segments` needs. Either may be called
+    between chunks.
     """
 
     def __init__(self, model: CellAgeingModel, max_segment_s: float = SECONDS_PER_DAY,
-                 max_segment_efc: float = 1.0, block_s: float = 60.0):
+                 max_segment_efc: float = 1.0, block_s: float = 60.0,
+                 bin_edges: Sequence[float] = DOD_BIN_EDGES):
         self.model = model
         self.limits = (float(max_segment_s), float(max_segment_efc), float(block_s))
-        self._state = None
-        self._last = None                  # (soc, held s, temperature) of the last sample
+        self.edges = _dod_edges(bin_edges)
+        self.counts = np.zeros(self.edges.size - 1)
+        self._state = np.zeros(N_STATE)
+        # work buffers, grown when a chunk needs more (the scan says so)
+        self._stack = np.empty(256)
+        self._seg_out = np.empty((5, 16))
+        self._blk_out = np.empty((4, 4096))
         self._segments: list[np.ndarray] = []
         self._means: list[dict] = []
         self._open_sums: dict[str, float] = {}
@@ -420,30 +400,41 @@ class AgeingStream:
         self._open_sums = {name: float(x[k]) for name, x in sums.items()}
 
     def add(self, soc: np.ndarray, interval_s: np.ndarray, temperature_c: np.ndarray) -> None:
-        if self._state is None:
-            self._state = new_scan_state(float(soc[0]))
-            x, dt, temp = soc, interval_s[:-1], temperature_c
-        else:
-            last_soc, last_dt, last_temp = self._last
-            x = np.concatenate(([last_soc], soc))
-            dt = np.concatenate(([last_dt], interval_s[:-1]))
-            temp = temperature_c if temperature_c.size == 1 else \
-                np.concatenate(([last_temp], temperature_c))
-        self._last = (float(soc[-1]), float(interval_s[-1]), float(temperature_c[-1]))
+        """One chunk: ``soc`` and ``interval_s`` (n,), ``temperature_c`` (1,) or (n,), checked."""
         max_s, max_efc, block_s = self.limits
-        held = float(dt.sum())
-        n_seg = int(held / max_s + half_variation(x) / max_efc) + 2
-        n_blk = int(held / block_s) + n_seg + 2
-        seg_out = np.zeros((5, n_seg))
-        blk_out = np.zeros((4, n_blk))
-        k, b = segment_scan(x, dt, temp, self._state, max_s, max_efc, block_s, seg_out, blk_out)
-        self._segments.append(seg_out[:, :k])
-        self._reduce_blocks(blk_out[:, :b], k)
+        i = k = b = 0
+        while True:
+            i, k, b = cycling_scan(soc, i, interval_s, temperature_c, self._state, self._stack,
+                                   self.edges, self.counts, max_s, max_efc, block_s,
+                                   self._seg_out, k, self._blk_out, b)
+            if i == soc.size:
+                break
+            self._grow(k, b)
+        self._segments.append(self._seg_out[:, :k].copy())
+        self._reduce_blocks(self._blk_out[:, :b], k)
+
+    def _grow(self, k: int, b: int) -> None:
+        """Double the buffers short of room for one more sample (the first k segment and b
+        block columns are kept; the scan compacts the stack to its residue)."""
+        if self._seg_out.shape[1] - k < SEG_PER_SAMPLE:
+            self._seg_out = np.concatenate((self._seg_out, np.empty_like(self._seg_out)), axis=1)
+        if self._blk_out.shape[1] - b < BLK_PER_SAMPLE:
+            self._blk_out = np.concatenate((self._blk_out, np.empty_like(self._blk_out)), axis=1)
+        if self._stack.size - self._state[ST_RF_TOP] < STACK_PER_SAMPLE:
+            self._stack = np.concatenate((self._stack, np.empty_like(self._stack)))
+
+    def histogram(self) -> np.ndarray:
+        """Rainflow cycle counts per bin so far, the residue closed as half cycles."""
+        counts = self.counts.copy()
+        stack = np.empty(self._stack.size + 1)
+        stack[:self._stack.size] = self._stack
+        rainflow_finish(self._state, stack, self.edges, counts)
+        return counts
 
     def finish(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Stressors so far with the open segment closed (the stream may go on):
         ``(5, segments)`` with rows SEG_DT/EFC/DOD/CRATE/CCHG, and the rate-law averages."""
-        if self._state is None:
+        if self._state[ST_SAMPLES] == 0:
             raise ScenarioError("capacity fade: no samples were added")
         segments, means = list(self._segments), list(self._means)
         if self._state[ST_SEG_STEPS] > 0:
@@ -547,7 +538,7 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
 
     ``soc`` [fraction of the beginning-of-life capacity] is ``(n,)`` or ``(variants, n)``;
     ``temperature_c`` a constant or one cell temperature per sample [°C]; ``time_s`` [s] is the
-    ageing clock. For a trace streamed in chunks use :class:`AgeingStream` (as
+    ageing clock. For a trace streamed in chunks use :class:`CyclingStream` (as
     :class:`BatteryTally` does, on the held time: gaps are left out).
 
     Returns per variant: ``capacity_fade_fraction`` (1 − q at the end of the period),
@@ -573,7 +564,7 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
         _per_variant(name, value, 1, 0.0, high, low_open=True)
     rows = []
     for row in s:
-        stream = AgeingStream(model, max_segment_s, max_segment_efc, block_s)
+        stream = CyclingStream(model, max_segment_s, max_segment_efc, block_s)
         stream.add(np.ascontiguousarray(row), dt, temp)
         rows.append(fade_from_segments(model, *stream.finish(), max_years=max_years))
     return {k: np.array([r[k] for r in rows], dtype=float) for k in rows[0]}
@@ -614,8 +605,8 @@ class BatteryTally:
         #: terminal energy sums (throughput_scan's rows) and SOC min / max, per variant
         self.energy = np.zeros((4, self.variants))
         self.soc_range = np.array([[np.inf] * self.variants, [-np.inf] * self.variants])
-        self._rainflow = [RainflowStream(self.dod_bin_edges) for _ in range(self.variants)]
-        self._ageing = [AgeingStream(self.model) for _ in range(self.variants)]
+        self._cycling = [CyclingStream(self.model, bin_edges=self.dod_bin_edges)
+                         for _ in range(self.variants)]
 
     def add(self, ups_power_mw, soc, interval_s, *, requested_ups_mw=None,
             temperature_c=25.0) -> None:
@@ -649,9 +640,7 @@ class BatteryTally:
         :attr:`soc_range` in its own single pass over the record
         (:func:`dcffr.kernels.replay_stats.fold_chunk`)."""
         def one(v):
-            row = np.ascontiguousarray(soc[v])
-            self._rainflow[v].add(row)
-            self._ageing[v].add(row, interval_s, temperature_c)
+            self._cycling[v].add(np.ascontiguousarray(soc[v]), interval_s, temperature_c)
         if variants is not None:
             for v in variants:
                 one(v)
@@ -677,10 +666,10 @@ class BatteryTally:
             row = {k: float(a[v]) for k, a in energy.items()}
             row.update(soc_min=float(self.soc_range[0, v]), soc_max=float(self.soc_range[1, v]),
                        soc_floor=float(self.floor[v]))
-            row.update(fade_from_segments(self.model, *self._ageing[v].finish()))
+            row.update(fade_from_segments(self.model, *self._cycling[v].finish()))
             if math.isinf(row["years_to_80_percent"]):
                 row["years_to_80_percent"] = None
-            counts = self._rainflow[v].histogram()
+            counts = self._cycling[v].histogram()
             row.update(rainflow_dod_bin_edges=self.dod_bin_edges,
                        rainflow_cycle_counts=[float(x) for x in counts],
                        rainflow_cycles=float(counts.sum()), chemistry=self.chemistry)
