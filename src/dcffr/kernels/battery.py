@@ -261,22 +261,6 @@ def _emit_segment(seg_out, k, dt, efc, lo, hi, crate_int, chg_int, chg_time):
     seg_out[SEG_CCHG, k] = chg_int / chg_time if chg_time > 0.0 else 0.0
 
 
-@njit(cache=True, nogil=True)
-def segment_sums(blk_out, b, values, segments):
-    """Per segment 0..segments-1, the sums over the first ``b`` blocks of their duration and
-    of duration × each row of ``values`` [(terms, b)], in block order: row 0 and rows 1.. of
-    the result (what ``np.bincount(segment, weights)`` gives, the same additions; no
-    fast-math: no product may fuse into its sum)."""
-    out = np.zeros((1 + values.shape[0], segments))
-    for i in range(b):
-        s = int(blk_out[BLK_SEG, i])
-        w = blk_out[BLK_DT, i]
-        out[0, s] += w
-        for t in range(values.shape[0]):
-            out[1 + t, s] += w * values[t, i]
-    return out
-
-
 @njit(cache=True)
 def _power_law_step(loss, dx, k, p):
     """Advance ``loss = k x^p`` by ``dx`` at rate ``k`` (equivalent-x / virtual-time rule)."""

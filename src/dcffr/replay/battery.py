@@ -31,7 +31,7 @@ from ..kernels.battery import (BLK_DT, BLK_PER_SAMPLE, BLK_SEG, BLK_SOC, BLK_TEM
                                ST_RF_TOP, ST_SAMPLES, ST_SEG_STEPS, STACK_PER_SAMPLE,
                                advance_fade, close_block, close_segment, cycling_scan,
                                rainflow_finish, rainflow_turning_cycles, reversal_indices,
-                               segment_sums, throughput_scan)
+                               throughput_scan)
 from ..models.datacenter import UpsParams
 from ..params import ScenarioError
 
@@ -384,14 +384,16 @@ class CyclingStream:
         """Time-average the model's terms over the first ``b`` blocks of the chunk; close
         segments 0..k-1."""
         blocks = self._blk_out[:, :b]
+        seg = blocks[BLK_SEG].astype(np.int64)
+        w = blocks[BLK_DT]
         terms = self.model.block_terms(blocks[BLK_TEMP] + 273.15, blocks[BLK_SOC])
-        names = self.model.terms
-        out = segment_sums(self._blk_out, b, np.array([terms[name] for name in names]), k + 1)
-        weight = out[0]
+        # float64: np.bincount of an empty chunk (no block closed) returns int64 even with
+        # weights, and += would then truncate the carried sums
+        weight = np.bincount(seg, w, k + 1).astype(np.float64)
         weight[0] += self._open_weight
         sums = {}
-        for t, name in enumerate(names):
-            sums[name] = out[1 + t]
+        for name, values in terms.items():
+            sums[name] = np.bincount(seg, w * values, k + 1).astype(np.float64)
             sums[name][0] += self._open_sums.get(name, 0.0)
         if k:
             held = np.where(weight[:k] > 0, weight[:k], 1.0)
