@@ -150,7 +150,8 @@ def cycling_scan(soc, start, interval_s, temperature_c, state, stack, edges, cou
     head = 0
     i = start
     if state[ST_SAMPLES] == 0.0 and i < n:       # the first sample: a turning point
-        head, top = _rainflow_push(soc[i], stack, head, top, edges, counts)
+        stack[top] = soc[i]                      # (on an empty stack: no cycle yet)
+        top += 1
         state[ST_SEG_LO] = state[ST_SEG_HI] = state[ST_LAST_SOC] = soc[i]
         state[ST_LAST_DT] = interval_s[i]
         state[ST_LAST_TEMP] = temperature_c[0] if const_t else temperature_c[i]
@@ -182,7 +183,23 @@ def cycling_scan(soc, start, interval_s, temperature_c, state, stack, edges, cou
             if d != 0.0:
                 s = 1.0 if d > 0.0 else -1.0
                 if direction != 0.0 and s != direction:         # x0 is a reversal
-                    head, top = _rainflow_push(x0, stack, head, top, edges, counts)
+                    # the three-point rule of rainflow_turning_cycles for x0 (written out: an
+                    # inlined function's array arguments cost reference counts per reversal)
+                    stack[top] = x0
+                    top += 1
+                    while top - head >= 3:
+                        pa, pb, pc = stack[top - 3], stack[top - 2], stack[top - 1]
+                        if abs(pc - pb) < abs(pb - pa):
+                            break
+                        if top - head == 3:          # Y holds the starting point: a half cycle
+                            _histogram_add(abs(stack[head] - stack[head + 1]), 0.5, edges,
+                                           counts)
+                            head += 1
+                        else:                        # a full cycle: drop its peak and valley
+                            _histogram_add(abs(pa - pb), 1.0, edges, counts)
+                            top -= 3
+                            stack[top] = pc
+                            top += 1
                     if seg_efc > max_segment_efc and seg_steps > 0.0:
                         b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt,
                                                                    blk_soc, blk_temp)
@@ -346,37 +363,23 @@ def _cycle_row(x, i, j, count, out, m):
 
 @njit(cache=True, nogil=True)
 def rainflow_finish(state, stack, edges, counts):
-    """Close the rainflow count of a :func:`cycling_scan`: the series' last sample is a
-    turning point, the points left on the stack are half cycles (0.5 each). ``state`` is left
-    unchanged: the stream may go on (``counts`` and ``stack``, room for one more, are then
-    copies)."""
+    """Close the rainflow count of a :func:`cycling_scan` into ``counts``: the series' last
+    sample is a turning point, the points then left are half cycles (0.5 each). Counted by
+    :func:`rainflow_turning_cycles` on the stack's residue and the last sample: the residue
+    is stable under the three-point rule (each of its triples was tested when its top point
+    was placed, and nothing below the top changes), so a fresh count of it closes nothing
+    before the last sample, which then closes what pushing it would. ``state`` and ``stack``
+    are left unchanged: the stream may go on."""
     head = int(state[ST_RF_HEAD])
     top = int(state[ST_RF_TOP])
-    if state[ST_SAMPLES] > 1.0:
-        head, top = _rainflow_push(state[ST_LAST_SOC], stack, head, top, edges, counts)
-    while top - head > 1:
-        _histogram_add(abs(stack[head] - stack[head + 1]), 0.5, edges, counts)
-        head += 1
-
-
-@njit(cache=True, inline="always")
-def _rainflow_push(v, stack, head, top, edges, counts):
-    """The three-point rule of :func:`rainflow_turning_cycles` for one more turning point."""
-    stack[top] = v
-    top += 1
-    while top - head >= 3:
-        a, b, c = stack[top - 3], stack[top - 2], stack[top - 1]
-        if abs(c - b) < abs(b - a):
-            break
-        if top - head == 3:                      # Y holds the starting point: a half cycle
-            _histogram_add(abs(stack[head] - stack[head + 1]), 0.5, edges, counts)
-            head += 1
-        else:                                    # a full cycle: drop its peak and valley
-            _histogram_add(abs(a - b), 1.0, edges, counts)
-            top -= 3
-            stack[top] = c
-            top += 1
-    return head, top
+    m = top - head + (1 if state[ST_SAMPLES] > 1.0 else 0)
+    points = np.empty(m)
+    points[:top - head] = stack[head:top]
+    if m > top - head:
+        points[m - 1] = state[ST_LAST_SOC]
+    cycles = np.empty((max(m, 1), 5))
+    for r in range(rainflow_turning_cycles(points, cycles)):
+        _histogram_add(cycles[r, 0], cycles[r, 2], edges, counts)
 
 
 @njit(cache=True, inline="always")

@@ -428,9 +428,7 @@ class CyclingStream:
     def histogram(self) -> np.ndarray:
         """Rainflow cycle counts per bin so far, the residue closed as half cycles."""
         counts = self.counts.copy()
-        stack = np.empty(self._stack.size + 1)
-        stack[:self._stack.size] = self._stack
-        rainflow_finish(self._state, stack, self.edges, counts)
+        rainflow_finish(self._state, self._stack, self.edges, counts)
         return counts
 
     def finish(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
