@@ -48,6 +48,7 @@ from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, 
 from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
                       grid_metrics_sample_at, write_lane_metrics, write_scenario_metrics)
+from .fused_batch_model import stage_lane
 from .work_queue import take_next
 
 #: states of a lane: omega, p_agc, valve, lead-lag, then the data center's S_* before its
@@ -356,36 +357,36 @@ def _store_rows(W, r, L, b, v):
 
 
 @njit(inline="always", **_JIT)
-def _first_or(first, u, v):
-    """The N_FUSED entries of u if ``first``, else of v (selects)."""
-    return (u[0] if first else v[0], u[1] if first else v[1], u[2] if first else v[2],
-            u[3] if first else v[3], u[4] if first else v[4], u[5] if first else v[5],
-            u[6] if first else v[6], u[7] if first else v[7], u[8] if first else v[8],
-            u[9] if first else v[9], u[10] if first else v[10])
+def _first_stage_lanes(P, W, L):
+    """RK4 stage 1 of all lanes of the block buffer W: the right-hand side at x, its
+    derivatives k1 into the W_K rows and as the running sum into the W_KSUM rows, its outputs
+    into the W_O1 rows (the caller samples them). A second inlined copy of the model
+    (:func:`_stage_lanes` serves stages 2-4): no x + a k, no running sum to load, and the
+    later stages store no outputs. LLVM's fast-math reassociation orders the model's longer
+    sums differently in the two copies, so the batch agrees with the one-lane single run to
+    rounding (within 1e-12 Hz, docs/kernels.md), not bit for bit."""
+    for b in range(L):
+        r = stage_lane(_load_rows(W, W_X, L, b), lane(W, W_DIST, L, b), P, P_GOV, P_DC, L, b)
+        _store_rows(W, W_K, L, b, r)
+        _store_rows(W, W_KSUM, L, b, r)
+        _store_outputs(W, W_O1, L, b, _stage_outputs(r))
 
 
 @njit(inline="always", **_JIT)
 def _stage_lanes(P, W, st, h, L):
-    """RK4 stage ``st`` (0..3) of all lanes of the block buffer W: the right-hand side at x
-    (stage 0) or x + a k_{st-1} (a = h/2, h/2, h), its derivatives into the W_K rows and
-    into the running sum of the W_KSUM rows (k1 at stage 0, then + 2 k2, + 2 k3, + k4), its
-    outputs into the W_O1 rows (the caller samples them after stage 0) -- the arithmetic of
-    the one-lane step, whose stage 1 adds h/2 * 0 and 0 + k1: selects of values here, so the
-    W_K and W_KSUM rows need no reset after a step. One inlined copy of the model serves the
-    four stages (a second copy for stage 1 alone was faster but not bit-identical: LLVM's
-    fast-math reassociation compiles the two copies differently, docs/kernels.md); the lane
-    loop is branch-free (the stage only picks constants outside it)."""
-    first = st == 0
+    """RK4 stage ``st`` (1..3) of all lanes of the block buffer W: the right-hand side at
+    x + a k_{st-1} (a = h/2, h/2, h), its derivatives into the W_K rows and into the running
+    sum of the W_KSUM rows (+ 2 k2, + 2 k3, + k4; the arithmetic of the one-lane step). One
+    inlined copy of the model serves the three stages; the lane loop is branch-free (the
+    stage only picks constants outside it)."""
     a = h if st == 3 else 0.5 * h
     w = 1.0 if st == 3 else 2.0
     for b in range(L):
         x = _load_rows(W, W_X, L, b)
-        s = _first_or(first, x, _add_scaled(x, a, _load_rows(W, W_K, L, b)))
-        r = _stage(s, lane(W, W_DIST, L, b), P, P, P_GOV, P, P_DC, L, b)
+        r = stage_lane(_add_scaled(x, a, _load_rows(W, W_K, L, b)), lane(W, W_DIST, L, b), P,
+                       P_GOV, P_DC, L, b)
         _store_rows(W, W_K, L, b, r)
-        _store_rows(W, W_KSUM, L, b,
-                    _first_or(first, r, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r)))
-        _store_outputs(W, W_O1, L, b, _stage_outputs(r))
+        _store_rows(W, W_KSUM, L, b, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r))
 
 
 @njit(**_JIT)
@@ -512,10 +513,10 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
                 W[W_DIST * L + b] += size if t >= stt[j * L + b] - 1e-9 else 0.0
         for b in range(L):
             was_alive[b] = W[W_ALIVE * L + b] > 0.0
-        for st in range(4):
+        _first_stage_lanes(P, W, L)
+        _sample_lanes(P, W, t, h, L)            # the sample at t: stage 1's outputs
+        for st in range(1, 4):
             _stage_lanes(P, W, st, h, L)
-            if st == 0:                         # the sample at t: stage 1's outputs, before
-                _sample_lanes(P, W, t, h, L)    # stages 2-4 overwrite them (no select)
         _end_step_lanes(P, W, t, h, k < n_steps, L)
         ring = (k % rocof_lag) * L              # the ring row of this sample, outside the loop
         past_lag = k >= rocof_lag
