@@ -48,7 +48,7 @@ from .datacenter import (N_OUT, N_PARAMS, N_STATES, O_ACTIVE, O_BACKLOG, O_CMD, 
 from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
                       grid_metrics_sample_at, write_lane_metrics, write_scenario_metrics)
-from .fused_batch_model import stage_lane
+from .fused_batch_model import N_DERIVED, derive_rows, limited_lane, stage_lane
 from .work_queue import take_next
 
 #: states of a lane: omega, p_agc, valve, lead-lag, then the data center's S_* before its
@@ -314,7 +314,8 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
 P_GRID = 0                                    # N_GRID rows, aggregate.GR_*
 P_GOV = P_GRID + N_GRID                       # N_GOV rows, aggregate.GV_*
 P_DC = P_GOV + N_GOV                          # N_PARAMS rows, datacenter.P_*
-N_P_ROWS = P_DC + N_PARAMS
+P_DER = P_DC + N_PARAMS                       # N_DERIVED rows, fused_batch_model.D_*
+N_P_ROWS = P_DER + N_DERIVED
 # Work rows (written in the lane loops), after the parameters
 W_X = N_P_ROWS                                # DC_ROW + N_STATES states (N_FUSED in use)
 W_K = W_X + DC_ROW + N_STATES                 # N_FUSED derivatives of the last stage
@@ -366,7 +367,8 @@ def _first_stage_lanes(P, W, L):
     sums differently in the two copies, so the batch agrees with the one-lane single run to
     rounding (within 1e-12 Hz, docs/kernels.md), not bit for bit."""
     for b in range(L):
-        r = stage_lane(_load_rows(W, W_X, L, b), lane(W, W_DIST, L, b), P, P_GOV, P_DC, L, b)
+        r = stage_lane(_load_rows(W, W_X, L, b), lane(W, W_DIST, L, b), P, P_GOV, P_DC,
+                       P_DER, L, b)
         _store_rows(W, W_K, L, b, r)
         _store_rows(W, W_KSUM, L, b, r)
         _store_outputs(W, W_O1, L, b, _stage_outputs(r))
@@ -384,7 +386,7 @@ def _stage_lanes(P, W, st, h, L):
     for b in range(L):
         x = _load_rows(W, W_X, L, b)
         r = stage_lane(_add_scaled(x, a, _load_rows(W, W_K, L, b)), lane(W, W_DIST, L, b), P,
-                       P_GOV, P_DC, L, b)
+                       P_GOV, P_DC, P_DER, L, b)
         _store_rows(W, W_K, L, b, r)
         _store_rows(W, W_KSUM, L, b, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r))
 
@@ -436,8 +438,8 @@ def _end_step_lanes(P, W, t, h, advance, L):
     h6 = h / 6.0
     for b in range(L):
         s = _load_rows(W, W_X, L, b)
-        m = _limited_lane(_add_scaled(s, h6, _load_rows(W, W_KSUM, L, b)), P, P, P_GOV, P,
-                          P_DC, L, b)
+        m = limited_lane(_add_scaled(s, h6, _load_rows(W, W_KSUM, L, b)), P, P_GOV, P_DC, P_DER,
+                         L, b)
         alive = lane(W, W_ALIVE, L, b) > 0.0
         fail = advance & alive & (not m[11])
         ftime = lane(W, W_FTIME, L, b)
@@ -489,6 +491,7 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             P[(P_GOV + j) * L + b] = gov[i, 0, j]
         for j in range(N_PARAMS):
             P[(P_DC + j) * L + b] = dcp[i, 0, j]
+        derive_rows(P, P_DC, P_DER, L, b)
         for j in range(n_stp):
             stt[j * L + b] = step_t[i, j]
             stm[j * L + b] = step_mw[i, j]
