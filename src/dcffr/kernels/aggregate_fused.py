@@ -11,21 +11,23 @@ run-time value). Here the shape is known, and a lane's stage is one inlined righ
   whole step -- its four stages with the states and stage derivatives in registers, the
   limits after the step, the divergence check and the metrics of the sample;
 * a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, on
-  numba's threads by :func:`simulate_batch_fused`): per step, the four stages are a loop
-  over one lane loop each, with the sample's lane loop after the first, then two lane loops
-  for the end of the step and the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
+  numba's threads by :func:`simulate_batch_fused`): per step, a lane loop for stage 1 and
+  the sample, a loop over one lane loop each for stages 2-4 (two inlined copies of the batch
+  model, :mod:`.fused_batch_model`), then two lane loops for the end of the step and the
+  grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
   the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters and
   work rows are one flat buffer with compile-time row offsets, its grid metric accumulators
   and their RoCoF ring two more, all used through their data pointers
   (:func:`data_pointer`): docs/kernels.md says why each of these choices is needed for
   LLVM to vectorise.
 
-The physics is the general kernel's, called through the same functions
+The physics is the general kernel's: the single run calls the same functions
 (:func:`~.aggregate.agc_rate`, :func:`~.aggregate.governor_rates`,
 :func:`~.aggregate.swing_rate`, :func:`~.datacenter.dc_measured`,
-:func:`~.datacenter.dc_response`, :func:`~.datacenter.dc_limit_lane`, the metric samplers);
-arguments and outputs are those of :func:`~.aggregate.simulate_block`. Results agree with the
-general kernel to rounding.
+:func:`~.datacenter.dc_response`, :func:`~.datacenter.dc_limit_lane`, the metric samplers),
+the batch their copy in :mod:`.fused_batch_model`; arguments and outputs are those of
+:func:`~.aggregate.simulate_block`. Results agree with the general kernel to rounding; a
+batch agrees with the single run within 1e-12 Hz (tests/test_batch_blocks.py).
 """
 
 from __future__ import annotations
@@ -320,9 +322,7 @@ N_P_ROWS = P_DER + N_DERIVED
 W_X = N_P_ROWS                                # DC_ROW + N_STATES states (N_FUSED in use)
 W_K = W_X + DC_ROW + N_STATES                 # N_FUSED derivatives of the last stage
 W_KSUM = W_K + N_FUSED                        # N_FUSED: k1 + 2 k2 + 2 k3 + k4 so far
-W_O1 = W_KSUM + N_FUSED                       # a stage's outputs (a _stage result's tail)
-N_STAGE_OUT = 10
-W_OUT = W_O1 + N_STAGE_OUT                    # N_OUT data-center outputs of the sample
+W_OUT = W_KSUM + N_FUSED                      # N_OUT data-center outputs of the sample
 W_SIG = W_OUT + N_OUT                         # N_GRID_SIG grid signals of the sample
 W_DIST = W_SIG + N_GRID_SIG                   # disturbance held over the step [MW]
 W_ALIVE = W_DIST + 1                          # 1.0 while the lane has not diverged
@@ -358,20 +358,23 @@ def _store_rows(W, r, L, b, v):
 
 
 @njit(inline="always", **_JIT)
-def _first_stage_lanes(P, W, L):
-    """RK4 stage 1 of all lanes of the block buffer W: the right-hand side at x, its
-    derivatives k1 into the W_K rows and as the running sum into the W_KSUM rows, its outputs
-    into the W_O1 rows (the caller samples them). A second inlined copy of the model
-    (:func:`_stage_lanes` serves stages 2-4): no x + a k, no running sum to load, and the
-    later stages store no outputs. LLVM's fast-math reassociation orders the model's longer
-    sums differently in the two copies, so the batch agrees with the one-lane single run to
-    rounding (within 1e-12 Hz, docs/kernels.md), not bit for bit."""
+def _first_stage_lanes(P, W, t, h, L):
+    """RK4 stage 1 of all lanes of the block buffer W and the sample at t: the right-hand
+    side at x, its derivatives k1 into the W_K rows and as the running sum into the W_KSUM
+    rows, its outputs sampled (:func:`_sample_lane`: the W_OUT/W_SIG rows and the
+    data-center metric rows). A second inlined copy of the model (:func:`_stage_lanes`
+    serves stages 2-4): no x + a k, no running sum to load, and the later stages store no
+    outputs. LLVM's fast-math reassociation orders the model's longer sums differently in
+    the copies, so the batch agrees with the one-lane single run to rounding (within 1e-12 Hz,
+    docs/kernels.md), not bit for bit."""
     for b in range(L):
-        r = stage_lane(_load_rows(W, W_X, L, b), lane(W, W_DIST, L, b), P, P_GOV, P_DC,
-                       P_DER, L, b)
+        x = _load_rows(W, W_X, L, b)
+        dist = lane(W, W_DIST, L, b)
+        r = stage_lane(x, dist, P, P_GOV, P_DC, P_DER, L, b)
         _store_rows(W, W_K, L, b, r)
         _store_rows(W, W_KSUM, L, b, r)
-        _store_outputs(W, W_O1, L, b, _stage_outputs(r))
+        _sample_lane(_stage_outputs(r), x, dist, P, P, P_DC, W, W_OUT, W, W_SIG, W,
+                     W_DM * L + b, t, h, L, b)
 
 
 @njit(inline="always", **_JIT)
@@ -389,40 +392,6 @@ def _stage_lanes(P, W, st, h, L):
                        P_GOV, P_DC, P_DER, L, b)
         _store_rows(W, W_K, L, b, r)
         _store_rows(W, W_KSUM, L, b, _add_scaled(_load_rows(W, W_KSUM, L, b), w, r))
-
-
-@njit(**_JIT)
-def _load_outputs(W, r, L, b):
-    """Lane b's N_STAGE_OUT entries from rows r, r + 1, ... of W."""
-    return (lane(W, r, L, b), lane(W, r + 1, L, b), lane(W, r + 2, L, b), lane(W, r + 3, L, b),
-            lane(W, r + 4, L, b), lane(W, r + 5, L, b), lane(W, r + 6, L, b),
-            lane(W, r + 7, L, b), lane(W, r + 8, L, b), lane(W, r + 9, L, b))
-
-
-@njit(**_JIT)
-def _store_outputs(W, r, L, b, o):
-    """The N_STAGE_OUT entries of tuple o into lane b of rows r, r + 1, ... of W."""
-    set_lane(W, r, L, b, o[0])
-    set_lane(W, r + 1, L, b, o[1])
-    set_lane(W, r + 2, L, b, o[2])
-    set_lane(W, r + 3, L, b, o[3])
-    set_lane(W, r + 4, L, b, o[4])
-    set_lane(W, r + 5, L, b, o[5])
-    set_lane(W, r + 6, L, b, o[6])
-    set_lane(W, r + 7, L, b, o[7])
-    set_lane(W, r + 8, L, b, o[8])
-    set_lane(W, r + 9, L, b, o[9])
-
-
-@njit(inline="always", **_JIT)
-def _sample_lanes(P, W, t, h, L):
-    """All lanes of the block after the first stage of the step from time t (its outputs in
-    the W_O1 rows): the sample at t into the W_OUT/W_SIG rows and the data-center metric rows
-    (:func:`_sample_lane`)."""
-    for b in range(L):
-        _sample_lane(_load_outputs(W, W_O1, L, b), _load_rows(W, W_X, L, b),
-                     lane(W, W_DIST, L, b), P, P, P_DC, W, W_OUT, W, W_SIG, W, W_DM * L + b, t, h,
-                     L, b)
 
 
 @njit(**_JIT)
@@ -460,10 +429,11 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     """:func:`simulate_block_fused` for a block of ``len(lanes)`` lanes (a batch of
     :func:`fused_shape`): the block's parameters (rows P_*) and its states, stage
     derivatives, outputs and data-center metric accumulators (rows W_*) in one buffer, its
-    grid metric accumulators in G (metrics.G_*) and their RoCoF ring in R; the four RK4
-    stages a loop over one lane loop each (:func:`_stage_lanes`; the sample,
-    :func:`_sample_lanes`, after the first), then the step's end (:func:`_end_step_lanes`)
-    and the grid metrics.
+    grid metric accumulators in G (metrics.G_*) and their RoCoF ring in R; per step the lane
+    loop of stage 1 with the sample (:func:`_first_stage_lanes`), a loop over one lane loop
+    each for stages 2-4 (:func:`_stage_lanes`), then the step's end (:func:`_end_step_lanes`)
+    and the grid metrics. The model is the batch copy of :mod:`.fused_batch_model`, with
+    parameter-only terms in derived rows (P_DER, computed once per block).
 
     Not inlined into the parallel loop of :func:`simulate_batch_fused`: the same compiled body
     serves a block of up to 16 scenarios and every block of a batch, and numba's parfor
@@ -516,8 +486,7 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
                 W[W_DIST * L + b] += size if t >= stt[j * L + b] - 1e-9 else 0.0
         for b in range(L):
             was_alive[b] = W[W_ALIVE * L + b] > 0.0
-        _first_stage_lanes(P, W, L)
-        _sample_lanes(P, W, t, h, L)            # the sample at t: stage 1's outputs
+        _first_stage_lanes(P, W, t, h, L)      # and the sample at t
         for st in range(1, 4):
             _stage_lanes(P, W, st, h, L)
         _end_step_lanes(P, W, t, h, k < n_steps, L)
