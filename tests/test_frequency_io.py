@@ -412,6 +412,11 @@ if sys.argv[2] == "naive":                 # the whole file at once, with pandas
     out = {}
 else:
     fr._CSV_CHUNK_BYTES = 1 << 20
+    warm = sys.argv[1] + ".warm.csv"       # load the compiled checks first: numba's memory
+    with open(warm, "w") as fh:            # is not the reader's
+        fh.write("time,frequency_hz\\n" + "".join(f"2024-01-01T00:00:{i:02d}Z,50.0{i % 7}\\n"
+                                                  for i in range(60)))
+    fr.read_frequency(warm)
     tracemalloc.start()
     rec = fr.read_frequency(sys.argv[1])
     out = {"samples": rec.samples, "peak_numpy": tracemalloc.get_traced_memory()[1],

@@ -84,6 +84,8 @@ import hashlib
 import math
 import os
 import re
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -117,7 +119,6 @@ ACCEPTED = ("accepted: a CSV (UTF-8; ',', ';' or tab separated; may be gzip-comp
             "zone offset) and a numeric frequency column, at least two samples")
 
 _BLOCK = 1 << 20               # samples per block in the whole-array passes (bounded temporaries)
-_MEDIAN_BLOCK = 1 << 18        # intervals per block of the median's histograms
 _CSV_CHUNK_BYTES = 16 << 20   # bytes of CSV parsed at once (8–32 MB: same speed)
 _HEAD_BYTES = 1 << 18         # bytes read to find the header, the delimiter and the time type
 _CLASSIFY_SAMPLES = 1 << 18    # values used to classify the unit (an even stride over the file)
@@ -316,33 +317,15 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
                             "in all files")
     readers.sort(key=lambda r: r.first)
     origin = readers[0].first
-    buf = _Buffer(sum(r.rows_estimate for r in readers), temperature_column is not None)
-    sources, nominal, nominal_source, previous = [], None, None, None
-    for r in readers:
-        a = buf.n
-        for t_native, v, *temp in r.batches():
-            buf.append(t_native, v, origin, r.kind, *temp)
-        t, v = buf.t[a:buf.n], buf.v[a:buf.n]
-        if t.size == 0:
-            raise ScenarioError(f"{r.path}: empty (no data rows); {ACCEPTED}")
-        nom, nom_src = _convert_unit(r.path, v, unit, nominal_hz)
-        if nominal is not None and nom != nominal:
-            raise ScenarioError(f"{r.path}: nominal frequency {nom:g} Hz, but {previous[0]} has "
-                                f"{nominal:g} Hz: one recording has one nominal frequency")
-        nominal, nominal_source = nom, nom_src
-        lo, hi = _nan_bounds(t)
-        if math.isnan(lo):
-            raise ScenarioError(f"{r.path}: time column {r.time_column!r} holds no value; "
-                                f"{ACCEPTED}")
-        if previous is not None and lo < previous[1]:
-            hint = (" (seconds restarted at 0 in each file cannot be joined: give ISO timestamps)"
-                    if r.kind == "seconds" else "")
-            raise ScenarioError(
-                f"{r.path} overlaps {previous[0]}: it starts at {_when(lo, origin, r.kind)}, "
-                f"before the other ends at {_when(previous[1], origin, r.kind)}; files of one "
-                f"recording must follow each other{hint}")
-        previous = (r.path, hi)
-        sources.append(SourceFile(str(r.path), _sha256(r.path), int(t.size)))
+    with ThreadPoolExecutor(1) as hashing:      # the files' digests beside the decode
+        stop = threading.Event()
+        digests = [hashing.submit(_sha256, r.path, stop) for r in readers]
+        try:
+            buf, sources, nominal, nominal_source = _read_files(readers, origin, unit,
+                                                                nominal_hz, temperature_column)
+        finally:
+            stop.set()             # an error: the digests are not needed
+        sources = [SourceFile(s.path, d.result(), s.rows) for s, d in zip(sources, digests)]
 
     pa.default_memory_pool().release_unused()    # Arrow's cached chunks, before the rules' arrays
     what = readers[0].path if len(readers) == 1 else f"{len(readers)} files from {readers[0].path}"
@@ -359,26 +342,72 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
                               temperature_column=temperature_column, **rec)
 
 
+def _read_files(readers, origin, unit, nominal_hz, temperature_column):
+    """The files' rows into one buffer (time in s from ``origin``), the unit converted and the
+    order of the files checked: (buffer, sources without digest, nominal [Hz], its source)."""
+    buf = _Buffer(sum(r.rows_estimate for r in readers), temperature_column is not None)
+    sources, nominal, nominal_source, previous = [], None, None, None
+    for r in readers:
+        a = buf.n
+        lo = hi = math.nan
+        for t_native, v, *temp in _read_ahead(r.batches()):
+            blo, bhi = buf.append(t_native, v, origin, r.kind, *temp)
+            if not math.isnan(blo):
+                lo, hi = (blo, bhi) if math.isnan(lo) else (min(lo, blo), max(hi, bhi))
+        t, v = buf.t[a:buf.n], buf.v[a:buf.n]
+        if t.size == 0:
+            raise ScenarioError(f"{r.path}: empty (no data rows); {ACCEPTED}")
+        nom, nom_src = _convert_unit(r.path, v, unit, nominal_hz)
+        if nominal is not None and nom != nominal:
+            raise ScenarioError(f"{r.path}: nominal frequency {nom:g} Hz, but {previous[0]} has "
+                                f"{nominal:g} Hz: one recording has one nominal frequency")
+        nominal, nominal_source = nom, nom_src
+        if math.isnan(lo):
+            raise ScenarioError(f"{r.path}: time column {r.time_column!r} holds no value; "
+                                f"{ACCEPTED}")
+        if previous is not None and lo < previous[1]:
+            hint = (" (seconds restarted at 0 in each file cannot be joined: give ISO timestamps)"
+                    if r.kind == "seconds" else "")
+            raise ScenarioError(
+                f"{r.path} overlaps {previous[0]}: it starts at {_when(lo, origin, r.kind)}, "
+                f"before the other ends at {_when(previous[1], origin, r.kind)}; files of one "
+                f"recording must follow each other{hint}")
+        previous = (r.path, hi)
+        sources.append(SourceFile(str(r.path), "", int(t.size)))
+    return buf, sources, nominal, nominal_source
+
+
+def _read_ahead(batches: Iterator) -> Iterator:
+    """The items of ``batches``, each produced on a worker thread while the caller handles the
+    previous one (Arrow's decode and the compiled appends release the GIL)."""
+    with ThreadPoolExecutor(1) as worker:
+        pending = worker.submit(next, batches, None)
+        while (item := pending.result()) is not None:
+            pending = worker.submit(next, batches, None)
+            yield item
+
+
 # ---------------------------------------------------------------------------------------
 # the rules on the whole recording (block-wise: temporaries stay at _BLOCK samples, except
 # the float32 interval array used for the median and the sort of an out-of-order file)
 # ---------------------------------------------------------------------------------------
 
 def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
+    from ..kernels import frequency_scan as S  # numba: imported on use
+
     t, v = buf.t[:buf.n], buf.v[:buf.n]
     extra = [] if buf.w is None else [buf.w[:buf.n]]     # the temperature, carried along
     rows = int(t.size)
-    # rule 1 (time part): rows without a usable time
-    keep = np.isfinite(t)
-    nan_samples = rows - int(np.count_nonzero(keep))
+    # rule 1 (time part): rows without a usable time (counted by the buffer's appends)
+    nan_samples = buf.nonfinite_t
     if nan_samples:
-        t, v, *extra = _compact(t, v, keep, *extra)
-    del keep
+        t, v, *extra = _compact(t, v, np.isfinite(t), *extra)
     if t.size < 2:
         raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; "
                             f"{ACCEPTED}")
-    # rule 2: out of order
-    backward, worst, worst_dt, dup_idx = _interval_scan(t)
+    # rule 2: out of order (the scan also counts the intervals' keys for rule 4's median)
+    hist = np.zeros(S.KEY_BINS, dtype=np.int64)
+    backward, worst, worst_dt, zeros = _scan(t, hist)
     if backward:
         median = _median_interval(t, positive_only=True)
         if -worst_dt > GAP_FACTOR * median * (1 + _REL_TOL):
@@ -399,10 +428,13 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         for x in extra:
             x[:] = x[order]
         del order
-        dup_idx = _interval_scan(t)[3]
+        hist[:] = 0
+        zeros = _scan(t, hist)[3]
     # rule 3: duplicate timestamps (the later rows of a run of equal times)
-    duplicates, conflicting = int(dup_idx.size), 0
+    duplicates, conflicting = zeros, 0
     if duplicates:
+        dup_idx = np.empty(zeros, dtype=np.int64)
+        S.interval_scan(t, _NO_COUNTS, dup_idx)
         run_start = np.concatenate(([True], np.diff(dup_idx) != 1))
         kept = dup_idx[run_start][np.cumsum(run_start) - 1] - 1
         same = (v[dup_idx] == v[kept]) | (np.isnan(v[dup_idx]) & np.isnan(v[kept]))
@@ -410,28 +442,22 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         keep = np.ones(t.size, dtype=bool)
         keep[dup_idx] = False
         t, v, *extra = _compact(t, v, keep, *extra)
-        del keep
-    del dup_idx
+        del keep, dup_idx
+        hist = None                      # the keys of the intervals before the compaction
     # rule 4: median sampling interval (timestamps of NaN rows included)
     if t.size < 2:
         raise ScenarioError(f"{what}: a single sample: at least two are needed; {ACCEPTED}")
-    median = _median_interval(t)
+    median = _median_interval(t, high_counts=hist)
     if not (MIN_INTERVAL_S * (1 - _REL_TOL) <= median <= MAX_INTERVAL_S * (1 + _REL_TOL)):
         raise ScenarioError(f"{what}: median sampling interval {median:g} s: must be within "
                             f"[{MIN_INTERVAL_S:g}, {MAX_INTERVAL_S:g}] s (resample the recording)")
     # rules 1 (frequency part) and 5: NaN and impossible values
-    nan_v = impossible = 0
-    keep = np.empty(t.size, dtype=bool)
-    for a in range(0, t.size, _BLOCK):
-        vb = v[a:a + _BLOCK]
-        finite = np.isfinite(vb)
-        ok = finite & (np.abs(vb - nominal) <= IMPOSSIBLE_BAND_HZ)
-        nan_v += vb.size - int(np.count_nonzero(finite))
-        impossible += int(np.count_nonzero(finite & ~ok))
-        keep[a:a + _BLOCK] = ok
+    nan_v, impossible = S.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, _NO_MASK)
     if nan_v or impossible:
+        keep = np.empty(t.size, dtype=bool)
+        S.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, keep)
         t, v, *extra = _compact(t, v, keep, *extra)
-    del keep
+        del keep
     if t.size < 2:
         raise ScenarioError(f"{what}: {t.size} valid sample(s): at least two are needed; "
                             f"{ACCEPTED}")
@@ -439,11 +465,10 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
     if shift != 0.0:
         t -= shift
     # rule 6: gaps
-    gap_idx = []
-    for a in range(0, t.size - 1, _BLOCK):
-        d = np.diff(t[a:a + _BLOCK + 1])
-        gap_idx.append(np.flatnonzero(d > GAP_FACTOR * median * (1 + _REL_TOL)) + a)
-    gap_idx = np.concatenate(gap_idx).astype(np.int64)
+    threshold = GAP_FACTOR * median * (1 + _REL_TOL)
+    gap_idx = np.empty(S.long_intervals(t, threshold, _NO_INDEX), dtype=np.int64)
+    if gap_idx.size:
+        S.long_intervals(t, threshold, gap_idx)
     gap_list = tuple(FrequencyGap(float(t[i]), float(t[i + 1] - t[i])) for i in gap_idx)
     if gaps == "fail" and gap_list:
         shown = ", ".join(f"{g.duration_s:g} s at {g.start_s:g} s" for g in gap_list[:5])
@@ -461,61 +486,60 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
                 impossible_samples=impossible, gap_index=gap_idx)
 
 
-def _intervals32_blocks(t: np.ndarray, block: int = _BLOCK) -> Iterator[tuple[int, np.ndarray]]:
-    """(start, t[i+1] - t[i] in single precision) block by block: the n-1 intervals without
-    holding them all (4 B/sample)."""
-    for a in range(0, t.size - 1, block):
-        yield a, np.diff(t[a:a + block + 1]).astype(np.float32)
+_NO_COUNTS = np.zeros(0, dtype=np.int64)
+_NO_INDEX = np.zeros(0, dtype=np.int64)
+
+
+def _scan(t: np.ndarray, hist: np.ndarray) -> tuple[int, int, float, int]:
+    """(negative intervals, index and value [s] of the first smallest, zero intervals) of the
+    single-precision intervals; their keys' high halves counted into ``hist``."""
+    from ..kernels import frequency_scan as S  # numba: imported on use
+
+    backward, worst, worst_dt, zeros = S.interval_scan(t, hist, _NO_INDEX)
+    return int(backward), int(worst), float(worst_dt), int(zeros)
 
 
 def _interval_scan(t: np.ndarray) -> tuple[int, int, float, np.ndarray]:
     """Over the single-precision intervals: how many are negative, the first smallest one
     (index, value [s]) and the indices of the samples whose interval to the previous one is
     0 (duplicates: int64)."""
-    backward, worst, worst_dt, dups = 0, 0, math.inf, []
-    for a, d in _intervals32_blocks(t):
-        backward += int(np.count_nonzero(d < 0))
-        k = int(np.argmin(d))
-        if d[k] < worst_dt:
-            worst, worst_dt = a + k, float(d[k])
-        dups.append(np.flatnonzero(d == 0) + (a + 1))
-    return backward, worst, worst_dt, np.concatenate(dups).astype(np.int64)
+    from ..kernels import frequency_scan as S  # numba: imported on use
 
-
-def _order_keys(d: np.ndarray, positive_only: bool) -> np.ndarray:
-    """uint32 keys ordered as the float32 values ``d`` (sign bit flipped, negatives' bits
-    inverted); only the positive values' with ``positive_only``."""
-    if positive_only:
-        d = d[d > 0]
-    u = d.view(np.uint32)
-    return np.where(u >= np.uint32(0x80000000), ~u, u | np.uint32(0x80000000))
+    backward, worst, worst_dt, zeros = _scan(t, _NO_COUNTS)
+    dups = np.empty(zeros, dtype=np.int64)
+    if zeros:
+        S.interval_scan(t, _NO_COUNTS, dups)
+    return backward, worst, worst_dt, dups
 
 
 def _key_value(key: int) -> np.float32:
-    """The float32 of an order-preserving key (:func:`_order_keys`)."""
+    """The float32 of an order-preserving key (:func:`~dcffr.kernels.frequency_scan._order_key`)."""
     u = key ^ 0x80000000 if key & 0x80000000 else ~key & 0xFFFFFFFF
     return np.array([u], dtype=np.uint32).view(np.float32)[0]
 
 
-def _median_interval(t: np.ndarray, positive_only: bool = False) -> float:
+def _median_interval(t: np.ndarray, positive_only: bool = False,
+                     high_counts: np.ndarray | None = None) -> float:
     """``np.median`` of the single-precision intervals (only the positive ones if
     ``positive_only``), exactly, rounded to 7 significant digits; NaN if there is none.
-    A two-pass radix selection on the values' bit patterns (16 + 16 bits): memory is a block
-    and a few 65536-bin histograms, not the 4 B/sample array of intervals."""
-    hist = np.zeros(1 << 16, dtype=np.int64)
-    for _, d in _intervals32_blocks(t, _MEDIAN_BLOCK):
-        hist += np.bincount(_order_keys(d, positive_only) >> 16, minlength=1 << 16)
+    A two-pass radix selection on the values' bit patterns (16 + 16 bits): memory is a few
+    65536-bin histograms, not the 4 B/sample array of intervals. ``high_counts``: the first
+    pass's histogram when already counted (:func:`_scan`, all intervals)."""
+    from ..kernels import frequency_scan as S  # numba: imported on use
+
+    hist = high_counts
+    if hist is None:
+        hist = np.zeros(S.KEY_BINS, dtype=np.int64)
+        S.key_histogram(t, positive_only, -1, hist)
     n = int(hist.sum())
     if n == 0:
         return math.nan
     ranks = sorted({(n - 1) // 2, n // 2})
     cum = np.cumsum(hist)
     highs = [int(np.searchsorted(cum, r, side="right")) for r in ranks]
-    low = {h: np.zeros(1 << 16, dtype=np.int64) for h in set(highs)}
-    for _, d in _intervals32_blocks(t, _MEDIAN_BLOCK):
-        keys = _order_keys(d, positive_only)
-        for h, hl in low.items():
-            hl += np.bincount(keys[(keys >> 16) == h] & 0xFFFF, minlength=1 << 16)
+    low = {h: np.zeros(S.KEY_BINS, dtype=np.int64) for h in set(highs)}
+    for h, hl in low.items():
+        S.key_histogram(t, positive_only, h, hl)
     values = []
     for r, h in zip(ranks, highs):
         below = int(cum[h - 1]) if h else 0
@@ -537,18 +561,6 @@ def _compact(t, v, keep, *more):
         t[w:w + tb.size], v[w:w + tb.size] = tb, vb
         w += tb.size
     return (t[:w], v[:w], *(x[:w] for x in more))
-
-
-def _nan_bounds(t) -> tuple[float, float]:
-    """(min, max) of the finite values of t, block-wise; NaN when there is none."""
-    lo = hi = math.nan
-    for a in range(0, t.size, _BLOCK):
-        b = t[a:a + _BLOCK]
-        b = b[np.isfinite(b)]
-        if b.size:
-            lo, hi = (float(b.min()), float(b.max())) if math.isnan(lo) else \
-                (min(lo, float(b.min())), max(hi, float(b.max())))
-    return lo, hi
 
 
 # ---------------------------------------------------------------------------------------
@@ -652,10 +664,14 @@ class _Buffer:
         self.v = np.empty(capacity, dtype=np.float64)
         self.w = np.empty(capacity, dtype=np.float64) if temperature else None
         self.n = 0
+        self.nonfinite_t = 0       #: times appended that are NaN or infinite
 
-    def append(self, t_native, v: np.ndarray, origin, kind: str, w=None) -> None:
+    def append(self, t_native, v: np.ndarray, origin, kind: str, w=None) -> tuple[float, float]:
         """Append one batch: native time (float seconds, or int64 ns and a missing mask) is
-        written as float64 seconds from ``origin`` straight into the buffer."""
+        written as float64 seconds from ``origin`` straight into the buffer (one compiled
+        pass). Returns (min, max) of the batch's finite times (NaN when none)."""
+        from ..kernels import frequency_scan as S
+
         end = self.n + v.size
         if end > self.t.size:
             capacity = max(end, int(self.t.size * 1.5))
@@ -663,19 +679,21 @@ class _Buffer:
             self.v = np.resize(self.v, capacity)
             if self.w is not None:
                 self.w = np.resize(self.w, capacity)
-        t_out = self.t[self.n:end]
         if kind == "seconds":
-            np.subtract(t_native, origin, out=t_out)
+            bad, lo, hi = S.append_seconds(t_native, float(origin), self.t, self.n)
         else:
             ns, missing = t_native
-            np.subtract(ns, origin, out=t_out, casting="unsafe")   # exact int64, then float
-            t_out /= _NS
-            if missing is not None:
-                t_out[missing] = np.nan
+            bad, lo, hi = S.append_ns(ns, _NO_MASK if missing is None else missing,
+                                      int(origin), self.t, self.n)
+        self.nonfinite_t += bad
         self.v[self.n:end] = v
         if self.w is not None:
             self.w[self.n:end] = w
         self.n = end
+        return lo, hi
+
+
+_NO_MASK = np.zeros(0, dtype=bool)
 
 
 def _when(t_rel: float, origin, kind: str) -> str:
@@ -689,9 +707,15 @@ def _timestamp(origin_ns: int, shift_s: float, kind: str) -> pd.Timestamp:
                         tz="UTC" if kind == "utc" else None)
 
 
-def _sha256(path: Path) -> str:
+def _sha256(path: Path, stop: threading.Event | None = None) -> str:
+    """SHA-256 of the file (hex); "" when ``stop`` is set before the end."""
+    digest = hashlib.sha256()
     with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
+        while chunk := fh.read(1 << 20):
+            if stop is not None and stop.is_set():
+                return ""
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def _normalise(name: str) -> str:

@@ -1,0 +1,133 @@
+"""Compiled passes of the frequency reader's checks (:func:`dcffr.io.frequency.read_frequency`).
+
+Each function is one pass over the recording where numpy made several (a difference array, its
+float32 copy, comparison masks, order keys, histograms, each a temporary of the whole block):
+the same IEEE operations (no fast-math), so the same counts, indices and median as the numpy
+passes they replace. The GIL is released (the reader's decode thread runs meanwhile).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+KEY_BINS = 1 << 16      #: bins of each 16-bit half of a float32 order key
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _order_key(d):
+    """uint32 key ordered as the float32 ``d`` (sign bit flipped, negatives' bits inverted)."""
+    u = d.view(np.uint32)
+    if u >= np.uint32(0x80000000):
+        return np.uint32(~u)
+    return np.uint32(u | np.uint32(0x80000000))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def append_seconds(src, origin, dst, at):
+    """dst[at + i] = src[i] - origin [s]; returns (values not finite, min, max of the finite
+    ones; NaN when none)."""
+    bad, lo, hi = 0, np.inf, -np.inf
+    for i in range(src.size):
+        x = src[i] - origin
+        dst[at + i] = x
+        if np.isfinite(x):
+            lo = min(lo, x)
+            hi = max(hi, x)
+        else:
+            bad += 1
+    if bad == src.size:
+        return bad, np.nan, np.nan
+    return bad, lo, hi
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def append_ns(ns, missing, origin_ns, dst, at):
+    """dst[at + i] = float(ns[i] - origin_ns) / 1e9 [s] (the int64 difference exact, then
+    rounded), NaN where ``missing`` (empty: none is); returns as :func:`append_seconds`."""
+    bad, lo, hi = 0, np.inf, -np.inf
+    has_missing = missing.size > 0
+    for i in range(ns.size):
+        if has_missing and missing[i]:
+            dst[at + i] = np.nan
+            bad += 1
+            continue
+        x = np.float64(ns[i] - origin_ns) / 1e9
+        dst[at + i] = x
+        lo = min(lo, x)
+        hi = max(hi, x)
+    if bad == ns.size:
+        return bad, np.nan, np.nan
+    return bad, lo, hi
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def interval_scan(t, hist, duplicates):
+    """Over the float32 intervals ``float32(t[i+1] - t[i])``: how many are negative, the first
+    smallest one (index, value) and how many are 0; ``hist`` (KEY_BINS int64, or empty) gets
+    the count of each interval's key's high 16 bits added; ``duplicates`` (int64, the size of
+    the zero count, or empty) gets the index i + 1 of every zero interval."""
+    backward, worst, worst_dt, zeros = 0, 0, np.float32(np.inf), 0
+    with_hist, with_dups = hist.size > 0, duplicates.size > 0
+    for i in range(t.size - 1):
+        d = np.float32(t[i + 1] - t[i])
+        if d < 0:
+            backward += 1
+        if d < worst_dt:
+            worst, worst_dt = i, d
+        if d == 0:
+            if with_dups:
+                duplicates[zeros] = i + 1
+            zeros += 1
+        if with_hist:
+            hist[_order_key(d) >> 16] += 1
+    return backward, worst, worst_dt, zeros
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def key_histogram(t, positive_only, high, hist):
+    """Counts of the float32 intervals' order keys (only of the positive intervals with
+    ``positive_only``): ``high`` < 0: of the high 16 bits; else of the low 16 bits of the keys
+    whose high 16 bits are ``high``. Added to ``hist`` (KEY_BINS int64)."""
+    for i in range(t.size - 1):
+        d = np.float32(t[i + 1] - t[i])
+        if positive_only and not d > 0:
+            continue
+        k = _order_key(d)
+        if high < 0:
+            hist[k >> 16] += 1
+        elif (k >> 16) == high:
+            hist[k & 0xFFFF] += 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def bad_values(v, nominal_hz, band_hz, keep):
+    """(values not finite, finite values with |v - nominal_hz| > band_hz); ``keep`` (bool, the
+    size of v, or empty) is set True where a value is finite and within the band."""
+    nan, impossible = 0, 0
+    with_keep = keep.size > 0
+    for i in range(v.size):
+        x = v[i]
+        finite = np.isfinite(x)
+        ok = finite and abs(x - nominal_hz) <= band_hz
+        if not finite:
+            nan += 1
+        elif not ok:
+            impossible += 1
+        if with_keep:
+            keep[i] = ok
+    return nan, impossible
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def long_intervals(t, threshold_s, out):
+    """How many intervals t[i+1] - t[i] (float64) exceed ``threshold_s``; their i written to
+    ``out`` (int64, that size, or empty)."""
+    count = 0
+    with_out = out.size > 0
+    for i in range(t.size - 1):
+        if t[i + 1] - t[i] > threshold_s:
+            if with_out:
+                out[count] = i
+            count += 1
+    return count
