@@ -405,12 +405,13 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
     if t.size < 2:
         raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; "
                             f"{ACCEPTED}")
-    # rule 2: out of order (the scan also counts the intervals' keys for rule 4's median)
-    hist = np.zeros(S.KEY_BINS, dtype=np.int64)
-    backward, worst, worst_dt, zeros = _scan(t, hist)
+    # rule 2: out of order
+    backward, zeros, low, high = S.interval_summary(t)
     if backward:
         median = _median_interval(t, positive_only=True)
+        worst_dt = float(_key_value(int(low)))
         if -worst_dt > GAP_FACTOR * median * (1 + _REL_TOL):
+            worst = _first_with_key(t, low)
             where = f"data row {worst + 2}"
             if nan_samples:
                 where += " (counting only rows with a time)"
@@ -428,13 +429,11 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         for x in extra:
             x[:] = x[order]
         del order
-        hist[:] = 0
-        zeros = _scan(t, hist)[3]
+        _, zeros, low, high = S.interval_summary(t)
     # rule 3: duplicate timestamps (the later rows of a run of equal times)
-    duplicates, conflicting = zeros, 0
+    duplicates, conflicting = int(zeros), 0
     if duplicates:
-        dup_idx = np.empty(zeros, dtype=np.int64)
-        S.interval_scan(t, _NO_COUNTS, dup_idx)
+        dup_idx = _zero_intervals(t, duplicates)
         run_start = np.concatenate(([True], np.diff(dup_idx) != 1))
         kept = dup_idx[run_start][np.cumsum(run_start) - 1] - 1
         same = (v[dup_idx] == v[kept]) | (np.isnan(v[dup_idx]) & np.isnan(v[kept]))
@@ -443,11 +442,11 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         keep[dup_idx] = False
         t, v, *extra = _compact(t, v, keep, *extra)
         del keep, dup_idx
-        hist = None                      # the keys of the intervals before the compaction
+        low = high = None                # the intervals before the compaction
     # rule 4: median sampling interval (timestamps of NaN rows included)
     if t.size < 2:
         raise ScenarioError(f"{what}: a single sample: at least two are needed; {ACCEPTED}")
-    median = _median_interval(t, high_counts=hist)
+    median = _median_interval(t, uniform_key=low if low is not None and low == high else None)
     if not (MIN_INTERVAL_S * (1 - _REL_TOL) <= median <= MAX_INTERVAL_S * (1 + _REL_TOL)):
         raise ScenarioError(f"{what}: median sampling interval {median:g} s: must be within "
                             f"[{MIN_INTERVAL_S:g}, {MAX_INTERVAL_S:g}] s (resample the recording)")
@@ -486,17 +485,23 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
                 impossible_samples=impossible, gap_index=gap_idx)
 
 
-_NO_COUNTS = np.zeros(0, dtype=np.int64)
 _NO_INDEX = np.zeros(0, dtype=np.int64)
 
 
-def _scan(t: np.ndarray, hist: np.ndarray) -> tuple[int, int, float, int]:
-    """(negative intervals, index and value [s] of the first smallest, zero intervals) of the
-    single-precision intervals; their keys' high halves counted into ``hist``."""
+def _first_with_key(t: np.ndarray, key) -> int:
+    """Index of the first float32 interval with this order key."""
     from ..kernels import frequency_scan as S  # numba: imported on use
 
-    backward, worst, worst_dt, zeros = S.interval_scan(t, hist, _NO_INDEX)
-    return int(backward), int(worst), float(worst_dt), int(zeros)
+    return int(S.first_with_key(t, key))
+
+
+def _zero_intervals(t: np.ndarray, count: int) -> np.ndarray:
+    """Indices i + 1 of the ``count`` float32 intervals t[i+1] - t[i] that are 0 (int64)."""
+    from ..kernels import frequency_scan as S  # numba: imported on use
+
+    out = np.empty(count, dtype=np.int64)
+    S.zero_intervals(t, out)
+    return out
 
 
 def _interval_scan(t: np.ndarray) -> tuple[int, int, float, np.ndarray]:
@@ -505,11 +510,9 @@ def _interval_scan(t: np.ndarray) -> tuple[int, int, float, np.ndarray]:
     0 (duplicates: int64)."""
     from ..kernels import frequency_scan as S  # numba: imported on use
 
-    backward, worst, worst_dt, zeros = _scan(t, _NO_COUNTS)
-    dups = np.empty(zeros, dtype=np.int64)
-    if zeros:
-        S.interval_scan(t, _NO_COUNTS, dups)
-    return backward, worst, worst_dt, dups
+    backward, zeros, low, _ = S.interval_summary(t)
+    return (int(backward), _first_with_key(t, low), float(_key_value(int(low))),
+            _zero_intervals(t, int(zeros)))
 
 
 def _key_value(key: int) -> np.float32:
@@ -519,18 +522,18 @@ def _key_value(key: int) -> np.float32:
 
 
 def _median_interval(t: np.ndarray, positive_only: bool = False,
-                     high_counts: np.ndarray | None = None) -> float:
+                     uniform_key: int | None = None) -> float:
     """``np.median`` of the single-precision intervals (only the positive ones if
     ``positive_only``), exactly, rounded to 7 significant digits; NaN if there is none.
     A two-pass radix selection on the values' bit patterns (16 + 16 bits): memory is a few
-    65536-bin histograms, not the 4 B/sample array of intervals. ``high_counts``: the first
-    pass's histogram when already counted (:func:`_scan`, all intervals)."""
+    65536-bin histograms, not the 4 B/sample array of intervals. ``uniform_key``: the order
+    key of every interval when all are equal (known from :func:`interval_summary`: no pass)."""
     from ..kernels import frequency_scan as S  # numba: imported on use
 
-    hist = high_counts
-    if hist is None:
-        hist = np.zeros(S.KEY_BINS, dtype=np.int64)
-        S.key_histogram(t, positive_only, -1, hist)
+    if uniform_key is not None:
+        return _rounded_median([_key_value(int(uniform_key))])
+    hist = np.zeros(S.KEY_BINS, dtype=np.int64)
+    S.key_histogram(t, positive_only, -1, hist)
     n = int(hist.sum())
     if n == 0:
         return math.nan
@@ -545,6 +548,11 @@ def _median_interval(t: np.ndarray, positive_only: bool = False,
         below = int(cum[h - 1]) if h else 0
         lo = int(np.searchsorted(np.cumsum(low[h]), r - below, side="right"))
         values.append(_key_value((h << 16) | lo))
+    return _rounded_median(values)
+
+
+def _rounded_median(values: list) -> float:
+    """The median of the one or two middle float32 values, rounded to 7 significant digits."""
     m = float(np.median(np.array(values, dtype=np.float32)))
     return float(f"{m:.7g}")
 

@@ -62,26 +62,39 @@ def append_ns(ns, missing, origin_ns, dst, at):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def interval_scan(t, hist, duplicates):
-    """Over the float32 intervals ``float32(t[i+1] - t[i])``: how many are negative, the first
-    smallest one (index, value) and how many are 0; ``hist`` (KEY_BINS int64, or empty) gets
-    the count of each interval's key's high 16 bits added; ``duplicates`` (int64, the size of
-    the zero count, or empty) gets the index i + 1 of every zero interval."""
-    backward, worst, worst_dt, zeros = 0, 0, np.float32(np.inf), 0
-    with_hist, with_dups = hist.size > 0, duplicates.size > 0
+def interval_summary(t):
+    """Over the float32 intervals ``float32(t[i+1] - t[i])``: (how many are negative, how
+    many are 0, the smallest and the largest order key; vectorised)."""
+    backward, zeros = 0, 0
+    low, high = np.uint32(0xFFFFFFFF), np.uint32(0)
     for i in range(t.size - 1):
         d = np.float32(t[i + 1] - t[i])
-        if d < 0:
-            backward += 1
-        if d < worst_dt:
-            worst, worst_dt = i, d
-        if d == 0:
-            if with_dups:
-                duplicates[zeros] = i + 1
-            zeros += 1
-        if with_hist:
-            hist[_order_key(d) >> 16] += 1
-    return backward, worst, worst_dt, zeros
+        backward += d < 0
+        zeros += d == 0
+        k = _order_key(d)
+        low = min(low, k)
+        high = max(high, k)
+    return backward, zeros, low, high
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def first_with_key(t, key):
+    """The first i whose float32 interval has the order key ``key`` (-1: none)."""
+    for i in range(t.size - 1):
+        if _order_key(np.float32(t[i + 1] - t[i])) == key:
+            return i
+    return -1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def zero_intervals(t, out):
+    """i + 1 of each float32 interval t[i+1] - t[i] that is 0, in order, into ``out``
+    (int64, the number of them)."""
+    count = 0
+    for i in range(t.size - 1):
+        if np.float32(t[i + 1] - t[i]) == 0 and count < out.size:
+            out[count] = i + 1
+            count += 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
