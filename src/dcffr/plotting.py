@@ -216,6 +216,38 @@ def _log_y(ax) -> None:
     ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
 
 
+#: margins of the replay's figures [in]: y tick labels and label, x ones, the title, the edge;
+#: fixed, so that their PNGs are saved without ``bbox_inches="tight"`` (one draw, not two)
+REPLAY_MARGINS_IN = dict(left=0.85, bottom=0.6, top=0.4, right=0.2)
+LEGEND_GAP_IN = 0.12         #: between the axes and a legend beside them [in]
+
+
+def replay_layout(fig: Figure, ax=None, *, bottom_in: float | None = None) -> Figure:
+    """Fixed margins in inches (:data:`REPLAY_MARGINS_IN`; ``bottom_in`` for rotated tick
+    labels); with ``ax``, its legend (if any) beside the axes and the figure widened by the
+    legend's measured width (the text is measured, nothing is drawn), so no label is cut."""
+    m = dict(REPLAY_MARGINS_IN, **({} if bottom_in is None else {"bottom": bottom_in}))
+    width, height = fig.get_size_inches()
+    legend = None if ax is None else ax.get_legend()
+    right = m["right"]
+    if legend is not None:
+        fontsize = legend.get_texts()[0].get_fontsize()
+        renderer = fig.canvas.get_renderer()
+        for ncol in range(1, 9):          # columns until the legend fits the figure's height
+            legend = ax.legend(*ax.get_legend_handles_labels(), loc="upper left", ncol=ncol,
+                               borderaxespad=0.0, fontsize=fontsize)
+            extent = legend.get_window_extent(renderer)
+            if extent.height / fig.dpi <= height - m["top"] - 0.05:
+                break
+        right = LEGEND_GAP_IN + extent.width / fig.dpi + m["right"]
+        legend.set_bbox_to_anchor((1.0 + LEGEND_GAP_IN / (width - m["left"] - m["right"]), 1.0))
+        width += right - m["right"]
+        fig.set_size_inches(width, height)
+    fig.subplots_adjust(left=m["left"] / width, right=1.0 - right / width,
+                        bottom=m["bottom"] / height, top=1.0 - m["top"] / height)
+    return fig
+
+
 def replay_abs_df_histogram(df: pd.DataFrame) -> Figure:
     """Time per |f − f0| bin of a replayed recording. Columns: bin_low_hz, bin_high_hz
     (inf for the open last bin), time_s."""
@@ -228,7 +260,7 @@ def replay_abs_df_histogram(df: pd.DataFrame) -> Figure:
     ax.set_xlabel("|f − f0| [mHz] (last bar: this and above)")
     ax.set_ylabel("time [h]")
     ax.set_title("Frequency deviation over the replayed period")
-    return fig
+    return replay_layout(fig)
 
 
 def replay_soc(df: pd.DataFrame) -> Figure:
@@ -244,13 +276,13 @@ def replay_soc(df: pd.DataFrame) -> Figure:
     ax.set_ylabel("state of charge [1]")
     ax.set_title("UPS state of charge over the replayed period")
     ax.legend(loc="lower left")
-    return fig
+    return replay_layout(fig, ax)
 
 
 def replay_rainflow(df: pd.DataFrame) -> Figure:
     """Rainflow cycles per depth-of-discharge bin. Columns: dod_low, dod_high, then one
     column of cycle counts per variant."""
-    fig, ax = plt.subplots(figsize=(7, 3.4))
+    fig, ax = plt.subplots(figsize=(7, 4.0))
     labels = [f"{a:g}–{b:g}" for a, b in zip(df["dod_low"], df["dod_high"])]
     curves = [c for c in df.columns if c not in ("dod_low", "dod_high")]
     x = np.arange(len(df))
@@ -264,7 +296,7 @@ def replay_rainflow(df: pd.DataFrame) -> Figure:
     ax.set_title("Rainflow cycle count (ASTM E1049)")
     if len(curves) > 1:
         ax.legend()
-    return fig
+    return replay_layout(fig, ax, bottom_in=1.15)
 
 
 def replay_fade(df: pd.DataFrame) -> Figure:
@@ -278,7 +310,7 @@ def replay_fade(df: pd.DataFrame) -> Figure:
     ax.set_ylabel("capacity [% of nominal]")
     ax.set_title("Capacity fade: replayed period and projection to 80 %")
     ax.legend()
-    return fig
+    return replay_layout(fig, ax)
 
 
 def fleet_totals(df: pd.DataFrame, fleet: str) -> Figure:
@@ -343,7 +375,7 @@ def replay_net_value(df: pd.DataFrame) -> Figure:
     ax.set_ylabel(f"per year [{currency}]")
     ax.set_title("Net value (availability revenue − battery wear) per year")
     ax.legend(fontsize=7)
-    return fig
+    return replay_layout(fig, ax)
 
 
 def replay_worst_event(df: pd.DataFrame) -> Figure:
@@ -364,7 +396,7 @@ def replay_worst_event(df: pd.DataFrame) -> Figure:
         ax.legend(fontsize=7)
     axes[-1, 0].set_xlabel("time [s from the trace start]")
     fig.subplots_adjust(hspace=0.45)
-    return fig
+    return replay_layout(fig)
 
 
 def trip_comparison(runs: dict[str, pd.DataFrame], prefix: str = "") -> Figure:

@@ -191,7 +191,7 @@ def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -
         atomic_write_text(out / csv, csv_text(tables[name]))
         fig = plot(tables[name])
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=plotting.DPI, bbox_inches="tight")
+        fig.savefig(buf, format="png", dpi=plotting.DPI)    # fixed margins: plotting.replay_layout
         plotting.plt.close(fig)
         atomic_write_bytes(out / f"{name}.png", buf.getvalue())
         report.figure(out / f"{name}.png", caption, [csv])
