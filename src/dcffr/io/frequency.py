@@ -350,7 +350,7 @@ def _read_files(readers, origin, unit, nominal_hz, temperature_column):
     for r in readers:
         a = buf.n
         lo = hi = math.nan
-        for t_native, v, *temp in _read_ahead(r.batches()):
+        for t_native, v, *temp in read_ahead(r.batches()):
             blo, bhi = buf.append(t_native, v, origin, r.kind, *temp)
             if not math.isnan(blo):
                 lo, hi = (blo, bhi) if math.isnan(lo) else (min(lo, blo), max(hi, bhi))
@@ -377,9 +377,9 @@ def _read_files(readers, origin, unit, nominal_hz, temperature_column):
     return buf, sources, nominal, nominal_source
 
 
-def _read_ahead(batches: Iterator) -> Iterator:
+def read_ahead(batches: Iterator) -> Iterator:
     """The items of ``batches``, each produced on a worker thread while the caller handles the
-    previous one (Arrow's decode and the compiled appends release the GIL)."""
+    previous one (for work that releases the GIL: Arrow's decode, compiled kernels)."""
     with ThreadPoolExecutor(1) as worker:
         pending = worker.submit(next, batches, None)
         while (item := pending.result()) is not None:

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 import pandas as pd
 
-from ..io.frequency import INTERPOLATIONS, FrequencyRecording
+from ..io.frequency import INTERPOLATIONS, FrequencyRecording, read_ahead
 from ..kernels.datacenter import (O_BACKLOG, O_P_COOL, O_P_DC, O_P_IT, O_SOC,
                                   P_DELAY_STEPS, P_STRATEGY, STRATEGIES)
 from ..kernels import replay_stats as K
@@ -310,6 +310,22 @@ class _Buckets:
         return pd.DataFrame({k: np.concatenate([p[k] for p in self.parts]) for k in keys})
 
 
+def _chunk_inputs(recording: FrequencyRecording, chunk: int, size: int, interpolation: str,
+                  abs_time: np.ndarray):
+    """Per chunk of the recording: (a, b, hold [s], deviation [Hz], the hold's sum [s], the
+    frequency's bucket min and max [Hz]), the |Δf| histogram ``abs_time`` folded in chunk
+    order (:func:`replay` computes them one chunk ahead on a worker thread: compiled, GIL
+    released)."""
+    for a in range(0, recording.samples, chunk):
+        b = min(a + chunk, recording.samples)
+        hold, df = hold_and_input(recording, a, b, interpolation)
+        buckets = -(-(b - a) // size)
+        f_min, f_max = np.empty(buckets), np.empty(buckets)
+        K.fold_frequency(recording.frequency_hz[a:b], hold, recording.nominal_hz, ABS_DF_BIN_HZ,
+                         abs_time, size, f_min, f_max)
+        yield a, b, hold, df, float(hold.sum()), f_min, f_max
+
+
 def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
            interpolation: str = "hold", temperature_c: float | None = None,
            chemistry: str = "lfp", chunk_samples: int | None = None,
@@ -374,18 +390,13 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     else:
         record = soc = None
     analysed = 0.0
-    for a in range(0, recording.samples, chunk):
-        b = min(a + chunk, recording.samples)
-        hold, df = hold_and_input(recording, a, b, interpolation)
-        held = float(hold.sum())
+    for a, b, hold, df, held, f_min, f_max in read_ahead(
+            _chunk_inputs(recording, chunk, size, interpolation, abs_time)):
         step = lanes.lane_args(df, hold, record) if stepped else None
         if not stepped:
             record = lanes.run(df, hold, record)
         f = recording.frequency_hz[a:b]
         t = recording.time_s[a:b]
-        f_min, f_max = np.empty(-(-f.size // size)), np.empty(-(-f.size // size))
-        K.fold_frequency(f, hold, recording.nominal_hz, ABS_DF_BIN_HZ, abs_time, size, f_min,
-                         f_max)
         series.add(t, f_min, f_max, stats.add(hold, held, tally, series,
                                               temps.chunk(a, b, hold),
                                               None if stepped else record, step, soc))
