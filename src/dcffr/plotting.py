@@ -14,6 +14,7 @@ The Agg backend is used (no display needed).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -231,14 +232,16 @@ def replay_layout(fig: Figure, ax=None, *, bottom_in: float | None = None) -> Fi
     legend = None if ax is None else ax.get_legend()
     right = m["right"]
     if legend is not None:
-        fontsize = legend.get_texts()[0].get_fontsize()
+        legend.set_loc("upper left")
+        legend.borderaxespad = 0.0
         renderer = fig.canvas.get_renderer()
-        for ncol in range(1, 9):          # columns until the legend fits the figure's height
+        extent = legend.get_window_extent(renderer)
+        room_in, ncol = height - m["top"] - 0.05, 1
+        while extent.height / fig.dpi > room_in and ncol < 8:   # columns until it fits
+            ncol = max(ncol + 1, math.ceil(ncol * extent.height / fig.dpi / room_in))
             legend = ax.legend(*ax.get_legend_handles_labels(), loc="upper left", ncol=ncol,
-                               borderaxespad=0.0, fontsize=fontsize)
+                               borderaxespad=0.0, fontsize=legend.get_texts()[0].get_fontsize())
             extent = legend.get_window_extent(renderer)
-            if extent.height / fig.dpi <= height - m["top"] - 0.05:
-                break
         right = LEGEND_GAP_IN + extent.width / fig.dpi + m["right"]
         legend.set_bbox_to_anchor((1.0 + LEGEND_GAP_IN / (width - m["left"] - m["right"]), 1.0))
         width += right - m["right"]
