@@ -16,8 +16,8 @@ Input
     given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: 16 MB
     chunks cut at line ends, each parsed by ``pyarrow.csv.read_csv``; Parquet: by row group),
     so only float64 time and frequency (16 B/sample; 24 with a temperature column) are held,
-    never a column of timestamp strings (the intervals are looked at block by block, their
-    median by a radix selection).
+    never a column of timestamp strings (the checks are compiled passes,
+    :mod:`dcffr.kernels.frequency_scan`; the intervals' median is a radix selection).
 
 Unit (``unit = "hz" | "mhz" | "hz-deviation" | "mhz-deviation"``, default ``"hz"``)
     The unit is detected from the values of each file and must agree with ``unit``: absolute
@@ -388,8 +388,8 @@ def read_ahead(batches: Iterator) -> Iterator:
 
 
 # ---------------------------------------------------------------------------------------
-# the rules on the whole recording (block-wise: temporaries stay at _BLOCK samples, except
-# the float32 interval array used for the median and the sort of an out-of-order file)
+# the rules on the whole recording (compiled passes without temporaries; a mask or index list
+# only when a rule finds something; the sort of an out-of-order file: one int64 argsort)
 # ---------------------------------------------------------------------------------------
 
 def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
