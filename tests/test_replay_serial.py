@@ -165,3 +165,27 @@ def test_replay_figures_fit_their_fixed_margins(variants):
         assert box.x0 >= 0 and box.y0 >= 0, (fig.axes[0].get_title(), box)
         assert box.x1 <= width and box.y1 <= height, (fig.axes[0].get_title(), box)
         plotting.plt.close(fig)
+
+
+def test_digests_complete_when_hashing_is_slower_than_reading(tmp_path, monkeypatch):
+    """The files' SHA-256 run on their own thread: a read that ends first still waits for
+    every digest (none cut short)."""
+    import hashlib
+    import time
+
+    real = fr._sha256
+
+    def slow(path, stop=None):
+        time.sleep(1.0)
+        return real(path, stop)
+    paths = []
+    for k in range(2):
+        p = tmp_path / f"part{k}.csv"
+        t = np.arange(k * 100.0, k * 100.0 + 100.0)
+        pd.DataFrame({"time_s": t, "frequency_hz": 50.0 + 0.001 * t}).to_csv(p, index=False)
+        paths.append(p)
+    fr.read_frequency(paths)                   # the kernels loaded: the read takes ms
+    monkeypatch.setattr(fr, "_sha256", slow)
+    rec = fr.read_frequency(paths)
+    assert [s.sha256 for s in rec.sources] == [
+        hashlib.sha256(p.read_bytes()).hexdigest() for p in paths]

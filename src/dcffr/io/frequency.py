@@ -323,8 +323,9 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
         try:
             buf, sources, nominal, nominal_source = _read_files(readers, origin, unit,
                                                                 nominal_hz, temperature_column)
-        finally:
-            stop.set()             # an error: the digests are not needed
+        except BaseException:
+            stop.set()             # the digests are not needed
+            raise
         sources = [SourceFile(s.path, d.result(), s.rows) for s, d in zip(sources, digests)]
 
     pa.default_memory_pool().release_unused()    # Arrow's cached chunks, before the rules' arrays
