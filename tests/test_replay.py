@@ -154,19 +154,18 @@ def test_chunked_equals_one_pass():
 
 
 def test_sub_chunks_fold_like_one_span(monkeypatch):
-    """Plain lanes are stepped and folded per sub-chunk (kernels.replay_stats.step_fold_lanes):
-    sub-chunks of 5 samples, cutting the series' buckets of 13 samples anywhere, give the same
-    bits as sub-chunks holding the whole chunk."""
+    """One site (a one-lane task) is stepped and folded per sub-chunk
+    (kernels.replay_stats.step_fold_lanes, ``SUB_CHUNK_SAMPLES``): sub-chunks of 5 samples,
+    cutting the series' buckets of 13 samples anywhere, give the same bits as one sub-chunk
+    holding the whole chunk. (SIMD groups fold their buffer: tests/test_replay_fused.py.)"""
     from dcffr.kernels import replay_stats
     t, f = excursions()
     rec = frequency_profile(np.arange(3 * t.size, dtype=float), np.tile(f, 3))
-    sites = [site(DataCenter(), name="a"),
-             site(DataCenter(measurement=MeasurementParams(delay_s=2.0, filter_tau_s=0.5),
-                             ups=UPS), name="b"), site(UPS_ONLY, name="c")]
+    sites = [site(DataCenter(measurement=MeasurementParams(delay_s=2.0, filter_tau_s=0.5),
+                             ups=UPS), name="b")]
     assert PrescribedLanes([s.datacenters[0] for s in sites], 1.0).all_fast
     whole = replay(rec, sites, buckets=26)   # 13 samples each
-    # the three lanes are one task (a SIMD group): sub-chunks of 15 lane-samples, 5 samples
-    monkeypatch.setattr(replay_stats, "SUB_CHUNK_LANE_SAMPLES", 15)
+    monkeypatch.setattr(replay_stats, "SUB_CHUNK_SAMPLES", 5)
     cut = replay(rec, sites, buckets=26)
     assert whole.summaries[0]["activations"] >= 3
     assert cut.summaries == whole.summaries

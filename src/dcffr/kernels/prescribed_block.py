@@ -16,17 +16,20 @@ per vector register):
 3. the limits after the step (:func:`~dcffr.kernels.datacenter.dc_limit_lane`).
 
 The controller delay ring (``P_DELAY_STEPS > 0``) is a scalar pass per sample before the
-lane loops, and the record is buffered for :data:`~.prescribed.REC_BLOCK` samples and written
-out row by row (as :func:`~dcffr.kernels.prescribed.run_lanes` does). The operations per lane
+lane loops, and the record is buffered for :data:`REC_SAMPLES` samples, then flushed to the
+caller's sink (:func:`run_blocks`; :func:`flush_buffer` has one compiled form per type of
+sink, so one body serves both): :func:`run_plain_block` writes the buffer out into the
+record row by row, a replay folds it (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`,
+no record). The operations per lane
 are those of ``run_one_lane`` (the same functions), and so are the results (states, record,
-clock, ring, held, coef): ``tests/test_prescribed_block.py``.
+clock, ring, held, coef): ``tests/test_prescribed_block.py``, ``tests/test_replay_fused.py``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, types
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 
 from .blocks import lane, set_lane
 from .borrowed import data_pointer
@@ -180,9 +183,9 @@ def _limit_lanes(B, group):
 
 @njit(**_JIT)
 def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-               held, coef, rec):
-    """:func:`run_plain_block` for lanes ``g0 .. g0 + ng - 1``, ``ng <= len(group)``: a short
-    group repeats its last lane in the remaining vector lanes (stepped, never written out)."""
+               held, coef, sink):
+    """:func:`run_blocks` for lanes ``g0 .. g0 + ng - 1``, ``ng <= len(group)``: a short
+    group repeats its last lane in the remaining vector lanes (stepped, never flushed)."""
     L = len(group)
     n = hold_s.shape[0]
     owner = np.zeros(N_ROWS * L)
@@ -205,16 +208,9 @@ def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clo
             delay[i] = int(lane(p, P_DELAY_STEPS, lanes, b))
             filtered[i] = lane(p, P_TAU_MEAS, lanes, b) > 0.0
             any_delay = any_delay or delay[i] > 0
-    # the record through its data pointer: row (j, lane i) starts rec_row[j * L + i]
-    # elements from it, its samples rec_k apart (any layout of rec)
-    R = data_pointer(rec)
-    rec_row = np.zeros(N_REC * L, dtype=np.int64)
-    for j in range(N_REC):
-        for i in range(ng):
-            rec_row[j * L + i] = (j * rec.strides[0] + (g0 + i) * rec.strides[1]) // 8
-    rec_k = rec.strides[2] // 8
-    s_owner = np.empty(N_REC * L * _REC_STRIDE)   # the last REC_SAMPLES samples, row-major
-    S = data_pointer(s_owner)
+    # the last REC_SAMPLES samples, row-major: record row j of lane i at [j, i, :]
+    buffered = np.empty((N_REC, L, _REC_STRIDE))
+    S = data_pointer(buffered)
     sample = int(clock[C_SAMPLE])
     h_coef = clock[C_STEP_S]                   # the step of the coefficients in coef
     h_last = -1.0                              # the last hold, its sub-steps m of h
@@ -268,17 +264,7 @@ def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clo
         for r in range(N_REC * L):
             S[np.uint64(r * _REC_STRIDE + kb)] = B[R_OUT * L + r]
         if kb == REC_SAMPLES - 1 or k == n - 1:
-            k0 = k - kb
-            for j in range(N_REC):
-                for i in range(ng):
-                    r = j * L + i
-                    row = rec_row[r] + k0 * rec_k
-                    if rec_k == 1:             # contiguous rows: a copy LLVM vectorises
-                        for t in range(kb + 1):
-                            R[np.uint64(row + t)] = S[np.uint64(r * _REC_STRIDE + t)]
-                    else:
-                        for t in range(kb + 1):
-                            R[np.uint64(row + t * rec_k)] = S[np.uint64(r * _REC_STRIDE + t)]
+            flush_buffer(sink, buffered, hold_s, k - kb, k + 1, g0, ng)
     for i in range(ng):
         b = g0 + i
         for j in range(S_SLOT0):
@@ -287,7 +273,44 @@ def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clo
     clock[C_SAMPLE] = float(sample)
     clock[C_STEP_S] = h_coef
     owner[0] = 0.0                             # B and S are not used after this line
-    s_owner[0] = 0.0
+    buffered[0, 0, 0] = 0.0
+
+
+def flush_buffer(sink, buffered, hold_s, k0, k1, g0, ng):
+    """Chunk samples ``k0 .. k1 - 1`` of lanes ``g0 .. g0 + ng - 1`` of a group's buffer
+    (record row j of lane g0 + i at ``buffered[j, i, k - k0]``) to ``sink``: compiled code
+    only, an overload per type of sink (a record array: :func:`_write_record`; a replay's fold
+    tuple: :func:`dcffr.kernels.replay_stats.fold_buffer`)."""
+    raise NotImplementedError("flush_buffer is compiled code only")
+
+
+@overload(flush_buffer, jit_options=_JIT)
+def _flush_to_record(sink, buffered, hold_s, k0, k1, g0, ng):
+    if isinstance(sink, types.Array):
+        return lambda sink, buffered, hold_s, k0, k1, g0, ng: _write_record(
+            sink, buffered, k0, k1, g0, ng)
+    return None
+
+
+@njit(**_JIT)
+def _write_record(rec, buffered, k0, k1, g0, ng):
+    """:func:`run_plain_block`'s flush: chunk samples ``k0 .. k1 - 1`` of lanes ``g0 ..
+    g0 + ng - 1`` from the buffer (``buffered[j, i, k - k0]``) into ``rec[j, g0 + i, k]``,
+    row by row, through the data pointers (any layout of rec)."""
+    R = data_pointer(rec)
+    S = data_pointer(buffered)
+    L = buffered.shape[1]
+    rec_k = rec.strides[2] // 8                # a row's samples rec_k elements apart
+    for j in range(N_REC):
+        for i in range(ng):
+            r = j * L + i
+            row = (j * rec.strides[0] + (g0 + i) * rec.strides[1]) // 8 + k0 * rec_k
+            if rec_k == 1:                     # contiguous rows: a copy LLVM vectorises
+                for t in range(k1 - k0):
+                    R[np.uint64(row + t)] = S[np.uint64(r * _REC_STRIDE + t)]
+            else:
+                for t in range(k1 - k0):
+                    R[np.uint64(row + t * rec_k)] = S[np.uint64(r * _REC_STRIDE + t)]
 
 
 @njit(nogil=True, **_JIT)
@@ -299,10 +322,20 @@ def run_plain_block(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock
     (the states ``x``, ``ring``, ``held``, ``coef``, the record ``rec`` (N_REC, lanes, >= n)
     of those lanes; ``clock`` as each call leaves it). The lanes run in groups of
     :data:`GROUP_LANES` stepped together (SIMD over the lanes). The GIL is released."""
+    run_blocks(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring, held,
+               coef, rec)
+
+
+@njit(nogil=True, **_JIT)
+def run_blocks(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef,
+               sink):
+    """:func:`run_plain_block` with any sink: each group's buffered record of at most
+    :data:`REC_SAMPLES` samples goes to :func:`flush_buffer` ``(sink, …)`` in sample order
+    (numba compiles the body once per type of sink: no branch per sample)."""
     c_sample = clock[C_SAMPLE]
     c_step = clock[C_STEP_S]
     for g0 in range(b0, b0 + nb, GROUP_LANES):
         clock[C_SAMPLE] = c_sample             # every group from the chunk's first clock
         clock[C_STEP_S] = c_step
         _run_group(_GROUP, p, lanes, g0, min(GROUP_LANES, b0 + nb - g0), df_hz, trace, hold_s,
-                   max_step_s, x, clock, ring, held, coef, rec)
+                   max_step_s, x, clock, ring, held, coef, sink)

@@ -5,22 +5,24 @@ every per-lane accumulator at once — compute service and activity, UPS energy 
 the SOC range, the downsampled time series — in a single read of the record, for a range of
 lanes (the GIL is released: the caller's threads take lanes side by side; a ``prange`` team
 started per chunk had cost 10–25 ms per chunk on the loaded host). :func:`step_fold_lanes`
-steps plain lanes and folds them sub-chunk by sub-chunk with the same fold (the record of a
-sub-chunk stays in the core's cache). :func:`fold_frequency` does the same for the
-lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``."""
+steps plain lanes and folds them with the same fold: a SIMD group's buffer of 256 samples as
+it fills (:func:`~dcffr.kernels.prescribed_block.run_blocks`, no record written), one lane
+alone sub-chunk by sub-chunk of a record in the core's cache. :func:`fold_frequency` does the
+same for the lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from .battery import throughput_sample
 from .common import FASTMATH
 from .datacenter import O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC
 from .prescribed import O_DEFER_MWH, O_UPS_MEAN, run_one_lane
-from .prescribed_block import GROUP_LANES, run_plain_block
+from .prescribed_block import GROUP_LANES, flush_buffer, run_blocks
 
 #: accumulator slots of :func:`fold_chunk` (``acc`` rows)
 (A_BACKLOG_MAX, A_DEFERRED_TIME, A_DEFERRED, A_CAUGHT_UP, A_REBOUND, A_IT_REBOUND,
@@ -30,11 +32,11 @@ BACKLOG_DECADES = (-9.0, 3.0)   #: log bins of the backlog histogram [log10 MWh]
 BACKLOG_BINS_PER_DECADE = 100
 #: record rows of the downsampled series, in the order of ``series``' second axis
 SERIES_ROWS = (O_SOC, O_P_UPS, O_P_DC, O_BACKLOG, O_DEFER)
-#: lanes one task of :func:`step_fold_lanes` steps together (run_plain_block's SIMD group)
+#: lanes one task of :func:`step_fold_lanes` steps together (prescribed_block's SIMD group)
 TASK_LANES = GROUP_LANES
-#: lane-samples per sub-chunk of :func:`step_fold_lanes`: a task's record of a sub-chunk,
-#: N_REC × 8 B × this (0.8 MB), is folded while in the core's L2 (2 MB on this host)
-SUB_CHUNK_LANE_SAMPLES = 8192
+#: samples per sub-chunk of a one-lane task of :func:`step_fold_lanes` (run_one_lane writes
+#: a record): N_REC × 8 B × this (0.8 MB), folded while in the core's L2 (2 MB on this host)
+SUB_CHUNK_SAMPLES = 8192
 #: slots of the energy accumulator (``energy`` rows, :func:`dcffr.kernels.battery.throughput_scan`)
 N_ENERGY = 4
 
@@ -74,49 +76,83 @@ def step_fold_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks,
                     product, soc_floor, bucket_size, acc, ups_hist, backlog_hist, durations,
                     n_durations, energy, soc_range, series):
     """Step lanes ``b0..b1-1`` through the chunk and fold them (:func:`fold_chunk`'s
-    accumulators, after ``soc_out``), sub-chunk by sub-chunk: ``rec`` (N_REC, lanes, sub) is
-    the record of one sub-chunk of ``sub`` samples (lane b writes ``rec[:, b]``, ≈ 0.8 MB at
-    8 192 samples: still in the core's L2 when folded), ``soc_out`` (lanes, >= n) receives
-    each lane's SOC for the cycling and ageing feeds. The kernel's arguments as
-    :func:`~dcffr.kernels.prescribed.run_one_lane`'s (lanes without a product controller,
-    ideal meter), ``clocks`` (lanes, N_CLOCK) each lane's clock. The fold's running sums
-    carry across the sub-chunks, so that the figures are those of one pass over the chunk.
-    Lanes of a chunk are independent tasks (the GIL is released)."""
+    accumulators, after ``soc_out``); ``soc_out`` (lanes, >= n) receives each lane's SOC for
+    the cycling and ageing feeds. Several lanes: stepped in SIMD groups, each group's buffered
+    samples folded as the buffer fills (:func:`~dcffr.kernels.prescribed_block.run_blocks`
+    with a fold tuple: :func:`fold_buffer`; ``rec`` is not used). One lane:
+    :func:`~dcffr.kernels.prescribed.run_one_lane` sub-chunk by sub-chunk into ``rec``
+    (N_REC, lanes, sub), lane b0's rows, each folded while in the cache. The kernel's
+    arguments as ``run_one_lane``'s (lanes without a product controller, ideal meter),
+    ``clocks`` (lanes, N_CLOCK) each lane's clock (all end as the first's). The fold's
+    running sums carry across the flushes or sub-chunks, so that the figures are those of
+    one pass over the chunk. Lanes of a chunk are independent tasks (the GIL is released)."""
     n = hold.shape[0]
-    sub = rec.shape[2]
     carry = np.empty((b1 - b0, N_CARRY))
     for b in range(b0, b1):
         carry[b - b0] = _fold_start(clock_s)
-    for s0 in range(0, n, sub):
-        s1 = min(s0 + sub, n)
-        _step_lanes(b0, b1, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring,
-                    held, coef, rec)
-        for b in range(b0, b1):
-            _fold_span(b, rec, s0, s1, hold, p0[b], it0[b], ups_lo[b], ups_hi[b],
-                       deferred_mwh, product[b], soc_floor[b], bucket_size, acc, ups_hist,
-                       backlog_hist, durations, soc_range, series, soc_out, carry[b - b0])
+    if b1 - b0 == 1:
+        sub = rec.shape[2]
+        for s0 in range(0, n, sub):
+            s1 = min(s0 + sub, n)
+            _step_one_lane(b0, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks,
+                           ring, held, coef, rec)
+            _fold_span(b0, rec, s0, s1, hold, p0[b0], it0[b0], ups_lo[b0], ups_hi[b0],
+                       deferred_mwh, product[b0], soc_floor[b0], bucket_size, acc, ups_hist,
+                       backlog_hist, durations, soc_range, series, soc_out, carry[0])
+    else:
+        fold = (b0, carry, soc_out, p0, it0, ups_lo, ups_hi, deferred_mwh, product, soc_floor,
+                bucket_size, acc, ups_hist, backlog_hist, durations, soc_range, series)
+        run_blocks(p, lanes, b0, b1 - b0, df_hz, trace, hold, max_step_s, x, clocks[b0], ring,
+                   held, coef, fold)
+        for b in range(b0 + 1, b1):
+            clocks[b, :] = clocks[b0, :]
     for b in range(b0, b1):
         _fold_end(b, carry[b - b0], n_durations, energy)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def _step_lanes(b0, b1, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring,
-                held, coef, rec):
-    """Lanes b0..b1-1 through samples s0..s1-1 of the chunk into ``rec[:, b, :s1 - s0]``
-    (each lane's state, ring and coefficients carry over: the same bits as one call over the
-    chunk): one lane alone by :func:`~dcffr.kernels.prescribed.run_one_lane`, several
-    together in SIMD groups by :func:`~dcffr.kernels.prescribed_block.run_plain_block` (the
-    same bits lane by lane); every lane's clock ends as the first's."""
-    if b1 - b0 == 1:
-        one_trace = np.zeros(lanes, np.int64)    # the (1, m) view below is lane b0's trace row
-        df = df_hz[trace[b0], s0:s1].reshape((1, s1 - s0))
-        run_one_lane(p, lanes, b0, df, one_trace, hold[s0:s1], max_step_s, x, clocks[b0],
-                     ring, held, coef, rec)
-        return
-    run_plain_block(p, lanes, b0, b1 - b0, df_hz[:, s0:s1], trace, hold[s0:s1], max_step_s,
-                    x, clocks[b0], ring, held, coef, rec)
-    for b in range(b0 + 1, b1):
-        clocks[b, :] = clocks[b0, :]
+def fold_buffer(fold, buffered, hold, k0, k1, g0, ng):
+    """Fold chunk samples ``k0..k1-1`` of lanes ``g0..g0+ng-1``, lane g0 + i's record at
+    ``buffered[:, i, k - k0]`` (a SIMD group's buffer: the flush of
+    :func:`~dcffr.kernels.prescribed_block.run_blocks`), by :func:`_fold_span`.
+    ``fold``: ``(c0, carry, soc_out, p0, …, series)``, :func:`step_fold_lanes`' fold
+    arguments, lane b's carry at ``carry[b - c0]``."""
+    (c0, carry, soc_out, p0, it0, ups_lo, ups_hi, deferred_mwh, product, soc_floor,
+     bucket_size, acc, ups_hist, backlog_hist, durations, soc_range, series) = fold
+    # the accumulators from lane g0 on: lane g0 + i is the buffer's lane i
+    acc_g = acc[:, g0:]
+    ups_g = ups_hist[g0:]
+    backlog_g = backlog_hist[g0:]
+    durations_g = durations[g0:]
+    soc_range_g = soc_range[:, g0:]
+    series_g = series[g0:]
+    soc_g = soc_out[g0:]
+    for i in range(ng):
+        b = g0 + i
+        _fold_span(i, buffered, k0, k1, hold, p0[b], it0[b], ups_lo[b], ups_hi[b],
+                   deferred_mwh, product[b], soc_floor[b], bucket_size, acc_g, ups_g,
+                   backlog_g, durations_g, soc_range_g, series_g, soc_g, carry[b - c0])
+
+
+@overload(flush_buffer, jit_options=dict(error_model="numpy", fastmath=FASTMATH))
+def _flush_to_fold(sink, buffered, hold_s, k0, k1, g0, ng):
+    """prescribed_block.flush_buffer for a sink of :func:`fold_buffer`'s tuple."""
+    if isinstance(sink, types.BaseTuple):
+        return lambda sink, buffered, hold_s, k0, k1, g0, ng: fold_buffer(
+            sink, buffered, hold_s, k0, k1, g0, ng)
+    return None
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def _step_one_lane(b, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring, held,
+                   coef, rec):
+    """Lane b through samples s0..s1-1 of the chunk into ``rec[:, b, :s1 - s0]`` by
+    :func:`~dcffr.kernels.prescribed.run_one_lane` (its state, ring and coefficients carry
+    over: the same bits as one call over the chunk)."""
+    one_trace = np.zeros(lanes, np.int64)        # the (1, m) view below is lane b's trace row
+    df = df_hz[trace[b], s0:s1].reshape((1, s1 - s0))
+    run_one_lane(p, lanes, b, df, one_trace, hold[s0:s1], max_step_s, x, clocks[b], ring,
+                 held, coef, rec)
 
 
 #: slots of a lane's fold state carried across sub-chunks (:func:`_fold_span`): analysed

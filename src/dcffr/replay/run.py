@@ -4,7 +4,7 @@
 (:class:`~dcffr.prescribed.engine.PrescribedLanes`, one lane per data center of each site
 variant) and every chunk's outputs into the battery tally, the compute-service and activity
 statistics and the downsampled time series; memory is bounded by the chunk (plain lanes:
-their SOC, ``chunk`` × lanes float64, and a sub-chunk record; other lanes: the record,
+their SOC, ``chunk`` × lanes float64; other lanes: the record,
 ``chunk`` × lanes × 12 float64). Definitions of every figure: ``docs/replay.md``.
 """
 
@@ -48,7 +48,7 @@ MIN_CHUNK = 21_600              #: samples per chunk at least (6 h at 1 s)
 #: lane-samples per chunk when the kernel records the whole chunk (product lanes, meter
 #: models): the record of a chunk is N_REC × 8 B × this (≈ 25 MB)
 CHUNK_LANE_SAMPLES = 1 << 18
-#: samples per chunk of plain lanes (stepped and folded per sub-chunk, ``K.SUB_CHUNK_LANE_SAMPLES``): the
+#: samples per chunk of plain lanes (stepped and folded in one pass, ``K.step_fold_lanes``): the
 #: Python per chunk (input, cycling and ageing feeds) is paid 120 times a year at 1 s
 STEP_CHUNK = 1 << 18
 #: lane-samples of the plain lanes' SOC kept per chunk (8 B each: 16 MB; 16 lanes step
@@ -209,8 +209,8 @@ class _Stats:
         ageing, tasks on the pool's threads (a thread takes the next task when done: no task
         waits for a slow thread's block). Either ``record`` (N_REC, lanes, >= n), the kernel's
         record of the chunk (one task per lane), or ``step`` (:meth:`PrescribedLanes.lane_args`
-        with a sub-chunk record, every lane fast): each task steps its lanes
-        (:func:`task_lanes`: a SIMD group) and folds them sub-chunk by sub-chunk (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into
+        and the sub-chunk record of a one-lane task, every lane fast): each task steps its
+        lanes (:func:`task_lanes`: a SIMD group) and folds them as it goes (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into
         ``soc`` (lanes, >= n). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean
         of the series' rows."""
         lanes, n = self.acc.shape[1], hold.size
@@ -368,8 +368,11 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
     abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
     if stepped:
+        # only a task of one lane (one site, the last of 8 k + 1) steps into a sub-chunk
+        # record (its rows); SIMD groups fold their buffers (K.step_fold_lanes)
+        one_lane_task = (lanes.lanes - 1) % K.TASK_LANES == 0
         record = np.empty((N_REC, lanes.lanes,
-                           min(K.SUB_CHUNK_LANE_SAMPLES // task_lanes(lanes.lanes), chunk)))
+                           min(K.SUB_CHUNK_SAMPLES, chunk) if one_lane_task else 0))
         soc = np.empty((lanes.lanes, chunk))
     else:
         record = soc = None
