@@ -155,9 +155,9 @@ def _step_one_lane(b, s0, s1, p, lanes, df_hz, trace, hold, max_step_s, x, clock
                  held, coef, rec)
 
 
-#: slots of a lane's fold state carried across sub-chunks (:func:`_fold_span`): analysed
-#: time [s], the chunk's energy sums (throughput_sample's), the count of ended activations,
-#: and the open bucket's min, max and sum of each SERIES_ROWS row
+#: slots of a lane's fold state carried across flushes or sub-chunks (:func:`_fold_span`):
+#: analysed time [s], the chunk's energy sums (throughput_sample's), the count of ended
+#: activations, and the open bucket's min, max and sum of each SERIES_ROWS row
 (C_T, C_DIS, C_CHG, C_AT_FLOOR, C_SHORT, C_COUNT) = range(6)
 C_LO, C_HI, C_SUM = 6, 11, 16
 N_CARRY = 21

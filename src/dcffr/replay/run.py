@@ -210,8 +210,9 @@ class _Stats:
         waits for a slow thread's block). Either ``record`` (N_REC, lanes, >= n), the kernel's
         record of the chunk (one task per lane), or ``step`` (:meth:`PrescribedLanes.lane_args`
         and the sub-chunk record of a one-lane task, every lane fast): each task steps its
-        lanes (:func:`task_lanes`: a SIMD group) and folds them as it goes (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into
-        ``soc`` (lanes, >= n). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean
+        lanes (:func:`task_lanes`: a SIMD group) and folds them as it goes
+        (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into ``soc`` (lanes,
+        >= n). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean
         of the series' rows."""
         lanes, n = self.acc.shape[1], hold.size
         # an activation ends at an inactive sample after an active one: at most every other
@@ -356,8 +357,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     tally = BatteryTally([dc.ups for dc in dcs], chemistry=chemistry)
     stats = _Stats(lanes)
     delivery = DeliveryTally(dcs, recording.sampling_interval_s)
-    # plain lanes: stepped and folded per sub-chunk (only their SOC is kept per chunk);
-    # else the kernel's record of the whole chunk
+    # plain lanes: stepped and folded in one compiled call per task (only their SOC is kept
+    # per chunk); else the kernel's record of the whole chunk
     stepped = lanes.all_fast and not delivery.lanes
     single = len(dcs) == 1
     size = max(1, int(math.ceil(recording.samples / buckets)))
