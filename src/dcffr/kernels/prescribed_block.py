@@ -20,9 +20,9 @@ lane loops, and the record is buffered for :data:`REC_SAMPLES` samples, then flu
 caller's sink (:func:`run_blocks`; :func:`flush_buffer` has one compiled form per type of
 sink, so one body serves both): :func:`run_plain_block` writes the buffer out into the
 record row by row, a replay folds it (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`,
-no record). The operations per lane
-are those of ``run_one_lane`` (the same functions), and so are the results (states, record,
-clock, ring, held, coef): ``tests/test_prescribed_block.py``, ``tests/test_replay_fused.py``.
+no record). The operations per lane are those of ``run_one_lane`` (the same functions), and
+so are the results (states, record, clock, ring, held, coef):
+``tests/test_prescribed_block.py``, ``tests/test_replay_fused.py``.
 """
 
 from __future__ import annotations
