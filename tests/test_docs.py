@@ -75,7 +75,7 @@ def test_no_module_reads_the_docs_folder():
 #: the one-way data flow, lowest layer first: a module may import only from its own layer or
 #: below (longest dotted prefix wins). A new module or package must be placed here.
 LAYERS = [
-    ("dcffr.params", "dcffr.io", "dcffr.kernels.common"),
+    ("dcffr.params", "dcffr.io", "dcffr.kernels.common", "dcffr.kernels.frequency_scan"),
     ("dcffr.models", "dcffr.products", "dcffr.fleets"),
     ("dcffr.kernels",),
     ("dcffr.scenario",),
@@ -99,6 +99,12 @@ def _layer(module: str) -> int:
     return level
 
 
+def _is_module(dotted: str) -> bool:
+    """Whether ``dotted`` (``dcffr.x.y``) names a module or package under ``src/``."""
+    base = ROOT / "src" / Path(*dotted.split("."))
+    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
+
+
 def _dcffr_imports(path: Path, module: str) -> set[str]:
     package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
     out = set()
@@ -110,7 +116,10 @@ def _dcffr_imports(path: Path, module: str) -> set[str]:
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
-            names = [target + "." + a.name for a in node.names] if not node.module else [target]
+            # ``from pkg import submodule`` imports the submodule: its layer counts (pkg's
+            # __init__ runs too; its own imports are checked as that module's)
+            names = [target + "." + a.name for a in node.names
+                     if not node.module or _is_module(target + "." + a.name)] or [target]
             out.update(n for n in names if n.startswith("dcffr"))
         elif isinstance(node, ast.Import):
             out.update(a.name for a in node.names if a.name.startswith("dcffr"))
