@@ -52,21 +52,28 @@ def sweep_and_reference(tmp_path_factory):
     return spec, pd.read_parquet(tmp / "ref" / "metrics.parquet"), tmp
 
 
-def test_scheduler_address_and_a_killed_worker(sweep_and_reference):
-    spec, ref, tmp = sweep_and_reference
+def sweep_with_a_killed_worker(spec, out: Path, n_workers: int, chunk: int) -> dict:
+    """Run ``spec`` on a loopback LocalCluster of ``n_workers``, killing the worker of chunk
+    ``chunk`` the first time it is attempted; the fault injection must have run."""
     from distributed import LocalCluster
 
-    marker = tmp / "killed.marker"
+    marker = out.with_suffix(".marker")
     # generous comm timeouts: on a loaded CI host (two test processes on two cores) the client
     # once lost the scheduler while the killed worker's nanny restarted it (default 30 s)
     with dask.config.set({"distributed.comm.timeouts.connect": "120s",
                           "distributed.comm.timeouts.tcp": "120s"}), \
-            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None) as cluster:
-        hook = functools.partial(kill_worker_once, str(marker), 3)
-        summary = run_sweep(spec, tmp / "dask", scheduler=cluster.scheduler_address, chunk_size=4,
+            LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                         host="127.0.0.1", dashboard_address=None) as cluster:
+        hook = functools.partial(kill_worker_once, str(marker), chunk)
+        summary = run_sweep(spec, out, scheduler=cluster.scheduler_address, chunk_size=4,
                             progress=False, verbose=False, _chunk_hook=hook)
     assert marker.exists(), "the fault injection did not run"
+    return summary
+
+
+def test_scheduler_address_and_a_killed_worker(sweep_and_reference):
+    spec, ref, tmp = sweep_and_reference
+    summary = sweep_with_a_killed_worker(spec, tmp / "dask", n_workers=2, chunk=3)
     assert summary["chunks_computed"] == 9
     got = pd.read_parquet(tmp / "dask" / "metrics.parquet")
     pd.testing.assert_frame_equal(ref, got, check_exact=True)
@@ -77,17 +84,7 @@ def test_the_only_worker_killed_loses_nothing(sweep_and_reference):
     """With one worker, the killed worker held the only copy of everything: the sweep's job
     must be recomputed by the restarted worker (scattered data would be lost for good)."""
     spec, ref, tmp = sweep_and_reference
-    from distributed import LocalCluster
-
-    marker = tmp / "killed-only.marker"
-    with dask.config.set({"distributed.comm.timeouts.connect": "120s",
-                          "distributed.comm.timeouts.tcp": "120s"}), \
-            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None) as cluster:
-        hook = functools.partial(kill_worker_once, str(marker), 2)
-        run_sweep(spec, tmp / "dask-one", scheduler=cluster.scheduler_address, chunk_size=4,
-                  progress=False, verbose=False, _chunk_hook=hook)
-    assert marker.exists(), "the fault injection did not run"
+    sweep_with_a_killed_worker(spec, tmp / "dask-one", n_workers=1, chunk=2)
     got = pd.read_parquet(tmp / "dask-one" / "metrics.parquet")
     pd.testing.assert_frame_equal(ref, got, check_exact=True)
 
