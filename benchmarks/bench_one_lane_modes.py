@@ -2,11 +2,12 @@
 "The one-lane long run's two modes").
 
 Runs ``bench_replay.kernel_steps_per_s``'s loop (a synthetic year at 1 s, one lane of the
-default site, ``hold_and_input`` + ``PrescribedLanes.run`` per day chunk) ``--calls`` times and,
-before and after every day chunk, two short probes that touch no memory: ``issue`` (eight independent
-integer chains: its time grows when the physical core's issue ports are shared, e.g. with a
-busy hyperthread sibling outside this VM) and ``clock`` (one dependent chain of floating-point
-multiply-adds: its time follows the core clock only), each chunk's probe the mean of the two.
+default site, ``hold_and_input`` + ``PrescribedLanes.run`` per day chunk) ``--calls`` times
+and, before and after every day chunk, two short probes that touch no memory: ``issue`` (eight
+independent integer chains: its time grows when the physical core's issue ports are shared,
+e.g. with a busy hyperthread sibling outside this VM) and ``clock`` (one dependent chain of
+floating-point multiply-adds: its time follows the core clock only), each chunk's probe the mean
+of the two.
 Thread CPU time of each. Prints per call the kernel's steps per CPU-second (input preparation
 included, as ``bench_replay.py``) and the probes' medians, then the chunks counted by kernel
 (slow: > 1.25 × its 10th percentile) and by ``issue`` probe (slow: > 1.15 × its 10th
