@@ -47,7 +47,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dcffr import load_scenario, scenario_from_dict, simulate
+from dcffr import ScenarioError, load_scenario, scenario_from_dict, simulate
 from dcffr.aggregate.reference import simulate_reference
 
 CASES = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases" / "paper"
@@ -212,3 +212,14 @@ def test_reference_matches_the_linear_transfer_function_solution():
     assert np.max(np.abs(ref.signals["frequency_hz"] - lin.F0 - y)) < 1e-9
     assert np.max(np.abs(y)) > 0.1                       # the event is not trivial
     assert ref.metrics["it_reduction_peak_mw"] > 5.0 and ref.metrics["ups_power_peak_mw"] > 5.0
+
+
+def test_reference_refuses_the_events_it_does_not_integrate():
+    """A data-center trip is not in the reference: refused by name, never dropped silently
+    (a shipped trip scenario, tripping 1,500 MW of data centers at 5 s)."""
+    from dcffr.aggregate.reference import reference_params
+    trip = load_scenario(CASES.parent / "trip" / "virginia_2024_1500mw.toml")
+    assert [e.kind for e in trip.events] == ["datacenter_trip"]
+    with pytest.raises(ScenarioError, match="event kind = 'datacenter_trip'"):
+        reference_params(trip)
+    assert reference_params(load_scenario(SHIPPED[0])).step_events    # the others still run

@@ -84,6 +84,8 @@ DWELL_S = 1e-3                 # a mode switched twice within this long is held 
 DC_STATE_NAMES = ("f_filt_hz", "r_fast_mw", "r_sched_mw", "p_ups_mw", "p_cool_mw",
                   "e_batt_mwh", "backlog_mwh")
 PRODUCT_IDLE_MW = 1e-6         # docs/product-control.md: |R| below this (no target) is idle
+#: the event kinds the reference integrates; any other (e.g. a datacenter_trip) is refused
+REFERENCE_EVENTS = ("generation_loss", "load_step", "power_profile")
 
 
 # --- constants, in the form the equations use --------------------------------------------
@@ -273,6 +275,10 @@ def reference_params(scenario: Scenario) -> ReferenceParams:
     if any(d.control.strategy == "product" for d in scenario.datacenters):
         raise ScenarioError("datacenter.control.strategy = 'product': the aggregate reference "
                             "switches deadband modes only; see simulate_prescribed_reference")
+    for e in scenario.events:
+        if e.kind not in REFERENCE_EVENTS:
+            raise ScenarioError(f"event kind = {e.kind!r}: not in the reference model (it "
+                                f"integrates {', '.join(REFERENCE_EVENTS)})")
     agc = None
     if grid.agc is not None:
         natural = sum(g.share * g.km / g.droop_pu for g in grid.governor) + grid.damping_pu
