@@ -97,7 +97,7 @@ def test_sweep_equals_the_single_replays_one_pass_per_trace(case, monkeypatch):
     real = replay_sweep.replay
 
     def counted(rec, sites, **kw):
-        if rec.samples > 3:               # not the 3-sample probe of the figures' names
+        if rec.sources:                   # not the probe of the figures' names (inline, no file)
             passes.append(len(sites))
         return real(rec, sites, **kw)
     monkeypatch.setattr(replay_sweep, "replay", counted)
@@ -281,3 +281,25 @@ def test_sites_with_several_datacenters_prefix_their_figures(case):
     efc = "equivalent_full_cycles"
     assert table[f"dc_{efc}"].iloc[0] == table[f"dc_{efc}"].iloc[1] > 0
     assert table[f"dc2_{efc}"].iloc[1] < 0.6 * table[f"dc2_{efc}"].iloc[0]
+
+
+def test_axis_name_probe_replays_an_hour_at_the_trace_interval(tmp_path, monkeypatch):
+    """The probe that names the figures replays an hour, not three samples: the fade
+    projection repeats the replayed period segment by segment for up to 100 years, so a
+    2 s probe cost ≈ 1.6e9 steps (≈ 100 s CPU) in every replay sweep's plan."""
+    (tmp_path / "site.toml").write_text(SITE.format(k=15.0, e=E_BASE))
+    (tmp_path / "a.csv").write_text("time_s,frequency_hz\n0,50\n1,50\n2,50\n")
+    site = load_site(tmp_path / "site.toml")
+    seen = []
+
+    def spy(rec, sites):
+        seen.append((rec.samples, rec.time_s[-1], rec.sampling_interval_s))
+        return replay(rec, sites)
+
+    monkeypatch.setattr(replay_sweep, "replay", spy)
+    spec = parse_replay_sweep({"site": "site.toml", "replay": {"traces": ["a.csv"]},
+                               "axis": [{"path": "datacenter.ups.energy_mwh", "name": "soc_min",
+                                         "values": [1.0, 2.0]}]}, tmp_path / "sweep.toml")
+    with pytest.raises(replay_sweep.ScenarioError, match="axis name .soc_min."):
+        replay_sweep._check_axis_names(spec, site, 0.5)
+    assert seen == [(7201, 3600.0, 0.5)]

@@ -472,10 +472,16 @@ def build_replay_plan(spec: ReplaySweepSpec) -> ReplayPlan:
     return ReplayPlan(spec=spec, sites=sites, trace_samples=samples, input_hash=input_hash)
 
 
+#: length of the axis-name probe [s]: the fade projection repeats the replayed period for up
+#: to 100 years, segment by segment, so a probe of a few seconds cost ~1e9 steps (≈ 100 s CPU)
+PROBE_DURATION_S = 3600.0
+
+
 def _check_axis_names(spec: ReplaySweepSpec, site: Site, interval_s: float) -> None:
-    """An axis column must not take the name of a figure: replay three samples at nominal
-    through one variant and compare the names of its figures."""
-    probe = frequency_profile([0.0, interval_s, 2.0 * interval_s], [50.0] * 3)
+    """An axis column must not take the name of a figure: replay an hour at nominal, sampled
+    at the trace's interval, through one variant and compare the names of its figures."""
+    n = max(3, math.ceil(PROBE_DURATION_S / interval_s) + 1)
+    probe = frequency_profile(np.arange(n) * interval_s, np.full(n, 50.0))
     figures = flat_rows(replay(probe, [site]).summaries, [len(site.datacenters)])[0]
     for a in spec.axes:
         if a.name in figures:
