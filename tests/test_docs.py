@@ -157,3 +157,37 @@ def test_matplotlib_only_in_plotting_modules():
                 names.update(a.name for a in node.names)
         if path.name != "plotting.py":
             assert not any(n.startswith("matplotlib") for n in names), f"{path} imports matplotlib"
+
+
+def _architecture_modules(text: str) -> set[str]:
+    """Module paths (``replay/run.py``) named in the tree of docs/architecture.md "Modules":
+    a line indented 2 names a top-level file or folder, indented 4 a file of the last folder;
+    the names lead the line (several may share one), the description follows."""
+    tree = text.split("## Modules", 1)[1].split("```", 2)[1]
+    listed, folder = set(), ""
+    for line in tree.splitlines():
+        indent = len(line) - len(line.lstrip(" "))
+        names = []
+        for token in line.split():
+            if not re.fullmatch(r"\w+(\.py|/)", token):
+                break
+            names.append(token)
+        for name in names:
+            if indent == 2 and name.endswith("/"):
+                folder = name
+            elif indent == 2:
+                listed.add(name)
+            elif indent == 4:
+                listed.add(folder + name)
+    return listed
+
+
+def test_architecture_lists_every_module():
+    """docs/architecture.md has one line per module, and names no module that is gone."""
+    src = ROOT / "src" / "dcffr"
+    modules = {p.relative_to(src).as_posix() for p in src.rglob("*.py") if p.name != "__init__.py"}
+    listed = _architecture_modules((ROOT / "docs" / "architecture.md").read_text()) - {"__init__.py"}
+    assert _architecture_modules("## Modules\n```\n  a/  x\n    b.py  c.py  y\n  d.py\n```\n") \
+        == {"a/b.py", "a/c.py", "d.py"}                  # the parser itself
+    assert sorted(modules - listed) == [], "modules missing from docs/architecture.md"
+    assert sorted(listed - modules) == [], "docs/architecture.md names modules that do not exist"
