@@ -50,3 +50,39 @@ def test_output_files_get_the_permissions_open_gives(tmp_path):
     for name in ("metrics.json", "timeseries.csv"):
         assert stat.S_IMODE((tmp_path / "run" / name).stat().st_mode) == 0o644, name
     assert stat.S_IMODE((tmp_path / "run").stat().st_mode) == 0o755
+
+
+def test_figures_go_through_the_one_writer(tmp_path, monkeypatch):
+    """The report's and the sweep's PNGs are written by io.files: a failed rename leaves the
+    previous file intact and no temporary file (save_png wrote in place before, the sweep's
+    figure had a rename of its own)."""
+    from types import SimpleNamespace
+
+    import matplotlib.pyplot as plt
+    import pandas as pd
+    import pytest
+
+    import dcffr.io.files
+    from dcffr import plotting
+    from dcffr.sweep.plotting import plot_summary
+
+    def no_rename(*args):
+        raise OSError("rename refused")
+
+    report_png, sweep_png = tmp_path / "fig.png", tmp_path / "summary.png"
+    for p in (report_png, sweep_png):
+        p.write_bytes(b"previous")
+    monkeypatch.setattr(dcffr.io.files.os, "replace", no_rename)
+    fig, ax = plt.subplots()
+    ax.plot([0.0, 1.0])
+    with pytest.raises(OSError, match="rename refused"):
+        plotting.save_png(fig, report_png)
+    table = pd.DataFrame({"h": [2.0, 4.0], "nadir_hz": [59.7, 59.8], "status": ["ok", "ok"]})
+    spec = SimpleNamespace(axes=[SimpleNamespace(name="h")], method="grid")
+    with pytest.raises(OSError, match="rename refused"):
+        plot_summary(table, spec, sweep_png)
+    monkeypatch.undo()
+    assert report_png.read_bytes() == sweep_png.read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig.png", "summary.png"]
+    plotting.save_png(*plt.subplots()[:1], report_png)
+    assert report_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

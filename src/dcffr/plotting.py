@@ -14,6 +14,7 @@ The Agg backend is used (no display needed).
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -26,6 +27,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
+from .io.files import atomic_write_bytes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 CASE_LABELS = {1: "Case 1: baseline (no data center FFR)", 2: "Case 2: UPS only",
@@ -38,11 +41,12 @@ plt.rcParams.update({"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10
 
 
 def save_png(fig: Figure, path: str | Path) -> Path:
-    """Write ``fig`` as PNG and close it."""
+    """Write ``fig`` as PNG through the one atomic writer (:mod:`dcffr.io.files`) and close it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight")
     plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
     return path
 
 

@@ -4,7 +4,7 @@ Steps (each timed into ``manifest.json``): paper scenarios → network model →
 sensitivity → what it would take → illustrative grids (issue #12 §5) → fleet requirement (issue 14
 §5) → claims and errata →
 figures → report. Every file goes
-through :func:`dcffr.io.files.atomic_write_text`.
+through the one atomic writer, :mod:`dcffr.io.files` (figures by :func:`dcffr.plotting.save_png`).
 """
 
 from __future__ import annotations

@@ -6,10 +6,13 @@ matplotlib) so that ``dcffr sweep`` needs nothing from the report layer.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from ..io.files import atomic_write_bytes
 
 
 def _main_axes(table: pd.DataFrame, names: list[str]) -> list[str]:
@@ -78,8 +81,7 @@ def plot_summary(table: pd.DataFrame, spec, path: Path) -> None:
         ax.set_ylabel(main[1])
         ax.set_title("Frequency nadir [Hz]" + note, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, format="png")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
     plt.close(fig)
-    tmp.replace(path)
+    atomic_write_bytes(path, buf.getvalue())
