@@ -354,3 +354,21 @@ def test_value_counts_match_numpy_on_the_whole_multiset():
             assert counts.percentile(q) == np.percentile(x, q)
         assert counts.mean() == pytest.approx(x.mean(), rel=1e-12) and counts.max() == x.max()
     assert ValueCounts().percentile(50) == 0.0 and ValueCounts().mean() == 0.0
+
+
+def test_summary_holds_the_abs_df_distribution(tmp_path, capsys):
+    """summary.json carries the |Δf| distribution of frequency_histogram.csv: the bins' lower
+    edges and the time in each, which adds up to the analysed time."""
+    trace = tmp_path / "f.csv"
+    t, f = excursions()
+    pd.DataFrame({"time_s": t, "frequency_hz": f}).to_csv(trace, index=False)
+    site = tmp_path / "s.toml"
+    site.write_text("[datacenter]\nname = 'x'\n")
+    out = tmp_path / "out"
+    assert main(["replay", str(trace), "--site", str(site), "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    hist = pd.read_csv(out / "frequency_histogram.csv")
+    assert doc["abs_df_bin_low_hz"] == pytest.approx(list(hist["bin_low_hz"]), abs=0)
+    assert doc["abs_df_time_s"] == pytest.approx(list(hist["time_s"]), rel=1e-9)
+    assert sum(doc["abs_df_time_s"]) == pytest.approx(doc["analysed_time_s"], rel=1e-12)
+    assert sum(x > 0 for x in doc["abs_df_time_s"]) > 3          # the excursions spread it

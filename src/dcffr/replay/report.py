@@ -61,10 +61,14 @@ def is_replay_output(folder: Path) -> bool:
 def summary_document(result: ReplayResult, extra: dict | None = None,
                      net_value_curve: list[dict] | None = None) -> dict:
     """summary.json: one flat object, or ``{"variants": [...]}`` with several lanes; with
-    contracted-MW levels also ``net_value_curve`` (one row per lane and level)."""
+    contracted-MW levels also ``net_value_curve`` (one row per lane and level). Each row
+    carries the trace's |Δf| distribution (``frequency_histogram.csv``): the bins' lower edges
+    [Hz] (the last bin is open above) and the analysed time in each [s]."""
+    abs_df = {"abs_df_bin_low_hz": [float(e) for e in result.abs_df_edges_hz[:-1]],
+              "abs_df_time_s": [float(x) for x in result.abs_df_time_s]}
     rows = []
     for s in result.summaries:
-        row = {"dcffr_version": __version__, **s, **(extra or {})}
+        row = {"dcffr_version": __version__, **s, **abs_df, **(extra or {})}
         rows.append(row)
     curve = {} if net_value_curve is None else {"net_value_curve": net_value_curve}
     if len(rows) == 1:
