@@ -40,6 +40,7 @@ RoCoF, and the linear transfer-function solution of tests/test_linear_tf.py (< 1
 from __future__ import annotations
 
 import copy
+import tomllib
 from functools import lru_cache
 from pathlib import Path
 
@@ -50,15 +51,40 @@ import pytest
 from dcffr import ScenarioError, load_scenario, scenario_from_dict, simulate
 from dcffr.aggregate.reference import simulate_reference
 
-CASES = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases" / "paper"
-SHIPPED = sorted(CASES.glob("*.toml"))
+CASE_ROOT = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases"
+CASES = CASE_ROOT / "paper"
 FLOOR_HZ, FLOOR_MWH, FLOOR_SOC = 1e-8, 1e-9, 1e-9
+PRODUCT = ("strategy = 'product': the aggregate reference switches deadband modes only (the "
+           "product controller is checked open loop: simulate_prescribed_reference)")
+#: shipped aggregate scenarios not compared, and why (docs/model.md, the reference model)
+NOT_COMPARED = {
+    "fleets/edge_fleet": "1,000 sites: 7,000 states and 1,000 deadband event functions in a "
+                         "Python rhs, far beyond the CI budget of this file",
+    **{f"illustrative/{product}_{mw:04d}mw": PRODUCT
+       for product in ("gb_dc_lf", "nordic_fcrd_up", "nordic_ffr_49_7")
+       for mw in (250, 500, 1000, 1500)},
+}
+
+
+def _aggregate_cases() -> list[str]:
+    """Every shipped scenario file on the aggregate grid (``<folder>/<name>`` under
+    ``cases``), found by glob: a new case file is compared unless it is in NOT_COMPARED."""
+    found = []
+    for path in sorted(CASE_ROOT.glob("*/*.toml")):
+        data = tomllib.loads(path.read_text())
+        if "grid" in data and data["grid"].get("model", "aggregate") == "aggregate":
+            found.append(path.relative_to(CASE_ROOT).with_suffix("").as_posix())
+    return found
+
+
+AGGREGATE = _aggregate_cases()
+SHIPPED = [c for c in AGGREGATE if c not in NOT_COMPARED]
 
 
 @lru_cache(maxsize=1)
 def _kernel_shipped():
-    """All shipped aggregate scenarios in one batched kernel call."""
-    scenarios = [load_scenario(p) for p in SHIPPED]
+    """All compared shipped aggregate scenarios in one batched kernel call."""
+    scenarios = [load_scenario(CASE_ROOT / f"{c}.toml") for c in SHIPPED]
     return scenarios, simulate(scenarios)
 
 
@@ -78,9 +104,15 @@ def _compare(scenario, kernel, i):
     def name(dc, signal):
         return f"{dc.name}_{signal}" if several else signal
 
-    tv_net = {dc.name: _total_variation(ref.signals[name(dc, "p_dc_mw")])
-              for dc in scenario.datacenters}
-    tol_hz = FLOOR_HZ + grid.f_nominal_hz * h * sum(tv_net.values()) / (
+    # the support against the connected part's pre-event draw c·P_dc0 (c = 1 without a trip:
+    # a trip acts at the same instant in both, it is not a support shifted in time)
+    support = {dc.name: ref.signals[name(dc, "connected_fraction")] * dc.power_mw
+               - ref.signals[name(dc, "p_dc_mw")] for dc in scenario.datacenters}
+    tv_net = {dc.name: _total_variation(support[dc.name]) for dc in scenario.datacenters}
+    # a governor valve reaching (or leaving) its limit inside a step: the kernel's stages
+    # overshoot the kink of P_m(t), by at most h·|jump of dP_m/dt|, i.e. h²·|jump| of energy
+    kinks_mw_per_s = sum(jump for _, jump in ref.valve_kinks)
+    tol_hz = FLOOR_HZ + grid.f_nominal_hz * h * (sum(tv_net.values()) + h * kinks_mw_per_s) / (
         2.0 * grid.inertia_h_s * grid.base_mw)
     f_kernel = kernel.signals["frequency_hz"][i]
     assert np.max(np.abs(f_kernel - ref.signals["frequency_hz"])) <= tol_hz
@@ -96,16 +128,31 @@ def _compare(scenario, kernel, i):
             key = name(dc, metric)
             assert mk[key] == pytest.approx(mr[key], abs=tol), (key, mk[key], mr[key], tol)
         # the energy moved (dc_energy_mwh is net of the rebound, ups_energy_mwh of charging)
-        moved_mwh = np.sum(np.abs(dc.power_mw - ref.signals[name(dc, "p_dc_mw")])) * h / 3600.0
+        moved_mwh = np.sum(np.abs(support[dc.name])) * h / 3600.0
         moved_ups_mwh = np.sum(np.abs(ref.signals[name(dc, "p_ups_mw")])) * h / 3600.0
         assert tol_net < 0.05 * moved_mwh or moved_mwh < 1e-12, (moved_mwh, tol_net)
         assert tol_ups < 0.05 * moved_ups_mwh or moved_ups_mwh < 1e-12, (moved_ups_mwh, tol_ups)
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
-def test_shipped_scenario_matches_reference(path):
+@pytest.mark.parametrize("case", SHIPPED)
+def test_shipped_scenario_matches_reference(case):
     scenarios, kernel = _kernel_shipped()
-    _compare(scenarios[SHIPPED.index(path)], kernel, SHIPPED.index(path))
+    _compare(scenarios[SHIPPED.index(case)], kernel, SHIPPED.index(case))
+
+
+def test_every_shipped_aggregate_scenario_is_compared_or_refused_by_name():
+    """The glob finds the paper, illustrative, trip and fleet cases; every entry of
+    NOT_COMPARED is a shipped aggregate case, and the product ones are refused by the
+    reference itself (ScenarioError naming the strategy), never run half-way."""
+    from dcffr.aggregate.reference import reference_params
+    folders = {c.split("/")[0] for c in SHIPPED}
+    assert {"paper", "illustrative", "trip"} <= folders, folders
+    assert set(NOT_COMPARED) <= set(AGGREGATE), set(NOT_COMPARED) - set(AGGREGATE)
+    assert len(SHIPPED) + len(NOT_COMPARED) == len(AGGREGATE)
+    for case, reason in NOT_COMPARED.items():
+        if reason == PRODUCT:
+            with pytest.raises(ScenarioError, match="strategy = 'product'"):
+                reference_params(load_scenario(CASE_ROOT / f"{case}.toml"))
 
 
 PAPER_DC = {"name": "dc", "power_mw": 20.0, "pue": 1.2,
@@ -215,11 +262,32 @@ def test_reference_matches_the_linear_transfer_function_solution():
 
 
 def test_reference_refuses_the_events_it_does_not_integrate():
-    """A data-center trip is not in the reference: refused by name, never dropped silently
-    (a shipped trip scenario, tripping 1,500 MW of data centers at 5 s)."""
+    """An event kind the reference has no equations for is refused by name, never dropped
+    silently (a network-only kind forced onto a shipped aggregate scenario, past the loader's
+    validation)."""
+    import dataclasses
+
     from dcffr.aggregate.reference import reference_params
-    trip = load_scenario(CASES.parent / "trip" / "virginia_2024_1500mw.toml")
-    assert [e.kind for e in trip.events] == ["datacenter_trip"]
-    with pytest.raises(ScenarioError, match="event kind = 'datacenter_trip'"):
-        reference_params(trip)
-    assert reference_params(load_scenario(SHIPPED[0])).step_events    # the others still run
+    scenario = load_scenario(CASES / "scenario_a_case1_h2.toml")
+    assert reference_params(scenario).step_events
+    forced = dataclasses.replace(scenario, events=(
+        dataclasses.replace(scenario.events[0], kind="generator_trip"),))
+    with pytest.raises(ScenarioError, match="event kind = 'generator_trip'"):
+        reference_params(forced)
+
+
+def test_reference_trip_drops_the_tripped_share_and_the_swing_equation_gives_its_rocof():
+    """The reference alone on a shipped trip (Virginia: half of 3,000 MW of data centers off
+    at 5 s, docs/datacenter-trip.md): from the steady state, the grid draw falls by exactly
+    share · P_dc at the trip time, the SOC stays, and dω/dt = +share · P_dc / (2H · base_mw)."""
+    from dcffr.aggregate.reference import Inputs, initial_state, outputs, reference_params, rhs
+    trip = load_scenario(CASE_ROOT / "trip" / "virginia_2024_1500mw.toml")
+    params = reference_params(trip)
+    x0 = initial_state(params)
+    steady = Inputs(0.0, (0.0,), (False,))
+    before, after = outputs(5.0 - 1e-6, x0, steady, params), outputs(5.0, x0, steady, params)
+    assert before["p_dc_mw"] == 3000.0 and before["connected_fraction"] == 1.0
+    assert after["p_dc_mw"] == pytest.approx(1500.0, rel=1e-15)
+    assert after["soc"] == before["soc"] and after["connected_fraction"] == 0.5
+    rocof_hz_per_s = rhs(5.0, x0, steady, params)[0] * params.f0_hz
+    assert rocof_hz_per_s == pytest.approx(1500.0 * 60.0 / (2.0 * 4.0 * 450000.0), rel=1e-12)

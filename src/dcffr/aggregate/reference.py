@@ -84,8 +84,8 @@ DWELL_S = 1e-3                 # a mode switched twice within this long is held 
 DC_STATE_NAMES = ("f_filt_hz", "r_fast_mw", "r_sched_mw", "p_ups_mw", "p_cool_mw",
                   "e_batt_mwh", "backlog_mwh")
 PRODUCT_IDLE_MW = 1e-6         # docs/product-control.md: |R| below this (no target) is idle
-#: the event kinds the reference integrates; any other (e.g. a datacenter_trip) is refused
-REFERENCE_EVENTS = ("generation_loss", "load_step", "power_profile")
+#: the event kinds the reference integrates; any other is refused by name
+REFERENCE_EVENTS = ("generation_loss", "load_step", "power_profile", "datacenter_trip")
 
 
 # --- constants, in the form the equations use --------------------------------------------
@@ -194,6 +194,46 @@ class ReferenceParams:
     step_events: tuple[tuple[float, float], ...]                # (time_s, size_mw)
     profiles: tuple[tuple[np.ndarray, np.ndarray], ...]        # (time_s, power_mw), absolute time
     first_event_s: float
+    trips: tuple["TripConstants | None", ...] = ()               # per data center (None: no trip)
+
+
+@dataclass(frozen=True)
+class TripConstants:
+    """A ``datacenter_trip`` of one site (docs/datacenter-trip.md): ``share`` of it leaves the
+    grid at ``t_trip_s``, comes back from ``t_return_s`` (inf: never) as a linear ramp lasting
+    ``ramp_s`` = lost MW of the event / ``return_ramp_mw_per_s``."""
+
+    share: float
+    t_trip_s: float
+    t_return_s: float
+    ramp_s: float
+
+
+def connected_fraction(t: float, trip: "TripConstants | None") -> float:
+    """Connected fraction ``c(t) = 1 − share · w(t)`` of a site [1]: ``w`` = 0 before the trip,
+    1 while off, then falling linearly to 0 over the return ramp (docs/datacenter-trip.md).
+    The site's model runs on per unit of the site; the grid sees its MW outputs times ``c``."""
+    if trip is None or t < trip.t_trip_s:
+        return 1.0
+    if t < trip.t_return_s:
+        return 1.0 - trip.share
+    w = clip(1.0 - (t - trip.t_return_s) / trip.ramp_s, 0.0, 1.0) if trip.ramp_s > 0.0 else 0.0
+    return 1.0 - trip.share * w
+
+
+def _trip_constants(scenario: Scenario) -> tuple["TripConstants | None", ...]:
+    """Per data center its trip (at most one per site, validated by the scenario)."""
+    trips: list[TripConstants | None] = [None] * len(scenario.datacenters)
+    for e in scenario.events:
+        if e.kind != "datacenter_trip":
+            continue
+        lost_mw = e.share * sum(scenario.datacenters[d].power_mw for d in e.sites)
+        back = math.inf if e.duration_s is None else e.time_s + e.duration_s
+        ramp = 0.0 if e.return_ramp_mw_per_s is None else lost_mw / e.return_ramp_mw_per_s
+        for d in e.sites:
+            trips[d] = TripConstants(share=e.share, t_trip_s=e.time_s, t_return_s=back,
+                                     ramp_s=ramp)
+    return tuple(trips)
 
 
 def _governor_constants(g) -> GovernorConstants:
@@ -296,7 +336,8 @@ def reference_params(scenario: Scenario) -> ReferenceParams:
         governors=tuple(_governor_constants(g) for g in grid.governor),
         datacenters=tuple(_datacenter_constants(d) for d in scenario.datacenters),
         step_events=steps, profiles=profiles,
-        first_event_s=min((e.time_s for e in scenario.events), default=0.0))
+        first_event_s=min((e.time_s for e in scenario.events), default=0.0),
+        trips=_trip_constants(scenario))
 
 
 def state_names(params: ReferenceParams) -> tuple[str, ...]:
@@ -420,6 +461,12 @@ class DataCenterSignals(NamedTuple):
     active: float             # 1 outside the deadband
     f_meas_dev_hz: float      # controller input Δf_m
     it_reduction_mw: float    # r_it = P_it0 − P_it (< 0: catch-up above nominal)
+
+
+#: outputs in MW or MWh: of a tripped site, the connected part's (times ``c``); the SOC, the
+#: mode and the measured deviation are per unit of the site (docs/datacenter-trip.md)
+EXTENSIVE_SIGNALS = ("p_dc_mw", "p_it_mw", "p_cool_mw", "p_ups_mw", "backlog_mwh", "command_mw",
+                     "it_reduction_mw")
 
 
 def measured_hz(x_dc, df_raw_hz: float, dc: DataCenterConstants) -> float:
@@ -627,13 +674,17 @@ def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
     # data centers, all seeing the system frequency
     df_hz = omega * params.f0_hz
     dc_change_mw = 0.0
-    signals = []
+    signals, fractions = [], []
     for d, dc in enumerate(params.datacenters):
         meter = u.df_meter_hz[d] if u.df_meter_hz else math.nan
         dc_rates, sig = datacenter_rhs(x[i:i + 7], df_hz if math.isnan(meter) else meter,
                                        u.df_delayed_hz[d], u.active[d], dc)
         rates += dc_rates
+        c = connected_fraction(t, params.trips[d]) if params.trips else 1.0
+        if c != 1.0:     # a trip: the grid sees the connected part's MW and MWh
+            sig = sig._replace(**{name: c * getattr(sig, name) for name in EXTENSIVE_SIGNALS})
         signals.append(sig)
+        fractions.append(c)
         dc_change_mw += sig.p_dc_mw - dc.power_mw
         i += 7
     # swing equation on base_mw: 2H dω/dt = ΔPm − (P_dist + ΔP_dc)/base − D ω
@@ -641,7 +692,7 @@ def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
                 - params.damping_pu * omega) / (2.0 * params.inertia_h_s)
     grid = {"frequency_hz": params.f0_hz * (1.0 + omega), "p_mech_mw": p_mech_pu * params.base_mw,
             "p_disturbance_mw": u.p_disturbance_mw, "p_agc_mw": p_agc * params.base_mw}
-    return rates, grid, signals
+    return rates, grid, signals, fractions
 
 
 def rhs(t: float, x: np.ndarray, u: Inputs, params: ReferenceParams) -> np.ndarray:
@@ -652,11 +703,11 @@ def rhs(t: float, x: np.ndarray, u: Inputs, params: ReferenceParams) -> np.ndarr
 def outputs(t: float, x: np.ndarray, u: Inputs, params: ReferenceParams) -> dict[str, float]:
     """Named outputs at time t: the grid signals, then each data center's (prefixed
     ``<name>_`` when there are several, as ``dcffr.simulate`` names them)."""
-    _, grid, signals = _evaluate(t, x, u, params)
+    _, grid, signals, fractions = _evaluate(t, x, u, params)
     out = dict(grid)
     prefix = len(params.datacenters) > 1
-    for dc, sig in zip(params.datacenters, signals):
-        for name, value in sig._asdict().items():
+    for dc, sig, c in zip(params.datacenters, signals, fractions):
+        for name, value in (*sig._asdict().items(), ("connected_fraction", c)):
             out[f"{dc.name}_{name}" if prefix else name] = value
     return out
 
@@ -671,6 +722,8 @@ class ReferenceResult:
     signals: dict[str, np.ndarray]
     metrics: dict[str, float | None]
     n_segments: int               # pieces of integration (events, deadband switches, delay)
+    #: (time [s], jump of dP_m/dt [MW/s]) where a governor valve reached or left its limit
+    valve_kinks: tuple[tuple[float, float], ...] = ()
 
 
 class _History:
@@ -774,6 +827,9 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
     breaks = {t for t, _ in params.step_events}
     for times, _ in params.profiles:
         breaks.update(float(t) for t in times)
+    for trip in params.trips:
+        if trip is not None:
+            breaks.update((trip.t_trip_s, trip.t_return_s, trip.t_return_s + trip.ramp_s))
     breaks = {b for b in breaks if 0.0 < b < t_end}
     breaks |= {b + tau for b in list(breaks) for tau in delays if b + tau < t_end}
     meters = _sampled_meters(scenario)
@@ -799,6 +855,10 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
     sample_meters(0.0, x)
     atol = _atol(params)
     controlled = [d for d, dc in enumerate(params.datacenters) if dc.strategy != "none"]
+    # valve limits: the side of each governor group (0 free, +1 at v_max, −1 at v_min); its
+    # kink (reaching or leaving the limit) ends a piece, as a deadband crossing does
+    valve_side = [_valve_side(x, g, j, params) for j, g in enumerate(params.governors)]
+    kinks: list[tuple[float, float]] = []   # (time [s], jump of dP_m/dt [MW/s])
     modes = [False] * n_dc                  # deadband mode per data center (active or not)
     last_switch = [-math.inf] * n_dc        # time of its last mode switch [s]
     armed_from = [0.0] * n_dc               # its crossing is looked for from this time on [s]
@@ -835,6 +895,8 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                 crossing.direction = -1.0 if frozen[d] else 1.0   # leave / enter the band
                 crossing.dc = d
                 events.append(crossing)
+        for j, g in enumerate(params.governors):
+            events.extend(_valve_events(j, g, valve_side[j], params))
         sol = solve_ivp(fun, (t, t_next), x, method="DOP853", rtol=rtol, atol=atol,
                         max_step=max_step_s, events=events or None, dense_output=True)
         if sol.status < 0:
@@ -847,7 +909,23 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
         # New modes. The data center whose crossing ended the piece switches. Any other takes
         # the side of the band it is on just after t_stop: several may cross at one instant,
         # and solve_ivp reports only the first (at t_stop itself the side is rounding).
-        fired = {ev.dc for ev, times in zip(events, sol.t_events or []) if len(times)}
+        fired = {getattr(ev, "dc", None) for ev, times in zip(events, sol.t_events or [])
+                 if len(times)}
+        for ev, times in zip(events, sol.t_events or []):
+            if len(times) and hasattr(ev, "valve"):
+                j, side = ev.valve
+                valve_side[j] = side
+                g, iv = params.governors[j], 2 + 2 * j
+                # the jump of dP_m/dt there [MW/s]: the valve's rate stops (T1 > 0: it is
+                # continuous when the valve leaves, where u = v), or follows u again (T1 = 0)
+                if g.t1_s > 0.0:
+                    rate = (_governor_input_pu(x, g, params) - x[iv]) / g.t1_s if side else 0.0
+                else:
+                    r = fun(t_stop, x)
+                    rate = r[1] / sum(gg.share for gg in params.governors) - g.gain_pu * r[0]
+                kinks.append((t_stop, abs(g.share * params.base_mw * g.t2_s / g.t3_s * rate)))
+                if g.t1_s > 0.0 and side != 0:      # on the limit (to the root's rounding)
+                    x[iv] = g.v_max_pu if side > 0 else g.v_min_pu
         x_ahead = x + LOOK_AHEAD_S * fun(t_stop, x, held=reports)
         for d in controlled:
             if d in fired:
@@ -868,7 +946,7 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                 if t_stop + tau < t_end:
                     bisect.insort(pending, t_stop + tau)
         stalled = stalled + 1 if t_stop - t < 1e-12 else 0
-        if stalled > 2 * n_dc + 2 or len(history.pieces) > 200_000:
+        if stalled > 2 * (n_dc + len(params.governors)) + 2 or len(history.pieces) > 200_000:
             raise RuntimeError(f"reference integration stalled at t = {t:.6f} s")
         t = t_stop
 
@@ -876,7 +954,46 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
     signals = _sample(time_s, history, params, meter_log)
     metrics = reference_metrics(time_s, signals, params)
     return ReferenceResult(time_s=time_s, signals=signals, metrics=metrics,
-                           n_segments=len(history.pieces))
+                           n_segments=len(history.pieces), valve_kinks=tuple(kinks))
+
+
+def _governor_input_pu(x, g: GovernorConstants, params: ReferenceParams) -> float:
+    """Valve demand ``u = P_ref + P_agc / Σ share − (Km/R) ω`` of one group [pu]."""
+    return g.p_ref_pu + x[1] / sum(gg.share for gg in params.governors) - g.gain_pu * x[0]
+
+
+def _valve_side(x, g: GovernorConstants, j: int, params: ReferenceParams) -> int:
+    """+1 where group j's valve sits at v_max (pushed outward), −1 at v_min, else 0."""
+    v = x[2 + 2 * j] if g.t1_s > 0.0 else _governor_input_pu(x, g, params)
+    u = _governor_input_pu(x, g, params)
+    if v >= g.v_max_pu and u >= g.v_max_pu:
+        return 1
+    if v <= g.v_min_pu and u <= g.v_min_pu:
+        return -1
+    return 0
+
+
+def _valve_events(j: int, g: GovernorConstants, side: int, params: ReferenceParams) -> list:
+    """Terminal events of group j's valve-limit kinks from ``side``: free, the valve (T1 = 0:
+    the demand) reaching v_max or v_min; at a limit, the demand falling back inside."""
+    iv = 2 + 2 * j
+
+    def valve(tt, xx):
+        return xx[iv] if g.t1_s > 0.0 else _governor_input_pu(xx, g, params)
+
+    def demand(tt, xx):
+        return _governor_input_pu(xx, g, params)
+
+    if side == 0:
+        out = [(_event(lambda tt, xx: valve(tt, xx) - g.v_max_pu, 1.0), 1),
+               (_event(lambda tt, xx: valve(tt, xx) - g.v_min_pu, -1.0), -1)]
+    elif side > 0:
+        out = [(_event(lambda tt, xx: demand(tt, xx) - g.v_max_pu, -1.0), 0)]
+    else:
+        out = [(_event(lambda tt, xx: demand(tt, xx) - g.v_min_pu, 1.0), 0)]
+    for ev, new_side in out:
+        ev.valve = (j, new_side)
+    return [ev for ev, _ in out]
 
 
 def _sample(time_s: np.ndarray, history: _History, params: ReferenceParams,
