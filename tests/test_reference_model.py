@@ -22,9 +22,23 @@ the kernel's discretisation:
   without any data-center response (measured). A floor of 1e-8 Hz, 1e-9 MWh and 1e-9 SOC
   covers it.
 
-Measured on the 24 shipped scenarios (2026-12-16): max |Δf| over the trajectory 1.0e-5 Hz
-(at most 6.5 % of its bound; 16 % on the feature scenarios, the delay case), nadir 4.7e-7 Hz,
-dc_energy 5.9e-7 MWh, ups_energy 5.9e-7 MWh, soc_min 1.2e-7.
+* A data-center trip (docs/datacenter-trip.md) acts at its exact time in both (the kernel's
+  trip and return are on the step grid of the shipped cases, its ramp follows the stage
+  time), so the support is measured against the connected part's pre-event draw
+  ``c(t)·P_dc0``: the trip's own jump is not a support shifted in time.
+* A governor valve reaching its limit inside a step: the kernel's stages run past the kink of
+  ``P_m(t)`` by at most ``h·|jump of dP_m/dt|`` (the reference locates the kink and reports the
+  jump), i.e. ``h²·|jump|`` of energy, ``f0·h²·Σ|jump|/(2H·base_mw)`` of frequency.
+
+Which shipped aggregate scenarios are compared: every case file on the aggregate grid under
+``src/dcffr/cases/*/`` (glob), except NOT_COMPARED (the 1,000-site fleet: too costly here; the
+12 product scenarios: the aggregate reference refuses product control). Measured (2026-12-17):
+the 24 paper scenarios, max |Δf| over the trajectory 1.0e-5 Hz (at most 6.5 % of its bound; 16 %
+on the feature scenarios, the delay case), nadir 4.7e-7 Hz, dc_energy 5.9e-7 MWh, ups_energy
+5.9e-7 MWh, soc_min 1.2e-7; the 10 illustrative droop / no-service ones, max |Δf| 1.9e-5 Hz
+(≤ 3 % of the bound; gb_no_service 9.7e-8 Hz at its valve limit, bound 3.2e-6), nadir 1.8e-6 Hz,
+dc_energy 4.0e-5 MWh, soc_min 6.2e-8; the 4 trips, max |Δf| 2.4e-5 Hz (≤ 1 %), zenith 9.1e-7 Hz,
+dc_energy 1.5e-6 MWh.
 The extra scenarios below cover what the shipped ones do not reach (reheat, T1 = 0, two
 governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
 reserve, valve and AGC limits, the IT reduction at its bound, instantaneous cooling, the
@@ -117,6 +131,7 @@ def _compare(scenario, kernel, i):
     f_kernel = kernel.signals["frequency_hz"][i]
     assert np.max(np.abs(f_kernel - ref.signals["frequency_hz"])) <= tol_hz
     assert mk["nadir_hz"] == pytest.approx(mr["nadir_hz"], abs=tol_hz)
+    assert mk["zenith_hz"] == pytest.approx(mr["zenith_hz"], abs=tol_hz)   # a trip's peak
     assert tol_hz < 0.01 * np.max(np.abs(ref.signals["frequency_hz"] - grid.f_nominal_hz))
     for dc in scenario.datacenters:
         tol_net = FLOOR_MWH + h * tv_net[dc.name] / 3600.0

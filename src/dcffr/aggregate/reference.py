@@ -6,14 +6,19 @@ right-hand side ``rhs(t, x, u, params)`` (python-control's argument order) and i
 ``docs/model.md`` §1–2 a second time, independently of the compiled kernels
 (``dcffr.kernels``): it imports none of their code and derives its constants from the
 scenario's fields itself. ``tests/test_reference_model.py`` checks every shipped aggregate
-scenario against the kernel (``dcffr.simulate``).
+scenario against the kernel (``dcffr.simulate``) but those it lists as not compared, with the
+reason (docs/model.md).
 
 The product controller (``strategy = "product"``, docs/product-control.md: services, timing,
 latching, allocation, state-of-energy management) is here too, from the product library's
 curve (``dcffr.products.required_fraction``); its driver is
 :func:`simulate_prescribed_reference` (one data center on a prescribed frequency, the modes
 switched at events), which ``tests/test_prescribed_products.py`` checks the prescribed kernel
-against. The aggregate driver below switches deadband modes only and refuses product sites.
+against. The aggregate driver below switches deadband modes only and refuses product sites
+(closed loop, the product's curve and timers would be state events of the frequency: not
+written here). A ``datacenter_trip`` (docs/datacenter-trip.md) is integrated: the site's model
+runs on per unit of the site and the grid sees its MW outputs times the connected fraction
+:func:`connected_fraction`.
 
 Units. SI at the interface (MW, MWh, Hz, s). Inside the grid equations, per unit where the
 field uses it: ``omega = Δf / f0`` [pu], AGC in pu of ``base_mw``, each governor group in pu
@@ -51,6 +56,11 @@ continuous-time model; the tests bound the difference):
   hold (``cont2discrete(..., method="foh")``; the kernel steps its error states instead). The
   integration breaks at every step, where the meters sample ``Δf`` and hold their report.
   Without noise, quantisation or delay (refused here);
+* a governor valve reaching or leaving its limit is located as a state event (the kink of
+  ``P_m``; the valve is put on the limit there), and the jump of ``dP_m/dt`` is reported
+  (``ReferenceResult.valve_kinks``); the kernel's stages run past it within a step;
+* a trip, its return and the end of its ramp are time breaks of the integration, as the step
+  events; the kernel's are on its step grid in the shipped cases;
 * limits are non-windup (the rate is zeroed where the state sits at a limit and is pushed
   outward) and outputs are clipped to the limits; the kernel also projects the states onto
   the limits after every step. For the fixed limits (valves, AGC, the IT reduction window,
