@@ -288,32 +288,90 @@ def _power_law_step(loss, dx, k, p):
 
 
 @njit(cache=True)
+def _period_increment(x, k, p):
+    """Increment of u = loss^(1/p) over one pass of the segments: each step
+    loss <- k (x_eq + dx)^p, x_eq = (loss/k)^(1/p), is u <- u + k^(1/p) dx, so the steps of
+    fixed rates commute and n passes add n times this sum."""
+    total = 0.0
+    for i in range(x.size):
+        if k[i] > 0.0 and x[i] > 0.0:
+            total += k[i] ** (1.0 / p) * x[i]
+    return total
+
+
+@njit(cache=True)
+def _capacity_after(u_cal, u_cyc, n, a_cal, a_cyc, p_cal, p_cyc):
+    """Relative capacity after ``n`` passes from u_cal, u_cyc (see :func:`_period_increment`)."""
+    return 1.0 - (u_cal + n * a_cal) ** p_cal - (u_cyc + n * a_cyc) ** p_cyc
+
+
+@njit(cache=True)
 def advance_fade(loss_cal, loss_cyc, elapsed_s, segment, dt_s, cal_x, cyc_x, k_cal, k_cyc,
-                 p_cal, p_cyc, q_end_of_life, q_refresh, steps):
+                 p_cal, p_cyc, q_end_of_life, q_refresh, steps, stop_s):
     """Apply at most ``steps`` segments cyclically from ``segment`` until the capacity
-    1 − loss_cal − loss_cyc reaches ``q_end_of_life`` or falls below ``q_refresh`` (the caller
-    then recomputes the rates). ``cal_x``/``cyc_x`` are each segment's increments of the
+    1 − loss_cal − loss_cyc reaches ``q_end_of_life``, falls below ``q_refresh`` (the caller
+    then recomputes the rates) or ``elapsed_s`` reaches ``stop_s`` (the last segment applied
+    in proportion to its time). ``cal_x``/``cyc_x`` are each segment's increments of the
     calendar and cycle variables (days and EFC in the model's scaling).
+
+    Whole passes over the segments that stay above both capacities are taken at once, in the
+    closed form of :func:`_period_increment` (equal to stepping them up to rounding), so the
+    cost does not grow with the number of repetitions of a short period.
 
     Returns (loss_cal, loss_cyc, elapsed_s, next segment, steps left, end-of-life time [s] or
     -1).
     """
     n = dt_s.size
+    period_s = 0.0
+    for i in range(n):
+        period_s += dt_s[i]
+    a_cal = _period_increment(cal_x, k_cal, p_cal)
+    a_cyc = _period_increment(cyc_x, k_cyc, p_cyc)
+    # whole passes by bisection on the count (the capacity falls monotonically with it)
+    passes = steps // n
+    if period_s > 0.0 and (stop_s - elapsed_s) / period_s < passes:
+        passes = int(max(0.0, (stop_s - elapsed_s) / period_s))
+    if passes > 1:
+        u_cal = loss_cal ** (1.0 / p_cal)
+        u_cyc = loss_cyc ** (1.0 / p_cyc)
+        q_floor = max(q_refresh, q_end_of_life)
+        lo, hi = 0, passes
+        if _capacity_after(u_cal, u_cyc, hi, a_cal, a_cyc, p_cal, p_cyc) <= q_floor:
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if _capacity_after(u_cal, u_cyc, mid, a_cal, a_cyc, p_cal, p_cyc) > q_floor:
+                    lo = mid
+                else:
+                    hi = mid
+        else:
+            lo = hi
+        # the last pass before the threshold is stepped, so that the threshold is met at
+        # the same segment as without the closed form
+        lo = max(lo - 1, 0)
+        if lo > 0:
+            loss_cal = (u_cal + lo * a_cal) ** p_cal
+            loss_cyc = (u_cyc + lo * a_cyc) ** p_cyc
+            elapsed_s += lo * period_s
+            steps -= lo * n
     while steps > 0:
         steps -= 1
+        dt = dt_s[segment]
+        share = 1.0
+        if elapsed_s + dt > stop_s:
+            share = (stop_s - elapsed_s) / dt if dt > 0.0 else 0.0
         q_before = 1.0 - loss_cal - loss_cyc
-        new_cal = _power_law_step(loss_cal, cal_x[segment], k_cal[segment], p_cal)
-        new_cyc = _power_law_step(loss_cyc, cyc_x[segment], k_cyc[segment], p_cyc)
+        new_cal = _power_law_step(loss_cal, share * cal_x[segment], k_cal[segment], p_cal)
+        new_cyc = _power_law_step(loss_cyc, share * cyc_x[segment], k_cyc[segment], p_cyc)
         q_after = 1.0 - new_cal - new_cyc
         if q_after <= q_end_of_life:
             frac = (q_before - q_end_of_life) / (q_before - q_after)
-            return new_cal, new_cyc, elapsed_s + dt_s[segment], segment, steps, \
-                elapsed_s + frac * dt_s[segment]
+            return new_cal, new_cyc, elapsed_s + share * dt, segment, steps, \
+                elapsed_s + frac * share * dt
         loss_cal = new_cal
         loss_cyc = new_cyc
-        elapsed_s += dt_s[segment]
+        elapsed_s = stop_s if share < 1.0 else elapsed_s + dt
         segment = segment + 1 if segment + 1 < n else 0
-        if q_after < q_refresh:
+        if share < 1.0 or q_after < q_refresh:
             break
     return loss_cal, loss_cyc, elapsed_s, segment, steps, -1.0
 

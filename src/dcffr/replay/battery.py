@@ -471,23 +471,33 @@ def fade_from_segments(model: CellAgeingModel, segments: np.ndarray, means: dict
         return (np.broadcast_to(k_cal, (nseg,)).astype(float),
                 np.broadcast_to(k_cyc, (nseg,)).astype(float))
 
-    def run(q_eol, steps):
+    def run(q_eol, steps, stop_s=math.inf):
         loss_cal, loss_cyc, elapsed, segment, t_eol = 0.0, 0.0, 0.0, 0, -1.0
-        while steps > 0 and t_eol < 0:
+        while steps > 0 and t_eol < 0 and elapsed < stop_s:
             q = 1.0 - loss_cal - loss_cyc
             k_cal, k_cyc = rates(q)
             loss_cal, loss_cyc, elapsed, segment, steps, t_eol = advance_fade(
                 loss_cal, loss_cyc, elapsed, segment, dt_s, cal_x, segments[SEG_EFC],
                 k_cal, k_cyc, model.calendar_exponent, model.cycle_exponent, q_eol,
-                q - RATE_REFRESH_FADE, steps)
+                q - RATE_REFRESH_FADE, steps, stop_s)
         return loss_cal, loss_cyc, t_eol
 
     loss_cal, loss_cyc, _ = run(-math.inf, nseg)
-    repeats = int(math.ceil(max_years * SECONDS_PER_YEAR / period_s))
-    _, _, t_eol = run(END_OF_LIFE_CAPACITY, repeats * nseg)
+    year_cal, year_cyc, t_eol = run(END_OF_LIFE_CAPACITY,
+                                    (int(SECONDS_PER_YEAR // period_s) + 2) * nseg,
+                                    SECONDS_PER_YEAR)
+    if t_eol >= 0:
+        # end of life within the first year: the cell's life (to 80 %) is used up
+        # SECONDS_PER_YEAR / t_eol times a year
+        per_year = (1.0 - END_OF_LIFE_CAPACITY) * SECONDS_PER_YEAR / t_eol
+    else:
+        per_year = year_cal + year_cyc
+        repeats = int(math.ceil(max_years * SECONDS_PER_YEAR / period_s))
+        _, _, t_eol = run(END_OF_LIFE_CAPACITY, repeats * nseg)
     return {"capacity_fade_fraction": loss_cal + loss_cyc,
             "calendar_fade_fraction": loss_cal,
             "cycle_fade_fraction": loss_cyc,
+            "fade_fraction_per_year": per_year,
             "years_to_80_percent": t_eol / SECONDS_PER_YEAR if t_eol >= 0 else math.inf,
             "segments": nseg,
             "mean_dod": float(np.average(segments[SEG_DOD], weights=dt_s)),

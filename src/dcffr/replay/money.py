@@ -225,13 +225,15 @@ def net_value_curve(labels: Sequence[tuple[str, str, float]], summaries: Sequenc
 
 
 def add_wear_cost(result: ReplayResult, battery_cost_per_kwh: float, currency: str) -> None:
-    """Battery wear valued at ``battery_cost_per_kwh`` of capacity lost, per year of service
-    (the period's fade scaled to a year)."""
+    """Battery wear valued at ``battery_cost_per_kwh`` of capacity lost, per year of service:
+    the capacity lost over the first year of the fade projection (the period repeated, see
+    :func:`~dcffr.replay.battery.capacity_fade`; for a recording of a year or longer, its own
+    first year). Calendar fade is a power law in time, so the period's loss scaled linearly
+    to a year would depend on the recording's length."""
     for s, dc in zip(result.summaries, result.extras["datacenters"]):
-        years = s["analysed_time_s"] / SECONDS_PER_YEAR
-        lost_kwh = s["capacity_fade_fraction"] * dc.ups.energy_mwh * 1000.0
-        s["capacity_lost_kwh"] = lost_kwh
-        s["capacity_lost_per_year_kwh"] = lost_kwh / years
+        capacity_kwh = dc.ups.energy_mwh * 1000.0
+        s["capacity_lost_kwh"] = s["capacity_fade_fraction"] * capacity_kwh
+        s["capacity_lost_per_year_kwh"] = s["fade_fraction_per_year"] * capacity_kwh
         s["battery_cost_per_kwh"] = battery_cost_per_kwh
         s["currency"] = currency
-        s["battery_wear_cost_per_year"] = lost_kwh / years * battery_cost_per_kwh
+        s["battery_wear_cost_per_year"] = s["capacity_lost_per_year_kwh"] * battery_cost_per_kwh
