@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dcffr.io.frequency import frequency_profile
+from dcffr.replay.report import summary_document, write_replay_outputs
 from dcffr.replay.run import load_site, replay
 
 SITE = """name = "floor"
@@ -54,3 +55,35 @@ def test_nothing_requested_nothing_missing(tmp_path):
     s = _replay(tmp_path, 50.0)
     assert 0.0 < s["time_at_soc_floor_s"] < 600.0
     assert s["energy_not_delivered_at_floor_mwh"] == 0.0
+
+
+def test_the_floor_shortfall_is_a_reported_failure(tmp_path):
+    # the request at the floor is not delivered: soc_floor_failure, stated in report.html
+    s = _replay(tmp_path, 49.5)
+    assert s["soc_floor_failure"] is True
+    path = tmp_path / "site.toml"
+    rec = frequency_profile(np.arange(601.0), np.full(601, 49.5), nominal_hz=50.0)
+    result = replay(rec, [load_site(path)])
+    write_replay_outputs(tmp_path / "out", result, summary_document(result))
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert (f"<b>FAILURE: <code>{result.lane_names[0]}</code> ran its battery onto the SOC "
+            "floor</b>") in html
+
+
+@pytest.mark.parametrize("f_hz", [50.0, 49.9])
+def test_no_failure_without_a_shortfall(tmp_path, f_hz):
+    # at nominal the UPS rests at its floor with nothing asked (time there, no failure); a
+    # site with its UPS at 0.6 answering 49.9 Hz never reaches its floor
+    if f_hz == 50.0:
+        s = _replay(tmp_path, f_hz)
+        assert s["time_at_soc_floor_s"] > 0
+    else:
+        path = tmp_path / "site.toml"
+        path.write_text(SITE.format(mw=5.0).replace("soc_initial = 0.2", "soc_initial = 0.6"))
+        rec = frequency_profile(np.arange(601.0), np.full(601, f_hz), nominal_hz=50.0)
+        result = replay(rec, [load_site(path)])
+        s = result.summaries[0]
+        assert s["time_at_soc_floor_s"] == 0.0 and s["energy_discharged_mwh"] > 0
+        write_replay_outputs(tmp_path / "out", result, summary_document(result))
+        assert "FAILURE" not in (tmp_path / "out" / "report.html").read_text()
+    assert s["soc_floor_failure"] is False

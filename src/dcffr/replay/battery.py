@@ -38,6 +38,10 @@ from ..params import ScenarioError
 #: SOC within this of the floor counts as "at the floor" (the BMS clamps onto it exactly)
 SOC_FLOOR_TOLERANCE = 1e-9
 
+#: energy requested at the floor and not delivered above this [MWh] (1 Wh: far below any real
+#: shortfall, above the rounding of the sums) is a reported failure (``soc_floor_failure``)
+SOC_FLOOR_FAILURE_MWH = 1e-6
+
 #: default depth-of-discharge bins of the rainflow histogram [1 = the full 0–100 % SOC range]
 DOD_BIN_EDGES = (0.0, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 0.1, 0.2, 0.5, 1.0)
 
@@ -552,7 +556,10 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
     :class:`BatteryTally` does, on the held time: gaps are left out).
 
     Returns per variant: ``capacity_fade_fraction`` (1 − q at the end of the period),
-    ``calendar_fade_fraction``, ``cycle_fade_fraction``, ``years_to_80_percent``,
+    ``calendar_fade_fraction``, ``cycle_fade_fraction``, ``fade_fraction_per_year`` (1 − q
+    after the first year of the projection, the period repeated, or within its first year for
+    a period of a year or longer; if q reaches 80 % within that year, 0.2 × year ÷ time to
+    80 %: the cell's life used up per year), ``years_to_80_percent``,
     ``segments``, ``mean_dod`` and ``mean_c_rate_per_h`` (time-weighted over segments).
 
     Why re-implemented: ``blast-lite`` 1.1.1 requires numpy < 2 (its models call ``np.trapz``,
@@ -665,7 +672,10 @@ class BatteryTally:
         :func:`energy_throughput` and :func:`capacity_fade`, ``soc_min``/``soc_max`` (extremes
         of the trajectory), ``soc_floor``, ``rainflow_dod_bin_edges``,
         ``rainflow_cycle_counts`` (:func:`dod_histogram`), ``rainflow_cycles`` (their sum)
-        and ``chemistry``. ``years_to_80_percent`` is None beyond the projection horizon."""
+        ``chemistry`` and ``soc_floor_failure``: the energy management ran the battery onto
+        its floor while energy was requested (``energy_not_delivered_at_floor_mwh`` >
+        :data:`SOC_FLOOR_FAILURE_MWH`; time at the floor with nothing requested is none).
+        ``years_to_80_percent`` is None beyond the projection horizon."""
         u = self.ups
         energy = _energy_figures(*self.energy, energy_mwh=np.array([x.energy_mwh for x in u]),
                                  soc_max=np.array([x.soc_max for x in u]), soc_floor=self.floor,
@@ -675,7 +685,9 @@ class BatteryTally:
         for v in range(self.variants):
             row = {k: float(a[v]) for k, a in energy.items()}
             row.update(soc_min=float(self.soc_range[0, v]), soc_max=float(self.soc_range[1, v]),
-                       soc_floor=float(self.floor[v]))
+                       soc_floor=float(self.floor[v]),
+                       soc_floor_failure=bool(row["energy_not_delivered_at_floor_mwh"]
+                                              > SOC_FLOOR_FAILURE_MWH))
             row.update(fade_from_segments(self.model, *self._cycling[v].finish()))
             if math.isinf(row["years_to_80_percent"]):
                 row["years_to_80_percent"] = None

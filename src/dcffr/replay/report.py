@@ -90,6 +90,13 @@ def headline_rows(summaries: list[dict]) -> list[tuple[str, str, int]]:
     return list(HEADLINE[:k]) + per_service + list(HEADLINE[k:])
 
 
+def floor_failure_text(name: str, s: dict) -> str:
+    """The report's statement of a SOC floor failure (``soc_floor_failure``) of lane ``name``."""
+    return (f"**FAILURE: `{name}` ran its battery onto the SOC floor** "
+            f"({s['soc_floor']:g}): {s['energy_not_delivered_at_floor_mwh']:.4g} MWh requested "
+            f"there was not delivered ({s['time_at_soc_floor_s']:.0f} s at the floor).")
+
+
 def _tables(result: ReplayResult) -> dict[str, pd.DataFrame]:
     edges = np.array(result.abs_df_edges_hz)
     freq = pd.DataFrame({"bin_low_hz": edges[:-1], "bin_high_hz": edges[1:],
@@ -180,6 +187,9 @@ def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -
                      f"({first['gap_time_s']:g} s, policy `{first['gap_policy']}`), frequency "
                      f"`{first['interpolation']}` between samples; dcffr {__version__}.")
     report.bullets([f"`{s['path']}` sha256 `{s['sha256']}`" for s in first["sources"]])
+    for name, s in zip(result.lane_names, result.summaries):
+        if s.get("soc_floor_failure"):
+            report.paragraph(floor_failure_text(name, s))
     header = ["figure"] + result.lane_names
     headline = headline_rows(result.summaries)
     rows = [[label] + [format_value(s.get(key), dec) for s in result.summaries]
