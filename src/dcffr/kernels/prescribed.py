@@ -295,7 +295,7 @@ def lane_blocks(p, lanes, threads):
 
 @njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef, rec,
-                   mst, mring, starts, fast):
+                   mst, mring, starts, fast, product):
     """Step all lanes through the samples of ``df_hz`` ((n_traces, n) deviations [Hz], lane b
     reads row ``trace[b]``) held for ``hold_s`` [s] each; write ``rec`` (N_REC, lanes, n).
 
@@ -309,18 +309,34 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
     :func:`run_lanes` with the lane loop innermost (SIMD) — or, where ``fast[c]`` (no lane
     of the block has a product controller or a meter model), in
     :func:`~dcffr.kernels.prescribed_block.run_plain_block` (the results of
-    :func:`run_one_lane` lane by lane, the lanes in SIMD groups).
+    :func:`run_one_lane` lane by lane, the lanes in SIMD groups), where ``product[c]`` (one
+    lane with a product controller and an ideal meter) in
+    :func:`~dcffr.kernels.prescribed_product.run_product_lane` (run_lanes' results).
+
+    The clock's step of the coefficients is the first block's: blocks of other kinds may end
+    a chunk at another sub-step, so where the kinds are mixed every block recomputes its
+    coefficients at its first step (they depend on the step alone: the same values).
     """
     n_blocks = starts.size - 1
     clocks = np.zeros((n_blocks, N_CLOCK))
+    mixed = False
+    for c in range(n_blocks):
+        mixed = mixed or not fast[c]
     for c in prange(n_blocks):
         lo = starts[c]
         hi = starts[c + 1]
         m = hi - lo
         if fast[c]:                            # the lanes in SIMD groups, in place
             clocks[c, :] = clock
+            if mixed:
+                clocks[c, C_STEP_S] = -1.0
             run_plain_block(p, lanes, lo, m, df_hz, trace, hold_s, max_step_s, x, clocks[c],
                             ring, held, coef, rec)
+            continue
+        if product[c]:                         # one product lane, its states in registers
+            clocks[c, :] = clock
+            run_product_lane(p, lanes, lo, df_hz, trace, hold_s, max_step_s, x, clocks[c],
+                             ring, held, coef, rec)
             continue
         p1 = np.empty(N_PARAMS * m)
         x1 = np.empty(N_STATES * m)
@@ -333,6 +349,7 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
             for j in range(2 * N_RATES):
                 coef1[j * m + i] = coef[j * lanes + lo + i]
         clock1 = clock.copy()
+        clock1[C_STEP_S] = -1.0                # this block's coefficients (docstring)
         run_lanes(p1, m, df_hz, trace[lo:hi], hold_s, max_step_s, x1, clock1, ring[lo:hi],
                   held[lo:hi], coef1, rec[:, lo:hi], mst[lo:hi], mring[lo:hi])
         for i in range(m):
@@ -614,3 +631,4 @@ def prescribed_metrics(rec, lane, n_dc, rows, f_hz, f0_hz, t_event_s, step_s, ro
 
 # the fast blocks' kernel (prescribed_run) imports this module's functions: imported last
 from .prescribed_block import run_plain_block  # noqa: E402
+from .prescribed_product import run_product_lane  # noqa: E402

@@ -52,6 +52,12 @@ class PrescribedLanes:
                 for r in rows]
         self.fast_blocks = np.array([all(fast[a:b]) for a, b in
                                      zip(self.blocks[:-1], self.blocks[1:])], dtype=np.bool_)
+        # one product lane with an ideal meter: kernels.prescribed_product.run_product_lane
+        product = [r[P_STRATEGY] == STRATEGIES["product"]
+                   and not meas_width(r, 1, 0, P_MEAS0, 1)[0] for r in rows]
+        self.product_blocks = np.array([b - a == 1 and product[a] for a, b in
+                                        zip(self.blocks[:-1], self.blocks[1:])],
+                                       dtype=np.bool_)
         assert rows.shape[1] == N_PARAMS
 
     @property
@@ -95,8 +101,11 @@ class PrescribedLanes:
         if self.lanes == 1 and self.fast_blocks[0]:   # no thread start per call
             K.run_one_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
                            self.clock, self.ring, self.held, self.coef, rec)
+        elif self.lanes == 1 and self.product_blocks[0]:
+            K.run_product_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
+                               self.clock, self.ring, self.held, self.coef, rec)
         elif self.blocks.size == 2 and not self.fast_blocks[0]:
             K.run_lanes(*args)                    # one block: no thread start per call
         else:
-            K.prescribed_run(*args, self.blocks, self.fast_blocks)
+            K.prescribed_run(*args, self.blocks, self.fast_blocks, self.product_blocks)
         return rec[:, :, :n]

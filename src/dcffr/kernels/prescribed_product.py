@@ -1,0 +1,299 @@
+"""One product lane of the prescribed-frequency kernel with its states in registers.
+
+:func:`~dcffr.kernels.prescribed.run_lanes` steps any lane (states in arrays, ``dc_eval``
+two or three times per sub-step, the service requests through array rows). A lane with a
+product controller (``strategy = "product"``) and an ideal meter takes
+:func:`run_product_lane` instead: the same operations in the same order, so the same results
+bit for bit (``tests/test_product_lanes.py``), with
+
+* the lane's states, service requests and step timers as values (the requests and timers of
+  the N_SLOTS service slots in two small arrays), its parameters contiguous;
+* each slot's target computed once per evaluation of the model (:func:`_slot_targets`, the
+  operations of :func:`~dcffr.kernels.datacenter.service_step`) and used by the sub-step
+  decision and the request's advance (``_needs_substeps`` and ``_advance_services``
+  recompute the same value from the same inputs);
+* the evaluation at the start of a later sub-step reduced to what it is used for there (the
+  deviation and the slots' targets: its derivatives and outputs are overwritten by the
+  evaluation after the requests' advance before anything reads them);
+* ``exp(-inv_tau h)`` of each slot computed when the step ``h`` changes, used where the
+  request's exact solution (:func:`~dcffr.kernels.prescribed.rate_limited_lag`) is
+  exponential over the whole sub-step (the same expression, so the same value).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from .blocks import flush_tiny, lane, set_lane
+from .common import FASTMATH
+from .datacenter import (N_PARAMS, N_SLOTS, O_P_UPS, P_DELAY_STEPS,
+                         P_SLOT0, P_TAU_MEAS, S_BACKLOG, S_E_BATT, S_FMEAS, S_P_COOL, S_P_UPS,
+                         S_R_FAST, S_R_SCHED, S_SLOT0, SL_DEADBAND, SL_FULL, SL_HOLD_S,
+                         SL_INV_TAU, SL_KNEE, SL_KNEE_FRACTION, SL_MW, SL_ON, SL_RATE_DOWN,
+                         SL_RATE_UP, SL_REARM_S, SL_SIDE, SL_STEP, SL_TRIGGER, SLOT_SIZE,
+                         battery_window, curve_fraction, dc_limit_window, dc_measured,
+                         dc_response)
+from .prescribed import (C_SAMPLE, C_STEP_S, N_COEF, O_DEFER_MWH, O_UPS_MEAN,
+                         PRODUCT_STEP_FRACTION, _lane_row, battery_step, lag_step,
+                         product_step_s, step_coefficients, substep_count)
+
+_JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
+_INLINE = dict(inline="always", **_JIT)
+
+
+@intrinsic
+def _times_reciprocal(typingctx, x, y):
+    """``x * (1 / y)`` as two operations: run_lanes' mean UPS power, whose division by the
+    hold in a loop over the lanes LLVM turns into a product by the hoisted reciprocal (arcp).
+    The reciprocal passes an empty inline assembly statement, which LLVM cannot see through
+    (else the fast-math code generator folds the two back into one division)."""
+    if not (isinstance(x, types.Float) and isinstance(y, types.Float)):
+        return None
+    sig = types.float64(types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        recip = builder.fdiv(context.get_constant(types.float64, 1.0), args[1])
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
+        recip = builder.asm(fnty, "", "=x,0", [recip], side_effect=False)
+        return builder.fmul(args[0], recip)
+
+    return sig, codegen
+
+
+@njit(**_INLINE)
+def _slot_targets(pt, on, df, ys, ts, cs, runs):
+    """The service slots at the deviation ``df`` [Hz]: each slot's target [MW] into ``cs``
+    and whether its step timer runs into ``runs`` (service_step's operations); returns the
+    summed request [MW] and whether any target is non-zero (dc_eval's request, required)."""
+    request = 0.0
+    required = False
+    for k in range(N_SLOTS):
+        if on[k]:
+            so = P_SLOT0 + k * SLOT_SIZE
+            mw = pt[so + SL_MW]
+            step = pt[so + SL_STEP]
+            side = pt[so + SL_SIDE]
+            frac = curve_fraction(df, step, side, pt[so + SL_DEADBAND], pt[so + SL_KNEE],
+                                  pt[so + SL_KNEE_FRACTION], pt[so + SL_FULL],
+                                  pt[so + SL_TRIGGER])
+            is_step = step == 1.0
+            timer = ts[k]
+            running = is_step & ((frac != 0.0) | (timer > 0.0))
+            holding = running & (timer < pt[so + SL_HOLD_S])
+            target = ((1.0 if side > 0.0 else -1.0) * mw if holding else 0.0) if is_step \
+                else mw * frac
+            cs[k] = target
+            runs[k] = running
+            request += ys[k]
+            required = required | (target != 0.0)
+    return request, required
+
+
+@njit(**_JIT)
+def _request_lag(y, c, inv_tau, rate_up, rate_down, h, exp_h):
+    """:func:`~dcffr.kernels.prescribed.rate_limited_lag` (the same operations) with
+    ``exp_h = exp(-inv_tau h)`` given, used where the solution is exponential from the start
+    of the interval to its end."""
+    t = h
+    passed = False
+    for _ in range(8):
+        gap = c - y
+        if t <= 0.0 or gap == 0.0:
+            break
+        up = passed or abs(c) > abs(y)
+        r = rate_up if up else rate_down
+        s = 1.0 if gap > 0.0 else -1.0
+        d_switch = abs(y + c) if ((not up) and y * c < 0.0) else math.inf
+        band = r / inv_tau
+        if abs(gap) > band * (1.0 + 1e-12):
+            d = min(abs(gap) - band, d_switch)
+            if d >= r * t:
+                return y + s * r * t
+            y = -c if d == d_switch else y + s * d
+            passed = passed or d == d_switch
+            t -= d / r
+        else:
+            if d_switch < math.inf:
+                t_switch = math.log(abs(gap) / abs(2.0 * c)) / inv_tau
+                if t_switch < t:
+                    y = -c
+                    passed = True
+                    t -= t_switch
+                    continue
+            return c - gap * (exp_h if t == h else math.exp(-inv_tau * t))
+    return y
+
+
+@njit(**_INLINE)
+def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
+    """``_advance_services`` of the lane's slots over a sub-step of ``h`` [s] from the
+    targets ``cs`` and timer flags ``runs`` of the evaluation before it."""
+    for k in range(N_SLOTS):
+        if on[k]:
+            so = P_SLOT0 + k * SLOT_SIZE
+            y = ys[k]
+            timer = ts[k]
+            inv_tau = pt[so + SL_INV_TAU]
+            up = pt[so + SL_RATE_UP]
+            down = pt[so + SL_RATE_DOWN]
+            c = cs[k]
+            hold = pt[so + SL_HOLD_S]
+            t_full = hold - timer if (c != 0.0 and pt[so + SL_STEP] == 1.0) else h
+            if t_full < h:
+                y = _request_lag(y, c, inv_tau, up, down, t_full,
+                                 math.exp(-inv_tau * t_full))
+                y = _request_lag(y, 0.0, inv_tau, up, down, h - t_full,
+                                 math.exp(-inv_tau * (h - t_full)))
+            else:
+                y = _request_lag(y, c, inv_tau, up, down, h, exp_h[k])
+            ys[k] = y
+            ts[k] = timer + h if runs[k] else timer
+
+
+@njit(**_INLINE)
+def _needs_substeps(pt, on, ys, ts, cs, runs, h_total):
+    """``kernels.prescribed._needs_substeps`` from the slots' targets and timer flags."""
+    fine = False
+    for k in range(N_SLOTS):
+        if on[k]:
+            so = P_SLOT0 + k * SLOT_SIZE
+            fine = fine or abs(cs[k] - ys[k]) > PRODUCT_STEP_FRACTION * pt[so + SL_MW]
+            hold = pt[so + SL_HOLD_S]
+            timer = ts[k]
+            fine = fine or (runs[k] and timer < hold and timer + h_total > hold)
+    return fine
+
+
+@njit(nogil=True, **_JIT)
+def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, held,
+                     coef, rec):
+    """:func:`~dcffr.kernels.prescribed.run_lanes` for lane ``b`` alone, a lane with a
+    product controller and an ideal meter (the arguments of
+    :func:`~dcffr.kernels.prescribed.run_one_lane`; ``clock`` this lane's): the same states,
+    record (N_REC, lanes, >= n), clock, ring, held input and step coefficients."""
+    L = lanes
+    pt = _lane_row(p, N_PARAMS, L, b)
+    e_lo, e_hi = battery_window(pt, 0, 1, 0)
+    on = np.zeros(N_SLOTS, dtype=np.bool_)
+    ys = np.zeros(N_SLOTS)                     # the slots' requests [MW]
+    ts = np.zeros(N_SLOTS)                     # their step timers [s]
+    cs = np.zeros(N_SLOTS)                     # their targets at the last evaluation [MW]
+    runs = np.zeros(N_SLOTS, dtype=np.bool_)   # their timers run (the last evaluation)
+    exp_h = np.zeros(N_SLOTS)                  # exp(-inv_tau h) at the step h of coef
+    rearm = np.zeros(N_SLOTS)
+    for k in range(N_SLOTS):
+        so = P_SLOT0 + k * SLOT_SIZE
+        on[k] = pt[so + SL_ON] > 0.0
+        ys[k] = lane(x, S_SLOT0 + 2 * k, L, b)
+        ts[k] = lane(x, S_SLOT0 + 2 * k + 1, L, b)
+        rearm[k] = pt[so + SL_REARM_S]
+    h_product = product_step_s(pt, 1, 0)
+    services = h_product < math.inf
+    f_meas = lane(x, S_FMEAS, L, b)
+    r_fast = lane(x, S_R_FAST, L, b)
+    r_sched = lane(x, S_R_SCHED, L, b)
+    x_ups = lane(x, S_P_UPS, L, b)
+    x_cool = lane(x, S_P_COOL, L, b)
+    e_batt = lane(x, S_E_BATT, L, b)
+    backlog = lane(x, S_BACKLOG, L, b)
+    held_hz = held[b]
+    sample = int(clock[C_SAMPLE])
+    dd = int(pt[P_DELAY_STEPS])
+    filtered = pt[P_TAU_MEAS] > 0.0
+    row = trace[b]
+    n = hold_s.shape[0]
+    # the coefficients are recomputed at the chunk's first step: the clock is shared by the
+    # lanes of a call (prescribed_run keeps the first block's), coef is this lane's
+    h_coef = math.nan
+    ct = _lane_row(coef, N_COEF, L, b)
+    for k in range(n):
+        raw = df_hz[row, k]
+        if dd > 0:
+            ring[b, sample % (dd + 1)] = f_meas if filtered else raw
+            held_hz = ring[b, (sample + 1) % (dd + 1)] if sample >= dd else 0.0
+        sample += 1
+        # the sample's evaluation (recorded)
+        d_meas, df = dc_measured(f_meas, raw, held_hz, pt, 0, 1, 0)
+        request, required = _slot_targets(pt, on, df, ys, ts, cs, runs)
+        (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups, soc,
+         command, active, r_it) = dc_response(df, r_fast, r_sched, x_ups, x_cool, e_batt,
+                                              backlog, request, required, pt, 0, 1, 0, True)
+        rec[0, b, k] = p_dc
+        rec[1, b, k] = p_it
+        rec[2, b, k] = p_cool
+        rec[3, b, k] = p_ups
+        rec[4, b, k] = soc
+        rec[5, b, k] = backlog
+        rec[6, b, k] = command
+        rec[7, b, k] = active
+        rec[8, b, k] = df
+        rec[9, b, k] = r_it
+        h_total = hold_s[k]
+        m = substep_count(h_total, max_step_s)
+        if services and h_total > 0.0:
+            if _needs_substeps(pt, on, ys, ts, cs, runs, h_total):
+                m = max(m, int(math.ceil(h_total / h_product - 1e-9)))
+        h = h_total / m
+        if h != h_coef:
+            step_coefficients(p, coef, L, b, h)
+            ct = _lane_row(coef, N_COEF, L, b)
+            for j in range(N_SLOTS):
+                exp_h[j] = math.exp(-pt[P_SLOT0 + j * SLOT_SIZE + SL_INV_TAU] * h) \
+                    if on[j] else 0.0
+            h_coef = h
+        ups_e = 0.0
+        defer_e = 0.0
+        for sub in range(m):
+            if sub > 0:                        # the deviation and the slots' targets
+                d_meas, df = dc_measured(f_meas, raw, held_hz, pt, 0, 1, 0)
+                request, required = _slot_targets(pt, on, df, ys, ts, cs, runs)
+            if h_total <= 0.0:
+                break
+            if services:
+                # the requests first, then the rest of the site follows them (run_lanes)
+                _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h)
+                request, required = _slot_targets(pt, on, df, ys, ts, cs, runs)
+                (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups,
+                 soc, command, active, r_it) = dc_response(
+                    df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, request, required,
+                    pt, 0, 1, 0, True)
+            elif sub > 0:
+                (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups,
+                 soc, command, active, r_it) = dc_response(
+                    df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, request, required,
+                    pt, 0, 1, 0, True)
+            u0 = x_ups
+            f_meas, r_fast, r_sched, x_ups, x_cool, backlog, total, dq = lag_step(
+                f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched,
+                d_cool, d_ups, active, pt, ct, 1, 0, h)
+            ups_e += total
+            defer_e += dq
+            e_batt = battery_step(e_batt, u0, d_ups, x_ups, total, pt, 1, 0)
+            f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_window(
+                f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, e_lo, e_hi, True,
+                pt, 0, 1, 0)
+            for j in range(N_SLOTS):           # dc_limit: the re-arm and the flush
+                ts[j] = 0.0 if ts[j] >= rearm[j] else ts[j]
+                ys[j] = flush_tiny(ys[j])
+        rec[O_UPS_MEAN, b, k] = _times_reciprocal(ups_e, h_total) if h_total > 0.0 else \
+            rec[O_P_UPS, b, k]
+        rec[O_DEFER_MWH, b, k] = defer_e
+    set_lane(x, S_FMEAS, L, b, f_meas)
+    set_lane(x, S_R_FAST, L, b, r_fast)
+    set_lane(x, S_R_SCHED, L, b, r_sched)
+    set_lane(x, S_P_UPS, L, b, x_ups)
+    set_lane(x, S_P_COOL, L, b, x_cool)
+    set_lane(x, S_E_BATT, L, b, e_batt)
+    set_lane(x, S_BACKLOG, L, b, backlog)
+    for k in range(N_SLOTS):
+        set_lane(x, S_SLOT0 + 2 * k, L, b, ys[k])
+        set_lane(x, S_SLOT0 + 2 * k + 1, L, b, ts[k])
+    held[b] = held_hz
+    clock[C_SAMPLE] = float(sample)
+    if n > 0:
+        clock[C_STEP_S] = h_coef
