@@ -66,10 +66,12 @@ def _times_reciprocal(typingctx, x, y):
 
 
 @njit(**_INLINE)
-def _slot_targets(pt, on, df, ys, ts, cs, runs):
+def _slot_targets(pt, on, df, ys, ts, cs, runs, fr, fresh):
     """The service slots at the deviation ``df`` [Hz]: each slot's target [MW] into ``cs``
     and whether its step timer runs into ``runs`` (service_step's operations); returns the
-    summed request [MW] and whether any target is non-zero (dc_eval's request, required)."""
+    summed request [MW] and whether any target is non-zero (dc_eval's request, required).
+    The curves' fractions at ``df`` go into ``fr`` (``fresh``), or are read from it (the
+    same ``df`` as the call that wrote them)."""
     request = 0.0
     required = False
     for k in range(N_SLOTS):
@@ -78,9 +80,11 @@ def _slot_targets(pt, on, df, ys, ts, cs, runs):
             mw = pt[so + SL_MW]
             step = pt[so + SL_STEP]
             side = pt[so + SL_SIDE]
-            frac = curve_fraction(df, step, side, pt[so + SL_DEADBAND], pt[so + SL_KNEE],
-                                  pt[so + SL_KNEE_FRACTION], pt[so + SL_FULL],
-                                  pt[so + SL_TRIGGER])
+            if fresh:
+                fr[k] = curve_fraction(df, step, side, pt[so + SL_DEADBAND], pt[so + SL_KNEE],
+                                       pt[so + SL_KNEE_FRACTION], pt[so + SL_FULL],
+                                       pt[so + SL_TRIGGER])
+            frac = fr[k]
             is_step = step == 1.0
             timer = ts[k]
             running = is_step & ((frac != 0.0) | (timer > 0.0))
@@ -150,7 +154,15 @@ def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
                 y = _request_lag(y, 0.0, inv_tau, up, down, h - t_full,
                                  math.exp(-inv_tau * (h - t_full)))
             else:
-                y = _request_lag(y, c, inv_tau, up, down, h, exp_h[k])
+                # rate_limited_lag's first pass, inline: where the request is within the
+                # exponential band and does not reverse its sign, exponential to the end
+                gap = c - y
+                grow = abs(c) > abs(y)
+                band = (up if grow else down) / inv_tau
+                if gap != 0.0 and abs(gap) <= band * (1.0 + 1e-12) and (grow or y * c >= 0.0):
+                    y = c - gap * exp_h[k]
+                elif gap != 0.0:
+                    y = _request_lag(y, c, inv_tau, up, down, h, exp_h[k])
             ys[k] = y
             ts[k] = timer + h if runs[k] else timer
 
@@ -184,6 +196,7 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
     ts = np.zeros(N_SLOTS)                     # their step timers [s]
     cs = np.zeros(N_SLOTS)                     # their targets at the last evaluation [MW]
     runs = np.zeros(N_SLOTS, dtype=np.bool_)   # their timers run (the last evaluation)
+    fr = np.zeros(N_SLOTS)                     # their curves' fractions at the deviation
     exp_h = np.zeros(N_SLOTS)                  # exp(-inv_tau h) at the step h of coef
     rearm = np.zeros(N_SLOTS)
     for k in range(N_SLOTS):
@@ -219,7 +232,7 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
         sample += 1
         # the sample's evaluation (recorded)
         d_meas, df = dc_measured(f_meas, raw, held_hz, pt, 0, 1, 0)
-        request, required = _slot_targets(pt, on, df, ys, ts, cs, runs)
+        request, required = _slot_targets(pt, on, df, ys, ts, cs, runs, fr, True)
         (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups, soc,
          command, active, r_it) = dc_response(df, r_fast, r_sched, x_ups, x_cool, e_batt,
                                               backlog, request, required, pt, 0, 1, 0, True)
@@ -251,13 +264,13 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
         for sub in range(m):
             if sub > 0:                        # the deviation and the slots' targets
                 d_meas, df = dc_measured(f_meas, raw, held_hz, pt, 0, 1, 0)
-                request, required = _slot_targets(pt, on, df, ys, ts, cs, runs)
+                request, required = _slot_targets(pt, on, df, ys, ts, cs, runs, fr, True)
             if h_total <= 0.0:
                 break
             if services:
                 # the requests first, then the rest of the site follows them (run_lanes)
                 _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h)
-                request, required = _slot_targets(pt, on, df, ys, ts, cs, runs)
+                request, required = _slot_targets(pt, on, df, ys, ts, cs, runs, fr, False)
                 (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups,
                  soc, command, active, r_it) = dc_response(
                     df, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, request, required,
