@@ -75,7 +75,8 @@ def test_no_module_reads_the_docs_folder():
 #: the one-way data flow, lowest layer first: a module may import only from its own layer or
 #: below (longest dotted prefix wins). A new module or package must be placed here.
 LAYERS = [
-    ("dcffr.params", "dcffr.io", "dcffr.kernels.common", "dcffr.kernels.frequency_scan"),
+    ("dcffr.params", "dcffr.io", "dcffr.kernels.common", "dcffr.kernels.frequency_scan",
+     "dcffr.kernels.delivery"),
     ("dcffr.models", "dcffr.products", "dcffr.fleets"),
     ("dcffr.kernels",),
     ("dcffr.scenario",),

@@ -1,0 +1,458 @@
+"""Service delivery of a replay (:mod:`dcffr.replay.delivery`), compiled: one pass per product
+and one per lane per chunk, the GIL released.
+
+:func:`requirement_chunk` is a product's required fraction on one chunk (the static curve, a
+step product's latch, the timing envelope over the previous chunk's tail);
+:func:`score_lanes` scores a range of lanes against it (monitoring instants, tolerance, worst
+ratio, failure runs carried across chunks, availability, the sums of the availability
+revenue). Definitions: ``docs/replay.md`` "Service delivery".
+
+Each figure is computed with the operations, in the order, of the numpy code it replaces
+(``docs/kernels.md`` "Delivery scoring compiled"), so the results are bit-identical: a sum over
+the selected samples of a chunk is :func:`pairwise_sum` of them in sample order (numpy's
+summation, ``numpy/_core/src/umath/loops_utils.h.src``), ``np.interp``, ``np.round`` and
+``np.cumsum`` are restated as numpy computes them, and no fast-math flag is set (it would
+reorder sums and turn divisions into multiplications).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+#: numpy's pairwise summation: blocks of at most this many elements are summed in 8 lanes
+PAIRWISE_BLOCK = 128
+#: deviations are rounded to this many decimals before the curve (dcffr.products.response)
+ROUND_SCALE_HZ = 1e9
+#: times are compared with this slack [s] (dcffr.products.response._EPS_S, the monitoring
+#: instants' search)
+EPS_S = 1e-9
+
+#: requirement_chunk's ``step`` parameters: is a step product (1/0), hold time until the
+#: ramp-down [s], ramp-down rate [1/s] (NaN: none), re-arm time after an onset [s], sign
+(STEP_IS, STEP_HOLD_S, STEP_RATE, STEP_REARM_S, STEP_SIGN) = range(5)
+N_STEP = 5
+#: requirement_chunk's carried ``latch`` state: frequency beyond the trigger (curve: the
+#: requirement non-zero) at the last sample (1/0), open onset [s], armed from [s], onsets
+(LATCH_BEYOND, LATCH_ONSET, LATCH_ARMED, LATCH_ONSETS) = range(4)
+N_LATCH = 4
+
+#: score_lanes' per-lane parameters (``par`` columns); interval 0: every sample is an instant
+(PAR_POWER, PAR_INTERVAL, PAR_TOLERANCE, PAR_FLOOR_MW, PAR_MW_LOW, PAR_MW_HIGH, PAR_E_LOW,
+ PAR_E_HIGH, PAR_SOC_FLOOR, PAR_SOC_TAPER, PAR_SOC_MAX, PAR_UPS_MAX, PAR_EXPORT, PAR_UPS_CH_MAX,
+ PAR_RESUME_MW, PAR_BACKLOG_TAPER, PAR_CURTAILABLE, PAR_ENERGY, PAR_ETA_DIS, PAR_ETA_CH) = range(20)
+N_PAR = 20
+#: score_lanes' carried per-lane state (``state`` columns): next monitoring instant [s] (NaN:
+#: the chunk's first sample), required, within-tolerance time [s], required, delivered energy
+#: [MWh · 3600], worst ratio, its time [s] (NaN: none), available time [s], failures, the open
+#: failure run (1/0, start [s], duration [s], worst ratio)
+(ST_NEXT, ST_REQUIRED_S, ST_OK_S, ST_REQUIRED_MWH, ST_DELIVERED_MWH, ST_WORST, ST_WORST_T,
+ ST_AVAILABLE_S, ST_FAILURES, ST_OPEN, ST_OPEN_START, ST_OPEN_DURATION, ST_OPEN_WORST) = range(13)
+N_STATE = 13
+#: a failure run in ``runs``: start [s], duration [s], worst ratio
+(RUN_START, RUN_DURATION, RUN_WORST) = range(3)
+
+
+@njit(**_JIT)
+def _block_sum(a, lo, n):
+    """numpy's sum of at most PAIRWISE_BLOCK elements ``a[lo:lo + n]``: in order below 8,
+    else 8 partial sums combined pairwise, then the rest in order."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = lo + 8
+    stop = lo + n - n % 8
+    while i < stop:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@njit(**_JIT)
+def pairwise_sum(a, lo, n):
+    """Sum of ``a[lo:lo + n]`` as numpy sums a contiguous float64 array (``a.sum()`` is
+    ``0.0 + pairwise_sum``): :func:`_block_sum` up to PAIRWISE_BLOCK elements, above it the
+    sum of the two halves (the first rounded down to a multiple of 8). The recursion is
+    unrolled on a stack (a cached numba function must not call itself)."""
+    if n <= PAIRWISE_BLOCK:
+        return _block_sum(a, lo, n)
+    los = np.empty(64, dtype=np.int64)
+    sizes = np.empty(64, dtype=np.int64)
+    stage = np.zeros(64, dtype=np.int64)     # 0 new, 1 left half pending, 2 right pending
+    left = np.empty(64)
+    top = 0
+    v = 0.0
+    los[0], sizes[0] = lo, n
+    while True:
+        first, size = los[top], sizes[top]
+        half = size // 2
+        half -= half % 8
+        if size <= PAIRWISE_BLOCK:
+            v = _block_sum(a, first, size)
+        elif stage[top] < 2:
+            stage[top] += 1
+            top += 1
+            los[top] = first if stage[top - 1] == 1 else first + half
+            sizes[top] = half if stage[top - 1] == 1 else size - half
+            stage[top] = 0
+            continue
+        else:
+            v = left[top] + v
+        top -= 1
+        if top < 0:
+            return v
+        if stage[top] == 1:
+            left[top] = v
+
+
+@njit(**_JIT)
+def _interp3(x, x0, x1, x2, y1):
+    """``np.interp(x, [x0, x1, x2], [0, y1, 1])`` as numpy computes it."""
+    if x != x:
+        return x
+    if x > x2:
+        return 1.0
+    if x < x0:
+        return 0.0
+    j = 0
+    if x >= x1:
+        j = 1
+        if x >= x2:
+            return 1.0
+    xa, xb = (x0, x1) if j == 0 else (x1, x2)
+    ya, yb = (0.0, y1) if j == 0 else (y1, 1.0)
+    if xa == x:
+        return ya
+    slope = (yb - ya) / (xb - xa)
+    res = slope * (x - xa) + ya
+    if res != res:
+        res = slope * (x - xb) + yb
+        if res != res and ya == yb:
+            res = ya
+    return res
+
+
+@njit(**_JIT)
+def curve_fraction(delta_f_hz, curve):
+    """:func:`dcffr.products.fraction_from_curve` of one deviation [Hz] (``curve``: its
+    :func:`~dcffr.products.curve_array`), rounded to 1 nHz first as there."""
+    df = np.rint(delta_f_hz * ROUND_SCALE_HZ) / ROUND_SCALE_HZ
+    side = curve[1]
+    if curve[0] == 1.0:
+        if side > 0:
+            return 1.0 if df <= curve[6] else 0.0
+        return -1.0 if df >= curve[6] else 0.0
+    if side > 0:
+        return _interp3(-df, curve[2], curve[3], curve[5], curve[4])
+    if side < 0:
+        return -_interp3(df, curve[2], curve[3], curve[5], curve[4])
+    sgn = 1.0 if df > 0 else (-1.0 if df < 0 else (0.0 if df == 0 else df))
+    return -sgn * _interp3(abs(df), curve[2], curve[3], curve[5], curve[4])
+
+
+@njit(**_JIT)
+def requirement_chunk(t, f, f_nominal_hz, curve, step, points_s, points_fraction, memory_s,
+                      t_prev, r_prev, latch, out):
+    """Required fraction of one product on a chunk (times ``t`` [s], frequency ``f`` [Hz])
+    into ``out`` (n,): ``sign(r) min(|m|, |r|)`` where the envelope ``m`` agrees in sign with
+    the requirement ``r`` (the curve; a step product: its latched level), else 0.
+
+    The envelope is :func:`dcffr.products.response.timing_envelope` of ``r`` on the chunk
+    prefixed with the previous chunk's tail (``t_prev``, ``r_prev``); ``latch`` (N_LATCH) is
+    carried and updated. Returns the tail to carry (the samples within ``memory_s`` of the
+    last one, and the one before)."""
+    n, p = t.size, t_prev.size
+    size = n + p
+    tt = np.empty(size)
+    rr = np.empty(size)
+    tt[:p] = t_prev
+    rr[:p] = r_prev
+    tt[p:] = t
+    beyond_prev = latch[LATCH_BEYOND] != 0.0
+    onsets = latch[LATCH_ONSETS]
+    if step[STEP_IS] == 1.0:
+        onset, armed = latch[LATCH_ONSET], latch[LATCH_ARMED]
+        hold_s, rate, rearm_s, sign = (step[STEP_HOLD_S], step[STEP_RATE], step[STEP_REARM_S],
+                                       step[STEP_SIGN])
+        for i in range(n):
+            beyond = curve_fraction(f[i] - f_nominal_hz, curve) != 0.0
+            if beyond and not beyond_prev and t[i] >= armed:
+                onset = t[i]
+                armed = t[i] + rearm_s
+                onsets += 1.0
+            beyond_prev = beyond
+            hold_end = onset + hold_s
+            level = 1.0 if t[i] < hold_end else 0.0
+            if rate == rate:
+                down = 1.0 - rate * (t[i] - hold_end)
+                level = level if level >= down else down
+            level = min(max(level, 0.0), 1.0)
+            rr[p + i] = sign * level * (1.0 if t[i] >= onset else 0.0)
+        latch[LATCH_ONSET], latch[LATCH_ARMED] = onset, armed
+    else:
+        for i in range(n):
+            r = curve_fraction(f[i] - f_nominal_hz, curve)
+            rr[p + i] = r
+            on = r != 0.0
+            if on and not beyond_prev:
+                onsets += 1.0
+            beyond_prev = on
+    latch[LATCH_BEYOND] = 1.0 if beyond_prev else 0.0
+    latch[LATCH_ONSETS] = onsets
+    # timing envelope: the integral of the zero-order hold r, as np.cumsum(r[:-1] * dt)
+    integral = np.empty(size)
+    integral[0] = 0.0
+    if size > 1:
+        acc = rr[0] * (tt[1] - tt[0])
+        integral[1] = acc
+        for i in range(2, size):
+            acc = acc + rr[i - 1] * (tt[i] - tt[i - 1])
+            integral[i] = acc
+    npts = points_s.size
+    at = np.zeros(npts, dtype=np.int64)     # per point: the sample held at t - point time
+    for i in range(p, size):
+        for j in range(npts):
+            q = (tt[i] - points_s[j]) + EPS_S
+            k = at[j]
+            while k + 1 < size and tt[k + 1] <= q:
+                k += 1
+            at[j] = k
+        y = 0.0
+        for j in range(npts - 1):
+            a, b = points_s[j], points_s[j + 1]
+            fa, fb = points_fraction[j], points_fraction[j + 1]
+            if fb == fa:
+                continue
+            if b > a:
+                ka, kb = at[j], at[j + 1]
+                ia = integral[ka] + rr[ka] * ((tt[i] - a) - tt[ka])
+                ib = integral[kb] + rr[kb] * ((tt[i] - b) - tt[kb])
+                y += (fb - fa) / (b - a) * (ia - ib)
+            else:
+                y += (fb - fa) * rr[at[j]]
+        r = rr[i]
+        if y * r > 0.0:
+            sgn = 1.0 if r > 0.0 else -1.0
+            out[i - p] = sgn * min(abs(y), abs(r))
+        else:
+            out[i - p] = 0.0
+    keep = size - 1
+    while keep >= 0 and tt[keep] > tt[size - 1] - memory_s:
+        keep -= 1
+    keep = max(keep, 0)
+    return tt[keep:].copy(), rr[keep:].copy()
+
+
+@njit(**_JIT)
+def _clip01(x):
+    return min(max(x, 0.0), 1.0)
+
+
+@njit(**_JIT)
+def _available(par, j, soc, load, backlog):
+    """Whether the site of lane j can deliver its full contracted MW at one sample
+    (:meth:`dcffr.replay.delivery.DeliveryTally` availability, docs/replay.md)."""
+    floor, taper, soc_max = par[j, PAR_SOC_FLOOR], par[j, PAR_SOC_TAPER], par[j, PAR_SOC_MAX]
+    eps = 1e-9
+    ok = True
+    if par[j, PAR_MW_LOW] > 0.0:
+        hi = par[j, PAR_UPS_MAX] * _clip01((soc - floor) / taper)
+        if par[j, PAR_EXPORT] == 0.0:
+            hi = min(hi, max(load, 0.0))
+        ok = (hi + par[j, PAR_CURTAILABLE] >= par[j, PAR_MW_LOW] - eps) and (
+            (soc - floor) * par[j, PAR_ENERGY] * par[j, PAR_ETA_DIS] >= par[j, PAR_E_LOW] - eps)
+    if ok and par[j, PAR_MW_HIGH] > 0.0:
+        lo = -par[j, PAR_UPS_CH_MAX] * _clip01((soc_max - soc) / taper)
+        resume = par[j, PAR_RESUME_MW] * _clip01(backlog / par[j, PAR_BACKLOG_TAPER])
+        ok = (-lo + resume >= par[j, PAR_MW_HIGH] - eps) and (
+            (soc_max - soc) * par[j, PAR_ENERGY] / par[j, PAR_ETA_CH] >= par[j, PAR_E_HIGH] - eps)
+    return ok
+
+
+@njit(**_JIT)
+def _reduceat_sum(a, lo, hi):
+    """``np.add.reduceat`` of one segment ``a[lo:hi]``: its first element plus the pairwise
+    sum of the rest."""
+    if hi - lo > 1:
+        return a[lo] + pairwise_sum(a, lo + 1, hi - lo - 1)
+    return a[lo]
+
+
+@njit(**_JIT)
+def _close_run(state, j, start, duration, worst, runs, n_runs, room):
+    state[j, ST_FAILURES] += 1.0
+    if n_runs[j] < room[j]:
+        runs[j, n_runs[j], RUN_START] = start
+        runs[j, n_runs[j], RUN_DURATION] = duration
+        runs[j, n_runs[j], RUN_WORST] = worst
+        n_runs[j] += 1
+
+
+@njit(**_JIT)
+def score_lanes(lane_lo, lane_hi, t, hold, frac, rows, par, svc_row, svc_mw, p_dc, soc, load,
+                backlog, price, state, room, runs, n_runs, worst_at, per_mw):
+    """Score lanes ``lane_lo..lane_hi-1`` of the tally on one chunk (t, hold [s], (n,)).
+
+    frac (products, n): :func:`requirement_chunk` of each product; lane j reads record row
+    ``rows[j]`` of p_dc, soc, load, backlog (record lanes, n) [MW, 1, MW, MWh], its services
+    ``svc_row[j, :]`` (product rows of ``frac``, -1 past the last) of ``svc_mw[j, :]``
+    contracted MW, its parameters ``par[j]`` (PAR_*); ``state`` (lanes, N_STATE) is carried.
+    Out: the failure runs closed in this chunk are counted in ``state``, the first
+    ``room[j]`` of them written to ``runs[j]`` (their number to ``n_runs[j]``); ``worst_at[j]``
+    the sample of a new worst ratio (else -1); ``per_mw[j, k]``: ∫ price[k] dt over the
+    available samples / 3600 [currency per MW] (price (keys, n))."""
+    n = t.size
+    w_scored = np.empty(n)
+    w_ok = np.empty(n)
+    e_required = np.empty(n)
+    e_delivered = np.empty(n)
+    w_inst = np.empty(n)
+    ratio_inst = np.empty(n)
+    time_inst = np.empty(n)
+    bad_inst = np.empty(n, dtype=np.bool_)
+    sample = np.empty(n, dtype=np.int64)
+    kept = np.empty(n)
+    avail = np.empty(n, dtype=np.bool_)
+    for j in range(lane_lo, lane_hi):
+        b = rows[j]
+        power, interval = par[j, PAR_POWER], par[j, PAR_INTERVAL]
+        limit = 1.0 - par[j, PAR_TOLERANCE]
+        floor_mw = par[j, PAR_FLOOR_MW]
+        # the monitoring instants: every sample, or the sample held at each instant
+        if interval == 0.0:
+            m = n
+            for i in range(n):
+                sample[i] = i
+                w_inst[i] = hold[i]
+        else:
+            start = t[0] if state[j, ST_NEXT] != state[j, ST_NEXT] else state[j, ST_NEXT]
+            end = t[n - 1] + hold[n - 1]
+            count = max(int(math.floor((end - start) / interval - 1e-9)) + 1, 0)
+            m = 0
+            k = 0
+            last = start
+            for c in range(count):
+                x = start + interval * c
+                if not (x < end if hold[n - 1] > 0 else x <= t[n - 1]):
+                    break
+                q = x + EPS_S
+                while k + 1 < n and t[k + 1] <= q:
+                    k += 1
+                sample[m] = k
+                w_inst[m] = interval if hold[k] > 0.0 else 0.0
+                m += 1
+                last = x
+            state[j, ST_NEXT] = last + interval if m else start
+        ns = 0
+        no = 0
+        best = np.inf
+        best_k = -1
+        for c in range(m):
+            k = sample[c]
+            r = 0.0
+            for s in range(svc_row.shape[1]):
+                if svc_row[j, s] < 0:
+                    break
+                r = r + svc_mw[j, s] * frac[svc_row[j, s], k]
+            w = w_inst[c]
+            ar = abs(r)
+            scored = ar >= floor_mw and w > 0.0
+            bad = False
+            ratio = np.inf
+            if scored:
+                sgn = 1.0 if r > 0.0 else -1.0
+                sd = sgn * (power - p_dc[b, k])
+                ratio = sd / ar
+                w_scored[ns] = w
+                e_required[ns] = ar * w
+                e_delivered[ns] = sd * w
+                ns += 1
+                if ratio >= limit:
+                    w_ok[no] = w
+                    no += 1
+                else:
+                    bad = True
+                if ratio < best:
+                    best, best_k = ratio, k
+            ratio_inst[c] = ratio
+            bad_inst[c] = bad
+            time_inst[c] = t[k]
+        state[j, ST_REQUIRED_S] += 0.0 + pairwise_sum(w_scored, 0, ns)
+        state[j, ST_OK_S] += 0.0 + pairwise_sum(w_ok, 0, no)
+        state[j, ST_REQUIRED_MWH] += (0.0 + pairwise_sum(e_required, 0, ns)) / 3600.0
+        state[j, ST_DELIVERED_MWH] += (0.0 + pairwise_sum(e_delivered, 0, ns)) / 3600.0
+        worst_at[j] = -1
+        if best_k >= 0 and best < state[j, ST_WORST]:
+            state[j, ST_WORST], state[j, ST_WORST_T] = best, t[best_k]
+            worst_at[j] = best_k
+        # failure runs: consecutive bad instants; a run open at the chunk's end is carried
+        n_runs[j] = 0
+        c = 0
+        while c < m:
+            if not bad_inst[c]:
+                c += 1
+                continue
+            e = c
+            worst = np.inf
+            while e < m and bad_inst[e]:
+                worst = min(worst, ratio_inst[e])
+                e += 1
+            start_s, duration = time_inst[c], _reduceat_sum(w_inst, c, e)
+            if state[j, ST_OPEN] == 1.0:
+                state[j, ST_OPEN] = 0.0
+                if c == 0:                  # the run of the last chunk goes on
+                    start_s = state[j, ST_OPEN_START]
+                    duration += state[j, ST_OPEN_DURATION]
+                    worst = min(worst, state[j, ST_OPEN_WORST])
+                else:
+                    _close_run(state, j, state[j, ST_OPEN_START], state[j, ST_OPEN_DURATION],
+                               state[j, ST_OPEN_WORST], runs, n_runs, room)
+            if e == m:
+                state[j, ST_OPEN] = 1.0
+                state[j, ST_OPEN_START] = start_s
+                state[j, ST_OPEN_DURATION] = duration
+                state[j, ST_OPEN_WORST] = worst
+            else:
+                _close_run(state, j, start_s, duration, worst, runs, n_runs, room)
+            c = e
+        if m > 0 and state[j, ST_OPEN] == 1.0 and not bad_inst[m - 1]:
+            # an open run the chunk's instants did not continue (a chunk without instants
+            # leaves it open)
+            state[j, ST_OPEN] = 0.0
+            _close_run(state, j, state[j, ST_OPEN_START], state[j, ST_OPEN_DURATION],
+                       state[j, ST_OPEN_WORST], runs, n_runs, room)
+        # availability and its revenue
+        na = 0
+        for i in range(n):
+            ok = _available(par, j, soc[b, i], load[b, i], backlog[b, i])
+            avail[i] = ok
+            if ok:
+                kept[na] = hold[i]
+                na += 1
+        state[j, ST_AVAILABLE_S] += 0.0 + pairwise_sum(kept, 0, na)
+        for key in range(price.shape[0]):
+            na = 0
+            for i in range(n):
+                if avail[i]:
+                    kept[na] = price[key, i] * hold[i]
+                    na += 1
+            per_mw[j, key] = (0.0 + pairwise_sum(kept, 0, na)) / 3600.0
