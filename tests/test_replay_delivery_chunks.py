@@ -134,3 +134,27 @@ def test_failure_runs_do_not_depend_on_the_chunking():
             assert got["start_s"] == want["start_s"]
             assert got["worst_ratio"] == pytest.approx(want["worst_ratio"], rel=1e-12)
             assert got["duration_s"] == pytest.approx(want["duration_s"], rel=1e-12)
+
+
+def test_compiled_curve_equals_the_library_at_its_edges():
+    """kernels.delivery.curve_fraction is fraction_from_curve bit for bit for every product of
+    the library, on random deviations and around each breakpoint (to a few ulps and nHz)."""
+    from dcffr.kernels import delivery as K
+    from dcffr.products import curve_array, fraction_from_curve, list_products, load_product
+
+    rng = np.random.default_rng(8)
+    for pid in list_products():
+        c = curve_array(load_product(pid))
+        edges = np.array([c[2], c[3], c[5], c[6]])
+        near = []
+        for e in np.concatenate([edges, -edges]):
+            for d in (np.inf, -np.inf):
+                x = e
+                for _ in range(3):
+                    x = np.nextafter(x, d)
+                    near.append(x)
+            near.extend(e + k * 1e-9 for k in range(-3, 4))
+        df = np.concatenate([rng.uniform(-1.0, 1.0, 400), near])
+        want = fraction_from_curve(c, df)
+        got = np.array([K.curve_fraction(x, *c, *K.curve_constants(c)) for x in df])
+        assert np.array_equal(got, want), pid

@@ -38,6 +38,57 @@ WORST_WINDOW_SAMPLES = (60, 240)
 POOL_LANE_SAMPLES = 1 << 16
 
 
+def _first_true(test) -> float:
+    """The smallest float64 x with ``test(x)`` for a test that is monotone (False below some x,
+    True from it on; inf if never), by bisection over the ordered float64 values."""
+    def key(x):                         # float64 -> int, in the order of the floats
+        i = int(np.float64(x).view(np.int64))
+        return i if i >= 0 else -(i & 0x7FFFFFFFFFFFFFFF)
+
+    def value(k):
+        return float(np.int64(k if k >= 0 else (-k) | -0x8000000000000000).view(np.float64))
+
+    lo, hi = key(-math.inf), key(math.inf)
+    if test(value(lo)):
+        return -math.inf
+    if not test(value(hi)):
+        return math.inf
+    while hi - lo > 1:                  # test(lo) False, test(hi) True
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if test(value(mid)) else (mid, hi)
+    return value(hi)
+
+
+def availability_bands(p: np.ndarray) -> tuple[float, float, float, float]:
+    """SOC bands of a lane's availability test (kernels.delivery._available; ``p``: its PAR_*
+    row): (fast_lo, fast_hi, ok_lo, ok_hi). For an SOC in [fast_lo, fast_hi] both SOC tapers
+    are 1 and the test depends on the SOC alone (with export allowed or no low-frequency
+    service; a charge limit alone covering the high-frequency MW): available iff the SOC is in
+    [ok_lo, ok_hi]. Each end is the exact float64 where the kernel's own comparison (monotone
+    in the SOC) changes; (inf, -inf, ...) where no band applies."""
+    eps = 1e-9
+    none = (math.inf, -math.inf, math.inf, -math.inf)
+    floor, taper, soc_max = p[K.PAR_SOC_FLOOR], p[K.PAR_SOC_TAPER], p[K.PAR_SOC_MAX]
+    fast_lo, fast_hi, ok_lo, ok_hi = -math.inf, math.inf, -math.inf, math.inf
+    if p[K.PAR_MW_LOW] > 0.0:
+        if p[K.PAR_EXPORT] == 0.0:      # the UPS limit depends on the load
+            return none
+        fast_lo = _first_true(lambda x: x - floor >= taper)
+        if not p[K.PAR_UPS_MAX] * 1.0 + p[K.PAR_CURTAILABLE] >= p[K.PAR_MW_LOW] - eps:
+            ok_lo = math.inf
+        else:
+            ok_lo = _first_true(lambda x: (x - floor) * p[K.PAR_ENERGY] * p[K.PAR_ETA_DIS]
+                                >= p[K.PAR_E_LOW] - eps)
+    if p[K.PAR_MW_HIGH] > 0.0:
+        if not -(-p[K.PAR_UPS_CH_MAX] * 1.0) >= p[K.PAR_MW_HIGH] - eps:
+            return none                 # needs the catch-up: depends on the backlog
+        fast_hi = float(np.nextafter(_first_true(lambda x: not soc_max - x >= taper), -math.inf))
+        ok_hi = float(np.nextafter(_first_true(
+            lambda x: not (soc_max - x) * p[K.PAR_ENERGY] / p[K.PAR_ETA_CH]
+            >= p[K.PAR_E_HIGH] - eps), -math.inf))
+    return fast_lo, fast_hi, ok_lo, ok_hi
+
+
 class RequirementStream:
     """Required fraction of one product (signed, of the contracted MW, timing included) for a
     recording fed chunk by chunk: ``add(t_s, f_hz)`` returns the chunk's values and counts the
@@ -135,6 +186,7 @@ class DeliveryTally:
             p[K.PAR_CURTAILABLE] = d.it_curtailable_mw()
             p[K.PAR_ENERGY], p[K.PAR_ETA_DIS], p[K.PAR_ETA_CH] = (
                 u.energy_mwh, u.eta_discharge, u.eta_charge)
+            p[[K.PAR_FAST_LO, K.PAR_FAST_HI, K.PAR_OK_LO, K.PAR_OK_HI]] = availability_bands(p)
             for k, s in enumerate(services):
                 self.svc_row[j, k] = product_row[s.spec.id]
                 self.svc_mw[j, k] = s.contracted_mw
@@ -165,7 +217,9 @@ class DeliveryTally:
         n_runs = np.zeros(lanes, dtype=np.int64)
         worst_at = np.full(lanes, -1, dtype=np.int64)
         per_mw = np.zeros((lanes, len(keys)))
-        args = (t, hold, frac, self.rows, self.par, self.svc_row, self.svc_mw, p_dc, soc, load,
+        active = np.empty(n, dtype=np.int64)
+        n_active = K.active_samples(frac, active)
+        args = (t, hold, frac, active, n_active, self.rows, self.par, self.svc_row, self.svc_mw, p_dc, soc, load,
                 backlog, price, self.state, room, runs, n_runs, worst_at, per_mw)
         if lanes > 1 and lanes * n >= POOL_LANE_SAMPLES:
             half = lanes // 2
