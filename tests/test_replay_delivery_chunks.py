@@ -158,3 +158,15 @@ def test_compiled_curve_equals_the_library_at_its_edges():
         want = fraction_from_curve(c, df)
         got = np.array([K.curve_fraction(x, *c, *K.curve_constants(c)) for x in df])
         assert np.array_equal(got, want), pid
+
+
+def test_lanes_scored_on_the_thread_pool_give_the_same_figures(monkeypatch):
+    """Lanes split over the replay's threads (every chunk here) change no figure."""
+    import dcffr.replay.delivery as delivery
+
+    record = _record(1.0, 1500, seed=6)
+    edges = _edges(1500, "random", seed=7)
+    ref = _run(ReferenceTally, record, edges, "all", 1.0)
+    monkeypatch.setattr(delivery, "POOL_LANE_SAMPLES", 1)
+    new = _run(DeliveryTally, record, edges, "all", 1.0)
+    _same(new, ref, float(record[3].sum()), len(record[0]))

@@ -263,7 +263,8 @@ def requirement_chunk(t, f, f_nominal_hz, curve, step, points_s, points_fraction
             acc = acc + rr[i - 1] * (tt[i] - tt[i - 1])
             integral[i] = acc
     # y(t) = sum over the segments of the step response: slope × (∫ r over [t - b, t - a]),
-    # or jump × r(t - a); each term added in the order of timing_envelope
+    # or jump × r(t - a); each term added in the order of timing_envelope. Only where r != 0:
+    # elsewhere the result is 0 whatever y is
     y = np.zeros(n)
     for j in range(points_s.size - 1):
         a, b = points_s[j], points_s[j + 1]
@@ -275,6 +276,8 @@ def requirement_chunk(t, f, f_nominal_hz, curve, step, points_s, points_fraction
         if b > a:
             slope = (fb - fa) / (b - a)
             for i in range(p, size):
+                if rr[i] == 0.0:
+                    continue
                 qa = (tt[i] - a) + EPS_S
                 while ka + 1 < size and tt[ka + 1] <= qa:
                     ka += 1
@@ -287,6 +290,8 @@ def requirement_chunk(t, f, f_nominal_hz, curve, step, points_s, points_fraction
         else:
             jump = fb - fa
             for i in range(p, size):
+                if rr[i] == 0.0:
+                    continue
                 qa = (tt[i] - a) + EPS_S
                 while ka + 1 < size and tt[ka + 1] <= qa:
                     ka += 1
@@ -395,6 +400,9 @@ def score_lanes(lane_lo, lane_hi, t, hold, frac, active, n_active, rows, par, sv
     kept = np.empty(n)
     avail = np.empty(n, dtype=np.bool_)
     n_svc = svc_row.shape[1]
+    whole_done = False
+    whole_hold = 0.0
+    whole_price = np.zeros(price.shape[0])
     for j in range(lane_lo, lane_hi):
         b = rows[j]
         p_dc_b, soc_b, load_b, backlog_b = p_dc[b], soc[b], load[b], backlog[b]
@@ -554,12 +562,17 @@ def score_lanes(lane_lo, lane_hi, t, hold, frac, active, n_active, rows, par, sv
         for i in range(n):
             x = soc_b[i]
             everywhere &= (x >= ok_lo) & (x <= ok_hi) & (backlog_b[i] >= 0.0)
-        if everywhere:
-            state[j, ST_AVAILABLE_S] += 0.0 + pairwise_sum(hold, 0, n)
+        if everywhere:                  # the sums over every sample: the same for all lanes
+            if not whole_done:
+                whole_done = True
+                whole_hold = 0.0 + pairwise_sum(hold, 0, n)
+                for key in range(price.shape[0]):
+                    for i in range(n):
+                        kept[i] = price[key, i] * hold[i]
+                    whole_price[key] = (0.0 + pairwise_sum(kept, 0, n)) / 3600.0
+            state[j, ST_AVAILABLE_S] += whole_hold
             for key in range(price.shape[0]):
-                for i in range(n):
-                    kept[i] = price[key, i] * hold[i]
-                per_mw[j, key] = (0.0 + pairwise_sum(kept, 0, n)) / 3600.0
+                per_mw[j, key] = whole_price[key]
             continue
         na = 0
         for i in range(n):
