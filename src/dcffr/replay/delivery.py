@@ -219,8 +219,8 @@ class DeliveryTally:
         per_mw = np.zeros((lanes, len(keys)))
         active = np.empty(n, dtype=np.int64)
         n_active = K.active_samples(frac, active)
-        args = (t, hold, frac, active, n_active, self.rows, self.par, self.svc_row, self.svc_mw, p_dc, soc, load,
-                backlog, price, self.state, room, runs, n_runs, worst_at, per_mw)
+        args = (t, hold, frac, active, n_active, self.rows, self.par, self.svc_row, self.svc_mw,
+                p_dc, soc, load, backlog, price, self.state, room, runs, n_runs, worst_at, per_mw)
         if lanes > 1 and lanes * n >= POOL_LANE_SAMPLES:
             half = lanes // 2
             for job in [pool().submit(K.score_lanes, lo, hi, *args)
