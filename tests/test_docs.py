@@ -157,3 +157,79 @@ def test_matplotlib_only_in_plotting_modules():
                 names.update(a.name for a in node.names)
         if path.name != "plotting.py":
             assert not any(n.startswith("matplotlib") for n in names), f"{path} imports matplotlib"
+
+
+# --- readable names (issue #10 section 1): kernel locals and module aliases -----------------
+#: the abbreviations the aggregate kernels used for their lane rows (now grid_params,
+#: governor_params, dc_params, step_times_s, step_sizes_mw); ``pb`` also named the
+#: aggregate path's PackedBatch (now ``packed``)
+OLD_KERNEL_NAMES = ("gr", "gv", "pb", "stt", "stm")
+#: allow-lists, each entry a file another branch of this session edits (so not renamed on
+#: branch ``names``): the integrator renames them after the merge and EMPTIES these lists;
+#: an entry that is no longer needed fails the tests below
+OLD_NAMES_ALLOWED = {
+    "kernels/battery.py": {"pb"},     # the rainflow rule's three points pa, pb, pc
+}
+SHORT_ALIASES_ALLOWED = {
+    "replay/run.py",                  # from ..kernels import replay_stats as K
+    "prescribed/engine.py",           # from ..kernels import prescribed as K
+}
+
+
+def _old_names(text: str, names=OLD_KERNEL_NAMES) -> set[str]:
+    """The old names that occur in ``text`` as whole words (code, comments or docstrings)."""
+    return {n for n in names if re.search(rf"\b{n}\b", text)}
+
+
+def _short_dcffr_aliases(text: str) -> list[str]:
+    """``import ... as X`` of a dcffr module or name (relative or ``dcffr.``) with an alias of
+    one or two characters, as 'line N: name as X'."""
+    found = []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.ImportFrom):
+            ours = node.level > 0 or (node.module or "").split(".")[0] == "dcffr"
+        elif isinstance(node, ast.Import):
+            ours = None                          # per alias below
+        else:
+            continue
+        for a in node.names:
+            own = ours if ours is not None else a.name.split(".")[0] == "dcffr"
+            if own and a.asname is not None and len(a.asname) <= 2:
+                found.append(f"line {node.lineno}: {a.name} as {a.asname}")
+    return found
+
+
+def test_kernel_locals_have_readable_names():
+    """No ``gr, gv, pb, stt, stm`` in the kernels, no ``pb`` in the aggregate path (issue #10
+    section 1: one of them meant two things); the check itself is checked."""
+    assert _old_names("x = pb[(po + P_P0) * L + b]  # gr") == {"pb", "gr"}
+    assert not _old_names("grid_row = grid[i0]; pb_row = GR_F0; stm_x = 1")
+    src = ROOT / "src" / "dcffr"
+    checked = [(p, OLD_KERNEL_NAMES) for p in sorted((src / "kernels").glob("*.py"))]
+    checked += [(p, ("pb",)) for p in sorted((src / "aggregate").glob("*.py"))]
+    assert len(checked) > 20
+    for path, names in checked:
+        rel = path.relative_to(src).as_posix()
+        found = _old_names(path.read_text(), names)
+        allowed = OLD_NAMES_ALLOWED.get(rel, set())
+        assert found <= allowed, f"{rel} uses {sorted(found - allowed)}: give it a readable name"
+        assert found >= allowed, f"{rel} no longer uses {sorted(allowed - found)}: remove it " \
+                                 "from OLD_NAMES_ALLOWED"
+
+
+def test_no_short_aliases_of_dcffr_modules():
+    """No ``from ..kernels import prescribed as K`` / ``... as kn``: a module keeps its name or
+    a name that says what it is (e.g. ``aggregate_kernel``); the check itself is checked."""
+    assert _short_dcffr_aliases("from ..kernels import prescribed as K") == \
+        ["line 1: prescribed as K"]
+    assert _short_dcffr_aliases("import dcffr.kernels.network as kn")
+    assert not _short_dcffr_aliases("import numpy as np\nimport pyarrow.parquet as pq\n"
+                                    "from ..kernels import network as network_kernel")
+    src = ROOT / "src" / "dcffr"
+    for path in sorted(src.rglob("*.py")):
+        rel = path.relative_to(src).as_posix()
+        found = _short_dcffr_aliases(path.read_text())
+        if rel in SHORT_ALIASES_ALLOWED:
+            assert found, f"{rel} has no short alias any more: remove it from SHORT_ALIASES_ALLOWED"
+        else:
+            assert not found, f"{rel}: {found}"

@@ -15,17 +15,18 @@ from ..scenario import Scenario
 from .pack import PackedBatch, pack
 
 
-def run_packed(pb: PackedBatch, record: bool):
+def run_packed(packed: PackedBatch, record: bool):
     """Run packed aggregate-grid inputs through the batch kernel.
 
     Returns (recording (n, n_rec, n_signals) or a dummy, metrics_grid, metrics_dc,
     status codes, failure times [s]).
     """
-    n = pb.grid.shape[0]
-    nd = pb.dc.shape[1]
-    n_rec = pb.n_steps // pb.record_every + 1
+    n = packed.grid.shape[0]
+    nd = packed.dc.shape[1]
+    n_rec = packed.n_steps // packed.record_every + 1
     n_sig = aggregate_kernel.N_GRID_SIG + nd * N_OUT
-    fused = fused_shape(pb.gov, pb.dc, pb.n_prof, pb.trip, pb.method)  # the common shape
+    # the common shape
+    fused = fused_shape(packed.gov, packed.dc, packed.n_prof, packed.trip, packed.method)
     one_lane = fused and n == 1
     if not record:
         rec = np.zeros((1, 1, 1))
@@ -37,10 +38,12 @@ def run_packed(pb: PackedBatch, record: bool):
     md = np.full((n, nd, len(DC_METRICS)), np.nan)
     status = np.zeros(n, dtype=np.int64)
     fail_t = np.full(n, np.nan)
-    inputs = aggregate_kernel.Inputs(pb.grid, pb.gov, pb.dc, pb.n_dc, pb.step_t, pb.step_mw,
-                                     pb.prof_t, pb.prof_mw, pb.n_prof, pb.trip)
-    run = aggregate_kernel.Run(float(pb.step_s), int(pb.n_steps), int(pb.method),
-                               int(pb.record_every), bool(record), rocof_lag_steps(pb.step_s))
+    inputs = aggregate_kernel.Inputs(packed.grid, packed.gov, packed.dc, packed.n_dc,
+                                     packed.step_t, packed.step_mw, packed.prof_t, packed.prof_mw,
+                                     packed.n_prof, packed.trip)
+    run = aggregate_kernel.Run(float(packed.step_s), int(packed.n_steps), int(packed.method),
+                               int(packed.record_every), bool(record),
+                               rocof_lag_steps(packed.step_s))
     outputs = aggregate_kernel.Outputs(rec, mg, md, status, fail_t)
     # (the fused kernels take the inputs without their last field, the trip rows: fused_shape
     # admits no trip)
@@ -51,7 +54,7 @@ def run_packed(pb: PackedBatch, record: bool):
     elif fused:
         simulate_batch_fused(inputs, run, outputs)
     else:
-        products = aggregate_kernel.products_token(pb.dc)   # service code only if needed
+        products = aggregate_kernel.products_token(packed.dc)   # service code only if needed
         if n == 1:                          # one scenario: one lane
             aggregate_kernel.simulate_block(0, aggregate_kernel.ONE_LANE, products, *inputs,
                                             *run, *outputs)
@@ -72,19 +75,19 @@ def signal_names(dc_names: tuple[str, ...], n_slots: int, single: bool) -> list[
     return names
 
 
-def simulate_packed(pb: PackedBatch, dc_names: tuple[tuple[str, ...], ...],
+def simulate_packed(packed: PackedBatch, dc_names: tuple[tuple[str, ...], ...],
                     record: bool) -> BatchResult:
     """Run a packed batch and name its outputs (signals only when ``record``)."""
-    n = pb.grid.shape[0]
-    rec, mg, md, status, fail_t = run_packed(pb, record)
+    n = packed.grid.shape[0]
+    rec, mg, md, status, fail_t = run_packed(packed, record)
     signals: dict[str, np.ndarray] = {}
     # (arange * step_s) * record_every, the product skipped when it is the identity (x * 1 = x)
-    time_s = np.arange(pb.n_steps // pb.record_every + 1, dtype=np.float64) * pb.step_s
-    if pb.record_every != 1:
-        time_s *= pb.record_every
+    time_s = np.arange(packed.n_steps // packed.record_every + 1, dtype=np.float64) * packed.step_s
+    if packed.record_every != 1:
+        time_s *= packed.record_every
     if record:
         single = all(len(names) <= 1 for names in dc_names)
-        names = signal_names(dc_names[0], pb.dc.shape[1], single)
+        names = signal_names(dc_names[0], packed.dc.shape[1], single)
         signals = {name: rec[:, :, j] for j, name in enumerate(names)}
     return BatchResult(time_s=time_s, signals=signals, metrics_grid=mg, metrics_dc=md,
                        dc_names=dc_names,

@@ -394,7 +394,7 @@ def read_ahead(batches: Iterator) -> Iterator:
 # ---------------------------------------------------------------------------------------
 
 def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
-    from ..kernels import frequency_scan as S  # numba: imported on use
+    from ..kernels import frequency_scan  # numba: imported on use
 
     t, v = buf.t[:buf.n], buf.v[:buf.n]
     extra = [] if buf.w is None else [buf.w[:buf.n]]     # the temperature, carried along
@@ -407,7 +407,7 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; "
                             f"{ACCEPTED}")
     # rule 2: out of order
-    backward, zeros, low, high = S.interval_summary(t)
+    backward, zeros, low, high = frequency_scan.interval_summary(t)
     if backward:
         median = _median_interval(t, positive_only=True)
         worst_dt = float(_key_value(int(low)))
@@ -430,7 +430,7 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         for x in extra:
             x[:] = x[order]
         del order
-        _, zeros, low, high = S.interval_summary(t)
+        _, zeros, low, high = frequency_scan.interval_summary(t)
     # rule 3: duplicate timestamps (the later rows of a run of equal times)
     duplicates, conflicting = int(zeros), 0
     if duplicates:
@@ -452,10 +452,10 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         raise ScenarioError(f"{what}: median sampling interval {median:g} s: must be within "
                             f"[{MIN_INTERVAL_S:g}, {MAX_INTERVAL_S:g}] s (resample the recording)")
     # rules 1 (frequency part) and 5: NaN and impossible values
-    nan_v, impossible = S.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, _NO_MASK)
+    nan_v, impossible = frequency_scan.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, _NO_MASK)
     if nan_v or impossible:
         keep = np.empty(t.size, dtype=bool)
-        S.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, keep)
+        frequency_scan.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, keep)
         t, v, *extra = _compact(t, v, keep, *extra)
         del keep
     if t.size < 2:
@@ -466,9 +466,9 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
         t -= shift
     # rule 6: gaps
     threshold = GAP_FACTOR * median * (1 + _REL_TOL)
-    gap_idx = np.empty(S.long_intervals(t, threshold, _NO_INDEX), dtype=np.int64)
+    gap_idx = np.empty(frequency_scan.long_intervals(t, threshold, _NO_INDEX), dtype=np.int64)
     if gap_idx.size:
-        S.long_intervals(t, threshold, gap_idx)
+        frequency_scan.long_intervals(t, threshold, gap_idx)
     gap_list = tuple(FrequencyGap(float(t[i]), float(t[i + 1] - t[i])) for i in gap_idx)
     if gaps == "fail" and gap_list:
         shown = ", ".join(f"{g.duration_s:g} s at {g.start_s:g} s" for g in gap_list[:5])
@@ -491,17 +491,17 @@ _NO_INDEX = np.zeros(0, dtype=np.int64)
 
 def _first_with_key(t: np.ndarray, key) -> int:
     """Index of the first float32 interval with this order key."""
-    from ..kernels import frequency_scan as S  # numba: imported on use
+    from ..kernels import frequency_scan  # numba: imported on use
 
-    return int(S.first_with_key(t, key))
+    return int(frequency_scan.first_with_key(t, key))
 
 
 def _zero_intervals(t: np.ndarray, count: int) -> np.ndarray:
     """Indices i + 1 of the ``count`` float32 intervals t[i+1] - t[i] that are 0 (int64)."""
-    from ..kernels import frequency_scan as S  # numba: imported on use
+    from ..kernels import frequency_scan  # numba: imported on use
 
     out = np.empty(count, dtype=np.int64)
-    S.zero_intervals(t, out)
+    frequency_scan.zero_intervals(t, out)
     return out
 
 
@@ -509,9 +509,9 @@ def _interval_scan(t: np.ndarray) -> tuple[int, int, float, np.ndarray]:
     """Over the single-precision intervals: how many are negative, the first smallest one
     (index, value [s]) and the indices of the samples whose interval to the previous one is
     0 (duplicates: int64)."""
-    from ..kernels import frequency_scan as S  # numba: imported on use
+    from ..kernels import frequency_scan  # numba: imported on use
 
-    backward, zeros, low, _ = S.interval_summary(t)
+    backward, zeros, low, _ = frequency_scan.interval_summary(t)
     return (int(backward), _first_with_key(t, low), float(_key_value(int(low))),
             _zero_intervals(t, int(zeros)))
 
@@ -529,21 +529,21 @@ def _median_interval(t: np.ndarray, positive_only: bool = False,
     A two-pass radix selection on the values' bit patterns (16 + 16 bits): memory is a few
     65536-bin histograms, not the 4 B/sample array of intervals. ``uniform_key``: the order
     key of every interval when all are equal (known from :func:`interval_summary`: no pass)."""
-    from ..kernels import frequency_scan as S  # numba: imported on use
+    from ..kernels import frequency_scan  # numba: imported on use
 
     if uniform_key is not None:
         return _rounded_median([_key_value(int(uniform_key))])
-    hist = np.zeros(S.KEY_BINS, dtype=np.int64)
-    S.key_histogram(t, positive_only, -1, hist)
+    hist = np.zeros(frequency_scan.KEY_BINS, dtype=np.int64)
+    frequency_scan.key_histogram(t, positive_only, -1, hist)
     n = int(hist.sum())
     if n == 0:
         return math.nan
     ranks = sorted({(n - 1) // 2, n // 2})
     cum = np.cumsum(hist)
     highs = [int(np.searchsorted(cum, r, side="right")) for r in ranks]
-    low = {h: np.zeros(S.KEY_BINS, dtype=np.int64) for h in set(highs)}
+    low = {h: np.zeros(frequency_scan.KEY_BINS, dtype=np.int64) for h in set(highs)}
     for h, hl in low.items():
-        S.key_histogram(t, positive_only, h, hl)
+        frequency_scan.key_histogram(t, positive_only, h, hl)
     values = []
     for r, h in zip(ranks, highs):
         below = int(cum[h - 1]) if h else 0
@@ -679,7 +679,7 @@ class _Buffer:
         """Append one batch: native time (float seconds, or int64 ns and a missing mask) is
         written as float64 seconds from ``origin`` straight into the buffer (one compiled
         pass). Returns (min, max) of the batch's finite times (NaN when none)."""
-        from ..kernels import frequency_scan as S
+        from ..kernels import frequency_scan
 
         end = self.n + v.size
         if end > self.t.size:
@@ -689,11 +689,11 @@ class _Buffer:
             if self.w is not None:
                 self.w = np.resize(self.w, capacity)
         if kind == "seconds":
-            bad, lo, hi = S.append_seconds(t_native, float(origin), self.t, self.n)
+            bad, lo, hi = frequency_scan.append_seconds(t_native, float(origin), self.t, self.n)
         else:
             ns, missing = t_native
-            bad, lo, hi = S.append_ns(ns, _NO_MASK if missing is None else missing,
-                                      int(origin), self.t, self.n)
+            bad, lo, hi = frequency_scan.append_ns(ns, _NO_MASK if missing is None else missing,
+                                                   int(origin), self.t, self.n)
         self.nonfinite_t += bad
         self.v[self.n:end] = v
         if self.w is not None:

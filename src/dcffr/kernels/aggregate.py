@@ -126,44 +126,47 @@ def _profile_mw(t, prof_t, prof_mw, i, n_prof):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def agc_rate(omega, p_agc, gr, L, b):
+def agc_rate(omega, p_agc, grid_params, L, b):
     """AGC, lane b: d p_agc/dt [pu/s], the integral of the area control error (frequency
     bias), with its non-windup limits; 0 without AGC."""
-    d_agc = -lane(gr, GR_AGC_KI, L, b) * lane(gr, GR_AGC_BETA, L, b) * omega
-    d_agc = d_agc if lane(gr, GR_AGC_ON, L, b) > 0.0 else 0.0
-    return nonwindup_rate(d_agc, p_agc, lane(gr, GR_AGC_MIN, L, b), lane(gr, GR_AGC_MAX, L, b))
+    d_agc = -lane(grid_params, GR_AGC_KI, L, b) * lane(grid_params, GR_AGC_BETA, L, b) * omega
+    d_agc = d_agc if lane(grid_params, GR_AGC_ON, L, b) > 0.0 else 0.0
+    return nonwindup_rate(d_agc, p_agc, lane(grid_params, GR_AGC_MIN, L, b),
+                          lane(grid_params, GR_AGC_MAX, L, b))
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def governor_rates(omega, p_agc, v_state, z, gr, gv, o, L, b):
-    """Governor group of rows from ``o`` of ``gv``, lane b: (d valve/dt, d lead-lag/dt [pu/s],
-    its mechanical power change share * (p_m - p_ref) [pu]) at frequency deviation omega and
-    AGC output p_agc [pu]. A group with T1 = 0 has no valve state (valve = clipped input)."""
-    pref = lane(gv, o + GV_PREF, L, b)
-    agc_group = p_agc * lane(gr, GR_INV_SUM_SHARE, L, b)
-    u = pref + agc_group - lane(gv, o + GV_KM_OVER_R, L, b) * omega
-    v_max = lane(gv, o + GV_VMAX, L, b)
-    v_min = lane(gv, o + GV_VMIN, L, b)
-    dv = nonwindup_lag(v_state, u, lane(gv, o + GV_INV_T1, L, b), v_min, v_max)
-    has_lag = lane(gv, o + GV_T1, L, b) > 0.0
+def governor_rates(omega, p_agc, v_state, z, grid_params, governor_params, o, L, b):
+    """Governor group of rows from ``o`` of ``governor_params``, lane b: (d valve/dt,
+    d lead-lag/dt [pu/s], its mechanical power change share * (p_m - p_ref) [pu]) at frequency
+    deviation omega and AGC output p_agc [pu]. A group with T1 = 0 has no valve state (valve =
+    clipped input)."""
+    pref = lane(governor_params, o + GV_PREF, L, b)
+    agc_group = p_agc * lane(grid_params, GR_INV_SUM_SHARE, L, b)
+    u = pref + agc_group - lane(governor_params, o + GV_KM_OVER_R, L, b) * omega
+    v_max = lane(governor_params, o + GV_VMAX, L, b)
+    v_min = lane(governor_params, o + GV_VMIN, L, b)
+    dv = nonwindup_lag(v_state, u, lane(governor_params, o + GV_INV_T1, L, b), v_min, v_max)
+    has_lag = lane(governor_params, o + GV_T1, L, b) > 0.0
     v = v_state if has_lag else clip(u, v_min, v_max)
-    dz = (v - z) * lane(gv, o + GV_INV_T3, L, b)
-    pm = z + lane(gv, o + GV_T2_OVER_T3, L, b) * (v - z) - lane(gv, o + GV_DT, L, b) * omega
-    return (dv if has_lag else 0.0), dz, lane(gv, o + GV_SHARE, L, b) * (pm - pref)
+    dz = (v - z) * lane(governor_params, o + GV_INV_T3, L, b)
+    pm = (z + lane(governor_params, o + GV_T2_OVER_T3, L, b) * (v - z)
+          - lane(governor_params, o + GV_DT, L, b) * omega)
+    return (dv if has_lag else 0.0), dz, lane(governor_params, o + GV_SHARE, L, b) * (pm - pref)
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def swing_rate(omega, p_mech, p_dist_mw, p_dc_change_mw, gr, L, b):
+def swing_rate(omega, p_mech, p_dist_mw, p_dc_change_mw, grid_params, L, b):
     """Swing equation, lane b: d omega/dt [pu/s] from the mechanical power change [pu], the
     disturbance and the data centers' change of draw [MW]."""
-    return (p_mech - (p_dist_mw + p_dc_change_mw) * lane(gr, GR_INV_BASE, L, b)
-            - lane(gr, GR_D, L, b) * omega) * lane(gr, GR_INV_2H, L, b)
+    return (p_mech - (p_dist_mw + p_dc_change_mw) * lane(grid_params, GR_INV_BASE, L, b)
+            - lane(grid_params, GR_D, L, b) * omega) * lane(grid_params, GR_INV_2H, L, b)
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, prof_t, prof_mw,
-         n_prof, any_prof, dx, dxo, out, sig, acc, lanes, with_products, tr, meas_on, mst,
-         mdf):
+def _rhs(t, t_step, x, grid_params, governor_params, n_gov, dc_params, n_dcs, held,
+         step_times_s, step_sizes_mw, n_stp, scen, prof_t, prof_mw, n_prof, any_prof, dx, dxo,
+         out, sig, acc, lanes, with_products, tr, meas_on, mst, mdf):
     """State derivatives of all lanes of a block, into the rows from ``dxo`` of ``dx``; fills
     ``out`` and the grid signals ``sig``.
 
@@ -178,17 +181,17 @@ def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, pr
     L = lanes
     for b in range(L):
         omega = x[b]
-        dx[(dxo + 1) * L + b] = agc_rate(omega, x[L + b], gr, L, b)
+        dx[(dxo + 1) * L + b] = agc_rate(omega, x[L + b], grid_params, L, b)
         acc[b] = 0.0
         acc[L + b] = 0.0
         acc[2 * L + b] = 0.0
-        acc[3 * L + b] = omega * gr[GR_F0 * L + b]
+        acc[3 * L + b] = omega * grid_params[GR_F0 * L + b]
     for g in range(n_gov):
         o = _row(g * N_GOV)
         iv = _row(2 + 2 * g)
         for b in range(L):
             dv, dz, p_mech = governor_rates(x[b], x[L + b], x[iv * L + b], x[(iv + 1) * L + b],
-                                            gr, gv, o, L, b)
+                                            grid_params, governor_params, o, L, b)
             dx[(dxo + iv) * L + b] = dv
             dx[(dxo + iv + 1) * L + b] = dz
             acc[b] += p_mech
@@ -198,17 +201,19 @@ def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, pr
         xo = _row(2 + 2 * n_gov + d * N_STATES)
         if meas_on:
             for b in range(L):
-                mdf[d * L + b] = meas_value(mst, d * L + b, pb, po + P_MEAS0, L, b, acc[3 * L + b])
-        dc_rhs_lanes(x, xo, pb, po, mdf if meas_on else acc, _row(d * L) if meas_on else 3 * L,
-                     held, _row(d * L), dx, dxo + xo, out, oo, L, with_products)
+                mdf[d * L + b] = meas_value(mst, d * L + b, dc_params, po + P_MEAS0, L, b,
+                                            acc[3 * L + b])
+        dc_rhs_lanes(x, xo, dc_params, po, mdf if meas_on else acc,
+                     _row(d * L) if meas_on else 3 * L, held, _row(d * L), dx, dxo + xo, out, oo,
+                     L, with_products)
         for b in range(L):
             c = lane_connected_fraction(tr, _row(d * N_TRIP), L, b, t, t_step)
-            acc[L + b] += scale_to_connected(out, oo, L, b, c) - pb[(po + P_P0) * L + b]
+            acc[L + b] += scale_to_connected(out, oo, L, b, c) - dc_params[(po + P_P0) * L + b]
     for j in range(n_stp):
         r = _row(j)
         for b in range(L):
-            size = stm[r * L + b]
-            acc[2 * L + b] += size if t_step >= stt[r * L + b] - 1e-9 else 0.0
+            size = step_sizes_mw[r * L + b]
+            acc[2 * L + b] += size if t_step >= step_times_s[r * L + b] - 1e-9 else 0.0
     if any_prof:
         for b in range(L):
             if n_prof[scen[b]] > 0:
@@ -217,31 +222,33 @@ def _rhs(t, t_step, x, gr, gv, n_gov, pb, n_dcs, held, stt, stm, n_stp, scen, pr
         omega = x[b]
         p_mech = acc[b]
         p_dist = acc[2 * L + b]
-        dx[dxo * L + b] = swing_rate(omega, p_mech, p_dist, acc[L + b], gr, L, b)
-        base = gr[GR_BASE * L + b]
-        sig[b] = gr[GR_F0 * L + b] * (1.0 + omega)
+        dx[dxo * L + b] = swing_rate(omega, p_mech, p_dist, acc[L + b], grid_params, L, b)
+        base = grid_params[GR_BASE * L + b]
+        sig[b] = grid_params[GR_F0 * L + b] * (1.0 + omega)
         sig[L + b] = p_mech * base
         sig[2 * L + b] = p_dist
         sig[3 * L + b] = x[L + b] * base
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _clamp(x, gr, gv, n_gov, pb, n_dcs, lanes):
+def _clamp(x, grid_params, governor_params, n_gov, dc_params, n_dcs, lanes):
     """Limits after a step (AGC, governor valves, data centers) and the subnormal flush;
     ``lanes`` is the lane-count token of :func:`simulate_block` (this function is compiled for
     its constant width: LLVM does not inline it, and a run-time width stops vectorisation)."""
     L = len(lanes)
     for b in range(L):
-        x[L + b] = clip(x[L + b], gr[GR_AGC_MIN * L + b], gr[GR_AGC_MAX * L + b])
+        x[L + b] = clip(x[L + b], grid_params[GR_AGC_MIN * L + b],
+                        grid_params[GR_AGC_MAX * L + b])
     for g in range(n_gov):
         o = _row(g * N_GOV)
         iv = _row(2 + 2 * g)
         for b in range(L):
             v = x[iv * L + b]
-            v_lim = clip(v, gv[(o + GV_VMIN) * L + b], gv[(o + GV_VMAX) * L + b])
-            x[iv * L + b] = v_lim if gv[(o + GV_T1) * L + b] > 0.0 else v
+            v_lim = clip(v, governor_params[(o + GV_VMIN) * L + b],
+                         governor_params[(o + GV_VMAX) * L + b])
+            x[iv * L + b] = v_lim if governor_params[(o + GV_T1) * L + b] > 0.0 else v
     for d in range(n_dcs):
-        dc_clamp(x, _row(2 + 2 * n_gov + d * N_STATES), pb, _row(d * N_PARAMS), L)
+        dc_clamp(x, _row(2 + 2 * n_gov + d * N_STATES), dc_params, _row(d * N_PARAMS), L)
     for b in range(L):
         x[b] = flush_tiny(x[b])
 
@@ -270,31 +277,32 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
     scen = np.empty(L, dtype=np.int64)
     for b in range(L):
         scen[b] = i0 + min(b, nl - 1)
-    # the block's inputs, transposed to lanes
-    gr = np.empty(N_GRID * L)
-    gv = np.empty(n_gov * N_GOV * L)
-    pb = np.empty(nd * N_PARAMS * L)
-    stt = np.empty(n_stp * L)
-    stm = np.empty(n_stp * L)
+    # the block's inputs, transposed to lanes: parameter rows GR_*, GV_*, datacenter.P_*;
+    # step-event times [s] and sizes [MW]; trip rows
+    grid_params = np.empty(N_GRID * L)
+    governor_params = np.empty(n_gov * N_GOV * L)
+    dc_params = np.empty(nd * N_PARAMS * L)
+    step_times_s = np.empty(n_stp * L)
+    step_sizes_mw = np.empty(n_stp * L)
     tr = np.empty(nd * N_TRIP * L)
     any_prof = False
     max_delay = 0
     for b in range(L):
         i = scen[b]
         for j in range(N_GRID):
-            gr[j * L + b] = grid[i, j]
+            grid_params[j * L + b] = grid[i, j]
         for g in range(n_gov):
             for j in range(N_GOV):
-                gv[(g * N_GOV + j) * L + b] = gov[i, g, j]
+                governor_params[(g * N_GOV + j) * L + b] = gov[i, g, j]
         for d in range(nd):
             for j in range(N_PARAMS):
-                pb[(d * N_PARAMS + j) * L + b] = dcp[i, d, j]
+                dc_params[(d * N_PARAMS + j) * L + b] = dcp[i, d, j]
             for j in range(N_TRIP):
                 tr[(d * N_TRIP + j) * L + b] = trip[i, d, j]
             max_delay = max(max_delay, int(dcp[i, d, P_DELAY_STEPS]))
         for j in range(n_stp):
-            stt[j * L + b] = step_t[i, j]
-            stm[j * L + b] = step_mw[i, j]
+            step_times_s[j * L + b] = step_t[i, j]
+            step_sizes_mw[j * L + b] = step_mw[i, j]
         any_prof = any_prof or n_prof[i] > 0
     x = np.zeros(ns * L)
     xs = np.zeros(ns * L)
@@ -313,7 +321,7 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
     total = np.zeros(L)
     held = np.zeros(nd * L)
     ring = np.zeros((nd * L, max_delay + 1))
-    meas_on, meas_cols = meas_width(pb, nd, N_PARAMS, P_MEAS0, L)
+    meas_on, meas_cols = meas_width(dc_params, nd, N_PARAMS, P_MEAS0, L)
     mst = np.zeros((nd * L if meas_on else 0, N_MEAS_STATES))
     mring = np.zeros((nd * L if meas_on else 0, 2, meas_cols))
     mdf = np.zeros(nd * L)
@@ -326,13 +334,13 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
     # state vector) stay 0: the state loops stop before them
     ns_run = ns - (N_STATES - S_SLOT0) if (nd > 0 and not with_products) else ns
     for b in range(L):
-        for g in range(int(gr[GR_N_GOV * L + b])):
-            x[(2 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
-            x[(3 + 2 * g) * L + b] = gv[(g * N_GOV + GV_PREF) * L + b]
+        for g in range(int(grid_params[GR_N_GOV * L + b])):
+            x[(2 + 2 * g) * L + b] = governor_params[(g * N_GOV + GV_PREF) * L + b]
+            x[(3 + 2 * g) * L + b] = governor_params[(g * N_GOV + GV_PREF) * L + b]
         for d in range(nd):
-            dc_initial_state(x, off + d * N_STATES, pb, d * N_PARAMS, L, b)
-            dc_metrics_reset(dm, d * D_SIZE * L + b, L, gr[GR_T_EVENT * L + b])
-        grid_metrics_reset(gm, b, L, gr[GR_T_EVENT * L + b])
+            dc_initial_state(x, off + d * N_STATES, dc_params, d * N_PARAMS, L, b)
+            dc_metrics_reset(dm, d * D_SIZE * L + b, L, grid_params[GR_T_EVENT * L + b])
+        grid_metrics_reset(gm, b, L, grid_params[GR_T_EVENT * L + b])
     h = step_s
     n_eval = 3 if method == 0 else TRAPEZOID_MAX_ITER
     for k in range(n_steps + 1):
@@ -340,19 +348,19 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
         if meas_on:                              # the sites' meters sample the step start
             for b in range(L):
                 for d in range(nd):
-                    meas_sample(mst, mring, d * L + b, pb, d * N_PARAMS + P_MEAS0, L, b, k,
-                                x[b] * gr[GR_F0 * L + b], h, False)
+                    meas_sample(mst, mring, d * L + b, dc_params, d * N_PARAMS + P_MEAS0, L, b, k,
+                                x[b] * grid_params[GR_F0 * L + b], h, False)
         if max_delay > 0:                        # delayed controller inputs, held over the step
             for b in range(L):
                 for d in range(n_dc[scen[b]]):
-                    dd = int(pb[(d * N_PARAMS + P_DELAY_STEPS) * L + b])
+                    dd = int(dc_params[(d * N_PARAMS + P_DELAY_STEPS) * L + b])
                     if dd > 0:
                         r = d * L + b
-                        raw = x[b] * gr[GR_F0 * L + b]
-                        raw = meas_value(mst, r, pb, d * N_PARAMS + P_MEAS0, L, b, raw) \
+                        raw = x[b] * grid_params[GR_F0 * L + b]
+                        raw = meas_value(mst, r, dc_params, d * N_PARAMS + P_MEAS0, L, b, raw) \
                             if meas_on else raw
                         ring[r, k % (dd + 1)] = measured_hz(
-                            x, off + d * N_STATES, pb, d * N_PARAMS, raw, L, b)
+                            x, off + d * N_STATES, dc_params, d * N_PARAMS, raw, L, b)
                         held[r] = ring[r, (k + 1) % (dd + 1)] if k >= dd else 0.0
         # all stage evaluations share one call site (each call site inlines the whole
         # model, and compilation time grows with it): it = -1 is the step start
@@ -370,9 +378,9 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
                 t_s = t + h
             # its derivatives go to stage block it + 1 (trapezoidal: block 1 for every iterate)
             stage = it + 1 if method == 0 else min(it + 1, 1)
-            _rhs(t_s, t, x_eval, gr, gv, n_gov, pb, nd, held, stt, stm, n_stp, scen, prof_t,
-                 prof_mw, n_prof, any_prof, kst, _row(stage * ns), out_tmp, sig_tmp, acc, L,
-                 with_products, tr, meas_on, mst, mdf)
+            _rhs(t_s, t, x_eval, grid_params, governor_params, n_gov, dc_params, nd, held,
+                 step_times_s, step_sizes_mw, n_stp, scen, prof_t, prof_mw, n_prof, any_prof, kst,
+                 _row(stage * ns), out_tmp, sig_tmp, acc, L, with_products, tr, meas_on, mst, mdf)
             if it < 0:
                 if method != 0:
                     for j in range(ns_run * L):
@@ -384,11 +392,12 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
                 # sample k: metrics of all lanes (branch-free lane loops; a failed lane's,
                 # a spare lane's and an unused data center's accumulators are never read)
                 for b in range(L):
-                    grid_metrics_sample(gm, b, L, k, t, sig[b], gr[GR_F0 * L + b], rocof_lag, h)
+                    grid_metrics_sample(gm, b, L, k, t, sig[b], grid_params[GR_F0 * L + b],
+                                        rocof_lag, h)
                 for d in range(nd):
                     for b in range(L):
-                        dc_metrics_sample(dm, d * D_SIZE * L + b, L, t, h, out, d * N_OUT, pb,
-                                          d * N_PARAMS, L, b)
+                        dc_metrics_sample(dm, d * D_SIZE * L + b, L, t, h, out, d * N_OUT,
+                                          dc_params, d * N_PARAMS, L, b)
                 if record and k % record_every == 0:     # recording: the live lanes
                     r = k // record_every
                     for b in range(nl):
@@ -418,7 +427,7 @@ def simulate_block(i0, lanes, products, grid, gov, dcp, n_dc, step_t, step_mw, p
         else:
             for j in range(ns_run * L):
                 x[j] = x_new[j]
-        _clamp(x, gr, gv, n_gov, pb, nd, lanes)
+        _clamp(x, grid_params, governor_params, n_gov, dc_params, nd, lanes)
         for b in range(L):
             total[b] = 0.0
         for j in range(ns_run):

@@ -93,21 +93,25 @@ def _add_scaled(s, a, k):
 
 
 @njit(inline="always", **_JIT)
-def _stage(s, p_dist_mw, gr, gv, go, pb, po, L, b):
+def _stage(s, p_dist_mw, grid_params, governor_params, go, dc_params, po, L, b):
     """Derivatives of lane b's state tuple ``s`` (entries 0..10, order of :data:`N_FUSED`),
     then its outputs (from :data:`STAGE_OUT`: data-center outputs O_* without the backlog, the
     mechanical power change [pu]) -- one flat tuple: numba's parfor analysis fails on nested
     tuples returned by an inlined function. The governor group's rows start at row ``go`` of
-    ``gv``, the data center's at row ``po`` of ``pb``; the grid rows at row 0 of ``gr``."""
+    ``governor_params``, the data center's at row ``po`` of ``dc_params``; the grid rows at
+    row 0 of ``grid_params``."""
     omega = s[0]
     p_agc = s[1]
-    d_agc = agc_rate(omega, p_agc, gr, L, b)
-    dv, dz, p_mech = governor_rates(omega, p_agc, s[2], s[3], gr, gv, go, L, b)
-    d_meas, df = dc_measured(s[4], omega * lane(gr, GR_F0, L, b), 0.0, pb, po, L, b)
+    d_agc = agc_rate(omega, p_agc, grid_params, L, b)
+    dv, dz, p_mech = governor_rates(omega, p_agc, s[2], s[3], grid_params, governor_params, go,
+                                    L, b)
+    d_meas, df = dc_measured(s[4], omega * lane(grid_params, GR_F0, L, b), 0.0, dc_params, po,
+                             L, b)
     (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups, soc, command,
-     active, r_it) = dc_response(df, s[5], s[6], s[7], s[8], s[9], s[10], 0.0, False, pb, po,
-                                 L, b, False)
-    d_omega = swing_rate(omega, p_mech, p_dist_mw, p_dc - lane(pb, po + P_P0, L, b), gr, L, b)
+     active, r_it) = dc_response(df, s[5], s[6], s[7], s[8], s[9], s[10], 0.0, False, dc_params,
+                                 po, L, b, False)
+    d_omega = swing_rate(omega, p_mech, p_dist_mw, p_dc - lane(dc_params, po + P_P0, L, b),
+                         grid_params, L, b)
     return (d_omega, d_agc, dv, dz, d_meas, d_fast, d_sched, d_ups, d_cool, d_e, d_backlog,
             p_dc, p_it, p_cool, p_ups, soc, command, active, df, r_it, p_mech)
 
@@ -121,7 +125,7 @@ def _stage_outputs(r):
 
 
 @njit(inline="always", **_JIT)
-def _sample_lane(o, s, dist, gr, pb, po, out, oo, sig, so, dm, mo, t, h, L, b):
+def _sample_lane(o, s, dist, grid_params, dc_params, po, out, oo, sig, so, dm, mo, t, h, L, b):
     """Sample at time t (state ``s``) of lane b: the stage-1 outputs ``o``
     (:func:`_stage_outputs`) into the rows from ``oo`` of ``out`` (datacenter O_*) and from
     ``so`` of ``sig`` (GRID_SIGNALS), and into the data center's metric accumulator (slots
@@ -138,26 +142,27 @@ def _sample_lane(o, s, dist, gr, pb, po, out, oo, sig, so, dm, mo, t, h, L, b):
     set_lane(out, oo + O_ACTIVE, L, b, o[6])
     set_lane(out, oo + O_F_MEAS, L, b, o[7])
     set_lane(out, oo + O_DEFER, L, b, o[8])
-    f_hz = lane(gr, GR_F0, L, b) * (1.0 + s[0])
-    base = lane(gr, GR_BASE, L, b)
+    f_hz = lane(grid_params, GR_F0, L, b) * (1.0 + s[0])
+    base = lane(grid_params, GR_BASE, L, b)
     set_lane(sig, so, L, b, f_hz)
     set_lane(sig, so + 1, L, b, o[9] * base)
     set_lane(sig, so + 2, L, b, dist)
     set_lane(sig, so + 3, L, b, s[1] * base)
-    dc_metrics_sample(dm, mo, L, t, h, out, oo, pb, po, L, b)
+    dc_metrics_sample(dm, mo, L, t, h, out, oo, dc_params, po, L, b)
 
 
 @njit(inline="always", **_JIT)
-def _limited_lane(n, gr, gv, go, pb, po, L, b):
+def _limited_lane(n, grid_params, governor_params, go, dc_params, po, L, b):
     """The RK4 result ``n`` of lane b with the limits after a step (:func:`.aggregate._clamp`)
     and the subnormal flush, then whether it is finite and not running away (the divergence
     check of :func:`~.aggregate.simulate_block`): one flat tuple of N_FUSED states and a bool
     (entry 11)."""
-    p_agc = clip(n[1], lane(gr, GR_AGC_MIN, L, b), lane(gr, GR_AGC_MAX, L, b))
-    valve = clip(n[2], lane(gv, go + GV_VMIN, L, b), lane(gv, go + GV_VMAX, L, b)) \
-        if lane(gv, go + GV_T1, L, b) > 0.0 else n[2]
+    p_agc = clip(n[1], lane(grid_params, GR_AGC_MIN, L, b), lane(grid_params, GR_AGC_MAX, L, b))
+    valve = clip(n[2], lane(governor_params, go + GV_VMIN, L, b),
+                 lane(governor_params, go + GV_VMAX, L, b)) \
+        if lane(governor_params, go + GV_T1, L, b) > 0.0 else n[2]
     f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_lane(
-        n[4], n[5], n[6], n[7], n[8], n[9], n[10], pb, po, L, b)
+        n[4], n[5], n[6], n[7], n[8], n[9], n[10], dc_params, po, L, b)
     omega = flush_tiny(n[0])
     total = (omega + p_agc + valve + n[3] + f_meas + r_fast + r_sched + x_ups + x_cool
              + e_batt + backlog)
@@ -167,16 +172,17 @@ def _limited_lane(n, gr, gv, go, pb, po, L, b):
 
 
 @njit(inline="always", **_JIT)
-def _finish_lane(s, n, o1, dist, gr, gv, pb, ring_slot, past_lag, t, h, lag, gm, dm, out, sig,
-                 L, b):
+def _finish_lane(s, n, o1, dist, grid_params, governor_params, dc_params, ring_slot, past_lag,
+                 t, h, lag, gm, dm, out, sig, L, b):
     """Lane b after its four stages: sample k (:func:`_sample_lane`; its RoCoF ring slot of
     ``gm`` and whether k >= lag given, :func:`~.metrics.grid_metrics_sample_at`), then the RK4
     result ``n`` limited and checked (:func:`_limited_lane`: the N_FUSED states and whether
     they are finite and not running away)."""
-    _sample_lane(_stage_outputs(o1), s, dist, gr, pb, 0, out, 0, sig, 0, dm, b, t, h, L, b)
-    grid_metrics_sample_at(gm, b, L, gm, ring_slot, past_lag, t, sig[b], lane(gr, GR_F0, L, b),
-                           lag, h)
-    return _limited_lane(n, gr, gv, 0, pb, 0, L, b)
+    _sample_lane(_stage_outputs(o1), s, dist, grid_params, dc_params, 0, out, 0, sig, 0, dm, b,
+                 t, h, L, b)
+    grid_metrics_sample_at(gm, b, L, gm, ring_slot, past_lag, t, sig[b],
+                           lane(grid_params, GR_F0, L, b), lag, h)
+    return _limited_lane(n, grid_params, governor_params, 0, dc_params, 0, L, b)
 
 
 @intrinsic
@@ -227,24 +233,24 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     L = len(lanes)                             # 1: the rows below are the lane's entries
     gsz = G_HEADER + rocof_lag
     n_stp = step_t.shape[1]
-    gr_row = grid[i0]
-    gv_row = gov[i0, 0]
-    pb_row = dcp[i0, 0]
+    grid_row = grid[i0]
+    governor_row = gov[i0, 0]
+    datacenter_row = dcp[i0, 0]
     x = np.zeros((DC_ROW + N_STATES) * L)     # the service rows stay 0 (dc_initial_state)
     out = np.zeros(N_OUT * L)
     sig = np.zeros(N_GRID_SIG * L)
     gm = np.zeros(gsz * L)                     # metric accumulators
     dm = np.zeros((1, D_SIZE * L))            # (data centers, slots): write_scenario_metrics
-    if gr_row[GR_N_GOV] >= 1.0:
-        x[2] = gv_row[GV_PREF]
-        x[3] = gv_row[GV_PREF]
-    dc_initial_state(x, DC_ROW, pb_row, 0, L, 0)
-    dc_metrics_reset(dm[0], 0, L, gr_row[GR_T_EVENT])
-    grid_metrics_reset(gm, 0, L, gr_row[GR_T_EVENT])
+    if grid_row[GR_N_GOV] >= 1.0:
+        x[2] = governor_row[GV_PREF]
+        x[3] = governor_row[GV_PREF]
+    dc_initial_state(x, DC_ROW, datacenter_row, 0, L, 0)
+    dc_metrics_reset(dm[0], 0, L, grid_row[GR_T_EVENT])
+    grid_metrics_reset(gm, 0, L, grid_row[GR_T_EVENT])
     s = _load_lane(x, L, 0)                    # the states, carried in registers
-    grp = _stack_copy(gr_row, N_GRID)          # the parameters (see _stack_copy)
-    gvp = _stack_copy(gv_row, N_GOV)
-    pbp = _stack_copy(pb_row, N_PARAMS)
+    grid_params = _stack_copy(grid_row, N_GRID)  # the parameters (see _stack_copy)
+    governor_params = _stack_copy(governor_row, N_GOV)
+    dc_params = _stack_copy(datacenter_row, N_PARAMS)
     alive = True
     ftime = np.nan
     with_dc = n_dc[i0] > 0
@@ -270,11 +276,13 @@ def simulate_block_fused(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
         k1 = k_stage
         for st in range(4):
             a = 0.5 * h if st < 3 else h
-            k_stage = _stage(_add_scaled(s, a, k_stage), dist, grp, gvp, 0, pbp, 0, L, 0)
+            k_stage = _stage(_add_scaled(s, a, k_stage), dist, grid_params, governor_params, 0,
+                             dc_params, 0, L, 0)
             k1 = k_stage if st == 0 else k1
             k_sum = _add_scaled(k_sum, 1.0 if (st == 0) | (st == 3) else 2.0, k_stage)
-        m = _finish_lane(s, _add_scaled(s, h / 6.0, k_sum), k1, dist, grp, gvp, pbp,
-                         np.uint64(G_HEADER + ring), k >= rocof_lag, t, h, rocof_lag,
+        m = _finish_lane(s, _add_scaled(s, h / 6.0, k_sum), k1, dist, grid_params,
+                         governor_params, dc_params, np.uint64(G_HEADER + ring), k >= rocof_lag,
+                         t, h, rocof_lag,
                          data_pointer(gm), data_pointer(dm), data_pointer(out),
                          data_pointer(sig), L, 0)
         # a lane that turns non-finite or runs away in a step dies at its end (the general
@@ -451,8 +459,8 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     P = W                                      # P: the parameter rows (the name says which)
     G = data_pointer(G_owner)
     R = data_pointer(R_owner)
-    stt = np.empty(n_stp * L)
-    stm = np.empty(n_stp * L)
+    step_times_s = np.empty(n_stp * L)
+    step_sizes_mw = np.empty(n_stp * L)
     for b in range(L):
         i = i0 + min(b, nl - 1)               # a short block repeats its last scenario
         for j in range(N_GRID):
@@ -463,8 +471,8 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             P[(P_DC + j) * L + b] = dcp[i, 0, j]
         derive_rows(P, P_DC, P_DER, L, b)
         for j in range(n_stp):
-            stt[j * L + b] = step_t[i, j]
-            stm[j * L + b] = step_mw[i, j]
+            step_times_s[j * L + b] = step_t[i, j]
+            step_sizes_mw[j * L + b] = step_mw[i, j]
         if P[(P_GRID + GR_N_GOV) * L + b] >= 1.0:
             W[(W_X + 2) * L + b] = P[(P_GOV + GV_PREF) * L + b]
             W[(W_X + 3) * L + b] = P[(P_GOV + GV_PREF) * L + b]
@@ -482,8 +490,8 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
             W[W_DIST * L + b] = 0.0
         for j in range(n_stp):
             for b in range(L):
-                size = stm[j * L + b]
-                W[W_DIST * L + b] += size if t >= stt[j * L + b] - 1e-9 else 0.0
+                size = step_sizes_mw[j * L + b]
+                W[W_DIST * L + b] += size if t >= step_times_s[j * L + b] - 1e-9 else 0.0
         for b in range(L):
             was_alive[b] = W[W_ALIVE * L + b] > 0.0
         _first_stage_lanes(P, W, t, h, L)      # and the sample at t

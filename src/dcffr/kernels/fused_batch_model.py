@@ -97,21 +97,23 @@ def ups_limits_lane(soc, facility_load_mw, p, po, do, L, b):
 
 
 @njit(**_INLINE)
-def grid_rates(omega, p_agc, v_state, z, gr, gv, o, do, L, b):
+def grid_rates(omega, p_agc, v_state, z, grid_params, governor_params, o, do, L, b):
     """:func:`~.aggregate.agc_rate` and :func:`~.aggregate.governor_rates` of lane b:
     (d p_agc/dt, d valve/dt, d lead-lag/dt [pu/s], mechanical power change [pu])."""
-    d_agc = nonwindup_rate(lane(gr, do + D_AGC_GAIN, L, b) * omega, p_agc,
-                           lane(gr, GR_AGC_MIN, L, b), lane(gr, GR_AGC_MAX, L, b))
-    pref = lane(gv, o + GV_PREF, L, b)
-    agc_group = p_agc * lane(gr, GR_INV_SUM_SHARE, L, b)
-    u = pref + agc_group - lane(gv, o + GV_KM_OVER_R, L, b) * omega
-    v_max = lane(gv, o + GV_VMAX, L, b)
-    v_min = lane(gv, o + GV_VMIN, L, b)
-    dv = nonwindup_lag(v_state, u, lane(gv, o + GV_INV_T1, L, b), v_min, v_max)  # 0 if T1 = 0
-    v = v_state if lane(gv, o + GV_T1, L, b) > 0.0 else clip(u, v_min, v_max)
-    dz = (v - z) * lane(gv, o + GV_INV_T3, L, b)
-    pm = z + lane(gv, o + GV_T2_OVER_T3, L, b) * (v - z) - lane(gv, o + GV_DT, L, b) * omega
-    return d_agc, dv, dz, lane(gv, o + GV_SHARE, L, b) * (pm - pref)
+    d_agc = nonwindup_rate(lane(grid_params, do + D_AGC_GAIN, L, b) * omega, p_agc,
+                           lane(grid_params, GR_AGC_MIN, L, b), lane(grid_params, GR_AGC_MAX, L, b))
+    pref = lane(governor_params, o + GV_PREF, L, b)
+    agc_group = p_agc * lane(grid_params, GR_INV_SUM_SHARE, L, b)
+    u = pref + agc_group - lane(governor_params, o + GV_KM_OVER_R, L, b) * omega
+    v_max = lane(governor_params, o + GV_VMAX, L, b)
+    v_min = lane(governor_params, o + GV_VMIN, L, b)
+    # 0 if T1 = 0
+    dv = nonwindup_lag(v_state, u, lane(governor_params, o + GV_INV_T1, L, b), v_min, v_max)
+    v = v_state if lane(governor_params, o + GV_T1, L, b) > 0.0 else clip(u, v_min, v_max)
+    dz = (v - z) * lane(governor_params, o + GV_INV_T3, L, b)
+    pm = (z + lane(governor_params, o + GV_T2_OVER_T3, L, b) * (v - z)
+          - lane(governor_params, o + GV_DT, L, b) * omega)
+    return d_agc, dv, dz, lane(governor_params, o + GV_SHARE, L, b) * (pm - pref)
 
 
 @njit(**_INLINE)

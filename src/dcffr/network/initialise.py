@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kernels import network_detailed as kd
+from ..kernels import network_detailed as detailed_kernel
 from ..kernels.common import GOV_IEEEG1, GOV_TGOV1, IG_KN, N_GOV_PAR, TG_VMAX, TG_VMIN
 from .case import CaseDataError, NetworkCase, Sexs, saturation_factor
 from .powerflow import PowerFlowResult
@@ -103,12 +103,12 @@ def init_detailed(case: NetworkCase, pf: PowerFlowResult, mi: MachineInit) -> De
     """
     nm = len(case.machines)
     kind = np.zeros(nm, dtype=np.int64)
-    gp = np.zeros((nm, kd.N_GP))
+    gp = np.zeros((nm, detailed_kernel.N_GP))
     exc_kind = np.zeros(nm, dtype=np.int64)
-    xp = np.zeros((nm, kd.N_XP))
+    xp = np.zeros((nm, detailed_kernel.N_XP))
     pss_kind = np.zeros(nm, dtype=np.int64)
-    pp = np.zeros((nm, kd.N_PP))
-    x0 = np.zeros((nm, kd.N_DET))
+    pp = np.zeros((nm, detailed_kernel.N_PP))
+    x0 = np.zeros((nm, detailed_kernel.N_DET))
     vref = np.zeros(nm); vf0 = np.zeros(nm); psi_d0 = np.zeros(nm); psi_q0 = np.zeros(nm)
     sig0 = np.zeros(nm); vt0 = np.zeros(nm); pe0 = np.zeros(nm)
     genrou = {r.gen: r for r in case.genrou}
@@ -121,11 +121,11 @@ def init_detailed(case: NetworkCase, pf: PowerFlowResult, mi: MachineInit) -> De
         i_mach = np.conj(complex(pf.gen_p_pu[g], pf.gen_q_pu[g]) / vt) * case.base_mva / sn
         if g not in genrou:
             psi_d0[k] = mi.emf_pu[k]
-            gp[k, kd.GP_RA] = m.ra_pu
-            gp[k, kd.GP_XDPP] = m.xdp_pu
+            gp[k, detailed_kernel.GP_RA] = m.ra_pu
+            gp[k, detailed_kernel.GP_XDPP] = m.xdp_pu
             continue
         r = genrou[g]
-        kind[k] = kd.MK_GENROU
+        kind[k] = detailed_kernel.MK_GENROU
         a_sat, b_sat = r.saturation
         xd, xq, xd1, xq1, xd2, xl = (r.xd_pu, r.xq_pu, r.xdp_pu, r.xqp_pu, r.xdpp_pu, r.xl_pu)
         gd1 = (xd2 - xl) / (xd1 - xl); gq1 = (xd2 - xl) / (xq1 - xl)
@@ -141,33 +141,33 @@ def init_detailed(case: NetworkCase, pf: PowerFlowResult, mi: MachineInit) -> De
         psi_q0[k], psi_d0[k] = psi_dq.real, psi_dq.imag
         id0, iq0 = idq.real, idq.imag
         vf0[k] = (se0 + 1.0) * psi_d0[k] + (xd - xd2) * id0
-        x0[k, kd.DS_E1Q] = id0 * (xd1 - xd) - se0 * psi_d0[k] + vf0[k]
-        x0[k, kd.DS_E1D] = iq0 * (xq - xq1) - se0 * gqd * psi_q0[k]
-        x0[k, kd.DS_E2D] = id0 * (xl - xd) - se0 * psi_d0[k] + vf0[k]
-        x0[k, kd.DS_E2Q] = -iq0 * (xl - xq) - se0 * gqd * psi_q0[k]
+        x0[k, detailed_kernel.DS_E1Q] = id0 * (xd1 - xd) - se0 * psi_d0[k] + vf0[k]
+        x0[k, detailed_kernel.DS_E1D] = iq0 * (xq - xq1) - se0 * gqd * psi_q0[k]
+        x0[k, detailed_kernel.DS_E2D] = id0 * (xl - xd) - se0 * psi_d0[k] + vf0[k]
+        x0[k, detailed_kernel.DS_E2Q] = -iq0 * (xl - xq) - se0 * gqd * psi_q0[k]
         pe0[k] = psi_d0[k] * iq0 + psi_q0[k] * id0
     machine_of = {m.gen: k for k, m in enumerate(case.machines)}
     for ex in case.exciters:
         k = machine_of[ex.gen]
         if isinstance(ex, Sexs):
-            exc_kind[k] = kd.EXC_SEXS
+            exc_kind[k] = detailed_kernel.EXC_SEXS
             xp[k, :6] = (ex.ta_s, ex.tb_s, ex.k_pu, ex.te_s, ex.emin_pu, ex.emax_pu)
             _check_limit(case, ex, vf0[k], ex.emin_pu, ex.emax_pu, "EFD", "EMIN, EMAX")
-            x0[k, kd.DS_LL] = vf0[k] / ex.k_pu
-            x0[k, kd.DS_VR] = vf0[k]
+            x0[k, detailed_kernel.DS_LL] = vf0[k] / ex.k_pu
+            x0[k, detailed_kernel.DS_VR] = vf0[k]
             vref[k] = vt0[k] + vf0[k] / ex.k_pu
         else:
-            exc_kind[k] = kd.EXC_IEEEX1
+            exc_kind[k] = detailed_kernel.EXC_IEEEX1
             a_sat, b_sat = ex.saturation
             xp[k, :13] = (ex.tr_s, ex.ka_pu, ex.ta_s, ex.tb_s, ex.tc_s, ex.vrmax_pu, ex.vrmin_pu,
                           ex.ke_pu, ex.te_s, ex.kf_pu, ex.tf1_s, a_sat, b_sat)
             vr0 = (ex.ke_pu + saturation_factor(vf0[k], a_sat, b_sat)) * vf0[k]
             _check_limit(case, ex, vr0, ex.vrmin_pu, ex.vrmax_pu, "VR", "VRMIN, VRMAX")
-            x0[k, kd.DS_TR] = vt0[k]
-            x0[k, kd.DS_LL] = vr0 / ex.ka_pu
-            x0[k, kd.DS_VR] = vr0
-            x0[k, kd.DS_EFD] = vf0[k]
-            x0[k, kd.DS_RATE] = vf0[k]
+            x0[k, detailed_kernel.DS_TR] = vt0[k]
+            x0[k, detailed_kernel.DS_LL] = vr0 / ex.ka_pu
+            x0[k, detailed_kernel.DS_VR] = vr0
+            x0[k, detailed_kernel.DS_EFD] = vf0[k]
+            x0[k, detailed_kernel.DS_RATE] = vf0[k]
             vref[k] = vt0[k] + vr0 / ex.ka_pu
     for st in case.stabilisers:
         k = machine_of[st.gen]
@@ -175,19 +175,21 @@ def init_detailed(case: NetworkCase, pf: PowerFlowResult, mi: MachineInit) -> De
         if any((st.a1_s, st.a2_s2, st.a3_s, st.a4_s2, st.a5_s, st.a6_s2)):
             raise CaseDataError(f"{label}: the filter A1..A6 is not simulated (only A1 = ... = "
                                 "A6 = 0, a bypassed filter, is)")
-        if st.input_code not in (kd.PSS_SPEED, kd.PSS_POWER, kd.PSS_VOLTAGE):
+        if st.input_code not in (detailed_kernel.PSS_SPEED, detailed_kernel.PSS_POWER,
+                                 detailed_kernel.PSS_VOLTAGE):
             raise CaseDataError(f"{label}: input code IC = {st.input_code} is not simulated "
                                 "(supported: 1 speed, 3 electrical power, 5 bus voltage)")
         if st.remote_bus >= 0 and st.remote_bus != case.gen_bus[st.gen]:
             raise CaseDataError(f"{label}: a remote bus (IB = "
                                 f"{case.bus_numbers[st.remote_bus]}) is not simulated")
-        pss_kind[k] = kd.PSS_IEEEST
+        pss_kind[k] = detailed_kernel.PSS_IEEEST
         pp[k] = (st.input_code, st.t1_s, st.t2_s, st.t3_s, st.t4_s, st.t5_s, st.t6_s, st.ks_pu,
                  st.lsmax_pu, st.lsmin_pu, st.vcu_pu, st.vcl_pu)
-        sig0[k] = {kd.PSS_SPEED: 0.0, kd.PSS_POWER: pe0[k], kd.PSS_VOLTAGE: vt0[k]}[st.input_code]
-        x0[k, kd.DS_LL1] = sig0[k]
-        x0[k, kd.DS_LL2] = sig0[k]
-        x0[k, kd.DS_WO] = st.ks_pu * sig0[k]
+        sig0[k] = {detailed_kernel.PSS_SPEED: 0.0, detailed_kernel.PSS_POWER: pe0[k],
+                   detailed_kernel.PSS_VOLTAGE: vt0[k]}[st.input_code]
+        x0[k, detailed_kernel.DS_LL1] = sig0[k]
+        x0[k, detailed_kernel.DS_LL2] = sig0[k]
+        x0[k, detailed_kernel.DS_WO] = st.ks_pu * sig0[k]
     return DetailedInit(kind, gp, exc_kind, xp, pss_kind, pp, x0, vref, vf0, psi_d0, psi_q0)
 
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..io.frequency import FrequencyRecording, frequency_profile, read_frequency
-from ..kernels import prescribed as K
 from ..kernels.datacenter import N_OUT, OUTPUT_NAMES
 from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
+from ..kernels.prescribed import prescribed_metrics
 from ..models.grid import PrescribedGrid
 from ..params import ScenarioError
 from ..results import BatchResult, datacenter_prefix
@@ -85,8 +85,8 @@ def simulate_prescribed(scenarios: list[Scenario], record: bool) -> BatchResult:
     n_dc = np.array([len(s.datacenters) for s in scenarios], dtype=np.int64)
     mg = np.full((len(scenarios), len(GRID_METRICS)), np.nan)
     md = np.full((len(scenarios), nd, len(DC_METRICS)), np.nan)
-    K.prescribed_metrics(rec, lane, n_dc, lanes.rows, f_hz, f0, np.zeros(len(scenarios)), h,
-                         rocof_lag_steps(h), mg, md)
+    prescribed_metrics(rec, lane, n_dc, lanes.rows, f_hz, f0, np.zeros(len(scenarios)), h,
+                       rocof_lag_steps(h), mg, md)
     dc_names = tuple(tuple(d.name for d in s.datacenters) for s in scenarios)
     signals: dict[str, np.ndarray] = {}
     if record:

@@ -260,8 +260,8 @@ def compute_chunk(plan: SweepPlan, lo: int, hi: int) -> tuple[pd.DataFrame, dict
     record = bool(plan.spec.signals)
     traj = None
     if plan.fast:
-        pb = plan.pack_chunk(idx)
-        result = fold_fleets(simulate_packed(pb, (plan.dc_names,) * len(idx), record),
+        packed = plan.pack_chunk(idx)
+        result = fold_fleets(simulate_packed(packed, (plan.dc_names,) * len(idx), record),
                              (fleet_slots(plan.base),) * len(idx))
         table = result.metrics_table()
         if record:
