@@ -188,17 +188,17 @@ def cycling_scan(soc, start, interval_s, temperature_c, state, stack, edges, cou
                     stack[top] = x0
                     top += 1
                     while top - head >= 3:
-                        pa, pb, pc = stack[top - 3], stack[top - 2], stack[top - 1]
-                        if abs(pc - pb) < abs(pb - pa):
+                        p_first, p_middle, p_last = stack[top - 3], stack[top - 2], stack[top - 1]
+                        if abs(p_last - p_middle) < abs(p_middle - p_first):
                             break
                         if top - head == 3:          # Y holds the starting point: a half cycle
                             _histogram_add(abs(stack[head] - stack[head + 1]), 0.5, edges,
                                            counts)
                             head += 1
                         else:                        # a full cycle: drop its peak and valley
-                            _histogram_add(abs(pa - pb), 1.0, edges, counts)
+                            _histogram_add(abs(p_first - p_middle), 1.0, edges, counts)
                             top -= 3
-                            stack[top] = pc
+                            stack[top] = p_last
                             top += 1
                     if seg_efc > max_segment_efc and seg_steps > 0.0:
                         b, blk_dt, blk_soc, blk_temp = _emit_block(blk_out, b, k, blk_dt,

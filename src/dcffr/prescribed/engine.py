@@ -9,7 +9,7 @@ from typing import Sequence
 import numba
 import numpy as np
 
-from ..kernels import prescribed as K
+from ..kernels import prescribed as kernel
 from ..kernels.datacenter import (N_PARAMS, N_STATES, P_DELAY_STEPS, P_MEAS0, P_STRATEGY,
                                   STRATEGIES, pack_datacenter)
 from ..kernels.measurement import N_MEAS_STATES, meas_width, ring_width
@@ -39,14 +39,14 @@ class PrescribedLanes:
         self.max_step_s = float(max_step_s)
         width = int(rows[:, P_DELAY_STEPS].max()) + 1
         self.x = np.zeros(N_STATES * self.lanes)
-        self.clock = np.zeros(K.N_CLOCK)
+        self.clock = np.zeros(kernel.N_CLOCK)
         self.ring = np.zeros((self.lanes, width))
         self.held = np.zeros(self.lanes)
-        self.coef = np.zeros(2 * K.N_RATES * self.lanes)
+        self.coef = np.zeros(2 * kernel.N_RATES * self.lanes)
         self.meas_state = np.zeros((self.lanes, N_MEAS_STATES))
         self.meas_ring = np.zeros((self.lanes, 2, ring_width(rows, P_MEAS0)))
-        K.prescribed_init(self.p, self.lanes, self.x, self.clock, self.ring, self.held)
-        self.blocks = K.lane_blocks(self.p, self.lanes, numba.get_num_threads())
+        kernel.prescribed_init(self.p, self.lanes, self.x, self.clock, self.ring, self.held)
+        self.blocks = kernel.lane_blocks(self.p, self.lanes, numba.get_num_threads())
         # the fast path (kernels.prescribed.run_one_lane): no product controller, ideal meter
         fast = [r[P_STRATEGY] != STRATEGIES["product"] and not meas_width(r, 1, 0, P_MEAS0, 1)[0]
                 for r in rows]
@@ -95,17 +95,17 @@ class PrescribedLanes:
         hold = np.ascontiguousarray(hold_s, dtype=np.float64)
         n = hold.size
         if rec is None or rec.shape[2] < n:
-            rec = np.empty((K.N_REC, self.lanes, n))
+            rec = np.empty((kernel.N_REC, self.lanes, n))
         args = (self.p, self.lanes, df, self.trace, hold, self.max_step_s, self.x, self.clock,
                 self.ring, self.held, self.coef, rec, self.meas_state, self.meas_ring)
         if self.lanes == 1 and self.fast_blocks[0]:   # no thread start per call
-            K.run_one_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
+            kernel.run_one_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
                            self.clock, self.ring, self.held, self.coef, rec)
         elif self.lanes == 1 and self.product_blocks[0]:
-            K.run_product_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
+            kernel.run_product_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
                                self.clock, self.ring, self.held, self.coef, rec)
         elif self.blocks.size == 2 and not self.fast_blocks[0]:
-            K.run_lanes(*args)                    # one block: no thread start per call
+            kernel.run_lanes(*args)                    # one block: no thread start per call
         else:
-            K.prescribed_run(*args, self.blocks, self.fast_blocks, self.product_blocks)
+            kernel.prescribed_run(*args, self.blocks, self.fast_blocks, self.product_blocks)
         return rec[:, :, :n]

@@ -23,7 +23,18 @@ import math
 import numpy as np
 import pandas as pd
 
-from ..kernels import delivery as K
+from ..kernels.delivery import (LATCH_ONSETS, N_PAR, N_STATE, N_STEP, PAR_BACKLOG_TAPER,
+                                PAR_CURTAILABLE, PAR_ENERGY, PAR_ETA_CH, PAR_ETA_DIS, PAR_EXPORT,
+                                PAR_E_HIGH, PAR_E_LOW, PAR_FAST_HI, PAR_FAST_LO, PAR_FLOOR_MW,
+                                PAR_INTERVAL, PAR_MW_HIGH, PAR_MW_LOW, PAR_OK_HI, PAR_OK_LO,
+                                PAR_POWER, PAR_RESUME_MW, PAR_SOC_FLOOR, PAR_SOC_MAX,
+                                PAR_SOC_TAPER, PAR_TOLERANCE, PAR_UPS_CH_MAX, PAR_UPS_MAX,
+                                RUN_DURATION, RUN_START, RUN_WORST, STEP_HOLD_S, STEP_IS,
+                                STEP_RATE, STEP_REARM_S, STEP_SIGN, ST_AVAILABLE_S,
+                                ST_DELIVERED_MWH, ST_FAILURES, ST_NEXT, ST_OK_S, ST_OPEN,
+                                ST_OPEN_DURATION, ST_OPEN_START, ST_OPEN_WORST, ST_REQUIRED_MWH,
+                                ST_REQUIRED_S, ST_WORST, ST_WORST_T, active_samples,
+                                requirement_chunk, score_lanes)
 from ..products import curve_array, required_energy_mwh
 from ..products.response import step_response_points
 from ..products.scoring import SCORE_FLOOR_FRACTION
@@ -68,24 +79,24 @@ def availability_bands(p: np.ndarray) -> tuple[float, float, float, float]:
     in the SOC) changes; (inf, -inf, ...) where no band applies."""
     eps = 1e-9
     none = (math.inf, -math.inf, math.inf, -math.inf)
-    floor, taper, soc_max = p[K.PAR_SOC_FLOOR], p[K.PAR_SOC_TAPER], p[K.PAR_SOC_MAX]
+    floor, taper, soc_max = p[PAR_SOC_FLOOR], p[PAR_SOC_TAPER], p[PAR_SOC_MAX]
     fast_lo, fast_hi, ok_lo, ok_hi = -math.inf, math.inf, -math.inf, math.inf
-    if p[K.PAR_MW_LOW] > 0.0:
-        if p[K.PAR_EXPORT] == 0.0:      # the UPS limit depends on the load
+    if p[PAR_MW_LOW] > 0.0:
+        if p[PAR_EXPORT] == 0.0:      # the UPS limit depends on the load
             return none
         fast_lo = _first_true(lambda x: x - floor >= taper)
-        if not p[K.PAR_UPS_MAX] * 1.0 + p[K.PAR_CURTAILABLE] >= p[K.PAR_MW_LOW] - eps:
+        if not p[PAR_UPS_MAX] * 1.0 + p[PAR_CURTAILABLE] >= p[PAR_MW_LOW] - eps:
             ok_lo = math.inf
         else:
-            ok_lo = _first_true(lambda x: (x - floor) * p[K.PAR_ENERGY] * p[K.PAR_ETA_DIS]
-                                >= p[K.PAR_E_LOW] - eps)
-    if p[K.PAR_MW_HIGH] > 0.0:
-        if not -(-p[K.PAR_UPS_CH_MAX] * 1.0) >= p[K.PAR_MW_HIGH] - eps:
+            ok_lo = _first_true(lambda x: (x - floor) * p[PAR_ENERGY] * p[PAR_ETA_DIS]
+                                >= p[PAR_E_LOW] - eps)
+    if p[PAR_MW_HIGH] > 0.0:
+        if not -(-p[PAR_UPS_CH_MAX] * 1.0) >= p[PAR_MW_HIGH] - eps:
             return none                 # needs the catch-up: depends on the backlog
         fast_hi = float(np.nextafter(_first_true(lambda x: not soc_max - x >= taper), -math.inf))
         ok_hi = float(np.nextafter(_first_true(
-            lambda x: not (soc_max - x) * p[K.PAR_ENERGY] / p[K.PAR_ETA_CH]
-            >= p[K.PAR_E_HIGH] - eps), -math.inf))
+            lambda x: not (soc_max - x) * p[PAR_ENERGY] / p[PAR_ETA_CH]
+            >= p[PAR_E_HIGH] - eps), -math.inf))
     return fast_lo, fast_hi, ok_lo, ok_hi
 
 
@@ -105,8 +116,8 @@ class RequirementStream:
         hold_s = tim.full_activation_s + en.sustain_s
         rate = tim.ramp_down_max_fraction_per_s
         rearm_s = hold_s + (0.0 if rate is None else 1.0 / rate) + (tim.reactivation_s or 0.0)
-        self.step = np.zeros(K.N_STEP)
-        self.step[[K.STEP_IS, K.STEP_HOLD_S, K.STEP_RATE, K.STEP_REARM_S, K.STEP_SIGN]] = (
+        self.step = np.zeros(N_STEP)
+        self.step[[STEP_IS, STEP_HOLD_S, STEP_RATE, STEP_REARM_S, STEP_SIGN]] = (
             1.0 if product.response.shape == "step" else 0.0, hold_s,
             math.nan if rate is None else rate, rearm_s, product.sign())
         self.latch = np.array([0.0, -math.inf, -math.inf, 0.0])
@@ -115,14 +126,14 @@ class RequirementStream:
 
     @property
     def onsets(self) -> int:
-        return int(self.latch[K.LATCH_ONSETS])
+        return int(self.latch[LATCH_ONSETS])
 
     def add(self, t: np.ndarray, f: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The chunk's required fraction (into ``out`` if given)."""
         t = np.ascontiguousarray(t, dtype=float)
         out = np.empty(t.size) if out is None else out
         if t.size:
-            self.t_prev, self.r_prev = K.requirement_chunk(
+            self.t_prev, self.r_prev = requirement_chunk(
                 t, np.ascontiguousarray(f, dtype=float), float(self.product.f_nominal_hz),
                 self.curve, self.step, self.points_s, self.points_fraction, self.memory_s,
                 self.t_prev, self.r_prev, self.latch, out)
@@ -147,11 +158,11 @@ class DeliveryTally:
         n = len(self.lanes)
         width = max((len(self.dcs[b].control.service) for b in self.lanes), default=1)
         self.rows = np.array(self.lanes, dtype=np.int64)
-        self.par = np.zeros((n, K.N_PAR))
+        self.par = np.zeros((n, N_PAR))
         self.svc_row = np.full((n, width), -1, dtype=np.int64)
         self.svc_mw = np.zeros((n, width))
-        self.state = np.zeros((n, K.N_STATE))
-        self.state[:, [K.ST_NEXT, K.ST_WORST, K.ST_WORST_T]] = math.nan, math.inf, math.nan
+        self.state = np.zeros((n, N_STATE))
+        self.state[:, [ST_NEXT, ST_WORST, ST_WORST_T]] = math.nan, math.inf, math.nan
         self.listed: list[list[dict]] = [[] for _ in self.lanes]
         self.revenue: list[dict | None] = [None] * n
         self.windows: list[tuple | None] = [None] * n
@@ -169,24 +180,24 @@ class DeliveryTally:
             contracted = sum(s.contracted_mw for s in services)
             u = d.ups
             p = self.par[j]
-            p[K.PAR_POWER] = d.power_mw
-            p[K.PAR_INTERVAL] = 0.0 if interval is None else interval
-            p[K.PAR_TOLERANCE] = min(s.spec.scoring.tolerance for s in services)
-            p[K.PAR_FLOOR_MW] = SCORE_FLOOR_FRACTION * contracted
-            p[K.PAR_MW_LOW] = sum(s.contracted_mw for s in low)
-            p[K.PAR_MW_HIGH] = sum(s.contracted_mw for s in high)
-            p[K.PAR_E_LOW] = sum(required_energy_mwh(s.spec, s.contracted_mw) for s in low)
-            p[K.PAR_E_HIGH] = sum(required_energy_mwh(s.spec, s.contracted_mw) for s in high)
-            p[K.PAR_SOC_FLOOR], p[K.PAR_SOC_TAPER], p[K.PAR_SOC_MAX] = (
+            p[PAR_POWER] = d.power_mw
+            p[PAR_INTERVAL] = 0.0 if interval is None else interval
+            p[PAR_TOLERANCE] = min(s.spec.scoring.tolerance for s in services)
+            p[PAR_FLOOR_MW] = SCORE_FLOOR_FRACTION * contracted
+            p[PAR_MW_LOW] = sum(s.contracted_mw for s in low)
+            p[PAR_MW_HIGH] = sum(s.contracted_mw for s in high)
+            p[PAR_E_LOW] = sum(required_energy_mwh(s.spec, s.contracted_mw) for s in low)
+            p[PAR_E_HIGH] = sum(required_energy_mwh(s.spec, s.contracted_mw) for s in high)
+            p[PAR_SOC_FLOOR], p[PAR_SOC_TAPER], p[PAR_SOC_MAX] = (
                 u.soc_floor(), u.soc_taper, u.soc_max)
-            p[K.PAR_UPS_MAX], p[K.PAR_EXPORT] = d.ups_power_max_mw(), float(u.allow_export)
-            p[K.PAR_UPS_CH_MAX] = d.ups_charge_max_mw()
-            p[K.PAR_RESUME_MW] = min(d.it_peak_mw() - d.it_power_mw(), d.it.catchup_mw)
-            p[K.PAR_BACKLOG_TAPER] = d.it.backlog_taper_mwh
-            p[K.PAR_CURTAILABLE] = d.it_curtailable_mw()
-            p[K.PAR_ENERGY], p[K.PAR_ETA_DIS], p[K.PAR_ETA_CH] = (
+            p[PAR_UPS_MAX], p[PAR_EXPORT] = d.ups_power_max_mw(), float(u.allow_export)
+            p[PAR_UPS_CH_MAX] = d.ups_charge_max_mw()
+            p[PAR_RESUME_MW] = min(d.it_peak_mw() - d.it_power_mw(), d.it.catchup_mw)
+            p[PAR_BACKLOG_TAPER] = d.it.backlog_taper_mwh
+            p[PAR_CURTAILABLE] = d.it_curtailable_mw()
+            p[PAR_ENERGY], p[PAR_ETA_DIS], p[PAR_ETA_CH] = (
                 u.energy_mwh, u.eta_discharge, u.eta_charge)
-            p[[K.PAR_FAST_LO, K.PAR_FAST_HI, K.PAR_OK_LO, K.PAR_OK_HI]] = availability_bands(p)
+            p[[PAR_FAST_LO, PAR_FAST_HI, PAR_OK_LO, PAR_OK_HI]] = availability_bands(p)
             for k, s in enumerate(services):
                 self.svc_row[j, k] = product_row[s.spec.id]
                 self.svc_mw[j, k] = s.contracted_mw
@@ -218,21 +229,21 @@ class DeliveryTally:
         worst_at = np.full(lanes, -1, dtype=np.int64)
         per_mw = np.zeros((lanes, len(keys)))
         active = np.empty(n, dtype=np.int64)
-        n_active = K.active_samples(frac, active)
+        n_active = active_samples(frac, active)
         args = (t, hold, frac, active, n_active, self.rows, self.par, self.svc_row, self.svc_mw,
                 p_dc, soc, load, backlog, price, self.state, room, runs, n_runs, worst_at, per_mw)
         if lanes > 1 and lanes * n >= POOL_LANE_SAMPLES:
             half = lanes // 2
-            for job in [pool().submit(K.score_lanes, lo, hi, *args)
+            for job in [pool().submit(score_lanes, lo, hi, *args)
                         for lo, hi in ((0, half), (half, lanes))]:
                 job.result()
         else:
-            K.score_lanes(0, lanes, *args)
+            score_lanes(0, lanes, *args)
         for j, b in enumerate(self.lanes):
             if n_runs[j]:
                 self.listed[j].extend(
-                    dict(start_s=float(r[K.RUN_START]), duration_s=float(r[K.RUN_DURATION]),
-                         worst_ratio=float(r[K.RUN_WORST])) for r in runs[j, :n_runs[j]])
+                    dict(start_s=float(r[RUN_START]), duration_s=float(r[RUN_DURATION]),
+                         worst_ratio=float(r[RUN_WORST])) for r in runs[j, :n_runs[j]])
             if worst_at[j] >= 0:
                 self._keep_window(j, b, int(worst_at[j]), t, frac, p_dc)
             if keys:                    # paid for the contracted MW while available
@@ -247,8 +258,8 @@ class DeliveryTally:
             if self.svc_row[j, s] < 0:
                 break
             req = req + self.svc_mw[j, s] * frac[self.svc_row[j, s], lo:hi]
-        self.windows[j] = (t[lo:hi].copy(), req, self.par[j, K.PAR_POWER] - p_dc[b, lo:hi],
-                           (1.0 - self.par[j, K.PAR_TOLERANCE]) * req)
+        self.windows[j] = (t[lo:hi].copy(), req, self.par[j, PAR_POWER] - p_dc[b, lo:hi],
+                           (1.0 - self.par[j, PAR_TOLERANCE]) * req)
 
     def _add_revenue(self, j, b, keys, per_mw):
         """Each service's revenue [currency]: its price (its product's column, else the one of
@@ -274,35 +285,35 @@ class DeliveryTally:
         if j is None:
             return {}
         d, st, listed = self.dcs[b], self.state[j], self.listed[j]
-        if st[K.ST_OPEN] == 1.0:       # the run open at the end of the record
-            st[K.ST_OPEN] = 0.0
-            st[K.ST_FAILURES] += 1.0
+        if st[ST_OPEN] == 1.0:       # the run open at the end of the record
+            st[ST_OPEN] = 0.0
+            st[ST_FAILURES] += 1.0
             if len(listed) < MAX_FAILURES_LISTED:
-                listed.append(dict(start_s=float(st[K.ST_OPEN_START]),
-                                   duration_s=float(st[K.ST_OPEN_DURATION]),
-                                   worst_ratio=float(st[K.ST_OPEN_WORST])))
-        req = float(st[K.ST_REQUIRED_S])
-        ok = float(st[K.ST_OK_S])
-        available = float(st[K.ST_AVAILABLE_S])
-        scored = not math.isnan(st[K.ST_WORST_T])
-        interval = float(self.par[j, K.PAR_INTERVAL])
+                listed.append(dict(start_s=float(st[ST_OPEN_START]),
+                                   duration_s=float(st[ST_OPEN_DURATION]),
+                                   worst_ratio=float(st[ST_OPEN_WORST])))
+        req = float(st[ST_REQUIRED_S])
+        ok = float(st[ST_OK_S])
+        available = float(st[ST_AVAILABLE_S])
+        scored = not math.isnan(st[ST_WORST_T])
+        interval = float(self.par[j, PAR_INTERVAL])
         revenue = self.revenue[j]
         return {
             "services": [{"product": s.spec.id, "contracted_mw": s.contracted_mw}
                          for s in d.control.service],
             "contracted_mw": sum(s.contracted_mw for s in d.control.service),
             "delivery_monitoring_interval_s": None if interval == 0.0 else interval,
-            "delivery_tolerance": float(self.par[j, K.PAR_TOLERANCE]),
+            "delivery_tolerance": float(self.par[j, PAR_TOLERANCE]),
             "product_activations": int(sum(self.streams[s.spec.id].onsets
                                            for s in d.control.service)),
             "delivery_required_time_s": req,
             "delivery_within_tolerance_time_s": ok,
             "delivery_within_tolerance_share": ok / req if req > 0 else None,
-            "delivery_required_energy_mwh": float(st[K.ST_REQUIRED_MWH]),
-            "delivery_delivered_energy_mwh": float(st[K.ST_DELIVERED_MWH]),
-            "delivery_worst_ratio": float(st[K.ST_WORST]) if scored else None,
-            "delivery_worst_time_s": float(st[K.ST_WORST_T]) if scored else None,
-            "delivery_failures": int(st[K.ST_FAILURES]),
+            "delivery_required_energy_mwh": float(st[ST_REQUIRED_MWH]),
+            "delivery_delivered_energy_mwh": float(st[ST_DELIVERED_MWH]),
+            "delivery_worst_ratio": float(st[ST_WORST]) if scored else None,
+            "delivery_worst_time_s": float(st[ST_WORST_T]) if scored else None,
+            "delivery_failures": int(st[ST_FAILURES]),
             "delivery_failure_list": listed,
             "availability_time_s": available,
             "availability_share": available / analysed_s if analysed_s > 0 else None,

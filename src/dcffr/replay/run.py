@@ -23,7 +23,7 @@ import pandas as pd
 from ..io.frequency import INTERPOLATIONS, FrequencyRecording, read_ahead
 from ..kernels.datacenter import (O_BACKLOG, O_P_COOL, O_P_DC, O_P_IT, O_SOC,
                                   P_DELAY_STEPS, P_STRATEGY, STRATEGIES)
-from ..kernels import replay_stats as K
+from ..kernels import replay_stats
 from ..models.datacenter import DataCenter
 from ..params import ScenarioError
 from ..kernels.prescribed import N_REC
@@ -38,9 +38,9 @@ from .temperature import TemperatureTally, replay_temperature
 ABS_DF_BIN_HZ = 0.01
 ABS_DF_EDGES_HZ = tuple(np.round(np.arange(51) * ABS_DF_BIN_HZ, 6)) + (math.inf,)
 #: backlog percentiles from a time-weighted histogram: 0, then log bins 1e-9..1e3 MWh
-_BACKLOG_EDGES = np.concatenate(([0.0], 10.0 ** (K.BACKLOG_DECADES[0] + np.arange(
-    int(np.diff(K.BACKLOG_DECADES)[0]) * K.BACKLOG_BINS_PER_DECADE + 1)
-    / K.BACKLOG_BINS_PER_DECADE)))
+_BACKLOG_EDGES = np.concatenate(([0.0], 10.0 ** (replay_stats.BACKLOG_DECADES[0] + np.arange(
+    int(np.diff(replay_stats.BACKLOG_DECADES)[0]) * replay_stats.BACKLOG_BINS_PER_DECADE + 1)
+    / replay_stats.BACKLOG_BINS_PER_DECADE)))
 BACKLOG_PERCENTILES = (50.0, 95.0, 99.0)
 DEFERRED_WORK_MWH = 1e-9        #: backlog above this counts as deferred work [MWh]
 UPS_POWER_BINS = 40
@@ -48,8 +48,9 @@ MIN_CHUNK = 21_600              #: samples per chunk at least (6 h at 1 s)
 #: lane-samples per chunk when the kernel records the whole chunk (product lanes, meter
 #: models): the record of a chunk is N_REC × 8 B × this (≈ 25 MB)
 CHUNK_LANE_SAMPLES = 1 << 18
-#: samples per chunk of plain lanes (stepped and folded in one pass, ``K.step_fold_lanes``): the
-#: Python per chunk (input, cycling and ageing feeds) is paid 120 times a year at 1 s
+#: samples per chunk of plain lanes (stepped and folded in one pass,
+#: ``replay_stats.step_fold_lanes``): the Python per chunk (input, cycling and ageing feeds) is
+#: paid 120 times a year at 1 s
 STEP_CHUNK = 1 << 18
 #: lane-samples of the plain lanes' SOC kept per chunk (8 B each: 16 MB; 16 lanes step
 #: 2^17 samples per chunk)
@@ -129,7 +130,7 @@ def hold_and_input(rec: FrequencyRecording, a: int, b: int, interpolation: str
 def task_lanes(lanes: int) -> int:
     """Lanes per task of a chunk of plain lanes: one lane alone, else a SIMD group
     (:data:`~dcffr.kernels.replay_stats.TASK_LANES`; a short last group is fine)."""
-    return 1 if lanes == 1 else min(K.TASK_LANES, lanes)
+    return 1 if lanes == 1 else min(replay_stats.TASK_LANES, lanes)
 
 
 class ValueCounts:
@@ -196,9 +197,9 @@ class _Stats:
         self.product = lanes.rows[:, P_STRATEGY] == STRATEGIES["product"]
         self.ups_time = np.zeros((n, UPS_POWER_BINS))
         self.backlog_time = np.zeros((n, _BACKLOG_EDGES.size))     # last: above the top edge
-        self.acc = np.zeros((K.N_ACC, n))
-        self.acc[K.A_REBOUND] = self.acc[K.A_IT_REBOUND] = -np.inf
-        self.acc[K.A_OPEN_START] = np.nan
+        self.acc = np.zeros((replay_stats.N_ACC, n))
+        self.acc[replay_stats.A_REBOUND] = self.acc[replay_stats.A_IT_REBOUND] = -np.inf
+        self.acc[replay_stats.A_OPEN_START] = np.nan
         self.durations = [ValueCounts() for _ in range(n)]
         self.clock_s = 0.0
 
@@ -218,7 +219,7 @@ class _Stats:
         # an activation ends at an inactive sample after an active one: at most every other
         dur = np.empty((lanes, (n + 1) // 2 + 1))
         count = np.zeros(lanes, dtype=np.int64)
-        out = np.empty((lanes, len(K.SERIES_ROWS), 3, -(-n // series.size)))
+        out = np.empty((lanes, len(replay_stats.SERIES_ROWS), 3, -(-n // series.size)))
         fold = (self.clock_s, self.p0, self.it0, self.ups_lo, self.ups_hi, DEFERRED_WORK_MWH,
                 self.product, tally.floor + SOC_FLOOR_TOLERANCE, series.size, self.acc,
                 self.ups_time, self.backlog_time, dur, count, tally.energy, tally.soc_range,
@@ -228,9 +229,9 @@ class _Stats:
         def task(b0):
             b1 = min(b0 + width, lanes)
             if step is None:
-                K.fold_chunk(b0, b1, record, hold, *fold)
+                replay_stats.fold_chunk(b0, b1, record, hold, *fold)
             else:
-                K.step_fold_lanes(b0, b1, *step, soc, *fold)
+                replay_stats.step_fold_lanes(b0, b1, *step, soc, *fold)
             tally.add_cycling(soc, hold, temperature_c, range(b0, b1))
         width = 1 if step is None else task_lanes(lanes)
         starts = range(0, lanes, width)
@@ -247,9 +248,9 @@ class _Stats:
     def summary(self, b: int, analysed_s: float) -> dict:
         acc = self.acc[:, b]
         dur = self.durations[b].copy()
-        if acc[K.A_PREV_ACTIVE] > 0.5:             # the run still open at the end
-            dur.add(np.array([self.clock_s - acc[K.A_OPEN_START]]))
-        backlog_max = acc[K.A_BACKLOG_MAX]
+        if acc[replay_stats.A_PREV_ACTIVE] > 0.5:             # the run still open at the end
+            dur.add(np.array([self.clock_s - acc[replay_stats.A_OPEN_START]]))
+        backlog_max = acc[replay_stats.A_BACKLOG_MAX]
         cum = np.cumsum(self.backlog_time[b])
         total = cum[-1] if cum.size else 0.0
         upper = np.append(_BACKLOG_EDGES[1:], backlog_max)
@@ -261,20 +262,21 @@ class _Stats:
             return 0.0 if k == 0 else float(min(upper[k], backlog_max))
 
         out = {
-            "activations": int(acc[K.A_ACTIVATIONS]),
-            "activation_time_s": float(acc[K.A_ACTIVE_TIME]),
+            "activations": int(acc[replay_stats.A_ACTIVATIONS]),
+            "activation_time_s": float(acc[replay_stats.A_ACTIVE_TIME]),
             "activation_duration_mean_s": dur.mean(),
             "activation_duration_p50_s": dur.percentile(50),
             "activation_duration_p95_s": dur.percentile(95),
             "activation_duration_max_s": dur.max(),
-            "it_energy_deferred_mwh": float(acc[K.A_DEFERRED]),
-            "it_energy_caught_up_mwh": float(acc[K.A_CAUGHT_UP]),
+            "it_energy_deferred_mwh": float(acc[replay_stats.A_DEFERRED]),
+            "it_energy_caught_up_mwh": float(acc[replay_stats.A_CAUGHT_UP]),
             "backlog_max_mwh": float(backlog_max),
-            "time_with_deferred_work_s": float(acc[K.A_DEFERRED_TIME]),
-            "task_delay_ratio": float(acc[K.A_DEFERRED] * 3600.0 / (self.it0[b] * analysed_s))
+            "time_with_deferred_work_s": float(acc[replay_stats.A_DEFERRED_TIME]),
+            "task_delay_ratio": float(acc[replay_stats.A_DEFERRED] * 3600.0
+                                      / (self.it0[b] * analysed_s))
             if analysed_s > 0 else 0.0,
-            "rebound_max_draw_above_nominal_mw": float(max(acc[K.A_REBOUND], 0.0)),
-            "it_max_above_nominal_mw": float(max(acc[K.A_IT_REBOUND], 0.0)),
+            "rebound_max_draw_above_nominal_mw": float(max(acc[replay_stats.A_REBOUND], 0.0)),
+            "it_max_above_nominal_mw": float(max(acc[replay_stats.A_IT_REBOUND], 0.0)),
             "ups_power_bin_edges_mw": np.linspace(self.ups_lo[b], self.ups_hi[b],
                                                   UPS_POWER_BINS + 1).tolist(),
             "ups_power_time_s": [float(x) for x in self.ups_time[b]],
@@ -322,8 +324,8 @@ def _chunk_inputs(recording: FrequencyRecording, chunk: int, size: int, interpol
         hold, df = hold_and_input(recording, a, b, interpolation)
         buckets = -(-(b - a) // size)
         f_min, f_max = np.empty(buckets), np.empty(buckets)
-        K.fold_frequency(recording.frequency_hz[a:b], hold, recording.nominal_hz, ABS_DF_BIN_HZ,
-                         abs_time, size, f_min, f_max)
+        replay_stats.fold_frequency(recording.frequency_hz[a:b], hold, recording.nominal_hz,
+                                    ABS_DF_BIN_HZ, abs_time, size, f_min, f_max)
         yield a, b, hold, df, float(hold.sum()), f_min, f_max
 
 
@@ -386,10 +388,10 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
     if stepped:
         # only a task of one lane (one site, the last of 8 k + 1) steps into a sub-chunk
-        # record (its rows); SIMD groups fold their buffers (K.step_fold_lanes)
-        one_lane_task = (lanes.lanes - 1) % K.TASK_LANES == 0
+        # record (its rows); SIMD groups fold their buffers (replay_stats.step_fold_lanes)
+        one_lane_task = (lanes.lanes - 1) % replay_stats.TASK_LANES == 0
         record = np.empty((N_REC, lanes.lanes,
-                           min(K.SUB_CHUNK_SAMPLES, chunk) if one_lane_task else 0))
+                           min(replay_stats.SUB_CHUNK_SAMPLES, chunk) if one_lane_task else 0))
         soc = np.empty((lanes.lanes, chunk))
     else:
         record = soc = None
