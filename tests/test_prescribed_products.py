@@ -21,6 +21,7 @@ the run, divided by η_dis E.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -116,7 +117,8 @@ def test_rate_limited_lag_is_the_exact_solution(y, c, up, down, h):
         r = up if abs(c) > abs(z[0]) else down
         return [np.clip((c - z[0]) * inv_tau, -r, r)]
     exact = solve_ivp(rhs, (0.0, h), [y], method="DOP853", rtol=1e-12, atol=1e-14).y[0, -1]
-    assert rate_limited_lag(y, c, inv_tau, up, down, h) == pytest.approx(exact, abs=1e-9)
+    assert rate_limited_lag(y, c, inv_tau, up, down, h, math.exp(-inv_tau * h)) == \
+        pytest.approx(exact, abs=1e-9)
 
 
 def test_prescribed_grid_runs_a_product_site(tmp_path, capsys):

@@ -86,12 +86,13 @@ def _phi_psi(a, h):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def rate_limited_lag(y, c, inv_tau, rate_up, rate_down, h):
+def rate_limited_lag(y, c, inv_tau, rate_up, rate_down, h, exp_h):
     """Exact value after ``h`` [s] of ``dy/dt = clip((c - y) inv_tau, -r, r)`` for a held
     target ``c``, ``r = rate_up`` while ``|c| > |y|``, else ``rate_down`` [unit/s]: linear at the
     rate until ``|c - y| = r / inv_tau``, then exponential; the rate switches where ``y``
     passes ``-c`` (a request reversing its sign). A service request of
-    :func:`dcffr.kernels.datacenter.service_step`."""
+    :func:`dcffr.kernels.datacenter.service_step`. ``exp_h = exp(-inv_tau h)``, given by the
+    caller (a constant of the step where it is the same for many calls)."""
     t = h
     passed = False                        # beyond -c: |c| > |y| from here on
     for _ in range(8):                    # at most: linear, switch, linear, exponential
@@ -119,7 +120,7 @@ def rate_limited_lag(y, c, inv_tau, rate_up, rate_down, h):
                     passed = True
                     t -= t_switch
                     continue
-            return c - gap * math.exp(-inv_tau * t)
+            return c - gap * (exp_h if t == h else math.exp(-inv_tau * t))
     return y
 
 
@@ -202,10 +203,12 @@ def _advance_services(p, x, dx, out, lanes, b, h):
             t_full = hold - timer if (c != 0.0 and p[(so + SL_STEP) * lanes + b] == 1.0) \
                 else h
             if t_full < h:                # the hold ends within the sub-step
-                y = rate_limited_lag(y, c, inv_tau, up, down, t_full)
-                y = rate_limited_lag(y, 0.0, inv_tau, up, down, h - t_full)
+                y = rate_limited_lag(y, c, inv_tau, up, down, t_full,
+                                     math.exp(-inv_tau * t_full))
+                y = rate_limited_lag(y, 0.0, inv_tau, up, down, h - t_full,
+                                     math.exp(-inv_tau * (h - t_full)))
             else:
-                y = rate_limited_lag(y, c, inv_tau, up, down, h)
+                y = rate_limited_lag(y, c, inv_tau, up, down, h, math.exp(-inv_tau * h))
             x[iy] = y
             x[it] = timer + h if running else timer
 

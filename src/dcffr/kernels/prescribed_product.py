@@ -40,7 +40,7 @@ from .datacenter import (N_PARAMS, N_SLOTS, O_P_UPS, P_DELAY_STEPS,
                          dc_response)
 from .prescribed import (C_SAMPLE, C_STEP_S, N_COEF, O_DEFER_MWH, O_UPS_MEAN,
                          PRODUCT_STEP_FRACTION, _lane_row, battery_step, lag_step,
-                         product_step_s, step_coefficients, substep_count)
+                         product_step_s, rate_limited_lag, step_coefficients, substep_count)
 
 _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
 _INLINE = dict(inline="always", **_JIT)
@@ -98,41 +98,6 @@ def _slot_targets(pt, on, df, ys, ts, cs, runs, fr, fresh):
     return request, required
 
 
-@njit(**_JIT)
-def _request_lag(y, c, inv_tau, rate_up, rate_down, h, exp_h):
-    """:func:`~dcffr.kernels.prescribed.rate_limited_lag` (the same operations) with
-    ``exp_h = exp(-inv_tau h)`` given, used where the solution is exponential from the start
-    of the interval to its end."""
-    t = h
-    passed = False
-    for _ in range(8):
-        gap = c - y
-        if t <= 0.0 or gap == 0.0:
-            break
-        up = passed or abs(c) > abs(y)
-        r = rate_up if up else rate_down
-        s = 1.0 if gap > 0.0 else -1.0
-        d_switch = abs(y + c) if ((not up) and y * c < 0.0) else math.inf
-        band = r / inv_tau
-        if abs(gap) > band * (1.0 + 1e-12):
-            d = min(abs(gap) - band, d_switch)
-            if d >= r * t:
-                return y + s * r * t
-            y = -c if d == d_switch else y + s * d
-            passed = passed or d == d_switch
-            t -= d / r
-        else:
-            if d_switch < math.inf:
-                t_switch = math.log(abs(gap) / abs(2.0 * c)) / inv_tau
-                if t_switch < t:
-                    y = -c
-                    passed = True
-                    t -= t_switch
-                    continue
-            return c - gap * (exp_h if t == h else math.exp(-inv_tau * t))
-    return y
-
-
 @njit(**_INLINE)
 def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
     """``_advance_services`` of the lane's slots over a sub-step of ``h`` [s] from the
@@ -149,10 +114,10 @@ def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
             hold = pt[so + SL_HOLD_S]
             t_full = hold - timer if (c != 0.0 and pt[so + SL_STEP] == 1.0) else h
             if t_full < h:
-                y = _request_lag(y, c, inv_tau, up, down, t_full,
-                                 math.exp(-inv_tau * t_full))
-                y = _request_lag(y, 0.0, inv_tau, up, down, h - t_full,
-                                 math.exp(-inv_tau * (h - t_full)))
+                y = rate_limited_lag(y, c, inv_tau, up, down, t_full,
+                                     math.exp(-inv_tau * t_full))
+                y = rate_limited_lag(y, 0.0, inv_tau, up, down, h - t_full,
+                                     math.exp(-inv_tau * (h - t_full)))
             else:
                 # rate_limited_lag's first pass, inline: where the request is within the
                 # exponential band and does not reverse its sign, exponential to the end
@@ -162,7 +127,7 @@ def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
                 if gap != 0.0 and abs(gap) <= band * (1.0 + 1e-12) and (grow or y * c >= 0.0):
                     y = c - gap * exp_h[k]
                 elif gap != 0.0:
-                    y = _request_lag(y, c, inv_tau, up, down, h, exp_h[k])
+                    y = rate_limited_lag(y, c, inv_tau, up, down, h, exp_h[k])
             ys[k] = y
             ts[k] = timer + h if runs[k] else timer
 
