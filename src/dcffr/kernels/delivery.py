@@ -199,6 +199,15 @@ def curve_fraction(delta_f_hz, is_step, side, deadband, knee, knee_fraction, ful
     return -sgn * _interp3(abs(df), deadband, knee, full, knee_fraction, slope0, slope1)
 
 
+@njit(**_INLINE)
+def _last_at_or_before(tt, k, q):
+    """The last index from ``k`` on (``tt`` ascending) with ``tt[index] <= q``, or ``k``: the
+    sample held at time ``q`` [s], searched forward from the last one found."""
+    while k + 1 < tt.size and tt[k + 1] <= q:
+        k += 1
+    return k
+
+
 @njit(**_JIT)
 def requirement_chunk(t, f, f_nominal_hz, curve, step, points_s, points_fraction, memory_s,
                       t_prev, r_prev, latch, out):
@@ -278,12 +287,8 @@ def requirement_chunk(t, f, f_nominal_hz, curve, step, points_s, points_fraction
             for i in range(p, size):
                 if rr[i] == 0.0:
                     continue
-                qa = (tt[i] - a) + EPS_S
-                while ka + 1 < size and tt[ka + 1] <= qa:
-                    ka += 1
-                qb = (tt[i] - b) + EPS_S
-                while kb + 1 < size and tt[kb + 1] <= qb:
-                    kb += 1
+                ka = _last_at_or_before(tt, ka, (tt[i] - a) + EPS_S)
+                kb = _last_at_or_before(tt, kb, (tt[i] - b) + EPS_S)
                 ia = integral[ka] + rr[ka] * ((tt[i] - a) - tt[ka])
                 ib = integral[kb] + rr[kb] * ((tt[i] - b) - tt[kb])
                 y[i - p] += slope * (ia - ib)
@@ -292,9 +297,7 @@ def requirement_chunk(t, f, f_nominal_hz, curve, step, points_s, points_fraction
             for i in range(p, size):
                 if rr[i] == 0.0:
                     continue
-                qa = (tt[i] - a) + EPS_S
-                while ka + 1 < size and tt[ka + 1] <= qa:
-                    ka += 1
+                ka = _last_at_or_before(tt, ka, (tt[i] - a) + EPS_S)
                 y[i - p] += jump * rr[ka]
     for i in range(n):
         r = rr[p + i]

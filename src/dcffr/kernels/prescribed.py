@@ -511,6 +511,18 @@ def _lane_row(a, rows, L, b):
     return out
 
 
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def store_site_states(x, L, b, f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog):
+    """Lane b's seven site states (S_FMEAS .. S_BACKLOG, the units of S_*) into ``x``."""
+    set_lane(x, S_FMEAS, L, b, f_meas)
+    set_lane(x, S_R_FAST, L, b, r_fast)
+    set_lane(x, S_R_SCHED, L, b, r_sched)
+    set_lane(x, S_P_UPS, L, b, x_ups)
+    set_lane(x, S_P_COOL, L, b, x_cool)
+    set_lane(x, S_E_BATT, L, b, e_batt)
+    set_lane(x, S_BACKLOG, L, b, backlog)
+
+
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef,
                  rec):
@@ -537,13 +549,7 @@ def run_one_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, 
         state = _one_lane_steps(p, L, b, df_hz, trace[b], hold_s, max_step_s, ring, coef, rec,
                                 pt, ct, e_lo, e_hi, True, state)
     f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog, held_hz, sample, h_coef = state
-    set_lane(x, S_FMEAS, L, b, f_meas)
-    set_lane(x, S_R_FAST, L, b, r_fast)
-    set_lane(x, S_R_SCHED, L, b, r_sched)
-    set_lane(x, S_P_UPS, L, b, x_ups)
-    set_lane(x, S_P_COOL, L, b, x_cool)
-    set_lane(x, S_E_BATT, L, b, e_batt)
-    set_lane(x, S_BACKLOG, L, b, backlog)
+    store_site_states(x, L, b, f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog)
     held[b] = held_hz
     clock[C_SAMPLE] = float(sample)
     clock[C_STEP_S] = h_coef

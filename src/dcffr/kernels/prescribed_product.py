@@ -40,7 +40,8 @@ from .datacenter import (N_PARAMS, N_SLOTS, O_P_UPS, P_DELAY_STEPS,
                          dc_response)
 from .prescribed import (C_SAMPLE, C_STEP_S, N_COEF, O_DEFER_MWH, O_UPS_MEAN,
                          PRODUCT_STEP_FRACTION, _lane_row, battery_step, lag_step,
-                         product_step_s, rate_limited_lag, step_coefficients, substep_count)
+                         product_step_s, rate_limited_lag, step_coefficients, store_site_states,
+                         substep_count)
 
 _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
 _INLINE = dict(inline="always", **_JIT)
@@ -261,13 +262,7 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
         rec[O_UPS_MEAN, b, k] = _times_reciprocal(ups_e, h_total) if h_total > 0.0 else \
             rec[O_P_UPS, b, k]
         rec[O_DEFER_MWH, b, k] = defer_e
-    set_lane(x, S_FMEAS, L, b, f_meas)
-    set_lane(x, S_R_FAST, L, b, r_fast)
-    set_lane(x, S_R_SCHED, L, b, r_sched)
-    set_lane(x, S_P_UPS, L, b, x_ups)
-    set_lane(x, S_P_COOL, L, b, x_cool)
-    set_lane(x, S_E_BATT, L, b, e_batt)
-    set_lane(x, S_BACKLOG, L, b, backlog)
+    store_site_states(x, L, b, f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog)
     for k in range(N_SLOTS):
         set_lane(x, S_SLOT0 + 2 * k, L, b, ys[k])
         set_lane(x, S_SLOT0 + 2 * k + 1, L, b, ts[k])
