@@ -142,7 +142,8 @@ class DeliveryTally:
                 max(int(np.floor((t[-1] + hold[-1] - start) / st["interval"] - 1e-9)) + 1, 0))
             inst = inst[inst < t[-1] + hold[-1]] if hold[-1] > 0 else inst[inst <= t[-1]]
             idx = np.clip(np.searchsorted(t, inst + 1e-9, side="right") - 1, 0, t.size - 1)
-            w = np.where(hold[idx] > 0.0, st["interval"], 0.0)
+            # an instant before the chunk's first sample lies in the gap the last chunk ended on
+            w = np.where((hold[idx] > 0.0) & (inst + 1e-9 >= t[0]), st["interval"], 0.0)
             st["next_instant"] = (inst[-1] + st["interval"]) if inst.size else start
         r, dv = req[idx], delivered[idx]
         scored = (np.abs(r) >= SCORE_FLOOR_FRACTION * st["contracted"]) & (w > 0.0)

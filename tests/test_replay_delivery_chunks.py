@@ -136,6 +136,45 @@ def test_failure_runs_do_not_depend_on_the_chunking():
             assert got["duration_s"] == pytest.approx(want["duration_s"], rel=1e-12)
 
 
+def _record_with_gap(gap_s):
+    """``_record`` at 0.02 s with a gap of ``gap_s`` (skipped: the last sample before it held
+    0 s) in the middle: 30 000 monitoring instants of 0.05 s for 1 500 samples."""
+    dcs, t, f, hold, p_dc, soc, load, backlog = _record(0.02, 1500, seed=6)
+    t = t.copy()
+    t[750:] += gap_s
+    hold = np.append(np.diff(t), 0.0)
+    hold[[500, 749, 1000]] = 0.0
+    return dcs, t, f, hold, p_dc, soc, load, backlog
+
+
+@pytest.mark.parametrize("chunks", ["whole", "at the gap", "random"])
+def test_a_long_gap_scored_as_the_numpy_tally(chunks):
+    """A gap far longer than the chunk (monitoring instants ≫ samples: the compiled tally wrote
+    past its arrays) gives the numpy tally's figures bit for bit, whether the gap falls inside
+    a chunk or at a chunk's edge (its instants are in the gap there too: weight 0)."""
+    record = _record_with_gap(600.0)
+    edges = {"whole": [0, 1500], "at the gap": [0, 750, 1500],
+             "random": _edges(1500, "random", seed=12, forced=(750,))}[chunks]
+    analysed = float(record[3].sum())
+    new = _run(DeliveryTally, record, edges, None, 0.02)
+    ref = _run(ReferenceTally, record, edges, None, 0.02)
+    assert ref.summary(0, analysed)["delivery_failures"] >= 2
+    _same(new, ref, analysed, len(record[0]))
+
+
+def test_a_gap_at_a_chunk_edge_is_not_scored():
+    """The instants of a gap are not scored wherever the chunks are cut: the scored time and
+    the failures equal the whole record's."""
+    record = _record_with_gap(600.0)
+    analysed = float(record[3].sum())
+    whole = _run(DeliveryTally, record, [0, 1500], None, 0.02).summary(0, analysed)
+    cut = _run(DeliveryTally, record, [0, 750, 1500], None, 0.02).summary(0, analysed)
+    assert cut["delivery_required_time_s"] == pytest.approx(whole["delivery_required_time_s"],
+                                                            rel=1e-12)
+    assert cut["delivery_failures"] == whole["delivery_failures"] >= 2
+    assert whole["delivery_required_time_s"] < analysed
+
+
 def test_compiled_curve_equals_the_library_at_its_edges():
     """kernels.delivery.curve_fraction is fraction_from_curve bit for bit for every product of
     the library, on random deviations and around each breakpoint (to a few ulps and nHz)."""

@@ -368,6 +368,14 @@ def _reduceat_sum(a, lo, hi):
 
 
 @njit(**_JIT)
+def _grown(a):
+    """``a`` copied into an array twice as long."""
+    out = np.empty(2 * a.size, dtype=a.dtype)
+    out[:a.size] = a
+    return out
+
+
+@njit(**_JIT)
 def _close_run(state, j, start, duration, worst, runs, n_runs, room):
     state[j, ST_FAILURES] += 1.0
     if n_runs[j] < room[j]:
@@ -435,12 +443,29 @@ def score_lanes(lane_lo, lane_hi, t, hold, frac, active, n_active, rows, par, sv
                 q = x + EPS_S
                 while k + 1 < n and t[k + 1] <= q:
                     k += 1
-                sample[m] = k
-                w_inst[m] = interval if hold[k] > 0.0 else 0.0
-                m += 1
                 last = x
+                # an instant before the chunk's first sample lies in the gap the last chunk
+                # ended on (a zero hold): weight 0, as an instant in a gap inside the chunk
+                w = interval if hold[k] > 0.0 and t[0] <= q else 0.0
+                # consecutive instants of weight 0 on one sample (a gap) act as one: the first
+                # ends a failure run, the others change nothing (kept, they would need memory
+                # in proportion to the gap: 50 instants a second of a 20 ms trace's gap)
+                if w == 0.0 and m > 0 and sample[m - 1] == k and w_inst[m - 1] == 0.0:
+                    continue
+                if m == sample.size:    # a held gap (--gaps hold): more instants than samples
+                    sample = _grown(sample)
+                    w_inst = _grown(w_inst)
+                sample[m] = k
+                w_inst[m] = w
+                m += 1
             state[j, ST_NEXT] = last + interval if m else start
             weight = w_inst
+            if m > cand_inst.size:
+                cand_inst = np.empty(m, dtype=np.int64)
+                w_scored = np.empty(m)
+                w_ok = np.empty(m)
+                e_required = np.empty(m)
+                e_delivered = np.empty(m)
         # candidates: the instants where a product requires something (every other instant is
         # not scored, so not bad: it only ends a failure run)
         if every:

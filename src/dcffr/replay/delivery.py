@@ -19,6 +19,7 @@ Delivered power is the site's support, nominal draw minus present draw (``power_
 from __future__ import annotations
 
 import math
+import tempfile
 
 import numpy as np
 import pandas as pd
@@ -40,8 +41,13 @@ from ..products.response import step_response_points
 from ..products.scoring import SCORE_FLOOR_FRACTION
 from .battery import pool
 
-#: failures listed in the summary (each with its time); all are counted
+#: failures listed in the summary (each with its time); all are counted, and all are kept in
+#: a temporary file for ``delivery_failures.csv`` (:meth:`DeliveryTally.failure_rows`)
 MAX_FAILURES_LISTED = 100
+#: a kept failure: lane index of the tally, then RUN_START, RUN_DURATION, RUN_WORST (float64)
+_KEPT_COLUMNS = 4
+#: kept failures read back at once (:meth:`DeliveryTally.failure_rows`)
+_KEPT_BLOCK = 1 << 16
 #: the worst event's window kept for its plot: samples before and after the worst instant
 #: (within the chunk that holds it)
 WORST_WINDOW_SAMPLES = (60, 240)
@@ -164,6 +170,7 @@ class DeliveryTally:
         self.state = np.zeros((n, N_STATE))
         self.state[:, [ST_NEXT, ST_WORST, ST_WORST_T]] = math.nan, math.inf, math.nan
         self.listed: list[list[dict]] = [[] for _ in self.lanes]
+        self._kept = None              # every failure run: a temporary file (_KEPT_COLUMNS)
         self.revenue: list[dict | None] = [None] * n
         self.windows: list[tuple | None] = [None] * n
         for j, b in enumerate(self.lanes):
@@ -222,9 +229,10 @@ class DeliveryTally:
         price = (np.stack([np.asarray(price_per_mw_h[k], dtype=float) for k in keys])
                  if keys else np.empty((0, n)))
         lanes = len(self.lanes)
-        room = np.array([max(MAX_FAILURES_LISTED - len(x), 0) for x in self.listed],
-                        dtype=np.int64)
-        runs = np.empty((lanes, MAX_FAILURES_LISTED, 3))
+        # every run closed in the chunk has a bad instant and, but for the last, an instant
+        # after it that is not bad; plus the run carried from the last chunk
+        room = np.full(lanes, (n + 1) // 2 + 2, dtype=np.int64)
+        runs = np.empty((lanes, room[0], 3))
         n_runs = np.zeros(lanes, dtype=np.int64)
         worst_at = np.full(lanes, -1, dtype=np.int64)
         per_mw = np.zeros((lanes, len(keys)))
@@ -241,13 +249,42 @@ class DeliveryTally:
             score_lanes(0, lanes, *args)
         for j, b in enumerate(self.lanes):
             if n_runs[j]:
-                self.listed[j].extend(
-                    dict(start_s=float(r[RUN_START]), duration_s=float(r[RUN_DURATION]),
-                         worst_ratio=float(r[RUN_WORST])) for r in runs[j, :n_runs[j]])
+                self._keep_runs(j, runs[j, :n_runs[j]])
             if worst_at[j] >= 0:
                 self._keep_window(j, b, int(worst_at[j]), t, frac, p_dc)
             if keys:                    # paid for the contracted MW while available
                 self._add_revenue(j, b, keys, per_mw[j])
+
+    def _keep_runs(self, j: int, runs: np.ndarray) -> None:
+        """Lane j's failure runs (k, 3) closed in time order: the first MAX_FAILURES_LISTED
+        listed for the summary, all appended to the temporary file."""
+        room = MAX_FAILURES_LISTED - len(self.listed[j])
+        self.listed[j].extend(
+            dict(start_s=float(r[RUN_START]), duration_s=float(r[RUN_DURATION]),
+                 worst_ratio=float(r[RUN_WORST])) for r in runs[:max(room, 0)])
+        if self._kept is None:
+            self._kept = tempfile.TemporaryFile(prefix="dcffr-failures-")
+        rows = np.empty((len(runs), _KEPT_COLUMNS))
+        rows[:, 0] = j
+        rows[:, 1:] = runs
+        rows.tofile(self._kept)
+
+    def failure_rows(self, b: int):
+        """Every failure run of lane b in time order, in blocks: arrays (k, 3) of start [s],
+        duration [s] and worst ratio (RUN_*), read back from the temporary file (memory: one
+        block). Call after :meth:`summary` (which closes the run open at the end)."""
+        j = self._index.get(b)
+        if j is None or self._kept is None:
+            return
+        self._kept.flush()
+        total = self._kept.seek(0, 2) // (8 * _KEPT_COLUMNS)
+        for lo in range(0, total, _KEPT_BLOCK):
+            self._kept.seek(8 * _KEPT_COLUMNS * lo)
+            block = np.fromfile(self._kept, count=_KEPT_COLUMNS * min(_KEPT_BLOCK, total - lo)
+                                ).reshape(-1, _KEPT_COLUMNS)
+            mine = block[block[:, 0] == j, 1:]
+            if len(mine):
+                yield mine
 
     def _keep_window(self, j, b, k, t, frac, p_dc):
         """The worst event's samples (the frame is built when asked for)."""
@@ -288,10 +325,7 @@ class DeliveryTally:
         if st[ST_OPEN] == 1.0:       # the run open at the end of the record
             st[ST_OPEN] = 0.0
             st[ST_FAILURES] += 1.0
-            if len(listed) < MAX_FAILURES_LISTED:
-                listed.append(dict(start_s=float(st[ST_OPEN_START]),
-                                   duration_s=float(st[ST_OPEN_DURATION]),
-                                   worst_ratio=float(st[ST_OPEN_WORST])))
+            self._keep_runs(j, st[None, [ST_OPEN_START, ST_OPEN_DURATION, ST_OPEN_WORST]])
         req = float(st[ST_REQUIRED_S])
         ok = float(st[ST_OK_S])
         available = float(st[ST_AVAILABLE_S])

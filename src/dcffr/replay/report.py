@@ -16,6 +16,7 @@ from .. import __version__, plotting
 from ..io.files import atomic_write, atomic_write_bytes, atomic_write_text, holds_only
 from ..paper.document import Doc, format_value
 from .battery import SECONDS_PER_YEAR
+from .delivery import MAX_FAILURES_LISTED
 from .run import ReplayResult
 
 #: the headline figures of the report table: (key, label, decimals)
@@ -48,7 +49,7 @@ HEADLINE = (("samples", "samples", 0), ("duration_s", "duration [s]", 0),
 
 
 REPLAY_FILES = frozenset(
-    ["summary.json", "timeseries.parquet", "report.html"]
+    ["summary.json", "timeseries.parquet", "report.html", "delivery_failures.csv"]
     + [f"{name}.{ext}" for name in ("frequency_histogram", "soc", "rainflow", "fade_projection",
                                     "net_value", "worst_event") for ext in ("png", "csv")])
 
@@ -150,6 +151,23 @@ def csv_text(table: pd.DataFrame) -> str:
     return ",".join(table.columns) + "\n" + text
 
 
+FAILURE_COLUMNS = ("variant", "start_s", "duration_s", "worst_ratio")
+
+
+def write_failures(fh, result: ReplayResult) -> None:
+    """delivery_failures.csv: every failure run of every variant with contracted services
+    (summary.json lists the first 100 of each), in time order per variant, read back block by
+    block (:meth:`dcffr.replay.delivery.DeliveryTally.failure_rows`)."""
+    fh.write(",".join(FAILURE_COLUMNS) + "\n")
+    rows_of = result.extras["failure_rows"]
+    for b in result.extras["failure_lanes"]:
+        name = result.lane_names[b]
+        quoted = f'"{name.replace(chr(34), 2 * chr(34))}"' if set(name) & set(',"\r\n') else name
+        line = quoted.replace("%", "%%") + ",%.9g,%.9g,%.9g\n"
+        for block in rows_of(b):
+            fh.write((line * len(block)) % tuple(block.ravel().tolist()))
+
+
 def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -> None:
     """Write every output of a replay into ``out_dir`` (created if needed)."""
     out = Path(out_dir)
@@ -159,6 +177,9 @@ def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -
     def parquet(f):
         result.timeseries.to_parquet(f, index=False)
     atomic_write(out / "timeseries.parquet", parquet)
+    if result.extras.get("failure_lanes"):
+        atomic_write(out / "delivery_failures.csv", lambda fh: write_failures(fh, result),
+                     binary=False)
     tables = _tables(result)
     figures = [("frequency_histogram", plotting.replay_abs_df_histogram,
                 "Time per |f − f0| bin over the analysed period (gaps left out)."),
@@ -209,5 +230,10 @@ def write_replay_outputs(out_dir: str | Path, result: ReplayResult, doc: dict) -
         plotting.plt.close(fig)
         atomic_write_bytes(out / f"{name}.png", buf.getvalue())
         report.figure(out / f"{name}.png", caption, [csv])
+    if result.extras.get("failure_lanes"):
+        report.paragraph("Every delivery failure (a run of monitoring instants below the "
+                         "tolerance: start, duration, worst delivered ÷ required) of each "
+                         "variant: `delivery_failures.csv`; summary.json lists the first "
+                         f"{MAX_FAILURES_LISTED} of each.")
     report.note("Definitions and limits of every figure: docs/replay.md.")
     atomic_write_text(out / "report.html", report.html("dcffr replay"))

@@ -431,4 +431,6 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     return ReplayResult(summaries=summaries, timeseries=series.frame(), lane_names=names,
                         abs_df_edges_hz=ABS_DF_EDGES_HZ, abs_df_time_s=abs_time,
                         extras={"datacenters": tuple(dcs),
-                                "worst_events": [delivery.worst_event(k) for k in range(len(dcs))]})
+                                "worst_events": [delivery.worst_event(k) for k in range(len(dcs))],
+                                "failure_lanes": list(delivery.lanes),
+                                "failure_rows": delivery.failure_rows})
