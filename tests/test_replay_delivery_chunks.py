@@ -136,23 +136,27 @@ def test_failure_runs_do_not_depend_on_the_chunking():
             assert got["duration_s"] == pytest.approx(want["duration_s"], rel=1e-12)
 
 
-def _record_with_gap(gap_s):
-    """``_record`` at 0.02 s with a gap of ``gap_s`` (skipped: the last sample before it held
-    0 s) in the middle: 30 000 monitoring instants of 0.05 s for 1 500 samples."""
+def _record_with_gap(gap_s, held=False):
+    """``_record`` at 0.02 s with a gap of ``gap_s`` in the middle (skipped: the last sample
+    before it held 0 s; ``held``: held over the gap, as ``--gaps hold``): 30 000 monitoring
+    instants of 0.05 s for 1 500 samples."""
     dcs, t, f, hold, p_dc, soc, load, backlog = _record(0.02, 1500, seed=6)
     t = t.copy()
     t[750:] += gap_s
     hold = np.append(np.diff(t), 0.0)
-    hold[[500, 749, 1000]] = 0.0
+    hold[[500, 1000] if held else [500, 749, 1000]] = 0.0
     return dcs, t, f, hold, p_dc, soc, load, backlog
 
 
-@pytest.mark.parametrize("chunks", ["whole", "at the gap", "random"])
-def test_a_long_gap_scored_as_the_numpy_tally(chunks):
+@pytest.mark.parametrize("chunks,held", [("whole", False), ("at the gap", False),
+                                         ("random", False), ("whole", True),
+                                         ("random", True)])
+def test_a_long_gap_scored_as_the_numpy_tally(chunks, held):
     """A gap far longer than the chunk (monitoring instants ≫ samples: the compiled tally wrote
     past its arrays) gives the numpy tally's figures bit for bit, whether the gap falls inside
-    a chunk or at a chunk's edge (its instants are in the gap there too: weight 0)."""
-    record = _record_with_gap(600.0)
+    a chunk or at a chunk's edge (its instants are in the gap there too: weight 0), and held
+    over (every instant scored on the held sample: the instants' arrays grow)."""
+    record = _record_with_gap(600.0, held)
     edges = {"whole": [0, 1500], "at the gap": [0, 750, 1500],
              "random": _edges(1500, "random", seed=12, forced=(750,))}[chunks]
     analysed = float(record[3].sum())
