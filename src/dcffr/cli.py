@@ -309,8 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
         "cycling and ageing, compute service, activity (docs/replay.md)",
         description="Replay a frequency recording (CSV or Parquet; several files = one "
         "recording) through the site's data centers. Writes summary.json, timeseries.parquet, "
-        "PNG plots with their CSVs and report.html into --out. Bad input: exit 2, nothing "
-        "written.")
+        "PNG plots with their CSVs, report.html and, for product sites, delivery_failures.csv "
+        "(every failure) into --out. Bad input: exit 2, nothing written.")
     rp.add_argument("trace", nargs="+", help="frequency file(s), CSV or Parquet")
     rp.add_argument("--site", required=True, action="append",
                     help="SITE.toml ([datacenter] sections); repeat for several site variants")
