@@ -80,10 +80,13 @@ from __future__ import annotations
 
 import codecs
 import csv
+import errno
 import hashlib
 import math
+import mmap
 import os
 import re
+import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -118,13 +121,18 @@ ACCEPTED = ("accepted: a CSV (UTF-8; ',', ';' or tab separated; may be gzip-comp
             "Parquet file with a time column (seconds, or ISO-8601 timestamps with or without a "
             "zone offset) and a numeric frequency column, at least two samples")
 
+#: a recording whose buffer would hold more samples than this is held in temporary files
+#: (:class:`_Spill`; docs/frequency-data.md "Recordings of any length")
+SPILL_SAMPLES = 1 << 22
 _BLOCK = 1 << 20               # samples per block in the whole-array passes (bounded temporaries)
+_SORT_MOVES_PER_ROW = 4        # rule 2's insertion pass gives way to an argsort beyond this
 _CSV_CHUNK_BYTES = 16 << 20   # bytes of CSV parsed at once (8–32 MB: same speed)
 _HEAD_BYTES = 1 << 18         # bytes read to find the header, the delimiter and the time type
 _CLASSIFY_SAMPLES = 1 << 18    # values used to classify the unit (an even stride over the file)
 _OFFSET_RE = r"(Z|z|[+-]\d\d(:?\d\d)?)$"
 _NS = 1_000_000_000
 _REL_TOL = 1e-6                # relative tolerance of the interval comparisons (float rounding)
+_PAGE = mmap.PAGESIZE
 
 
 @dataclass(frozen=True)
@@ -167,6 +175,8 @@ class FrequencyRecording:
     #: float64 cell temperature of each sample [°C] (``temperature_column=``), else None
     temperature_c: np.ndarray | None = field(default=None, repr=False)
     temperature_column: str | None = None
+    #: the temporary files holding the arrays of a long recording (None: held in memory)
+    spill: "_Spill | None" = field(default=None, repr=False, compare=False)
 
     @property
     def samples(self) -> int:
@@ -176,6 +186,14 @@ class FrequencyRecording:
     def duration_s(self) -> float:
         """Time from the first to the last sample [s] (gaps included)."""
         return float(self.time_s[-1])
+
+    def release_before(self, sample: int) -> None:
+        """Drop the pages of the samples before ``sample`` from the process's memory (a
+        recording held in temporary files: they are read back from the file if used again);
+        nothing for a recording held in memory. A consumer walking the recording calls it once
+        per chunk (docs/frequency-data.md "Recordings of any length")."""
+        if self.spill is not None:
+            self.spill.release_before(int(sample))
 
     @property
     def gap_time_s(self) -> float:
@@ -336,11 +354,15 @@ def read_frequency(paths: str | os.PathLike | Sequence[str | os.PathLike], *,
     t_final, f_final = rec.pop("t"), rec.pop("v")
     t_final.flags.writeable = f_final.flags.writeable = False
     temp = rec.pop("extra")
-    temp = _check_temperature(what, t_final, temp[0], temperature_column, start) if temp else None
+    temp = (_check_temperature(what, t_final, temp[0], temperature_column, start, buf.release)
+            if temp else None)
+    spill = rec.pop("spill")
+    if spill is not None:
+        spill.release_before(t_final.size)          # the rules' last pages
     return FrequencyRecording(time_s=t_final, frequency_hz=f_final, nominal_hz=nominal,
                               nominal_source=nominal_source, unit=unit, gap_policy=gaps,
                               start=start, sources=tuple(sources), temperature_c=temp,
-                              temperature_column=temperature_column, **rec)
+                              temperature_column=temperature_column, spill=spill, **rec)
 
 
 def _read_files(readers, origin, unit, nominal_hz, temperature_column):
@@ -358,7 +380,8 @@ def _read_files(readers, origin, unit, nominal_hz, temperature_column):
         t, v = buf.t[a:buf.n], buf.v[a:buf.n]
         if t.size == 0:
             raise ScenarioError(f"{r.path}: empty (no data rows); {ACCEPTED}")
-        nom, nom_src = _convert_unit(r.path, v, unit, nominal_hz)
+        nom, nom_src = _convert_unit(r.path, v, unit, nominal_hz,
+                                     lambda lo, hi, a=a: buf.release(a + lo, a + hi))
         if nominal is not None and nom != nominal:
             raise ScenarioError(f"{r.path}: nominal frequency {nom:g} Hz, but {previous[0]} has "
                                 f"{nominal:g} Hz: one recording has one nominal frequency")
@@ -389,30 +412,32 @@ def read_ahead(batches: Iterator) -> Iterator:
 
 
 # ---------------------------------------------------------------------------------------
-# the rules on the whole recording (compiled passes without temporaries; a mask or index list
-# only when a rule finds something; the sort of an out-of-order file: one int64 argsort)
+# the rules on the whole recording: compiled passes over blocks of _BLOCK samples, each block's
+# pages released after it (a recording in temporary files, :class:`_Spill`); a mask only of a
+# block, and only when a rule finds something
 # ---------------------------------------------------------------------------------------
 
 def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
     from ..kernels import frequency_scan  # numba: imported on use
 
+    release = buf.release
     t, v = buf.t[:buf.n], buf.v[:buf.n]
     extra = [] if buf.w is None else [buf.w[:buf.n]]     # the temperature, carried along
     rows = int(t.size)
     # rule 1 (time part): rows without a usable time (counted by the buffer's appends)
     nan_samples = buf.nonfinite_t
     if nan_samples:
-        t, v, *extra = _compact(t, v, np.isfinite(t), *extra)
+        t, v, *extra = _compact(t, v, extra, lambda tb, vb: np.isfinite(tb), release)
     if t.size < 2:
         raise ScenarioError(f"{what}: {t.size} sample(s) with a time: at least two are needed; "
                             f"{ACCEPTED}")
     # rule 2: out of order
-    backward, zeros, low, high = frequency_scan.interval_summary(t)
+    backward, zeros, low, high = _interval_summary(t, release)
     if backward:
-        median = _median_interval(t, positive_only=True)
+        median = _median_interval(t, positive_only=True, release=release)
         worst_dt = float(_key_value(int(low)))
         if -worst_dt > GAP_FACTOR * median * (1 + _REL_TOL):
-            worst = _first_with_key(t, low)
+            worst = _first_with_key(t, low, release)
             where = f"data row {worst + 2}"
             if nan_samples:
                 where += " (counting only rows with a time)"
@@ -424,51 +449,47 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
                 f"interval {median:g} s): a clock reset, a repeated hour of naive local time at a "
                 "daylight-saving change, or data pasted twice? Sorting would interleave two "
                 "stretches of time; give timestamps with a zone offset or split the file there")
-        order = np.argsort(t, kind="stable")
-        t[:] = t[order]                  # in place: one temporary at a time
-        v[:] = v[order]
-        for x in extra:
-            x[:] = x[order]
-        del order
-        _, zeros, low, high = frequency_scan.interval_summary(t)
+        _sort(t, v, extra, release)
+        _, zeros, low, high = _interval_summary(t, release)
     # rule 3: duplicate timestamps (the later rows of a run of equal times)
     duplicates, conflicting = int(zeros), 0
     if duplicates:
-        dup_idx = _zero_intervals(t, duplicates)
-        run_start = np.concatenate(([True], np.diff(dup_idx) != 1))
-        kept = dup_idx[run_start][np.cumsum(run_start) - 1] - 1
-        same = (v[dup_idx] == v[kept]) | (np.isnan(v[dup_idx]) & np.isnan(v[kept]))
-        conflicting = int(np.count_nonzero(~same))
-        keep = np.ones(t.size, dtype=bool)
-        keep[dup_idx] = False
-        t, v, *extra = _compact(t, v, keep, *extra)
-        del keep, dup_idx
+        t, v, extra, conflicting = _drop_duplicates(t, v, extra, release)
         low = high = None                # the intervals before the compaction
     # rule 4: median sampling interval (timestamps of NaN rows included)
     if t.size < 2:
         raise ScenarioError(f"{what}: a single sample: at least two are needed; {ACCEPTED}")
-    median = _median_interval(t, uniform_key=low if low is not None and low == high else None)
+    median = _median_interval(t, uniform_key=low if low is not None and low == high else None,
+                              release=release)
     if not (MIN_INTERVAL_S * (1 - _REL_TOL) <= median <= MAX_INTERVAL_S * (1 + _REL_TOL)):
         raise ScenarioError(f"{what}: median sampling interval {median:g} s: must be within "
                             f"[{MIN_INTERVAL_S:g}, {MAX_INTERVAL_S:g}] s (resample the recording)")
     # rules 1 (frequency part) and 5: NaN and impossible values
-    nan_v, impossible = frequency_scan.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, _NO_MASK)
+    nan_v = impossible = 0
+    for a, b in _blocks(t.size):
+        n_nan, n_impossible = frequency_scan.bad_values(v[a:b], float(nominal),
+                                                        IMPOSSIBLE_BAND_HZ, _NO_MASK)
+        nan_v, impossible = nan_v + n_nan, impossible + n_impossible
+        release(a, b)
     if nan_v or impossible:
-        keep = np.empty(t.size, dtype=bool)
-        frequency_scan.bad_values(v, float(nominal), IMPOSSIBLE_BAND_HZ, keep)
-        t, v, *extra = _compact(t, v, keep, *extra)
-        del keep
+        keep = np.empty(min(_BLOCK, t.size), dtype=bool)
+
+        def valid(tb, vb):
+            frequency_scan.bad_values(vb, float(nominal), IMPOSSIBLE_BAND_HZ, keep[:vb.size])
+            return keep[:vb.size]
+
+        t, v, *extra = _compact(t, v, extra, valid, release)
     if t.size < 2:
         raise ScenarioError(f"{what}: {t.size} valid sample(s): at least two are needed; "
                             f"{ACCEPTED}")
     shift = float(t[0])
     if shift != 0.0:
-        t -= shift
+        for a, b in _blocks(t.size):
+            t[a:b] -= shift
+            release(a, b)
     # rule 6: gaps
     threshold = GAP_FACTOR * median * (1 + _REL_TOL)
-    gap_idx = np.empty(frequency_scan.long_intervals(t, threshold, _NO_INDEX), dtype=np.int64)
-    if gap_idx.size:
-        frequency_scan.long_intervals(t, threshold, gap_idx)
+    gap_idx = _long_intervals(t, threshold, release)
     gap_list = tuple(FrequencyGap(float(t[i]), float(t[i + 1] - t[i])) for i in gap_idx)
     if gaps == "fail" and gap_list:
         shown = ", ".join(f"{g.duration_s:g} s at {g.start_s:g} s" for g in gap_list[:5])
@@ -477,23 +498,113 @@ def _apply_rules(what, buf: "_Buffer", nominal: float, gaps: str) -> dict:
                             f"median interval {median:g} s ({shown}{more}) with gaps='fail'; "
                             "gaps='skip' leaves them out, 'hold' holds the last value")
     # the buffer may be larger than the rows read (an estimate): its untouched tail is never
-    # paged in, so the result stays a view; copy only when many rows read were dropped
-    if buf.n > 1.25 * t.size:
+    # paged in, so the result stays a view; copy only when many rows read were dropped (in
+    # memory: the pages of a spilled buffer's tail are released, its file is sparse)
+    if buf.spill is None and buf.n > 1.25 * t.size:
         t, v, extra = t.copy(), v.copy(), [x.copy() for x in extra]
     return dict(t=t, v=v, extra=extra, shift_s=shift, sampling_interval_s=median, gaps=gap_list,
                 rows_read=rows, nan_samples=nan_samples + nan_v, out_of_order_samples=backward,
                 duplicate_timestamps=duplicates, conflicting_duplicates=conflicting,
-                impossible_samples=impossible, gap_index=gap_idx)
+                impossible_samples=impossible, gap_index=gap_idx, spill=buf.spill)
 
 
 _NO_INDEX = np.zeros(0, dtype=np.int64)
+_NO_VALUES = np.zeros(0, dtype=np.float64)
 
 
-def _first_with_key(t: np.ndarray, key) -> int:
-    """Index of the first float32 interval with this order key."""
+def _keep(a: int, b: int) -> None:
+    """The ``release`` of an array held in memory: nothing to drop."""
+
+
+def _blocks(n: int) -> Iterator[tuple[int, int]]:
+    """(a, b) of the blocks of _BLOCK samples covering 0..n."""
+    for a in range(0, n, _BLOCK):
+        yield a, min(a + _BLOCK, n)
+
+
+def _interval_summary(t: np.ndarray, release=_keep) -> tuple:
+    """:func:`~dcffr.kernels.frequency_scan.interval_summary` of the whole array, block by
+    block: (negative, zero, smallest and largest order key of the float32 intervals)."""
     from ..kernels import frequency_scan  # numba: imported on use
 
-    return int(frequency_scan.first_with_key(t, key))
+    backward = zeros = 0
+    low, high = np.uint32(0xFFFFFFFF), np.uint32(0)
+    for a, b in _blocks(t.size - 1):
+        n_back, n_zero, lo, hi = frequency_scan.interval_summary(t[a:b + 1])
+        backward, zeros, low, high = backward + n_back, zeros + n_zero, min(low, lo), max(high, hi)
+        release(a, b)
+    return backward, zeros, low, high
+
+
+def _sort(t, v, extra, release) -> None:
+    """Rule 2's stable sort in place, block by block (the rows move back by a few places:
+    :func:`~dcffr.kernels.frequency_scan.insert_in_order`); when the rows would move back by
+    more than _SORT_MOVES_PER_ROW places per row, one stable int64 argsort of what is left
+    (8 B per sample; the same order: the insertion is stable)."""
+    from ..kernels import frequency_scan  # numba: imported on use
+
+    w = extra[0] if extra else _NO_VALUES
+    budget = _SORT_MOVES_PER_ROW * t.size
+    for a, b in _blocks(t.size):
+        moves, stop = frequency_scan.insert_in_order(t, v, w, max(a, 1), b, budget)
+        budget -= moves
+        release(0, b)        # the insertion may reach back into released blocks
+        if stop < b:
+            order = np.argsort(t, kind="stable")
+            t[:] = t[order]                  # in place: one temporary at a time
+            v[:] = v[order]
+            for x in extra:
+                x[:] = x[order]
+            return
+
+
+def _drop_duplicates(t, v, extra, release) -> tuple:
+    """Rule 3 in place, block by block (:func:`~dcffr.kernels.frequency_scan.drop_repeated_times`):
+    (t, v, extra without the duplicates, the conflicting duplicates)."""
+    from ..kernels import frequency_scan  # numba: imported on use
+
+    w = extra[0] if extra else _NO_VALUES
+    write, previous, kept, conflicting = 1, float(t[0]), float(v[0]), 0
+    for a, b in _blocks(t.size):
+        low = min(write, a)
+        write, previous, kept, _, n_conflicting = frequency_scan.drop_repeated_times(
+            t, v, w, max(a, 1), b, write, previous, kept)
+        conflicting += n_conflicting
+        release(low, b)
+    return t[:write], v[:write], [x[:write] for x in extra], conflicting
+
+
+def _long_intervals(t: np.ndarray, threshold_s: float, release) -> np.ndarray:
+    """int64 i of every interval t[i+1] - t[i] longer than ``threshold_s`` (two block-wise
+    passes: count, then fill)."""
+    from ..kernels import frequency_scan  # numba: imported on use
+
+    count = 0
+    for a, b in _blocks(t.size - 1):
+        count += frequency_scan.long_intervals(t[a:b + 1], threshold_s, _NO_INDEX)
+        release(a, b)
+    out = np.empty(count, dtype=np.int64)
+    at = 0
+    for a, b in _blocks(t.size - 1 if count else 0):
+        found = frequency_scan.long_intervals(t[a:b + 1], threshold_s, _NO_INDEX)
+        if found:
+            frequency_scan.long_intervals(t[a:b + 1], threshold_s, out[at:at + found])
+            out[at:at + found] += a
+            at += found
+        release(a, b)
+    return out
+
+
+def _first_with_key(t: np.ndarray, key, release=_keep) -> int:
+    """Index of the first float32 interval with this order key (-1: none)."""
+    from ..kernels import frequency_scan  # numba: imported on use
+
+    for a, b in _blocks(t.size - 1):
+        i = int(frequency_scan.first_with_key(t[a:b + 1], key))
+        release(a, b)
+        if i >= 0:
+            return a + i
+    return -1
 
 
 def _zero_intervals(t: np.ndarray, count: int) -> np.ndarray:
@@ -509,9 +620,7 @@ def _interval_scan(t: np.ndarray) -> tuple[int, int, float, np.ndarray]:
     """Over the single-precision intervals: how many are negative, the first smallest one
     (index, value [s]) and the indices of the samples whose interval to the previous one is
     0 (duplicates: int64)."""
-    from ..kernels import frequency_scan  # numba: imported on use
-
-    backward, zeros, low, _ = frequency_scan.interval_summary(t)
+    backward, zeros, low, _ = _interval_summary(t)
     return (int(backward), _first_with_key(t, low), float(_key_value(int(low))),
             _zero_intervals(t, int(zeros)))
 
@@ -523,7 +632,7 @@ def _key_value(key: int) -> np.float32:
 
 
 def _median_interval(t: np.ndarray, positive_only: bool = False,
-                     uniform_key: int | None = None) -> float:
+                     uniform_key: int | None = None, release=_keep) -> float:
     """``np.median`` of the single-precision intervals (only the positive ones if
     ``positive_only``), exactly, rounded to 7 significant digits; NaN if there is none.
     A two-pass radix selection on the values' bit patterns (16 + 16 bits): memory is a few
@@ -533,8 +642,14 @@ def _median_interval(t: np.ndarray, positive_only: bool = False,
 
     if uniform_key is not None:
         return _rounded_median([_key_value(int(uniform_key))])
+
+    def histogram(high, hist):
+        for a, b in _blocks(t.size - 1):
+            frequency_scan.key_histogram(t[a:b + 1], positive_only, high, hist)
+            release(a, b)
+
     hist = np.zeros(frequency_scan.KEY_BINS, dtype=np.int64)
-    frequency_scan.key_histogram(t, positive_only, -1, hist)
+    histogram(-1, hist)
     n = int(hist.sum())
     if n == 0:
         return math.nan
@@ -543,7 +658,7 @@ def _median_interval(t: np.ndarray, positive_only: bool = False,
     highs = [int(np.searchsorted(cum, r, side="right")) for r in ranks]
     low = {h: np.zeros(frequency_scan.KEY_BINS, dtype=np.int64) for h in set(highs)}
     for h, hl in low.items():
-        frequency_scan.key_histogram(t, positive_only, h, hl)
+        histogram(h, hl)
     values = []
     for r, h in zip(ranks, highs):
         below = int(cum[h - 1]) if h else 0
@@ -558,17 +673,19 @@ def _rounded_median(values: list) -> float:
     return float(f"{m:.7g}")
 
 
-def _compact(t, v, keep, *more):
-    """t[keep], v[keep] (and each of ``more``) written in place over the leading part
-    (block-wise, no full copies)."""
+def _compact(t, v, more, keep_of, release=_keep):
+    """The rows where ``keep_of(t block, v block)`` (a bool mask) is True, of t, v and each
+    of ``more``, written in place over the leading part (block-wise, no full copies)."""
     w = 0
-    for a in range(0, t.size, _BLOCK):
-        k = keep[a:a + _BLOCK]
-        tb, vb = t[a:a + _BLOCK][k], v[a:a + _BLOCK][k]
+    for a, b in _blocks(t.size):
+        k = keep_of(t[a:b], v[a:b])
+        tb, vb = t[a:b][k], v[a:b][k]
         for x in more:
-            x[w:w + tb.size] = x[a:a + _BLOCK][k]
+            x[w:w + tb.size] = x[a:b][k]
+        low = w
         t[w:w + tb.size], v[w:w + tb.size] = tb, vb
         w += tb.size
+        release(low, b)
     return (t[:w], v[:w], *(x[:w] for x in more))
 
 
@@ -576,8 +693,9 @@ def _compact(t, v, keep, *more):
 # unit and nominal frequency
 # ---------------------------------------------------------------------------------------
 
-def _classify(v: np.ndarray, nominals) -> tuple[str | None, float]:
-    """Likely unit of raw values (an even sample of at most _CLASSIFY_SAMPLES) and their median.
+def _classify(v: np.ndarray, nominals, release=_keep) -> tuple[str | None, float]:
+    """Likely unit of raw values (an even sample of at most _CLASSIFY_SAMPLES, taken block by
+    block) and their median.
 
     Absolute values sit far from zero with a small relative spread (median of |x - median|
     at most 10 % of |median|, robust to glitches): mHz when median/1000 is within 1 Hz of a
@@ -585,7 +703,13 @@ def _classify(v: np.ndarray, nominals) -> tuple[str | None, float]:
     deviation: Hz when |median| <= 1 and the 99th percentile of |x| <= 5, else mHz when that
     is <= 5000.
     """
-    sample = v[::max(1, v.size // _CLASSIFY_SAMPLES)]
+    step = max(1, v.size // _CLASSIFY_SAMPLES)
+    block = step * max(1, _BLOCK // step)
+    parts = []
+    for a in range(0, v.size, block):
+        parts.append(v[a:a + block:step].copy())
+        release(a, a + block)
+    sample = np.concatenate(parts)
     sample = sample[np.isfinite(sample)]
     if sample.size == 0:
         return None, math.nan
@@ -602,10 +726,12 @@ def _classify(v: np.ndarray, nominals) -> tuple[str | None, float]:
     return None, m
 
 
-def _convert_unit(path, v: np.ndarray, unit: str, nominal_hz: float | None) -> tuple[float, str]:
-    """Check the values against ``unit``, convert them in place to absolute Hz; the nominal."""
+def _convert_unit(path, v: np.ndarray, unit: str, nominal_hz: float | None,
+                  release=_keep) -> tuple[float, str]:
+    """Check the values against ``unit``, convert them in place to absolute Hz; the nominal.
+    ``release(a, b)``: called when the values a..b-1 are done with (:meth:`_Buffer.release`)."""
     nominals = DETECTABLE_NOMINALS_HZ + (() if nominal_hz is None else (float(nominal_hz),))
-    detected, m = _classify(v, nominals)
+    detected, m = _classify(v, nominals, release)
     if detected is None:
         if math.isnan(m):
             raise ScenarioError(f"{path}: the frequency column holds no number; {ACCEPTED}")
@@ -624,9 +750,9 @@ def _convert_unit(path, v: np.ndarray, unit: str, nominal_hz: float | None) -> t
         raise ScenarioError(f"{path}: the frequency column looks like {looks} (median {m:g}), "
                             f"not {unit!r}: to read it so, pass {hint}")
     if unit in ("mhz", "mhz-deviation"):
-        _scale_inplace(v, 1e-3)
+        _scale_inplace(v, 1e-3, release)
     if unit.endswith("deviation"):
-        _offset_inplace(v, nominal_hz)
+        _offset_inplace(v, nominal_hz, release)
         return float(nominal_hz), "given"
     return _nominal(path, m / (1000.0 if unit == "mhz" else 1.0), nominal_hz, unit)
 
@@ -646,14 +772,16 @@ def _nominal(where, median_hz: float, nominal_hz: float | None, unit: str) -> tu
                         "unit='hz-deviation' or 'mhz-deviation')")
 
 
-def _scale_inplace(v, k):
-    for a in range(0, v.size, _BLOCK):
-        v[a:a + _BLOCK] *= k
+def _scale_inplace(v, k, release=_keep):
+    for a, b in _blocks(v.size):
+        v[a:b] *= k
+        release(a, b)
 
 
-def _offset_inplace(v, k):
-    for a in range(0, v.size, _BLOCK):
-        v[a:a + _BLOCK] += k
+def _offset_inplace(v, k, release=_keep):
+    for a, b in _blocks(v.size):
+        v[a:b] += k
+        release(a, b)
 
 
 # ---------------------------------------------------------------------------------------
@@ -664,16 +792,101 @@ _KIND_TEXT = {"seconds": "time in seconds", "naive": "timestamps without a zone 
               "utc": "timestamps with a zone offset"}
 
 
+class _Spill:
+    """The float64 columns of a long recording in temporary files: ``tempfile.TemporaryFile``
+    in TMPDIR (no name on disk: the space is freed when the last array over it is gone, at
+    exit or on a crash), the space reserved up front (``os.posix_fallocate``: a full disk is a
+    ScenarioError here, not a SIGBUS later) and mapped shared. :meth:`release` drops the pages
+    of a range from the process (``madvise(MADV_DONTNEED)``; the data stays in the file, read
+    back if used again), so the resident memory is bounded by the blocks in use."""
+
+    def __init__(self, columns: int, capacity: int):
+        self.folder = tempfile.gettempdir()
+        self.files: list = [None] * columns
+        self.maps: list = [None] * columns
+        self.arrays: list = [None] * columns
+        self.capacity = 0
+        self.mark = 0                  # release_before: the samples before it are released
+        self.grow(capacity)
+
+    def grow(self, capacity: int) -> None:
+        """Room for ``capacity`` samples per column (the data so far kept)."""
+        nbytes = -(-capacity * 8 // _PAGE) * _PAGE
+        for k in range(len(self.files)):
+            try:
+                if self.files[k] is None:
+                    self.files[k] = tempfile.TemporaryFile(prefix="dcffr-recording-")
+                os.posix_fallocate(self.files[k].fileno(), 0, nbytes)
+            except OSError as exc:
+                need = len(self.files) * nbytes / 1e6
+                full = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else ""
+                raise ScenarioError(
+                    f"frequency recording of {capacity} samples: cannot hold it in a temporary "
+                    f"file in {self.folder}{full} ({exc.strerror}; {need:.0f} MB needed): free "
+                    "space there or point TMPDIR at a folder with room") from None
+            if self.maps[k] is not None:
+                self.maps[k].madvise(mmap.MADV_DONTNEED)     # the old mapping's pages
+            self.maps[k] = mmap.mmap(self.files[k].fileno(), nbytes)
+            self.arrays[k] = np.frombuffer(self.maps[k], dtype=np.float64)
+        self.capacity = capacity
+
+    def release(self, a: int, b: int) -> None:
+        """Drop the whole pages of samples a..b-1 of every column from the process."""
+        lo = -(-max(a, 0) * 8 // _PAGE) * _PAGE
+        hi = min(b, self.capacity) * 8 // _PAGE * _PAGE
+        if hi > lo:
+            for m in self.maps:
+                m.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+
+    def release_before(self, sample: int) -> None:
+        """Drop the samples before ``sample`` (from the last call's, or from 0 when a new walk
+        starts before it)."""
+        self.release(self.mark if sample >= self.mark else 0, sample)
+        self.mark = sample
+
+
 class _Buffer:
-    """Growable float64 (time, value) arrays, pre-sized from the files' row estimates."""
+    """Growable float64 (time, value) arrays, pre-sized from the files' row estimates; in
+    temporary files (:class:`_Spill`) beyond SPILL_SAMPLES samples."""
 
     def __init__(self, capacity: int, temperature: bool = False):
         capacity = max(int(capacity), 1024)
-        self.t = np.empty(capacity, dtype=np.float64)
-        self.v = np.empty(capacity, dtype=np.float64)
-        self.w = np.empty(capacity, dtype=np.float64) if temperature else None
+        self.spill = None
         self.n = 0
         self.nonfinite_t = 0       #: times appended that are NaN or infinite
+        self.appended = 0          # the appends released the samples before it
+        if capacity > SPILL_SAMPLES:
+            self.spill = _Spill(3 if temperature else 2, capacity)
+            self.t, self.v, *w = self.spill.arrays
+            self.w = w[0] if w else None
+        else:
+            self.t = np.empty(capacity, dtype=np.float64)
+            self.v = np.empty(capacity, dtype=np.float64)
+            self.w = np.empty(capacity, dtype=np.float64) if temperature else None
+
+    def release(self, a: int, b: int) -> None:
+        """Samples a..b-1 are done with for now: their pages are dropped (held in files)."""
+        if self.spill is not None:
+            self.spill.release(a, b)
+
+    def _grow(self, capacity: int) -> None:
+        if self.spill is None and capacity > SPILL_SAMPLES:
+            spill = _Spill(2 if self.w is None else 3, capacity)
+            for new, old in zip(spill.arrays, (self.t, self.v, self.w)):
+                for a, b in _blocks(self.n):
+                    new[a:b] = old[a:b]
+                    spill.release(a, b)
+            self.spill = spill
+        elif self.spill is not None:
+            self.spill.grow(capacity)
+        if self.spill is not None:
+            self.t, self.v, *w = self.spill.arrays
+            self.w = w[0] if w else None
+            return
+        self.t = np.resize(self.t, capacity)       # one array at a time: bounded peak
+        self.v = np.resize(self.v, capacity)
+        if self.w is not None:
+            self.w = np.resize(self.w, capacity)
 
     def append(self, t_native, v: np.ndarray, origin, kind: str, w=None) -> tuple[float, float]:
         """Append one batch: native time (float seconds, or int64 ns and a missing mask) is
@@ -683,11 +896,7 @@ class _Buffer:
 
         end = self.n + v.size
         if end > self.t.size:
-            capacity = max(end, int(self.t.size * 1.5))
-            self.t = np.resize(self.t, capacity)       # one array at a time: bounded peak
-            self.v = np.resize(self.v, capacity)
-            if self.w is not None:
-                self.w = np.resize(self.w, capacity)
+            self._grow(max(end, int(self.t.size * 1.5)))
         if kind == "seconds":
             bad, lo, hi = frequency_scan.append_seconds(t_native, float(origin), self.t, self.n)
         else:
@@ -699,6 +908,9 @@ class _Buffer:
         if self.w is not None:
             self.w[self.n:end] = w
         self.n = end
+        if self.spill is not None:
+            self.spill.release(self.appended, end)
+            self.appended = end * 8 // _PAGE * _PAGE // 8
         return lo, hi
 
 
@@ -745,13 +957,19 @@ def _pick_temperature(path, names: list[str], given: str | None, taken) -> str |
 
 
 def _check_temperature(what, t: np.ndarray, temp: np.ndarray, column: str,
-                       start: pd.Timestamp | None) -> np.ndarray:
-    """Rule 7: every kept sample has a finite temperature within TEMPERATURE_RANGE_C [°C]."""
+                       start: pd.Timestamp | None, release=_keep) -> np.ndarray:
+    """Rule 7: every kept sample has a finite temperature within TEMPERATURE_RANGE_C [°C]
+    (block by block)."""
     lo, hi = TEMPERATURE_RANGE_C
-    bad = ~((temp >= lo) & (temp <= hi))           # NaN is bad too
-    n_bad = int(np.count_nonzero(bad))
+    n_bad, k = 0, -1
+    for a, b in _blocks(temp.size):
+        bad = ~((temp[a:b] >= lo) & (temp[a:b] <= hi))           # NaN is bad too
+        count = int(np.count_nonzero(bad))
+        if count and k < 0:
+            k = a + int(np.argmax(bad))
+        n_bad += count
+        release(a, b)
     if n_bad:
-        k = int(np.argmax(bad))
         when = f"time_s = {float(t[k])!r}"
         if start is not None:
             when += f" ({(start + pd.Timedelta(seconds=float(t[k]))).isoformat()})"

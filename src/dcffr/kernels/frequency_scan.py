@@ -144,3 +144,63 @@ def long_intervals(t, threshold_s, out):
                 out[count] = i
             count += 1
     return count
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def insert_in_order(t, v, w, start, stop, budget):
+    """Stable insertion sort, rows ``start``..``stop``-1 (``start`` >= 1) moved into the rows
+    before them, which are in order: each row moves back past the rows with a strictly later
+    time (the order of ``np.argsort(kind="stable")``); ``v`` and ``w`` (empty: none) move with
+    ``t``. Returns (rows moved past, the next row to insert): stops after the row that takes the
+    moves past ``budget`` (the rows before it in order, those after it untouched)."""
+    moves = 0
+    with_w = w.size > 0
+    for i in range(start, stop):
+        x = t[i]
+        if not x < t[i - 1]:
+            continue
+        y = v[i]
+        z = w[i] if with_w else 0.0
+        j = i
+        while j > 0 and t[j - 1] > x:
+            t[j] = t[j - 1]
+            v[j] = v[j - 1]
+            if with_w:
+                w[j] = w[j - 1]
+            j -= 1
+        t[j] = x
+        v[j] = y
+        if with_w:
+            w[j] = z
+        moves += i - j
+        if moves > budget:
+            return moves, i + 1
+    return moves, stop
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def drop_repeated_times(t, v, w, start, stop, write, previous_t, kept_v):
+    """Rule 3 in place over rows ``start``..``stop``-1 (``start`` >= 1): a row whose float32
+    interval to the previous row read is 0 is dropped, and counted as conflicting when its
+    value differs from the row kept before its run (NaN equal to NaN); the others are moved to
+    ``write``; ``w`` (empty: none) moves with them. ``previous_t`` and ``kept_v`` are the time
+    of row ``start`` - 1 and the value of the last row kept (carried from block to block).
+    Returns (write, previous_t, kept_v, rows dropped, conflicting)."""
+    dropped, conflicting = 0, 0
+    with_w = w.size > 0
+    for i in range(start, stop):
+        x = t[i]
+        y = v[i]
+        if np.float32(x - previous_t) == 0:
+            dropped += 1
+            if not (y == kept_v or (np.isnan(y) and np.isnan(kept_v))):
+                conflicting += 1
+        else:
+            t[write] = x
+            v[write] = y
+            if with_w:
+                w[write] = w[i]
+            write += 1
+            kept_v = y
+        previous_t = x
+    return write, previous_t, kept_v, dropped, conflicting
