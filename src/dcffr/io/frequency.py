@@ -15,9 +15,13 @@ Input
     :data:`FREQUENCY_NAMES`, compared lower-case with spaces, ``-`` and brackets as ``_``) or
     given with ``time_column=`` / ``frequency_column=``. Files are read in blocks (CSV: 16 MB
     chunks cut at line ends, each parsed by ``pyarrow.csv.read_csv``; Parquet: by row group),
-    so only float64 time and frequency (16 B/sample; 24 with a temperature column) are held,
-    never a column of timestamp strings (the checks are compiled passes,
-    :mod:`dcffr.kernels.frequency_scan`; the intervals' median is a radix selection).
+    so only float64 time and frequency (16 B/sample; 24 with a temperature column) are kept,
+    never a column of timestamp strings (the checks are compiled passes over blocks,
+    :mod:`dcffr.kernels.frequency_scan`; the intervals' median is a radix selection). Beyond
+    :data:`SPILL_SAMPLES` they are kept in temporary files in TMPDIR (no name on disk),
+    mapped, with only the blocks in use resident: memory is bounded for any length (a walk
+    by chunks calls :meth:`FrequencyRecording.release_before`; docs/frequency-data.md
+    "Recordings of any length").
 
 Unit (``unit = "hz" | "mhz" | "hz-deviation" | "mhz-deviation"``, default ``"hz"``)
     The unit is detected from the values of each file and must agree with ``unit``: absolute

@@ -398,6 +398,7 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     analysed = 0.0
     for a, b, hold, df, held, f_min, f_max in read_ahead(
             _chunk_inputs(recording, chunk, size, interpolation, abs_time)):
+        recording.release_before(a)      # a recording in temporary files: bounded memory
         step = lanes.lane_args(df, hold, record) if stepped else None
         if not stepped:
             record = lanes.run(df, hold, record)
