@@ -532,7 +532,7 @@ def _interval_summary(t: np.ndarray, release=_keep) -> tuple:
     from ..kernels import frequency_scan  # numba: imported on use
 
     backward = zeros = 0
-    low, high = np.uint32(0xFFFFFFFF), np.uint32(0)
+    low, high = 0xFFFFFFFF, 0
     for a, b in _blocks(t.size - 1):
         n_back, n_zero, lo, hi = frequency_scan.interval_summary(t[a:b + 1])
         backward, zeros, low, high = backward + n_back, zeros + n_zero, min(low, lo), max(high, hi)
