@@ -3,7 +3,9 @@
 Each function is one pass over the recording where numpy made several (a difference array, its
 float32 copy, comparison masks, order keys, histograms, each a temporary of the whole block):
 the same IEEE operations (no fast-math), so the same counts, indices and median as the numpy
-passes they replace. The GIL is released (the reader's decode thread runs meanwhile).
+passes they replace. The GIL is released (the reader's decode thread runs meanwhile). The
+reader calls them block by block (its recording may be in temporary files: docs/frequency-data.md
+"Recordings of any length"); rule 2's sort and rule 3's compaction run in place.
 """
 
 from __future__ import annotations
