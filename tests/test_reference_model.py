@@ -63,20 +63,15 @@ import pandas as pd
 import pytest
 
 from dcffr import ScenarioError, load_scenario, scenario_from_dict, simulate
-from dcffr.aggregate.reference import simulate_reference
+from dcffr.aggregate.reference import reference_params, simulate_reference
 
 CASE_ROOT = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases"
 CASES = CASE_ROOT / "paper"
 FLOOR_HZ, FLOOR_MWH, FLOOR_SOC = 1e-8, 1e-9, 1e-9
-PRODUCT = ("strategy = 'product': the aggregate reference switches deadband modes only (the "
-           "product controller is checked open loop: simulate_prescribed_reference)")
 #: shipped aggregate scenarios not compared, and why (docs/model.md, the reference model)
 NOT_COMPARED = {
     "fleets/edge_fleet": "1,000 sites: 7,000 states and 1,000 deadband event functions in a "
                          "Python rhs, far beyond the CI budget of this file",
-    **{f"illustrative/{product}_{mw:04d}mw": PRODUCT
-       for product in ("gb_dc_lf", "nordic_fcrd_up", "nordic_ffr_49_7")
-       for mw in (250, 500, 1000, 1500)},
 }
 
 
@@ -106,6 +101,16 @@ def _total_variation(x: np.ndarray) -> float:
     return float(np.sum(np.abs(np.diff(x))))
 
 
+def _shift_steps(scenario) -> float:
+    """Largest shift of the support in steps h: 1, or 4/3 where a step product's timer can
+    reach its re-arm time within the run (the kernel resets it after the step, up to h late,
+    on top of the trigger's h/3; module docstring)."""
+    duration_s = scenario.simulation.duration_s
+    rearm_in_run = any(svc.step and svc.rearm_s < duration_s
+                       for dc in reference_params(scenario).datacenters for svc in dc.services)
+    return 4.0 / 3.0 if rearm_in_run else 1.0
+
+
 def _compare(scenario, kernel, i):
     """Assert the kernel's run i agrees with the reference within the stated bounds."""
     ref = simulate_reference(scenario)
@@ -123,10 +128,12 @@ def _compare(scenario, kernel, i):
     support = {dc.name: ref.signals[name(dc, "connected_fraction")] * dc.power_mw
                - ref.signals[name(dc, "p_dc_mw")] for dc in scenario.datacenters}
     tv_net = {dc.name: _total_variation(support[dc.name]) for dc in scenario.datacenters}
+    h_shift = h * _shift_steps(scenario)
     # a governor valve reaching (or leaving) its limit inside a step: the kernel's stages
     # overshoot the kink of P_m(t), by at most h·|jump of dP_m/dt|, i.e. h²·|jump| of energy
     kinks_mw_per_s = sum(jump for _, jump in ref.valve_kinks)
-    tol_hz = FLOOR_HZ + grid.f_nominal_hz * h * (sum(tv_net.values()) + h * kinks_mw_per_s) / (
+    tol_hz = FLOOR_HZ + grid.f_nominal_hz * (h_shift * sum(tv_net.values())
+                                             + h * h * kinks_mw_per_s) / (
         2.0 * grid.inertia_h_s * grid.base_mw)
     f_kernel = kernel.signals["frequency_hz"][i]
     assert np.max(np.abs(f_kernel - ref.signals["frequency_hz"])) <= tol_hz
@@ -134,10 +141,11 @@ def _compare(scenario, kernel, i):
     assert mk["zenith_hz"] == pytest.approx(mr["zenith_hz"], abs=tol_hz)   # a trip's peak
     assert tol_hz < 0.01 * np.max(np.abs(ref.signals["frequency_hz"] - grid.f_nominal_hz))
     for dc in scenario.datacenters:
-        tol_net = FLOOR_MWH + h * tv_net[dc.name] / 3600.0
+        tol_net = FLOOR_MWH + h_shift * tv_net[dc.name] / 3600.0
         tv_ups = _total_variation(ref.signals[name(dc, "p_ups_mw")])
-        tol_ups = FLOOR_MWH + h * tv_ups / 3600.0
-        tol_soc = FLOOR_SOC + h * tv_ups / (3600.0 * dc.ups.eta_discharge * dc.ups.energy_mwh)
+        tol_ups = FLOOR_MWH + h_shift * tv_ups / 3600.0
+        tol_soc = FLOOR_SOC + h_shift * tv_ups / (3600.0 * dc.ups.eta_discharge
+                                                  * dc.ups.energy_mwh)
         for metric, tol in (("dc_energy_mwh", tol_net), ("ups_energy_mwh", tol_ups),
                             ("soc_min", tol_soc)):
             key = name(dc, metric)
@@ -155,19 +163,16 @@ def test_shipped_scenario_matches_reference(case):
     _compare(scenarios[SHIPPED.index(case)], kernel, SHIPPED.index(case))
 
 
-def test_every_shipped_aggregate_scenario_is_compared_or_refused_by_name():
-    """The glob finds the paper, illustrative, trip and fleet cases; every entry of
-    NOT_COMPARED is a shipped aggregate case, and the product ones are refused by the
-    reference itself (ScenarioError naming the strategy), never run half-way."""
-    from dcffr.aggregate.reference import reference_params
+def test_every_shipped_aggregate_scenario_is_compared_or_listed():
+    """The glob finds the paper, illustrative (droop, no-service and product), trip and fleet
+    cases; every entry of NOT_COMPARED is a shipped aggregate case."""
     folders = {c.split("/")[0] for c in SHIPPED}
     assert {"paper", "illustrative", "trip"} <= folders, folders
+    strategies = {dc.control.strategy for c in SHIPPED if c.startswith("illustrative/")
+                  for dc in load_scenario(CASE_ROOT / f"{c}.toml").datacenters}
+    assert "product" in strategies, strategies
     assert set(NOT_COMPARED) <= set(AGGREGATE), set(NOT_COMPARED) - set(AGGREGATE)
     assert len(SHIPPED) + len(NOT_COMPARED) == len(AGGREGATE)
-    for case, reason in NOT_COMPARED.items():
-        if reason == PRODUCT:
-            with pytest.raises(ScenarioError, match="strategy = 'product'"):
-                reference_params(load_scenario(CASE_ROOT / f"{case}.toml"))
 
 
 PAPER_DC = {"name": "dc", "power_mw": 20.0, "pue": 1.2,
@@ -232,7 +237,7 @@ def test_feature_scenario_matches_reference(case, tmp_path):
 def test_reference_starts_flat_and_its_initial_rocof_is_the_swing_equation():
     """The reference alone: zero rates in the pre-event state, and at the event
     dω/dt = −ΔP / (2H · base_mw), i.e. RoCoF = −ΔP·f0 / (2H · base_mw) (docs/model.md §1)."""
-    from dcffr.aggregate.reference import Inputs, initial_state, reference_params, rhs, state_names
+    from dcffr.aggregate.reference import Inputs, initial_state, rhs, state_names
     scenario = load_scenario(CASES / "scenario_a_case3_h2_agc.toml")
     params = reference_params(scenario)
     x0 = initial_state(params)
@@ -282,7 +287,6 @@ def test_reference_refuses_the_events_it_does_not_integrate():
     validation)."""
     import dataclasses
 
-    from dcffr.aggregate.reference import reference_params
     scenario = load_scenario(CASES / "scenario_a_case1_h2.toml")
     assert reference_params(scenario).step_events
     forced = dataclasses.replace(scenario, events=(
@@ -295,7 +299,7 @@ def test_reference_trip_drops_the_tripped_share_and_the_swing_equation_gives_its
     """The reference alone on a shipped trip (Virginia: half of 3,000 MW of data centers off
     at 5 s, docs/datacenter-trip.md): from the steady state, the grid draw falls by exactly
     share · P_dc at the trip time, the SOC stays, and dω/dt = +share · P_dc / (2H · base_mw)."""
-    from dcffr.aggregate.reference import Inputs, initial_state, outputs, reference_params, rhs
+    from dcffr.aggregate.reference import Inputs, initial_state, outputs, rhs
     trip = load_scenario(CASE_ROOT / "trip" / "virginia_2024_1500mw.toml")
     params = reference_params(trip)
     x0 = initial_state(params)

@@ -11,12 +11,13 @@ reason (docs/model.md).
 
 The product controller (``strategy = "product"``, docs/product-control.md: services, timing,
 latching, allocation, state-of-energy management) is here too, from the product library's
-curve (``dcffr.products.required_fraction``); its driver is
-:func:`simulate_prescribed_reference` (one data center on a prescribed frequency, the modes
-switched at events), which ``tests/test_prescribed_products.py`` checks the prescribed kernel
-against. The aggregate driver below switches deadband modes only and refuses product sites
-(closed loop, the product's curve and timers would be state events of the frequency: not
-written here). A ``datacenter_trip`` (docs/datacenter-trip.md) is integrated: the site's model
+curve (``dcffr.products.required_fraction``). Both drivers switch its mode at the events of
+:func:`product_events`: closed loop in :func:`simulate_reference` (the curve's breakpoints and
+a step product's trigger are state events of the measured frequency, its hold and re-arm
+times events of its timer state, the end of an activation where the request falls to
+``PRODUCT_IDLE_MW``), and open loop in :func:`simulate_prescribed_reference` (one data center
+on a prescribed, held frequency), which ``tests/test_prescribed_products.py`` checks the
+prescribed kernel against. A ``datacenter_trip`` (docs/datacenter-trip.md) is integrated: the site's model
 runs on per unit of the site and the grid sees its MW outputs times the connected fraction
 :func:`connected_fraction`.
 
@@ -32,7 +33,8 @@ State vector ``x`` (names from :func:`state_names`)::
     omega [pu], p_agc [pu of base_mw],
     per governor group g:   v_g (valve) [pu], z_g (lead-lag state) [pu]
     per data center d:      f_filt [Hz], r_fast [MW], r_sched [MW], p_ups [MW], p_cool [MW],
-                            e_batt [MWh], backlog [MWh]
+                            e_batt [MWh], backlog [MWh],
+                            per contracted service k: request y_k [MW], timer z_k [s]
 
 Where this path differs from the kernel's, by design (both approximate the same
 continuous-time model; the tests bound the difference):
@@ -44,7 +46,10 @@ continuous-time model; the tests bound the difference):
   it); the integration is split there, so no step straddles it;
 * the deadband is a discrete mode per data center, switched where ``|Δf_m|`` crosses
   ``deadband_hz`` (located by ``solve_ivp``'s event finder, then the integration restarts);
-  the kernel evaluates ``|Δf_m| > Δf_th`` at every RK stage;
+  the kernel evaluates ``|Δf_m| > Δf_th`` at every RK stage. A product controller's mode
+  (a target or ``|R| > PRODUCT_IDLE_MW``) is switched in the same way at its events
+  (:func:`product_events`), and a step product's timer is re-armed there (the kernel: its
+  stages see the curve, the trigger and the hold time, the re-arm is after a step);
 * the measurement delay is exact, ``Δf_m(t) = Δf_meas(t − delay_s)``, read from the dense
   output of the integration so far (a history buffer). The integration is broken into pieces
   no longer than the delay (method of steps), so the delayed value is always history, and
@@ -84,6 +89,8 @@ from scipy.signal import cont2discrete
 from ..models.grid import AggregateGrid
 from ..params import ScenarioError
 from ..products import required_energy_mwh, required_fraction
+from ..products.response import (CURVE_DEADBAND, CURVE_FULL, CURVE_KNEE, CURVE_SIDE,
+                                 CURVE_TRIGGER, curve_array)
 from ..scenario import Scenario
 
 SECONDS_PER_HOUR = 3600.0
@@ -94,6 +101,7 @@ DWELL_S = 1e-3                 # a mode switched twice within this long is held 
 DC_STATE_NAMES = ("f_filt_hz", "r_fast_mw", "r_sched_mw", "p_ups_mw", "p_cool_mw",
                   "e_batt_mwh", "backlog_mwh")
 PRODUCT_IDLE_MW = 1e-6         # docs/product-control.md: |R| below this (no target) is idle
+CURVE_ROUNDING_HZ = 1e-9       # dcffr.products rounds the deviation to 1 nHz before its curve
 #: the event kinds the reference integrates; any other is refused by name
 REFERENCE_EVENTS = ("generation_loss", "load_step", "power_profile", "datacenter_trip")
 
@@ -322,9 +330,6 @@ def reference_params(scenario: Scenario) -> ReferenceParams:
     grid = scenario.grid
     if not isinstance(grid, AggregateGrid):
         raise ScenarioError(f"grid.model = {grid.model!r}: the reference model needs 'aggregate'")
-    if any(d.control.strategy == "product" for d in scenario.datacenters):
-        raise ScenarioError("datacenter.control.strategy = 'product': the aggregate reference "
-                            "switches deadband modes only; see simulate_prescribed_reference")
     for e in scenario.events:
         if e.kind not in REFERENCE_EVENTS:
             raise ScenarioError(f"event kind = {e.kind!r}: not in the reference model (it "
@@ -357,18 +362,32 @@ def state_names(params: ReferenceParams) -> tuple[str, ...]:
         names += [f"gov{g}_valve_pu", f"gov{g}_leadlag_pu"]
     for dc in params.datacenters:
         names += [f"{dc.name}_{n}" for n in DC_STATE_NAMES]
+        names += [f"{dc.name}_service{k}_{n}" for k in range(len(dc.services))
+                  for n in ("request_mw", "timer_s")]
     return tuple(names)
 
 
 def initial_state(params: ReferenceParams) -> np.ndarray:
     """Pre-event steady state: ω = 0, governors at their reference, no reduction, UPS idle,
-    cooling at P_cool0, battery at soc_initial, empty work queue."""
+    cooling at P_cool0, battery at soc_initial, empty work queue, no service requested."""
     x = [0.0, 0.0]
     for g in params.governors:
         x += [g.p_ref_pu, g.p_ref_pu]
     for dc in params.datacenters:
-        x += [0.0, 0.0, 0.0, 0.0, dc.cooling_power_mw, dc.soc_initial * dc.energy_mwh, 0.0]
+        x += datacenter_initial_state(dc)
     return np.array(x)
+
+
+def datacenter_initial_state(dc: DataCenterConstants) -> list[float]:
+    """One data center's pre-event states (:data:`DC_STATE_NAMES`, then request [MW] and timer
+    [s] of each service, all 0)."""
+    return ([0.0, 0.0, 0.0, 0.0, dc.cooling_power_mw, dc.soc_initial * dc.energy_mwh, 0.0]
+            + [0.0, 0.0] * len(dc.services))
+
+
+def datacenter_size(dc: DataCenterConstants) -> int:
+    """Number of states of one data center: 7, and 2 per contracted service."""
+    return len(DC_STATE_NAMES) + 2 * len(dc.services)
 
 
 # --- blocks -------------------------------------------------------------------------------
@@ -454,6 +473,75 @@ def service_rates(slots, df_hz: float, dc: DataCenterConstants
         request += y
         required = required or target != 0.0
     return rates, request, required
+
+
+def product_active(x_dc, df_hz: float, dc: DataCenterConstants) -> bool:
+    """Mode of a product controller (docs/product-control.md): active while a service's target
+    is non-zero or the request ``|R| > PRODUCT_IDLE_MW``; ``x_dc`` its states, ``df_hz`` its
+    input [Hz]."""
+    _, request, required = service_rates(x_dc[7:], df_hz, dc)
+    return required or abs(request) > PRODUCT_IDLE_MW
+
+
+def curve_breakpoints_hz(svc: ServiceConstants) -> tuple[float, ...]:
+    """Deviations [Hz] where a service's target is not smooth in its input: a step product's
+    trigger (the target jumps there), a curve's deadband, knee and full points on its side(s)
+    (kinks).
+
+    The curve (:func:`dcffr.products.required_fraction`) sees the deviation rounded to
+    ``CURVE_ROUNDING_HZ``, so the target leaves 0 half a rounding unit beyond the deadband and
+    a step product's trigger (inclusive) is reached half a unit before it: the two are placed
+    there, so that the state just past the event is on its new side."""
+    curve = curve_array(svc.product)
+    half = 0.5 * CURVE_ROUNDING_HZ
+    side = curve[CURVE_SIDE]
+    if svc.step:            # low side: df <= trigger (rounded), high side: df >= trigger
+        return (float(curve[CURVE_TRIGGER]) + (half if side > 0 else -half),)
+    points = [float(curve[CURVE_DEADBAND]) + half] + [float(curve[i])
+                                                      for i in (CURVE_KNEE, CURVE_FULL)]
+    signed = ([-b for b in points] if side > 0 else points if side < 0
+              else points + [-b for b in points])
+    return tuple(signed)
+
+
+def product_events(dc: DataCenterConstants, o: int, x, df_hz: float, active: bool,
+                   df_fun=None) -> list:
+    """Terminal ``solve_ivp`` events of one product controller for the next piece; its states
+    are ``x[o:]``, ``df_hz`` its input there [Hz], ``active`` its mode.
+
+    * its input ``df_fun(t, x)`` [Hz] crossing a breakpoint of a service's curve
+      (:func:`curve_breakpoints_hz`), towards the side other than the one ``df_hz`` is on
+      (none when the input is held over the piece: ``df_fun`` None);
+    * a step product's timer reaching its hold time (its target drops) or its re-arm time
+      (:func:`rearm_timers` resets it);
+    * active without a target (it changes only at the events above): the request ``|R|``
+      falling to ``PRODUCT_IDLE_MW``, where the mode ends (the event has ``idle = True``).
+    """
+    events = []
+    for j, svc in enumerate(dc.services):
+        iz = o + 8 + 2 * j
+        if df_fun is not None:
+            for b in curve_breakpoints_hz(svc):
+                events.append(_event(lambda tt, xx, b=b: df_fun(tt, xx) - b,
+                                     direction=-1.0 if df_hz > b else 1.0))
+        if svc.step and x[iz] < svc.hold_s - 1e-9:
+            events.append(_event(lambda tt, xx, iz=iz, h=svc.hold_s: xx[iz] - h))
+        if svc.step:
+            events.append(_event(lambda tt, xx, iz=iz, r=svc.rearm_s: xx[iz] - r))
+    if active and not service_rates(x[o + 7:], df_hz, dc)[2]:
+        idle = _event(lambda tt, xx: abs(sum(xx[o + 7::2][:len(dc.services)]))
+                      - PRODUCT_IDLE_MW, direction=-1.0)
+        idle.idle = True
+        events.append(idle)
+    return events
+
+
+def rearm_timers(dc: DataCenterConstants, o: int, x) -> None:
+    """Reset (re-arm) in place every step product's timer ``x[o + 8 + 2k]`` that has reached
+    its re-arm time (to the event's rounding)."""
+    for j, svc in enumerate(dc.services):
+        if svc.step and x[o + 8 + 2 * j] >= svc.rearm_s - 1e-9:
+            x[o + 8 + 2 * j] = 0.0
 
 
 # --- one data center ------------------------------------------------------------------------
@@ -687,7 +775,8 @@ def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
     signals, fractions = [], []
     for d, dc in enumerate(params.datacenters):
         meter = u.df_meter_hz[d] if u.df_meter_hz else math.nan
-        dc_rates, sig = datacenter_rhs(x[i:i + 7], df_hz if math.isnan(meter) else meter,
+        n = datacenter_size(dc)
+        dc_rates, sig = datacenter_rhs(x[i:i + n], df_hz if math.isnan(meter) else meter,
                                        u.df_delayed_hz[d], u.active[d], dc)
         rates += dc_rates
         c = connected_fraction(t, params.trips[d]) if params.trips else 1.0
@@ -696,7 +785,7 @@ def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
         signals.append(sig)
         fractions.append(c)
         dc_change_mw += sig.p_dc_mw - dc.power_mw
-        i += 7
+        i += n
     # swing equation on base_mw: 2H dω/dt = ΔPm − (P_dist + ΔP_dc)/base − D ω
     rates[0] = (p_mech_pu - (u.p_disturbance_mw + dc_change_mw) / params.base_mw
                 - params.damping_pu * omega) / (2.0 * params.inertia_h_s)
@@ -757,7 +846,8 @@ class _History:
 
 
 def _dc_offset(params: ReferenceParams, d: int) -> int:
-    return 2 + 2 * len(params.governors) + 7 * d
+    return 2 + 2 * len(params.governors) + sum(datacenter_size(dc)
+                                               for dc in params.datacenters[:d])
 
 
 def _delayed_inputs(t: float, history: _History, params: ReferenceParams) -> tuple[float, ...]:
@@ -767,7 +857,7 @@ def _delayed_inputs(t: float, history: _History, params: ReferenceParams) -> tup
         if dc.delay_s > 0.0:
             x = history.state(t - dc.delay_s)
             o = _dc_offset(params, d)
-            out.append(measured_hz(x[o:o + 7], x[0] * params.f0_hz, dc))
+            out.append(measured_hz(x[o:], x[0] * params.f0_hz, dc))
         else:
             out.append(0.0)
     return tuple(out)
@@ -781,7 +871,7 @@ def _controller_input_hz(t, x, d, history, params, meters=()) -> float:
         return _delayed_inputs(t, history, params)[d]
     o = _dc_offset(params, d)
     raw = meters[d] if meters and not math.isnan(meters[d]) else x[0] * params.f0_hz
-    return measured_hz(x[o:o + 7], raw, dc)
+    return measured_hz(x[o:], raw, dc)
 
 
 def _sampled_meters(scenario: Scenario) -> list:
@@ -805,9 +895,12 @@ def _sampled_meters(scenario: Scenario) -> list:
 
 
 def _atol(params: ReferenceParams) -> np.ndarray:
-    """Absolute tolerances per state: 1e-13 pu (6e-12 Hz at 60 Hz), 1e-10 MW, 1e-12 MWh."""
+    """Absolute tolerances per state: 1e-13 pu (6e-12 Hz at 60 Hz), 1e-10 MW, 1e-12 MWh,
+    1e-10 s (a service's timer)."""
     atol = [1e-13, 1e-13] + [1e-13, 1e-13] * len(params.governors)
-    atol += [1e-12, 1e-10, 1e-10, 1e-10, 1e-10, 1e-12, 1e-12] * len(params.datacenters)
+    for dc in params.datacenters:
+        atol += [1e-12, 1e-10, 1e-10, 1e-10, 1e-10, 1e-12, 1e-12] + [1e-10, 1e-10] * len(
+            dc.services)
     return np.array(atol)
 
 
@@ -864,7 +957,9 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
 
     sample_meters(0.0, x)
     atol = _atol(params)
-    controlled = [d for d, dc in enumerate(params.datacenters) if dc.strategy != "none"]
+    controlled = [d for d, dc in enumerate(params.datacenters)
+                  if dc.strategy not in ("none", "product")]     # deadband modes
+    products = [d for d, dc in enumerate(params.datacenters) if dc.strategy == "product"]
     # valve limits: the side of each governor group (0 free, +1 at v_max, −1 at v_min); its
     # kink (reaching or leaving the limit) ends a piece, as a deadband crossing does
     valve_side = [_valve_side(x, g, j, params) for j, g in enumerate(params.governors)]
@@ -880,6 +975,13 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
             return (abs(_controller_input_hz(tt, xx, d, history, params, held))
                     - params.datacenters[d].deadband_hz)
         return crossing
+
+    def input_function(d):
+        """Δf_m of data center d at (t, x) [Hz], with the meters' reports held now."""
+        held = reports
+        return lambda tt, xx: _controller_input_hz(tt, xx, d, history, params, held)
+
+    x_ahead = x                             # the state just after t (its side of the events)
 
     t = 0.0
     stalled = 0
@@ -905,6 +1007,13 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                 crossing.direction = -1.0 if frozen[d] else 1.0   # leave / enter the band
                 crossing.dc = d
                 events.append(crossing)
+        for d in products:                  # curve breakpoints, timers, the end of the mode
+            o = _dc_offset(params, d)
+            ahead_fun = input_function(d)
+            for ev in product_events(params.datacenters[d], o, x_ahead,
+                                     ahead_fun(t + LOOK_AHEAD_S, x_ahead), modes[d], ahead_fun):
+                ev.dc = d
+                events.append(ev)
         for j, g in enumerate(params.governors):
             events.extend(_valve_events(j, g, valve_side[j], params))
         sol = solve_ivp(fun, (t, t_next), x, method="DOP853", rtol=rtol, atol=atol,
@@ -936,7 +1045,16 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                 kinks.append((t_stop, abs(g.share * params.base_mw * g.t2_s / g.t3_s * rate)))
                 if g.t1_s > 0.0 and side != 0:      # on the limit (to the root's rounding)
                     x[iv] = g.v_max_pu if side > 0 else g.v_min_pu
+        for d in products:                  # a step product's timer at its re-arm time
+            rearm_timers(params.datacenters[d], _dc_offset(params, d), x)
         x_ahead = x + LOOK_AHEAD_S * fun(t_stop, x, held=reports)
+        idled = {ev.dc for ev, times in zip(events, sol.t_events or [])
+                 if len(times) and getattr(ev, "idle", False)}
+        for d in products:                  # the mode just after t_stop (the idle event: off)
+            o = _dc_offset(params, d)
+            modes[d] = d not in idled and product_active(
+                x_ahead[o:], input_function(d)(t_stop + LOOK_AHEAD_S, x_ahead),
+                params.datacenters[d])
         for d in controlled:
             if d in fired:
                 mode = not modes[d]
@@ -956,7 +1074,7 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                 if t_stop + tau < t_end:
                     bisect.insort(pending, t_stop + tau)
         stalled = stalled + 1 if t_stop - t < 1e-12 else 0
-        if stalled > 2 * (n_dc + len(params.governors)) + 2 or len(history.pieces) > 200_000:
+        if stalled > 2 * (n_dc + len(params.governors) + len(events)) + 2 or len(history.pieces) > 200_000:
             raise RuntimeError(f"reference integration stalled at t = {t:.6f} s")
         t = t_stop
 
@@ -1117,8 +1235,7 @@ def simulate_prescribed_reference(dc, time_s, df_hz, rtol: float = 1e-10
         if c.strategy == "none":
             return False
         if product:
-            _, request, required = service_rates(xx[7:], d, c)
-            return required or abs(request) > PRODUCT_IDLE_MW
+            return product_active(xx, d, c)
         return abs(d) > c.deadband_hz
 
     rows = []
@@ -1130,21 +1247,8 @@ def simulate_prescribed_reference(dc, time_s, df_hz, rtol: float = 1e-10
             break
         t0, t1 = float(t[k]), float(t[k + 1])
         while t0 < t1:
-            events, idle_event = [], False
-            if product:
-                required = service_rates(x[7:], d, c)[2]
-                for j, svc in enumerate(c.services):
-                    iz = 8 + 2 * j
-                    if svc.step and x[iz] < svc.hold_s - 1e-9:
-                        events.append(_event(lambda tt, xx, iz=iz, h=svc.hold_s: xx[iz] - h))
-                    if svc.step:
-                        events.append(_event(lambda tt, xx, iz=iz, r=svc.rearm_s: xx[iz] - r))
-                # without a target (it changes only at the events above) the mode ends where
-                # the request falls to the idle level
-                idle_event = active and not required
-                if idle_event:
-                    events.append(_event(lambda tt, xx: abs(sum(xx[7::2])) - PRODUCT_IDLE_MW,
-                                         direction=-1.0))
+            # the input is held over the sample: no curve breakpoint is crossed inside it
+            events = product_events(c, 0, x, d, active) if product else []
             sol = solve_ivp(lambda tt, xx, a=active: datacenter_rhs(xx, d, d, a, c)[0],
                             (t0, t1), x, method="DOP853", rtol=rtol, atol=atol,
                             events=events or None)
@@ -1154,10 +1258,9 @@ def simulate_prescribed_reference(dc, time_s, df_hz, rtol: float = 1e-10
             x = sol.y[:, -1].copy()
             t_stop = float(sol.t[-1])
             if sol.status == 1:
-                for j, svc in enumerate(c.services):   # re-arm: the timer is reset
-                    if svc.step and x[8 + 2 * j] >= svc.rearm_s - 1e-9:
-                        x[8 + 2 * j] = 0.0
-                if idle_event and len(sol.t_events[-1]):
+                rearm_timers(c, 0, x)
+                if any(getattr(ev, "idle", False) and len(times)
+                       for ev, times in zip(events, sol.t_events)):
                     active = False
                 else:
                     active = mode(x, d)
