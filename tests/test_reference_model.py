@@ -26,19 +26,42 @@ the kernel's discretisation:
   trip and return are on the step grid of the shipped cases, its ramp follows the stage
   time), so the support is measured against the connected part's pre-event draw
   ``c(t)·P_dc0``: the trip's own jump is not a support shifted in time.
+* A product controller (docs/product-control.md) switches at instants of the same kind, and
+  the same ``h·TV(P)`` term covers them. The reference locates each exactly (state events:
+  the curve's deadband, knee and full points and a step product's trigger, crossed by the
+  measured frequency; the hold and re-arm times, reached by the timer state; the end of an
+  activation, where the request falls to 1e-6 MW). The kernel's stages see the curve, the
+  trigger, the hold time and the idle level: with RK4's weights (1/6, 1/3, 1/3, 1/6 at 0,
+  h/2, h/2, h) a switch at ``s`` inside a step acts as at ``h/6`` (s ≤ h/2) or ``5h/6``
+  (s > h/2), i.e. shifted by at most ``h/3``. A step product's timer starts with that shift,
+  so its hold end is shifted by at most ``h/3 + h/3 ≤ h``. The re-arm is on the step grid
+  (the kernel resets the timer after the step that reaches it): up to ``h + h/3``, so where
+  a step product can re-arm within the run the shift term is ``(4/3)·h`` (``_shift_steps``;
+  no shipped 60-s case: the Nordic FFR re-arms after 1,216 s). The curve sees the deviation
+  rounded to 1 nHz in the reference (dcffr.products), not in the kernel: ~1e-9 Hz, a
+  shift of nanoseconds.
 * A governor valve reaching its limit inside a step: the kernel's stages run past the kink of
   ``P_m(t)`` by at most ``h·|jump of dP_m/dt|`` (the reference locates the kink and reports the
   jump), i.e. ``h²·|jump|`` of energy, ``f0·h²·Σ|jump|/(2H·base_mw)`` of frequency.
 
 Which shipped aggregate scenarios are compared: every case file on the aggregate grid under
-``src/dcffr/cases/*/`` (glob), except NOT_COMPARED (the 1,000-site fleet: too costly here; the
-12 product scenarios: the aggregate reference refuses product control). Measured (2026-12-17):
+``src/dcffr/cases/*/`` (glob), except NOT_COMPARED: the 1,000-site fleet (the reference's
+Python rhs costs ~18 ms per evaluation there; measured 19.5 s of CPU at 50 sites, 88 s at
+200, so ~7-15 min at 1,000), compared
+instead as its first FLEET_SITES = 50 sites, built in the test (same template, draws and
+seed; ~20 s of CPU). Measured (2026-12-17):
 the 24 paper scenarios, max |Δf| over the trajectory 1.0e-5 Hz (at most 6.5 % of its bound; 16 %
 on the feature scenarios, the delay case), nadir 4.7e-7 Hz, dc_energy 5.9e-7 MWh, ups_energy
 5.9e-7 MWh, soc_min 1.2e-7; the 10 illustrative droop / no-service ones, max |Δf| 1.9e-5 Hz
 (≤ 3 % of the bound; gb_no_service 9.7e-8 Hz at its valve limit, bound 3.2e-6), nadir 1.8e-6 Hz,
 dc_energy 4.0e-5 MWh, soc_min 6.2e-8; the 4 trips, max |Δf| 2.4e-5 Hz (≤ 1 %), zenith 9.1e-7 Hz,
-dc_energy 1.5e-6 MWh.
+dc_energy 1.5e-6 MWh; the 12 product scenarios (refprod), curve products (GB DC, FCR-D up)
+max |Δf| 6.9e-7 Hz (< 0.1 % of the bound), nadir 5.8e-7 Hz, dc_energy 1.6e-6 MWh, soc_min
+3.2e-9; the step product (Nordic FFR 49.7 Hz) max |Δf| 7.2e-4 Hz (10 % of the bound: its
+250-1,500 MW step starts inside a step, a shift of ≤ h/3), nadir 1.3e-4 Hz (6 %), dc_energy
+3.2e-5 MWh, soc_min 1.9e-9; its tolerance is 0.98 % of the largest deviation at 1,500 MW
+(the 1 % rule below); the fleet's first 50 sites, max |Δf| 6.6e-8 Hz, per site energies
+1.3e-9 MWh and soc_min 5.7e-8 (≤ 1 % of their bounds).
 The extra scenarios below cover what the shipped ones do not reach (reheat, T1 = 0, two
 governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
 reserve, valve and AGC limits, the IT reduction at its bound, instantaneous cooling, the
@@ -68,10 +91,14 @@ from dcffr.aggregate.reference import reference_params, simulate_reference
 CASE_ROOT = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases"
 CASES = CASE_ROOT / "paper"
 FLOOR_HZ, FLOOR_MWH, FLOOR_SOC = 1e-8, 1e-9, 1e-9
+DC_METRICS = ("dc_energy_mwh", "ups_energy_mwh", "soc_min")   # compared per data center
+FLEET_SITES = 50     # the reduced fleet: the first sites of fleets/edge_fleet (NOT_COMPARED)
 #: shipped aggregate scenarios not compared, and why (docs/model.md, the reference model)
 NOT_COMPARED = {
-    "fleets/edge_fleet": "1,000 sites: 7,000 states and 1,000 deadband event functions in a "
-                         "Python rhs, far beyond the CI budget of this file",
+    "fleets/edge_fleet": "1,000 sites: the Python rhs takes ~18 ms per evaluation, the run an "
+                         "estimated 7-15 min of CPU (measured 19.5 s at 50 sites, 88 s at 200), "
+                         "far beyond the CI budget of this file; its first FLEET_SITES sites "
+                         "are compared instead (test_first_sites_of_the_edge_fleet_...)",
 }
 
 
@@ -111,6 +138,19 @@ def _shift_steps(scenario) -> float:
     return 4.0 / 3.0 if rearm_in_run else 1.0
 
 
+def _kernel_site_metrics(scenario, kernel, i) -> dict[str, dict]:
+    """Per data center name, the kernel's metrics of run i (a fleet's sites have no metrics
+    of their own in ``metrics()``: ``BatchResult.sites_table``)."""
+    mk = kernel.metrics(i)
+    several = len(scenario.datacenters) > 1
+    out = {dc.name: {m: mk.get(f"{dc.name}_{m}" if several else m) for m in DC_METRICS}
+           for dc in scenario.datacenters}
+    for fleet in scenario.fleets:
+        for row in kernel.sites_table(fleet.name, i).to_dict("records"):
+            out[row["site"]] = row
+    return out
+
+
 def _compare(scenario, kernel, i):
     """Assert the kernel's run i agrees with the reference within the stated bounds."""
     ref = simulate_reference(scenario)
@@ -118,6 +158,7 @@ def _compare(scenario, kernel, i):
     grid = scenario.grid
     h = scenario.simulation.step_s
     mk, mr = kernel.metrics(i), ref.metrics
+    sites = _kernel_site_metrics(scenario, kernel, i)
     several = len(scenario.datacenters) > 1
 
     def name(dc, signal):
@@ -149,7 +190,8 @@ def _compare(scenario, kernel, i):
         for metric, tol in (("dc_energy_mwh", tol_net), ("ups_energy_mwh", tol_ups),
                             ("soc_min", tol_soc)):
             key = name(dc, metric)
-            assert mk[key] == pytest.approx(mr[key], abs=tol), (key, mk[key], mr[key], tol)
+            value = sites[dc.name][metric]
+            assert value == pytest.approx(mr[key], abs=tol), (key, value, mr[key], tol)
         # the energy moved (dc_energy_mwh is net of the rebound, ups_energy_mwh of charging)
         moved_mwh = np.sum(np.abs(support[dc.name])) * h / 3600.0
         moved_ups_mwh = np.sum(np.abs(ref.signals[name(dc, "p_ups_mw")])) * h / 3600.0
@@ -231,6 +273,22 @@ def test_feature_scenario_matches_reference(case, tmp_path):
     data = {"simulation": {"duration_s": 60.0, "step_s": 0.01}, "grid": copy.deepcopy(grid),
             "event": copy.deepcopy(events), "datacenter": copy.deepcopy(datacenter)}
     scenario = scenario_from_dict(data, base_dir=tmp_path, name=case)
+    _compare(scenario, simulate(scenario), 0)
+
+
+def test_first_sites_of_the_edge_fleet_match_reference():
+    """The shipped fleet reduced to its first FLEET_SITES sites (its 1,000 are NOT_COMPARED):
+    the same template, distributions and seed with ``count = FLEET_SITES`` draws exactly the
+    first sites (each varied parameter has its own seeded stream, dcffr.fleets), expanded into
+    as many data centers on the grid; per site its energies and SOC, read from the kernel's
+    ``sites_table``."""
+    path = CASE_ROOT / "fleets" / "edge_fleet.toml"
+    data = tomllib.loads(path.read_text())
+    data["fleet"][0]["count"] = FLEET_SITES
+    scenario = scenario_from_dict(data, base_dir=path.parent, name="edge_fleet_first_sites")
+    shipped = load_scenario(path)
+    assert scenario.datacenters == shipped.datacenters[:FLEET_SITES]
+    assert len({dc.power_mw for dc in scenario.datacenters}) == FLEET_SITES   # drawn per site
     _compare(scenario, simulate(scenario), 0)
 
 

@@ -17,9 +17,9 @@ a step product's trigger are state events of the measured frequency, its hold an
 times events of its timer state, the end of an activation where the request falls to
 ``PRODUCT_IDLE_MW``), and open loop in :func:`simulate_prescribed_reference` (one data center
 on a prescribed, held frequency), which ``tests/test_prescribed_products.py`` checks the
-prescribed kernel against. A ``datacenter_trip`` (docs/datacenter-trip.md) is integrated: the site's model
-runs on per unit of the site and the grid sees its MW outputs times the connected fraction
-:func:`connected_fraction`.
+prescribed kernel against. A ``datacenter_trip`` (docs/datacenter-trip.md) is integrated: the
+site's model runs on per unit of the site and the grid sees its MW outputs times the connected
+fraction :func:`connected_fraction`.
 
 Units. SI at the interface (MW, MWh, Hz, s). Inside the grid equations, per unit where the
 field uses it: ``omega = Δf / f0`` [pu], AGC in pu of ``base_mw``, each governor group in pu
@@ -1074,7 +1074,8 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                 if t_stop + tau < t_end:
                     bisect.insort(pending, t_stop + tau)
         stalled = stalled + 1 if t_stop - t < 1e-12 else 0
-        if stalled > 2 * (n_dc + len(params.governors) + len(events)) + 2 or len(history.pieces) > 200_000:
+        if (stalled > 2 * (n_dc + len(params.governors) + len(events)) + 2
+                or len(history.pieces) > 200_000):
             raise RuntimeError(f"reference integration stalled at t = {t:.6f} s")
         t = t_stop
 
