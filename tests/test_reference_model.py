@@ -66,7 +66,8 @@ The extra scenarios below cover what the shipped ones do not reach (reheat, T1 =
 governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
 reserve, valve and AGC limits, the IT reduction at its bound, instantaneous cooling, the
 recharge policy at a Zeno point of the deadband, over-frequency with charging, a power
-profile, two data centers). Each tolerance must also stay below 1 % of the largest frequency
+profile, two data centers, a product site with low, high and step services behind a filter
+and a delay). Each tolerance must also stay below 1 % of the largest frequency
 deviation and 5 % of the energy the data center moved, so that a tolerance can never make a
 comparison empty.
 
@@ -233,6 +234,13 @@ def _dc(**sections):
     return dc
 
 
+def _product_dc(**sections):
+    """The paper's site with a product controller (its droop keys removed: refused there)."""
+    dc = _dc(**sections)
+    del dc["it"]["k_mw_per_hz"], dc["ups"]["k_mw_per_hz"], dc["control"]["deadband_hz"]
+    return dc
+
+
 LOSS = [{"kind": "generation_loss", "time_s": 5.0, "size_mw": 200.0}]
 FEATURES = {
     "reheat_t1_zero_two_groups": ({"governor": [
@@ -255,6 +263,18 @@ FEATURES = {
         "soc_initial": 0.5, "recharge_power_mw": 2.0, "charge_power_max_mw": 1.0})),
     "overfrequency_charging": ({}, [{"kind": "load_step", "time_s": 5.0, "size_mw": -200.0}],
                                _dc(ups={"soc_initial": 0.6, "recharge_target_soc": 0.6})),
+    # low and high curve services and a step product behind a filter and a delay, IT first;
+    # the loss takes the measured frequency to 49.65 Hz, past the FFR trigger (49.7 Hz), the
+    # load drop to 50.46 Hz, into the high service
+    "products_three_services_filter_delay": (
+        {"f_nominal_hz": 50.0},
+        [{"kind": "generation_loss", "time_s": 5.0, "size_mw": 350.0},
+         {"kind": "load_step", "time_s": 30.0, "size_mw": -600.0}],
+        _product_dc(measurement={"filter_tau_s": 0.1, "delay_s": 0.2}, ups={"soc_initial": 0.6},
+                    control={"strategy": "product", "allocation": "it_first", "service": [
+                        {"product": "gb-dc-lf", "contracted_mw": 12.0},
+                        {"product": "gb-dc-hf", "contracted_mw": 6.0},
+                        {"product": "nordic-ffr-49.7", "contracted_mw": 4.0}]})),
     "profile_overfrequency_two_dcs": (
         {"agc": {}},
         [{"kind": "power_profile", "file": "profile.csv", "time_s": 0.0},
