@@ -26,24 +26,48 @@ the kernel's discretisation:
   trip and return are on the step grid of the shipped cases, its ramp follows the stage
   time), so the support is measured against the connected part's pre-event draw
   ``c(t)·P_dc0``: the trip's own jump is not a support shifted in time.
+* A product controller (docs/product-control.md) switches at instants of the same kind, and
+  the same ``h·TV(P)`` term covers them. The reference locates each exactly (state events:
+  the curve's deadband, knee and full points and a step product's trigger, crossed by the
+  measured frequency; the hold and re-arm times, reached by the timer state; the end of an
+  activation, where the request falls to 1e-6 MW). The kernel's stages see the curve, the
+  trigger, the hold time and the idle level: with RK4's weights (1/6, 1/3, 1/3, 1/6 at 0,
+  h/2, h/2, h) a switch at ``s`` inside a step acts as at ``h/6`` (s ≤ h/2) or ``5h/6``
+  (s > h/2), i.e. shifted by at most ``h/3``. A step product's timer starts with that shift,
+  so its hold end is shifted by at most ``h/3 + h/3 ≤ h``. The re-arm is on the step grid
+  (the kernel resets the timer after the step that reaches it): up to ``h + h/3``, so where
+  a step product can re-arm within the run the shift term is ``(4/3)·h`` (``_shift_steps``;
+  no shipped 60-s case: the Nordic FFR re-arms after 1,216 s). The curve sees the deviation
+  rounded to 1 nHz in the reference (dcffr.products), not in the kernel: ~1e-9 Hz, a
+  shift of nanoseconds.
 * A governor valve reaching its limit inside a step: the kernel's stages run past the kink of
   ``P_m(t)`` by at most ``h·|jump of dP_m/dt|`` (the reference locates the kink and reports the
   jump), i.e. ``h²·|jump|`` of energy, ``f0·h²·Σ|jump|/(2H·base_mw)`` of frequency.
 
 Which shipped aggregate scenarios are compared: every case file on the aggregate grid under
-``src/dcffr/cases/*/`` (glob), except NOT_COMPARED (the 1,000-site fleet: too costly here; the
-12 product scenarios: the aggregate reference refuses product control). Measured (2026-12-17):
+``src/dcffr/cases/*/`` (glob), except NOT_COMPARED: the 1,000-site fleet (the reference's
+Python rhs costs ~18 ms per evaluation there; measured 19.5 s of CPU at 50 sites, 88 s at
+200, so ~7-15 min at 1,000), compared
+instead as its first FLEET_SITES = 50 sites, built in the test (same template, draws and
+seed; ~20 s of CPU). Measured (2026-12-17):
 the 24 paper scenarios, max |Δf| over the trajectory 1.0e-5 Hz (at most 6.5 % of its bound; 16 %
 on the feature scenarios, the delay case), nadir 4.7e-7 Hz, dc_energy 5.9e-7 MWh, ups_energy
 5.9e-7 MWh, soc_min 1.2e-7; the 10 illustrative droop / no-service ones, max |Δf| 1.9e-5 Hz
 (≤ 3 % of the bound; gb_no_service 9.7e-8 Hz at its valve limit, bound 3.2e-6), nadir 1.8e-6 Hz,
 dc_energy 4.0e-5 MWh, soc_min 6.2e-8; the 4 trips, max |Δf| 2.4e-5 Hz (≤ 1 %), zenith 9.1e-7 Hz,
-dc_energy 1.5e-6 MWh.
+dc_energy 1.5e-6 MWh; the 12 product scenarios (refprod), curve products (GB DC, FCR-D up)
+max |Δf| 6.9e-7 Hz (< 0.1 % of the bound), nadir 5.8e-7 Hz, dc_energy 1.6e-6 MWh, soc_min
+3.2e-9; the step product (Nordic FFR 49.7 Hz) max |Δf| 7.2e-4 Hz (10 % of the bound: its
+250-1,500 MW step starts inside a step, a shift of ≤ h/3), nadir 1.3e-4 Hz (6 %), dc_energy
+3.2e-5 MWh, soc_min 1.9e-9; its tolerance is 0.98 % of the largest deviation at 1,500 MW
+(the 1 % rule below); the fleet's first 50 sites, max |Δf| 6.6e-8 Hz, per site energies
+1.3e-9 MWh and soc_min 5.7e-8 (≤ 1 % of their bounds).
 The extra scenarios below cover what the shipped ones do not reach (reheat, T1 = 0, two
 governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
 reserve, valve and AGC limits, the IT reduction at its bound, instantaneous cooling, the
 recharge policy at a Zeno point of the deadband, over-frequency with charging, a power
-profile, two data centers). Each tolerance must also stay below 1 % of the largest frequency
+profile, two data centers, a product site with low, high and step services behind a filter
+and a delay). Each tolerance must also stay below 1 % of the largest frequency
 deviation and 5 % of the energy the data center moved, so that a tolerance can never make a
 comparison empty.
 
@@ -63,20 +87,19 @@ import pandas as pd
 import pytest
 
 from dcffr import ScenarioError, load_scenario, scenario_from_dict, simulate
-from dcffr.aggregate.reference import simulate_reference
+from dcffr.aggregate.reference import reference_params, simulate_reference
 
 CASE_ROOT = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases"
 CASES = CASE_ROOT / "paper"
 FLOOR_HZ, FLOOR_MWH, FLOOR_SOC = 1e-8, 1e-9, 1e-9
-PRODUCT = ("strategy = 'product': the aggregate reference switches deadband modes only (the "
-           "product controller is checked open loop: simulate_prescribed_reference)")
+DC_METRICS = ("dc_energy_mwh", "ups_energy_mwh", "soc_min")   # compared per data center
+FLEET_SITES = 50     # the reduced fleet: the first sites of fleets/edge_fleet (NOT_COMPARED)
 #: shipped aggregate scenarios not compared, and why (docs/model.md, the reference model)
 NOT_COMPARED = {
-    "fleets/edge_fleet": "1,000 sites: 7,000 states and 1,000 deadband event functions in a "
-                         "Python rhs, far beyond the CI budget of this file",
-    **{f"illustrative/{product}_{mw:04d}mw": PRODUCT
-       for product in ("gb_dc_lf", "nordic_fcrd_up", "nordic_ffr_49_7")
-       for mw in (250, 500, 1000, 1500)},
+    "fleets/edge_fleet": "1,000 sites: the Python rhs takes ~18 ms per evaluation, the run an "
+                         "estimated 7-15 min of CPU (measured 19.5 s at 50 sites, 88 s at 200), "
+                         "far beyond the CI budget of this file; its first FLEET_SITES sites "
+                         "are compared instead (test_first_sites_of_the_edge_fleet_...)",
 }
 
 
@@ -106,6 +129,29 @@ def _total_variation(x: np.ndarray) -> float:
     return float(np.sum(np.abs(np.diff(x))))
 
 
+def _shift_steps(scenario) -> float:
+    """Largest shift of the support in steps h: 1, or 4/3 where a step product's timer can
+    reach its re-arm time within the run (the kernel resets it after the step, up to h late,
+    on top of the trigger's h/3; module docstring)."""
+    duration_s = scenario.simulation.duration_s
+    rearm_in_run = any(svc.step and svc.rearm_s < duration_s
+                       for dc in reference_params(scenario).datacenters for svc in dc.services)
+    return 4.0 / 3.0 if rearm_in_run else 1.0
+
+
+def _kernel_site_metrics(scenario, kernel, i) -> dict[str, dict]:
+    """Per data center name, the kernel's metrics of run i (a fleet's sites have no metrics
+    of their own in ``metrics()``: ``BatchResult.sites_table``)."""
+    mk = kernel.metrics(i)
+    several = len(scenario.datacenters) > 1
+    out = {dc.name: {m: mk.get(f"{dc.name}_{m}" if several else m) for m in DC_METRICS}
+           for dc in scenario.datacenters}
+    for fleet in scenario.fleets:
+        for row in kernel.sites_table(fleet.name, i).to_dict("records"):
+            out[row["site"]] = row
+    return out
+
+
 def _compare(scenario, kernel, i):
     """Assert the kernel's run i agrees with the reference within the stated bounds."""
     ref = simulate_reference(scenario)
@@ -113,6 +159,7 @@ def _compare(scenario, kernel, i):
     grid = scenario.grid
     h = scenario.simulation.step_s
     mk, mr = kernel.metrics(i), ref.metrics
+    sites = _kernel_site_metrics(scenario, kernel, i)
     several = len(scenario.datacenters) > 1
 
     def name(dc, signal):
@@ -123,10 +170,12 @@ def _compare(scenario, kernel, i):
     support = {dc.name: ref.signals[name(dc, "connected_fraction")] * dc.power_mw
                - ref.signals[name(dc, "p_dc_mw")] for dc in scenario.datacenters}
     tv_net = {dc.name: _total_variation(support[dc.name]) for dc in scenario.datacenters}
+    h_shift = h * _shift_steps(scenario)
     # a governor valve reaching (or leaving) its limit inside a step: the kernel's stages
     # overshoot the kink of P_m(t), by at most h·|jump of dP_m/dt|, i.e. h²·|jump| of energy
     kinks_mw_per_s = sum(jump for _, jump in ref.valve_kinks)
-    tol_hz = FLOOR_HZ + grid.f_nominal_hz * h * (sum(tv_net.values()) + h * kinks_mw_per_s) / (
+    tol_hz = FLOOR_HZ + grid.f_nominal_hz * (h_shift * sum(tv_net.values())
+                                             + h * h * kinks_mw_per_s) / (
         2.0 * grid.inertia_h_s * grid.base_mw)
     f_kernel = kernel.signals["frequency_hz"][i]
     assert np.max(np.abs(f_kernel - ref.signals["frequency_hz"])) <= tol_hz
@@ -134,14 +183,16 @@ def _compare(scenario, kernel, i):
     assert mk["zenith_hz"] == pytest.approx(mr["zenith_hz"], abs=tol_hz)   # a trip's peak
     assert tol_hz < 0.01 * np.max(np.abs(ref.signals["frequency_hz"] - grid.f_nominal_hz))
     for dc in scenario.datacenters:
-        tol_net = FLOOR_MWH + h * tv_net[dc.name] / 3600.0
+        tol_net = FLOOR_MWH + h_shift * tv_net[dc.name] / 3600.0
         tv_ups = _total_variation(ref.signals[name(dc, "p_ups_mw")])
-        tol_ups = FLOOR_MWH + h * tv_ups / 3600.0
-        tol_soc = FLOOR_SOC + h * tv_ups / (3600.0 * dc.ups.eta_discharge * dc.ups.energy_mwh)
+        tol_ups = FLOOR_MWH + h_shift * tv_ups / 3600.0
+        tol_soc = FLOOR_SOC + h_shift * tv_ups / (3600.0 * dc.ups.eta_discharge
+                                                  * dc.ups.energy_mwh)
         for metric, tol in (("dc_energy_mwh", tol_net), ("ups_energy_mwh", tol_ups),
                             ("soc_min", tol_soc)):
             key = name(dc, metric)
-            assert mk[key] == pytest.approx(mr[key], abs=tol), (key, mk[key], mr[key], tol)
+            value = sites[dc.name][metric]
+            assert value == pytest.approx(mr[key], abs=tol), (key, value, mr[key], tol)
         # the energy moved (dc_energy_mwh is net of the rebound, ups_energy_mwh of charging)
         moved_mwh = np.sum(np.abs(support[dc.name])) * h / 3600.0
         moved_ups_mwh = np.sum(np.abs(ref.signals[name(dc, "p_ups_mw")])) * h / 3600.0
@@ -155,19 +206,16 @@ def test_shipped_scenario_matches_reference(case):
     _compare(scenarios[SHIPPED.index(case)], kernel, SHIPPED.index(case))
 
 
-def test_every_shipped_aggregate_scenario_is_compared_or_refused_by_name():
-    """The glob finds the paper, illustrative, trip and fleet cases; every entry of
-    NOT_COMPARED is a shipped aggregate case, and the product ones are refused by the
-    reference itself (ScenarioError naming the strategy), never run half-way."""
-    from dcffr.aggregate.reference import reference_params
+def test_every_shipped_aggregate_scenario_is_compared_or_listed():
+    """The glob finds the paper, illustrative (droop, no-service and product), trip and fleet
+    cases; every entry of NOT_COMPARED is a shipped aggregate case."""
     folders = {c.split("/")[0] for c in SHIPPED}
     assert {"paper", "illustrative", "trip"} <= folders, folders
+    strategies = {dc.control.strategy for c in SHIPPED if c.startswith("illustrative/")
+                  for dc in load_scenario(CASE_ROOT / f"{c}.toml").datacenters}
+    assert "product" in strategies, strategies
     assert set(NOT_COMPARED) <= set(AGGREGATE), set(NOT_COMPARED) - set(AGGREGATE)
     assert len(SHIPPED) + len(NOT_COMPARED) == len(AGGREGATE)
-    for case, reason in NOT_COMPARED.items():
-        if reason == PRODUCT:
-            with pytest.raises(ScenarioError, match="strategy = 'product'"):
-                reference_params(load_scenario(CASE_ROOT / f"{case}.toml"))
 
 
 PAPER_DC = {"name": "dc", "power_mw": 20.0, "pue": 1.2,
@@ -183,6 +231,13 @@ def _dc(**sections):
             dc.setdefault(key, {}).update(value)
         else:
             dc[key] = value
+    return dc
+
+
+def _product_dc(**sections):
+    """The paper's site with a product controller (its droop keys removed: refused there)."""
+    dc = _dc(**sections)
+    del dc["it"]["k_mw_per_hz"], dc["ups"]["k_mw_per_hz"], dc["control"]["deadband_hz"]
     return dc
 
 
@@ -208,6 +263,18 @@ FEATURES = {
         "soc_initial": 0.5, "recharge_power_mw": 2.0, "charge_power_max_mw": 1.0})),
     "overfrequency_charging": ({}, [{"kind": "load_step", "time_s": 5.0, "size_mw": -200.0}],
                                _dc(ups={"soc_initial": 0.6, "recharge_target_soc": 0.6})),
+    # low and high curve services and a step product behind a filter and a delay, IT first;
+    # the loss takes the measured frequency to 49.65 Hz, past the FFR trigger (49.7 Hz), the
+    # load drop to 50.46 Hz, into the high service
+    "products_three_services_filter_delay": (
+        {"f_nominal_hz": 50.0},
+        [{"kind": "generation_loss", "time_s": 5.0, "size_mw": 350.0},
+         {"kind": "load_step", "time_s": 30.0, "size_mw": -600.0}],
+        _product_dc(measurement={"filter_tau_s": 0.1, "delay_s": 0.2}, ups={"soc_initial": 0.6},
+                    control={"strategy": "product", "allocation": "it_first", "service": [
+                        {"product": "gb-dc-lf", "contracted_mw": 12.0},
+                        {"product": "gb-dc-hf", "contracted_mw": 6.0},
+                        {"product": "nordic-ffr-49.7", "contracted_mw": 4.0}]})),
     "profile_overfrequency_two_dcs": (
         {"agc": {}},
         [{"kind": "power_profile", "file": "profile.csv", "time_s": 0.0},
@@ -229,10 +296,26 @@ def test_feature_scenario_matches_reference(case, tmp_path):
     _compare(scenario, simulate(scenario), 0)
 
 
+def test_first_sites_of_the_edge_fleet_match_reference():
+    """The shipped fleet reduced to its first FLEET_SITES sites (its 1,000 are NOT_COMPARED):
+    the same template, distributions and seed with ``count = FLEET_SITES`` draws exactly the
+    first sites (each varied parameter has its own seeded stream, dcffr.fleets), expanded into
+    as many data centers on the grid; per site its energies and SOC, read from the kernel's
+    ``sites_table``."""
+    path = CASE_ROOT / "fleets" / "edge_fleet.toml"
+    data = tomllib.loads(path.read_text())
+    data["fleet"][0]["count"] = FLEET_SITES
+    scenario = scenario_from_dict(data, base_dir=path.parent, name="edge_fleet_first_sites")
+    shipped = load_scenario(path)
+    assert scenario.datacenters == shipped.datacenters[:FLEET_SITES]
+    assert len({dc.power_mw for dc in scenario.datacenters}) == FLEET_SITES   # drawn per site
+    _compare(scenario, simulate(scenario), 0)
+
+
 def test_reference_starts_flat_and_its_initial_rocof_is_the_swing_equation():
     """The reference alone: zero rates in the pre-event state, and at the event
     dω/dt = −ΔP / (2H · base_mw), i.e. RoCoF = −ΔP·f0 / (2H · base_mw) (docs/model.md §1)."""
-    from dcffr.aggregate.reference import Inputs, initial_state, reference_params, rhs, state_names
+    from dcffr.aggregate.reference import Inputs, initial_state, rhs, state_names
     scenario = load_scenario(CASES / "scenario_a_case3_h2_agc.toml")
     params = reference_params(scenario)
     x0 = initial_state(params)
@@ -282,7 +365,6 @@ def test_reference_refuses_the_events_it_does_not_integrate():
     validation)."""
     import dataclasses
 
-    from dcffr.aggregate.reference import reference_params
     scenario = load_scenario(CASES / "scenario_a_case1_h2.toml")
     assert reference_params(scenario).step_events
     forced = dataclasses.replace(scenario, events=(
@@ -295,7 +377,7 @@ def test_reference_trip_drops_the_tripped_share_and_the_swing_equation_gives_its
     """The reference alone on a shipped trip (Virginia: half of 3,000 MW of data centers off
     at 5 s, docs/datacenter-trip.md): from the steady state, the grid draw falls by exactly
     share · P_dc at the trip time, the SOC stays, and dω/dt = +share · P_dc / (2H · base_mw)."""
-    from dcffr.aggregate.reference import Inputs, initial_state, outputs, reference_params, rhs
+    from dcffr.aggregate.reference import Inputs, initial_state, outputs, rhs
     trip = load_scenario(CASE_ROOT / "trip" / "virginia_2024_1500mw.toml")
     params = reference_params(trip)
     x0 = initial_state(params)
