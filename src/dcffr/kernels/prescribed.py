@@ -273,25 +273,31 @@ def prescribed_init(p, lanes, x, clock, ring, held):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def lane_blocks(p, lanes, threads):
+def lane_blocks(p, lanes, threads, ideal):
     """Lanes stepped together in one thread (SIMD over the lanes of a block): contiguous runs
     of lanes without a product controller, cut into blocks of at most ceil(plain lanes /
-    ``threads``), and each product lane in a block of its own (its sub-steps would otherwise
-    be imposed on its block mates). Returns the block starts, ``starts[-1] = lanes``."""
-    plain = 0
-    for b in range(lanes):
-        plain += p[P_STRATEGY * lanes + b] != _STRATEGY_PRODUCT
-    size = max(1, -(-plain // max(threads, 1)))
-    starts = np.empty(lanes + 1, dtype=np.int64)
-    n = 0
-    run = 0                                   # lanes in the open block of plain lanes
+    ``threads``); likewise contiguous runs of product lanes with an ideal meter (``ideal[b]``;
+    prescribed_product_block steps each lane with its own sub-steps); and each other product
+    lane in a block of its own (its sub-steps would otherwise be imposed on its block mates).
+    Returns the block starts, ``starts[-1] = lanes``."""
+    kinds = np.empty(lanes, dtype=np.int64)   # 0 plain, 1 product and ideal meter, 2 product
+    count = np.zeros(2, dtype=np.int64)
     for b in range(lanes):
         product = p[P_STRATEGY * lanes + b] == _STRATEGY_PRODUCT
-        if product or run == 0 or run == size:
+        kinds[b] = (1 if ideal[b] else 2) if product else 0
+        if kinds[b] < 2:
+            count[kinds[b]] += 1
+    starts = np.empty(lanes + 1, dtype=np.int64)
+    n = 0
+    run = 0                                   # lanes in the open block
+    for b in range(lanes):
+        kind = kinds[b]
+        size = max(1, -(-count[kind] // max(threads, 1))) if kind < 2 else 1
+        if run == 0 or run == size or kind != kinds[b - 1]:
             starts[n] = b
             n += 1
             run = 0
-        run = 0 if product else run + 1
+        run += 1
     starts[n] = lanes
     return starts[:n + 1].copy()
 
@@ -312,9 +318,11 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
     :func:`run_lanes` with the lane loop innermost (SIMD) — or, where ``fast[c]`` (no lane
     of the block has a product controller or a meter model), in
     :func:`~dcffr.kernels.prescribed_block.run_plain_block` (the results of
-    :func:`run_one_lane` lane by lane, the lanes in SIMD groups), where ``product[c]`` (one
-    lane with a product controller and an ideal meter) in
-    :func:`~dcffr.kernels.prescribed_product.run_product_lane` (run_lanes' results).
+    :func:`run_one_lane` lane by lane, the lanes in SIMD groups), where ``product[c]`` (lanes
+    with a product controller and an ideal meter) in
+    :func:`~dcffr.kernels.prescribed_product.run_product_lane` (one lane) or
+    :func:`~dcffr.kernels.prescribed_product_block.run_product_block` (several, in SIMD
+    groups; both run_lanes' results).
 
     The clock's step of the coefficients is the first block's: blocks of other kinds may end
     a chunk at another sub-step, so where the kinds are mixed every block recomputes its
@@ -336,10 +344,14 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
             run_plain_block(p, lanes, lo, m, df_hz, trace, hold_s, max_step_s, x, clocks[c],
                             ring, held, coef, rec)
             continue
-        if product[c]:                         # one product lane, its states in registers
+        if product[c]:                         # product lanes with ideal meters
             clocks[c, :] = clock
-            run_product_lane(p, lanes, lo, df_hz, trace, hold_s, max_step_s, x, clocks[c],
-                             ring, held, coef, rec)
+            if m == 1:                         # its states in registers
+                run_product_lane(p, lanes, lo, df_hz, trace, hold_s, max_step_s, x,
+                                 clocks[c], ring, held, coef, rec)
+            else:                              # in SIMD groups
+                run_product_block(p, lanes, lo, m, df_hz, trace, hold_s, max_step_s, x,
+                                  clocks[c], ring, held, coef, rec)
             continue
         p1 = np.empty(N_PARAMS * m)
         x1 = np.empty(N_STATES * m)
@@ -641,3 +653,4 @@ def prescribed_metrics(rec, lane, n_dc, rows, f_hz, f0_hz, t_event_s, step_s, ro
 # the fast blocks' kernel (prescribed_run) imports this module's functions: imported last
 from .prescribed_block import run_plain_block  # noqa: E402
 from .prescribed_product import run_product_lane  # noqa: E402
+from .prescribed_product_block import run_product_block  # noqa: E402

@@ -72,6 +72,7 @@ REC_SAMPLES = 256
 _REC_STRIDE = REC_SAMPLES + 8
 
 _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
+_INLINE = dict(inline="always", **_JIT)
 
 
 @intrinsic
@@ -129,21 +130,31 @@ def _respond_and_lag(B, first, h, group):
         set_lane(B, R_OUT + 7, L, i, o[7] if first else lane(B, R_OUT + 7, L, i))
         set_lane(B, R_OUT + 8, L, i, o[8] if first else lane(B, R_OUT + 8, L, i))
         set_lane(B, R_OUT + 9, L, i, o[9] if first else lane(B, R_OUT + 9, L, i))
-        n_meas, n_fast, n_sched, n_ups, n_cool, n_backlog, total, dq = lag_step(
-            f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched, d_cool,
-            d_ups, o[O_ACTIVE], B, C, L, i, h)
-        set_lane(B, R_NEW + S_FMEAS, L, i, n_meas)
-        set_lane(B, R_NEW + S_R_FAST, L, i, n_fast)
-        set_lane(B, R_NEW + S_R_SCHED, L, i, n_sched)
-        set_lane(B, R_NEW + S_P_UPS, L, i, n_ups)
-        set_lane(B, R_NEW + S_P_COOL, L, i, n_cool)
-        set_lane(B, R_NEW + S_BACKLOG, L, i, n_backlog)
-        set_lane(B, R_NEW + S_E_BATT, L, i, _battery_no_crossing(e_batt, total, B, L, i))
-        set_lane(B, R_U0, L, i, x_ups)
-        set_lane(B, R_DU, L, i, d_ups)
-        set_lane(B, R_TOTAL, L, i, total)
-        set_lane(B, R_DQ, L, i, dq)
-        set_lane(B, R_CROSS, L, i, 1.0 if x_ups * n_ups < 0.0 else 0.0)
+        lag_into_rows(B, C, L, i, h, f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog,
+                      d_meas, d_fast, d_sched, d_cool, d_ups, o[O_ACTIVE])
+
+
+@njit(**_INLINE)
+def lag_into_rows(B, C, L, i, h, f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog,
+                  d_meas, d_fast, d_sched, d_cool, d_ups, active):
+    """Lane i's exact lag step of ``h`` [s] from its states and derivatives (``C``: its
+    step coefficient rows) into rows R_NEW and R_U0..R_DQ, the battery energy without a zero
+    crossing into R_NEW + S_E_BATT and the crossing flag into R_CROSS."""
+    n_meas, n_fast, n_sched, n_ups, n_cool, n_backlog, total, dq = lag_step(
+        f_meas, r_fast, r_sched, x_ups, x_cool, backlog, d_meas, d_fast, d_sched, d_cool,
+        d_ups, active, B, C, L, i, h)
+    set_lane(B, R_NEW + S_FMEAS, L, i, n_meas)
+    set_lane(B, R_NEW + S_R_FAST, L, i, n_fast)
+    set_lane(B, R_NEW + S_R_SCHED, L, i, n_sched)
+    set_lane(B, R_NEW + S_P_UPS, L, i, n_ups)
+    set_lane(B, R_NEW + S_P_COOL, L, i, n_cool)
+    set_lane(B, R_NEW + S_BACKLOG, L, i, n_backlog)
+    set_lane(B, R_NEW + S_E_BATT, L, i, _battery_no_crossing(e_batt, total, B, L, i))
+    set_lane(B, R_U0, L, i, x_ups)
+    set_lane(B, R_DU, L, i, d_ups)
+    set_lane(B, R_TOTAL, L, i, total)
+    set_lane(B, R_DQ, L, i, dq)
+    set_lane(B, R_CROSS, L, i, 1.0 if x_ups * n_ups < 0.0 else 0.0)
 
 
 @njit(**_JIT)
@@ -152,10 +163,16 @@ def _crossings(B, group):
     by :func:`~dcffr.kernels.prescribed.battery_step`'s split at the crossing."""
     L = len(group)
     for i in range(L):
-        if lane(B, R_CROSS, L, i) != 0.0:
-            set_lane(B, R_NEW + S_E_BATT, L, i, battery_step(
-                lane(B, R_X + S_E_BATT, L, i), lane(B, R_U0, L, i), lane(B, R_DU, L, i),
-                lane(B, R_NEW + S_P_UPS, L, i), lane(B, R_TOTAL, L, i), B, L, i))
+        crossing_into_rows(B, L, i)
+
+
+@njit(**_INLINE)
+def crossing_into_rows(B, L, i):
+    """Lane i of :func:`_crossings`: its battery energy by ``battery_step`` if flagged."""
+    if lane(B, R_CROSS, L, i) != 0.0:
+        set_lane(B, R_NEW + S_E_BATT, L, i, battery_step(
+            lane(B, R_X + S_E_BATT, L, i), lane(B, R_U0, L, i), lane(B, R_DU, L, i),
+            lane(B, R_NEW + S_P_UPS, L, i), lane(B, R_TOTAL, L, i), B, L, i))
 
 
 @njit(**_JIT)
@@ -165,34 +182,35 @@ def _limit_lanes(B, group):
     energy and queue change added to the sample's sums."""
     L = len(group)
     for i in range(L):
-        f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_lane(
-            lane(B, R_NEW + S_FMEAS, L, i), lane(B, R_NEW + S_R_FAST, L, i),
-            lane(B, R_NEW + S_R_SCHED, L, i), lane(B, R_NEW + S_P_UPS, L, i),
-            lane(B, R_NEW + S_P_COOL, L, i), lane(B, R_NEW + S_E_BATT, L, i),
-            lane(B, R_NEW + S_BACKLOG, L, i), B, 0, L, i)
-        set_lane(B, R_X + S_FMEAS, L, i, f_meas)
-        set_lane(B, R_X + S_R_FAST, L, i, r_fast)
-        set_lane(B, R_X + S_R_SCHED, L, i, r_sched)
-        set_lane(B, R_X + S_P_UPS, L, i, x_ups)
-        set_lane(B, R_X + S_P_COOL, L, i, x_cool)
-        set_lane(B, R_X + S_E_BATT, L, i, e_batt)
-        set_lane(B, R_X + S_BACKLOG, L, i, backlog)
-        set_lane(B, R_UPS_E, L, i, lane(B, R_UPS_E, L, i) + lane(B, R_TOTAL, L, i))
-        set_lane(B, R_DEFER_E, L, i, lane(B, R_DEFER_E, L, i) + lane(B, R_DQ, L, i))
+        limit_into_rows(B, L, i)
 
 
-@njit(**_JIT)
-def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-               held, coef, sink):
-    """:func:`run_blocks` for lanes ``g0 .. g0 + ng - 1``, ``ng <= len(group)``: a short
-    group repeats its last lane in the remaining vector lanes (stepped, never flushed)."""
-    L = len(group)
-    n = hold_s.shape[0]
-    owner = np.zeros(N_ROWS * L)
-    B = data_pointer(owner)                   # the owner is used at the end (below)
-    rows = np.empty(L, dtype=np.int64)
-    delay = np.zeros(L, dtype=np.int64)
-    filtered = np.zeros(L, dtype=np.bool_)
+@njit(**_INLINE)
+def limit_into_rows(B, L, i):
+    """Lane i of :func:`_limit_lanes`: rows R_NEW limited into rows R_X, the sums."""
+    f_meas, r_fast, r_sched, x_ups, x_cool, e_batt, backlog = dc_limit_lane(
+        lane(B, R_NEW + S_FMEAS, L, i), lane(B, R_NEW + S_R_FAST, L, i),
+        lane(B, R_NEW + S_R_SCHED, L, i), lane(B, R_NEW + S_P_UPS, L, i),
+        lane(B, R_NEW + S_P_COOL, L, i), lane(B, R_NEW + S_E_BATT, L, i),
+        lane(B, R_NEW + S_BACKLOG, L, i), B, 0, L, i)
+    set_lane(B, R_X + S_FMEAS, L, i, f_meas)
+    set_lane(B, R_X + S_R_FAST, L, i, r_fast)
+    set_lane(B, R_X + S_R_SCHED, L, i, r_sched)
+    set_lane(B, R_X + S_P_UPS, L, i, x_ups)
+    set_lane(B, R_X + S_P_COOL, L, i, x_cool)
+    set_lane(B, R_X + S_E_BATT, L, i, e_batt)
+    set_lane(B, R_X + S_BACKLOG, L, i, backlog)
+    set_lane(B, R_UPS_E, L, i, lane(B, R_UPS_E, L, i) + lane(B, R_TOTAL, L, i))
+    set_lane(B, R_DEFER_E, L, i, lane(B, R_DEFER_E, L, i) + lane(B, R_DQ, L, i))
+
+
+@njit(**_INLINE)
+def load_group(B, L, p, lanes, g0, ng, x, coef, held, trace, rows, delay, filtered):
+    """A group's lanes ``g0 .. g0 + ng - 1`` into its buffer ``B`` (parameter rows below
+    P_SLOT0, step coefficients, site states, held input; the spare vector lanes repeat lane
+    ``g0 + ng - 1``), their trace rows into ``rows``, the real lanes' controller delay
+    [samples] and filter flag into ``delay`` and ``filtered``; returns whether any is
+    delayed."""
     any_delay = False
     for i in range(L):
         b = g0 + min(i, ng - 1)
@@ -208,6 +226,36 @@ def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clo
             delay[i] = int(lane(p, P_DELAY_STEPS, lanes, b))
             filtered[i] = lane(p, P_TAU_MEAS, lanes, b) > 0.0
             any_delay = any_delay or delay[i] > 0
+    return any_delay
+
+
+@njit(**_INLINE)
+def delay_pass(B, L, g0, ng, ring, sample, delay, filtered):
+    """The delayed controller input of the group's delayed lanes at sample ``sample``: the
+    filtered or raw input into the ring, the input ``delay`` samples old into row R_HELD."""
+    for i in range(ng):
+        dd = delay[i]
+        if dd > 0:
+            b = g0 + i
+            ring[b, sample % (dd + 1)] = B[(R_X + S_FMEAS) * L + i] if filtered[i] \
+                else B[R_RAW * L + i]
+            B[R_HELD * L + i] = ring[b, (sample + 1) % (dd + 1)] if sample >= dd \
+                else 0.0
+
+
+@njit(**_JIT)
+def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clock, ring,
+               held, coef, sink):
+    """:func:`run_blocks` for lanes ``g0 .. g0 + ng - 1``, ``ng <= len(group)``: a short
+    group repeats its last lane in the remaining vector lanes (stepped, never flushed)."""
+    L = len(group)
+    n = hold_s.shape[0]
+    owner = np.zeros(N_ROWS * L)
+    B = data_pointer(owner)                   # the owner is used at the end (below)
+    rows = np.empty(L, dtype=np.int64)
+    delay = np.zeros(L, dtype=np.int64)
+    filtered = np.zeros(L, dtype=np.bool_)
+    any_delay = load_group(B, L, p, lanes, g0, ng, x, coef, held, trace, rows, delay, filtered)
     # the last REC_SAMPLES samples, row-major: record row j of lane i at [j, i, :]
     buffered = np.empty((N_REC, L, _REC_STRIDE))
     S = data_pointer(buffered)
@@ -220,14 +268,7 @@ def _run_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clo
         for i in range(L):
             B[R_RAW * L + i] = df_hz[rows[i], k]
         if any_delay:                          # delayed controller input, held over the sample
-            for i in range(ng):
-                dd = delay[i]
-                if dd > 0:
-                    b = g0 + i
-                    ring[b, sample % (dd + 1)] = B[(R_X + S_FMEAS) * L + i] if filtered[i] \
-                        else B[R_RAW * L + i]
-                    B[R_HELD * L + i] = ring[b, (sample + 1) % (dd + 1)] if sample >= dd \
-                        else 0.0
+            delay_pass(B, L, g0, ng, ring, sample, delay, filtered)
         sample += 1
         h_total = hold_s[k]
         if h_total != h_last:

@@ -67,6 +67,76 @@ def _times_reciprocal(typingctx, x, y):
 
 
 @njit(**_INLINE)
+def slot_fraction(pt, so, L, b, df):
+    """The signed curve fraction at the deviation ``df`` [Hz] of lane b's service slot at
+    rows ``so`` (``curve_fraction`` of the slot's curve rows)."""
+    return curve_fraction(df, lane(pt, so + SL_STEP, L, b), lane(pt, so + SL_SIDE, L, b),
+                          lane(pt, so + SL_DEADBAND, L, b), lane(pt, so + SL_KNEE, L, b),
+                          lane(pt, so + SL_KNEE_FRACTION, L, b), lane(pt, so + SL_FULL, L, b),
+                          lane(pt, so + SL_TRIGGER, L, b))
+
+
+@njit(**_INLINE)
+def slot_target(pt, so, L, b, frac, timer):
+    """(target [MW], the step timer runs) of lane b's slot at rows ``so`` with the curve
+    fraction ``frac`` and the step timer ``timer`` [s] (service_step's operations; selects
+    only, so that a lane loop around it vectorises)."""
+    mw = lane(pt, so + SL_MW, L, b)
+    side = lane(pt, so + SL_SIDE, L, b)
+    is_step = lane(pt, so + SL_STEP, L, b) == 1.0
+    running = is_step & ((frac != 0.0) | (timer > 0.0))
+    holding = running & (timer < lane(pt, so + SL_HOLD_S, L, b))
+    target = ((1.0 if side > 0.0 else -1.0) * mw if holding else 0.0) if is_step \
+        else mw * frac
+    return target, running
+
+
+@njit(**_INLINE)
+def slot_needs_substeps(pt, so, L, b, c, y, running, timer, h_total):
+    """Whether lane b's slot at rows ``so`` (target ``c``, request ``y`` [MW], timer
+    ``timer`` [s], running or not) asks for product sub-steps over a sample of ``h_total``
+    [s] (``kernels.prescribed._needs_substeps`` for one slot)."""
+    hold = lane(pt, so + SL_HOLD_S, L, b)
+    far = abs(c - y) > PRODUCT_STEP_FRACTION * lane(pt, so + SL_MW, L, b)
+    return far | (running & (timer < hold) & (timer + h_total > hold))
+
+
+@njit(**_INLINE)
+def slot_exponential(pt, so, L, b, y, c, timer, h, exp_h):
+    """The request ``y`` [MW] of lane b's slot at rows ``so`` after a sub-step of ``h`` [s]
+    towards the target ``c`` [MW] where that is :func:`rate_limited_lag`'s first pass alone
+    (exponential over the whole sub-step within the band, no sign reversal, no hold ending;
+    ``exp_h = exp(-inv_tau h)``). Returns (the request, whether it is final, the time to the
+    hold's end ``t_full`` [s]); where not final, :func:`slot_rest` gives it. Selects only."""
+    inv_tau = lane(pt, so + SL_INV_TAU, L, b)
+    up = lane(pt, so + SL_RATE_UP, L, b)
+    down = lane(pt, so + SL_RATE_DOWN, L, b)
+    t_full = lane(pt, so + SL_HOLD_S, L, b) - timer \
+        if ((c != 0.0) & (lane(pt, so + SL_STEP, L, b) == 1.0)) else h
+    gap = c - y
+    grow = abs(c) > abs(y)
+    band = (up if grow else down) / inv_tau
+    exponential = (gap != 0.0) & (abs(gap) <= band * (1.0 + 1e-12)) & (grow | (y * c >= 0.0))
+    final = (not (t_full < h)) & (exponential | (gap == 0.0))
+    return (c - gap * exp_h if exponential else y), final, t_full
+
+
+@njit(**_JIT)
+def slot_rest(pt, so, L, b, y, c, t_full, h, exp_h):
+    """The request [MW] after the sub-step of ``h`` [s] where :func:`slot_exponential` is
+    not final: a step product's hold ending after ``t_full`` [s] (full target, then 0), else
+    :func:`rate_limited_lag` from ``y`` towards ``c`` [MW] (``exp_h = exp(-inv_tau h)``)."""
+    inv_tau = lane(pt, so + SL_INV_TAU, L, b)
+    up = lane(pt, so + SL_RATE_UP, L, b)
+    down = lane(pt, so + SL_RATE_DOWN, L, b)
+    if t_full < h:
+        y = rate_limited_lag(y, c, inv_tau, up, down, t_full, math.exp(-inv_tau * t_full))
+        return rate_limited_lag(y, 0.0, inv_tau, up, down, h - t_full,
+                                math.exp(-inv_tau * (h - t_full)))
+    return rate_limited_lag(y, c, inv_tau, up, down, h, exp_h)
+
+
+@njit(**_INLINE)
 def _slot_targets(pt, on, df, ys, ts, cs, runs, fr, fresh):
     """The service slots at the deviation ``df`` [Hz]: each slot's target [MW] into ``cs``
     and whether its step timer runs into ``runs`` (service_step's operations); returns the
@@ -78,20 +148,9 @@ def _slot_targets(pt, on, df, ys, ts, cs, runs, fr, fresh):
     for k in range(N_SLOTS):
         if on[k]:
             so = P_SLOT0 + k * SLOT_SIZE
-            mw = pt[so + SL_MW]
-            step = pt[so + SL_STEP]
-            side = pt[so + SL_SIDE]
             if fresh:
-                fr[k] = curve_fraction(df, step, side, pt[so + SL_DEADBAND], pt[so + SL_KNEE],
-                                       pt[so + SL_KNEE_FRACTION], pt[so + SL_FULL],
-                                       pt[so + SL_TRIGGER])
-            frac = fr[k]
-            is_step = step == 1.0
-            timer = ts[k]
-            running = is_step & ((frac != 0.0) | (timer > 0.0))
-            holding = running & (timer < pt[so + SL_HOLD_S])
-            target = ((1.0 if side > 0.0 else -1.0) * mw if holding else 0.0) if is_step \
-                else mw * frac
+                fr[k] = slot_fraction(pt, so, 1, 0, df)
+            target, running = slot_target(pt, so, 1, 0, fr[k], ts[k])
             cs[k] = target
             runs[k] = running
             request += ys[k]
@@ -108,28 +167,8 @@ def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
             so = P_SLOT0 + k * SLOT_SIZE
             y = ys[k]
             timer = ts[k]
-            inv_tau = pt[so + SL_INV_TAU]
-            up = pt[so + SL_RATE_UP]
-            down = pt[so + SL_RATE_DOWN]
-            c = cs[k]
-            hold = pt[so + SL_HOLD_S]
-            t_full = hold - timer if (c != 0.0 and pt[so + SL_STEP] == 1.0) else h
-            if t_full < h:
-                y = rate_limited_lag(y, c, inv_tau, up, down, t_full,
-                                     math.exp(-inv_tau * t_full))
-                y = rate_limited_lag(y, 0.0, inv_tau, up, down, h - t_full,
-                                     math.exp(-inv_tau * (h - t_full)))
-            else:
-                # rate_limited_lag's first pass, inline: where the request is within the
-                # exponential band and does not reverse its sign, exponential to the end
-                gap = c - y
-                grow = abs(c) > abs(y)
-                band = (up if grow else down) / inv_tau
-                if gap != 0.0 and abs(gap) <= band * (1.0 + 1e-12) and (grow or y * c >= 0.0):
-                    y = c - gap * exp_h[k]
-                elif gap != 0.0:
-                    y = rate_limited_lag(y, c, inv_tau, up, down, h, exp_h[k])
-            ys[k] = y
+            y1, final, t_full = slot_exponential(pt, so, 1, 0, y, cs[k], timer, h, exp_h[k])
+            ys[k] = y1 if final else slot_rest(pt, so, 1, 0, y, cs[k], t_full, h, exp_h[k])
             ts[k] = timer + h if runs[k] else timer
 
 
@@ -139,11 +178,8 @@ def _needs_substeps(pt, on, ys, ts, cs, runs, h_total):
     fine = False
     for k in range(N_SLOTS):
         if on[k]:
-            so = P_SLOT0 + k * SLOT_SIZE
-            fine = fine or abs(cs[k] - ys[k]) > PRODUCT_STEP_FRACTION * pt[so + SL_MW]
-            hold = pt[so + SL_HOLD_S]
-            timer = ts[k]
-            fine = fine or (runs[k] and timer < hold and timer + h_total > hold)
+            fine = fine | slot_needs_substeps(pt, P_SLOT0 + k * SLOT_SIZE, 1, 0, cs[k], ys[k],
+                                              runs[k], ts[k], h_total)
     return fine
 
 

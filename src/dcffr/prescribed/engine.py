@@ -46,16 +46,16 @@ class PrescribedLanes:
         self.meas_state = np.zeros((self.lanes, N_MEAS_STATES))
         self.meas_ring = np.zeros((self.lanes, 2, ring_width(rows, P_MEAS0)))
         kernel.prescribed_init(self.p, self.lanes, self.x, self.clock, self.ring, self.held)
-        self.blocks = kernel.lane_blocks(self.p, self.lanes, numba.get_num_threads())
+        ideal = np.array([not meas_width(r, 1, 0, P_MEAS0, 1)[0] for r in rows], dtype=np.bool_)
+        self.blocks = kernel.lane_blocks(self.p, self.lanes, numba.get_num_threads(), ideal)
         # the fast path (kernels.prescribed.run_one_lane): no product controller, ideal meter
-        fast = [r[P_STRATEGY] != STRATEGIES["product"] and not meas_width(r, 1, 0, P_MEAS0, 1)[0]
-                for r in rows]
+        fast = [r[P_STRATEGY] != STRATEGIES["product"] and i for r, i in zip(rows, ideal)]
         self.fast_blocks = np.array([all(fast[a:b]) for a, b in
                                      zip(self.blocks[:-1], self.blocks[1:])], dtype=np.bool_)
-        # one product lane with an ideal meter: kernels.prescribed_product.run_product_lane
-        product = [r[P_STRATEGY] == STRATEGIES["product"]
-                   and not meas_width(r, 1, 0, P_MEAS0, 1)[0] for r in rows]
-        self.product_blocks = np.array([b - a == 1 and product[a] for a, b in
+        # product lanes with an ideal meter: kernels.prescribed_product.run_product_lane
+        # (one lane), prescribed_product_block.run_product_block (several)
+        product = [r[P_STRATEGY] == STRATEGIES["product"] and i for r, i in zip(rows, ideal)]
+        self.product_blocks = np.array([all(product[a:b]) for a, b in
                                         zip(self.blocks[:-1], self.blocks[1:])],
                                        dtype=np.bool_)
         assert rows.shape[1] == N_PARAMS
@@ -104,6 +104,10 @@ class PrescribedLanes:
         elif self.lanes == 1 and self.product_blocks[0]:
             kernel.run_product_lane(self.p, 1, 0, df, self.trace, hold, self.max_step_s, self.x,
                                self.clock, self.ring, self.held, self.coef, rec)
+        elif self.blocks.size == 2 and self.product_blocks[0]:   # no thread start per call
+            kernel.run_product_block(self.p, self.lanes, 0, self.lanes, df, self.trace, hold,
+                                     self.max_step_s, self.x, self.clock, self.ring, self.held,
+                                     self.coef, rec)
         elif self.blocks.size == 2 and not self.fast_blocks[0]:
             kernel.run_lanes(*args)                    # one block: no thread start per call
         else:
