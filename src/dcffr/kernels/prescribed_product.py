@@ -59,9 +59,29 @@ def _times_reciprocal(typingctx, x, y):
 
     def codegen(context, builder, signature, args):
         recip = builder.fdiv(context.get_constant(types.float64, 1.0), args[1])
-        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
-        recip = builder.asm(fnty, "", "=x,0", [recip], side_effect=False)
-        return builder.fmul(args[0], recip)
+        return builder.fmul(args[0], _opaque(builder, recip))
+
+    return sig, codegen
+
+
+def _opaque(builder, value):
+    """``value`` (a double) through an empty inline assembly statement: LLVM cannot see
+    what it is (no folding of the operations around it)."""
+    fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
+    return builder.asm(fnty, "", "=x,0", [value], side_effect=False)
+
+
+@intrinsic
+def opaque_reciprocal(typingctx, y):
+    """``1 / y`` as :func:`_times_reciprocal` makes it, for a caller that multiplies many
+    values by it (the same products, so the same bits)."""
+    if not isinstance(y, types.Float):
+        return None
+    sig = types.float64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return _opaque(builder, builder.fdiv(context.get_constant(types.float64, 1.0),
+                                             args[0]))
 
     return sig, codegen
 
@@ -69,11 +89,24 @@ def _times_reciprocal(typingctx, x, y):
 @njit(**_INLINE)
 def slot_fraction(pt, so, L, b, df):
     """The signed curve fraction at the deviation ``df`` [Hz] of lane b's service slot at
-    rows ``so`` (``curve_fraction`` of the slot's curve rows)."""
-    return curve_fraction(df, lane(pt, so + SL_STEP, L, b), lane(pt, so + SL_SIDE, L, b),
-                          lane(pt, so + SL_DEADBAND, L, b), lane(pt, so + SL_KNEE, L, b),
-                          lane(pt, so + SL_KNEE_FRACTION, L, b), lane(pt, so + SL_FULL, L, b),
-                          lane(pt, so + SL_TRIGGER, L, b))
+    rows ``so``: ``curve_fraction`` of the slot's curve rows with its two piecewise-linear
+    segments' divisions made one (the operands of the segment ``df`` is on, so the same
+    value; the curve in a lane loop is then one vector division instead of two)."""
+    step = lane(pt, so + SL_STEP, L, b)
+    side = lane(pt, so + SL_SIDE, L, b)
+    deadband = lane(pt, so + SL_DEADBAND, L, b)
+    knee = lane(pt, so + SL_KNEE, L, b)
+    knee_fraction = lane(pt, so + SL_KNEE_FRACTION, L, b)
+    full = lane(pt, so + SL_FULL, L, b)
+    hit = (df <= lane(pt, so + SL_TRIGGER, L, b)) if side > 0.0 else \
+        (df >= lane(pt, so + SL_TRIGGER, L, b))
+    a = -df if side > 0.0 else (df if side < 0.0 else abs(df))
+    lower = a < knee
+    q = (knee_fraction * (a - deadband) if lower else (1.0 - knee_fraction) * (a - knee)) / (
+        (knee - deadband) if lower else (full - knee))
+    frac = 0.0 if a <= deadband else (q if lower else (knee_fraction + q if a < full else 1.0))
+    sgn = 1.0 if side > 0.0 else (-1.0 if side < 0.0 else (-1.0 if df > 0.0 else 1.0))
+    return (((1.0 if side > 0.0 else -1.0) if hit else 0.0) if step == 1.0 else sgn * frac)
 
 
 @njit(**_INLINE)
@@ -102,20 +135,27 @@ def slot_needs_substeps(pt, so, L, b, c, y, running, timer, h_total):
 
 
 @njit(**_INLINE)
-def slot_exponential(pt, so, L, b, y, c, timer, h, exp_h):
+def slot_bands(pt, so, L, b):
+    """The exponential band [MW] of lane b's slot at rows ``so`` while its request grows and
+    while it shrinks: its up and down ramp rates over its inverse time constant
+    (:func:`rate_limited_lag`'s ``r / inv_tau``; constants of the lane)."""
+    inv_tau = lane(pt, so + SL_INV_TAU, L, b)
+    return lane(pt, so + SL_RATE_UP, L, b) / inv_tau, lane(pt, so + SL_RATE_DOWN, L, b) / inv_tau
+
+
+@njit(**_INLINE)
+def slot_exponential(pt, so, L, b, y, c, timer, h, exp_h, band_up, band_down):
     """The request ``y`` [MW] of lane b's slot at rows ``so`` after a sub-step of ``h`` [s]
     towards the target ``c`` [MW] where that is :func:`rate_limited_lag`'s first pass alone
     (exponential over the whole sub-step within the band, no sign reversal, no hold ending;
-    ``exp_h = exp(-inv_tau h)``). Returns (the request, whether it is final, the time to the
-    hold's end ``t_full`` [s]); where not final, :func:`slot_rest` gives it. Selects only."""
-    inv_tau = lane(pt, so + SL_INV_TAU, L, b)
-    up = lane(pt, so + SL_RATE_UP, L, b)
-    down = lane(pt, so + SL_RATE_DOWN, L, b)
+    ``exp_h = exp(-inv_tau h)``, the bands :func:`slot_bands`). Returns (the request, whether
+    it is final, the time to the hold's end ``t_full`` [s]); where not final,
+    :func:`slot_rest` gives it. Selects only."""
     t_full = lane(pt, so + SL_HOLD_S, L, b) - timer \
         if ((c != 0.0) & (lane(pt, so + SL_STEP, L, b) == 1.0)) else h
     gap = c - y
     grow = abs(c) > abs(y)
-    band = (up if grow else down) / inv_tau
+    band = band_up if grow else band_down
     exponential = (gap != 0.0) & (abs(gap) <= band * (1.0 + 1e-12)) & (grow | (y * c >= 0.0))
     final = (not (t_full < h)) & (exponential | (gap == 0.0))
     return (c - gap * exp_h if exponential else y), final, t_full
@@ -159,7 +199,7 @@ def _slot_targets(pt, on, df, ys, ts, cs, runs, fr, fresh):
 
 
 @njit(**_INLINE)
-def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
+def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, bands, h):
     """``_advance_services`` of the lane's slots over a sub-step of ``h`` [s] from the
     targets ``cs`` and timer flags ``runs`` of the evaluation before it."""
     for k in range(N_SLOTS):
@@ -167,7 +207,8 @@ def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
             so = P_SLOT0 + k * SLOT_SIZE
             y = ys[k]
             timer = ts[k]
-            y1, final, t_full = slot_exponential(pt, so, 1, 0, y, cs[k], timer, h, exp_h[k])
+            y1, final, t_full = slot_exponential(pt, so, 1, 0, y, cs[k], timer, h, exp_h[k],
+                                                 bands[2 * k], bands[2 * k + 1])
             ys[k] = y1 if final else slot_rest(pt, so, 1, 0, y, cs[k], t_full, h, exp_h[k])
             ts[k] = timer + h if runs[k] else timer
 
@@ -201,12 +242,15 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
     fr = np.zeros(N_SLOTS)                     # their curves' fractions at the deviation
     exp_h = np.zeros(N_SLOTS)                  # exp(-inv_tau h) at the step h of coef
     rearm = np.zeros(N_SLOTS)
+    bands = np.zeros(2 * N_SLOTS)              # their exponential bands, up and down [MW]
     for k in range(N_SLOTS):
         so = P_SLOT0 + k * SLOT_SIZE
         on[k] = pt[so + SL_ON] > 0.0
         ys[k] = lane(x, S_SLOT0 + 2 * k, L, b)
         ts[k] = lane(x, S_SLOT0 + 2 * k + 1, L, b)
         rearm[k] = pt[so + SL_REARM_S]
+        if on[k]:
+            bands[2 * k], bands[2 * k + 1] = slot_bands(pt, so, 1, 0)
     h_product = product_step_s(pt, 1, 0)
     services = h_product < math.inf
     f_meas = lane(x, S_FMEAS, L, b)
@@ -271,7 +315,7 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
                 break
             if services:
                 # the requests first, then the rest of the site follows them (run_lanes)
-                _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h)
+                _advance_slots(pt, on, ys, ts, cs, runs, exp_h, bands, h)
                 request, required = _slot_targets(pt, on, df, ys, ts, cs, runs, fr, False)
                 (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups,
                  soc, command, active, r_it) = dc_response(

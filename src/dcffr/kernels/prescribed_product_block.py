@@ -43,8 +43,8 @@ from .prescribed_block import (_GROUP, _REC_STRIDE, GROUP_LANES, N_ROWS, R_C, R_
                                R_HELD, R_OUT, R_RAW, R_UPS_E, R_X, _crossings, _rows_from,
                                crossing_into_rows, delay_pass, flush_buffer, lag_into_rows,
                                limit_into_rows, load_group, REC_SAMPLES)
-from .prescribed_product import (_times_reciprocal, slot_exponential, slot_fraction,
-                                 slot_needs_substeps, slot_rest, slot_target)
+from .prescribed_product import (opaque_reciprocal, slot_bands, slot_exponential,
+                                 slot_fraction, slot_needs_substeps, slot_rest, slot_target)
 
 # rows after prescribed_block's (row r of lane i at [r * L + i]); N_SLOTS rows each from R_Y
 R_SLOTS = N_ROWS                         #: the slots' parameters (SLOT_SIZE rows per slot)
@@ -56,7 +56,8 @@ R_FR = R_RUNS + N_SLOTS                  #: their curves' fractions at the devia
 R_EXPH = R_FR + N_SLOTS                  #: exp(-inv_tau h) at the lane's step h
 R_TFULL = R_EXPH + N_SLOTS               #: time to a step product's hold end [s]
 R_FIX = R_TFULL + N_SLOTS                #: 1 where the request needs slot_rest
-R_DMEAS = R_FIX + N_SLOTS                #: the measurement filter's derivative [Hz/s]
+R_BAND = R_FIX + N_SLOTS                 #: their exponential bands, up and down (2 rows) [MW]
+R_DMEAS = R_BAND + 2 * N_SLOTS           #: the measurement filter's derivative [Hz/s]
 R_DF = R_DMEAS + 1                       #: the deviation the controller acts on [Hz]
 R_FINE = R_DF + 1                        #: 1 where the sample needs product sub-steps
 R_FIXANY = R_FINE + 1                    #: 1 where any slot of the lane needs slot_rest
@@ -138,8 +139,9 @@ def _advance_one(B, L, i, h):
         on = lane(B, so + SL_ON, L, i) > 0.0
         y = lane(B, R_Y + k, L, i)
         timer = lane(B, R_T + k, L, i)
-        y1, final, t_full = slot_exponential(B, so, L, i, y, lane(B, R_CS + k, L, i), timer, h,
-                                             lane(B, R_EXPH + k, L, i))
+        y1, final, t_full = slot_exponential(
+            B, so, L, i, y, lane(B, R_CS + k, L, i), timer, h, lane(B, R_EXPH + k, L, i),
+            lane(B, R_BAND + 2 * k, L, i), lane(B, R_BAND + 2 * k + 1, L, i))
         set_lane(B, R_Y + k, L, i, y1 if (on & final) else y)
         set_lane(B, R_T + k, L, i,
                  timer + h if (on & (lane(B, R_RUNS + k, L, i) != 0.0)) else timer)
@@ -277,6 +279,10 @@ def _run_product_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s
         for k in range(N_SLOTS):
             B[(R_Y + k) * L + i] = x[(S_SLOT0 + 2 * k) * lanes + b]
             B[(R_T + k) * L + i] = x[(S_SLOT0 + 2 * k + 1) * lanes + b]
+            so = R_SLOTS + k * SLOT_SIZE
+            if B[(so + SL_ON) * L + i] > 0.0:
+                B[(R_BAND + 2 * k) * L + i], B[(R_BAND + 2 * k + 1) * L + i] = slot_bands(
+                    B, so, L, i)
         h_product[i] = product_step_s(p, lanes, b)
     h_coef = np.full(L, -1.0)                 # each lane's step of its coefficients [s]
     m_lane = np.ones(L, dtype=np.int64)       # each lane's sub-steps of the sample
@@ -338,8 +344,10 @@ def _run_product_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s
                     _respond_one(B, C, L, i, h)
                     crossing_into_rows(B, L, i)
                     _limit_one(B, L, i)
+        # run_product_lane's mean UPS power: ups_e times the opaque 1 / h_total
+        recip = opaque_reciprocal(h_total) if h_total > 0.0 else 0.0
         for i in range(L):
-            B[(R_OUT + O_UPS_MEAN) * L + i] = _times_reciprocal(B[R_UPS_E * L + i], h_total) \
+            B[(R_OUT + O_UPS_MEAN) * L + i] = B[R_UPS_E * L + i] * recip \
                 if h_total > 0.0 else B[(R_OUT + O_P_UPS) * L + i]
             B[(R_OUT + O_DEFER_MWH) * L + i] = B[R_DEFER_E * L + i]
         kb = k % REC_SAMPLES
