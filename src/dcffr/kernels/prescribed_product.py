@@ -18,6 +18,12 @@ bit for bit (``tests/test_product_lanes.py``), with
 * ``exp(-inv_tau h)`` of each slot computed when the step ``h`` changes, used where the
   request's exact solution (:func:`~dcffr.kernels.prescribed.rate_limited_lag`) is
   exponential over the whole sub-step (the same expression, so the same value).
+
+The slot functions ``slot_*`` are the same operations per slot in select form with strided
+rows, for the lane loops of :mod:`~dcffr.kernels.prescribed_product_block` (SIMD groups of
+product lanes); the one lane keeps its branches (``_slot_targets``, ``_advance_slots``:
+computed through the slot functions it ran ≈ 15 % slower, docs/kernels.md "Product lanes in
+SIMD groups"). ``tests/test_product_block.py`` checks the two forms bit for bit.
 """
 
 from __future__ import annotations
@@ -59,7 +65,9 @@ def _times_reciprocal(typingctx, x, y):
 
     def codegen(context, builder, signature, args):
         recip = builder.fdiv(context.get_constant(types.float64, 1.0), args[1])
-        return builder.fmul(args[0], _opaque(builder, recip))
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
+        recip = builder.asm(fnty, "", "=x,0", [recip], side_effect=False)
+        return builder.fmul(args[0], recip)
 
     return sig, codegen
 
@@ -91,7 +99,9 @@ def slot_fraction(pt, so, L, b, df):
     """The signed curve fraction at the deviation ``df`` [Hz] of lane b's service slot at
     rows ``so``: ``curve_fraction`` of the slot's curve rows with its two piecewise-linear
     segments' divisions made one (the operands of the segment ``df`` is on, so the same
-    value; the curve in a lane loop is then one vector division instead of two)."""
+    value; the curve in a lane loop is then one vector division instead of two). The one
+    lane (:func:`run_product_lane`) calls ``curve_fraction`` itself (its branches are
+    cheaper there); the two agree bit for bit (``tests/test_product_block.py``)."""
     step = lane(pt, so + SL_STEP, L, b)
     side = lane(pt, so + SL_SIDE, L, b)
     deadband = lane(pt, so + SL_DEADBAND, L, b)
@@ -188,9 +198,20 @@ def _slot_targets(pt, on, df, ys, ts, cs, runs, fr, fresh):
     for k in range(N_SLOTS):
         if on[k]:
             so = P_SLOT0 + k * SLOT_SIZE
+            mw = pt[so + SL_MW]
+            step = pt[so + SL_STEP]
+            side = pt[so + SL_SIDE]
             if fresh:
-                fr[k] = slot_fraction(pt, so, 1, 0, df)
-            target, running = slot_target(pt, so, 1, 0, fr[k], ts[k])
+                fr[k] = curve_fraction(df, step, side, pt[so + SL_DEADBAND], pt[so + SL_KNEE],
+                                       pt[so + SL_KNEE_FRACTION], pt[so + SL_FULL],
+                                       pt[so + SL_TRIGGER])
+            frac = fr[k]
+            is_step = step == 1.0
+            timer = ts[k]
+            running = is_step & ((frac != 0.0) | (timer > 0.0))
+            holding = running & (timer < pt[so + SL_HOLD_S])
+            target = ((1.0 if side > 0.0 else -1.0) * mw if holding else 0.0) if is_step \
+                else mw * frac
             cs[k] = target
             runs[k] = running
             request += ys[k]
@@ -199,7 +220,7 @@ def _slot_targets(pt, on, df, ys, ts, cs, runs, fr, fresh):
 
 
 @njit(**_INLINE)
-def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, bands, h):
+def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h):
     """``_advance_services`` of the lane's slots over a sub-step of ``h`` [s] from the
     targets ``cs`` and timer flags ``runs`` of the evaluation before it."""
     for k in range(N_SLOTS):
@@ -207,9 +228,28 @@ def _advance_slots(pt, on, ys, ts, cs, runs, exp_h, bands, h):
             so = P_SLOT0 + k * SLOT_SIZE
             y = ys[k]
             timer = ts[k]
-            y1, final, t_full = slot_exponential(pt, so, 1, 0, y, cs[k], timer, h, exp_h[k],
-                                                 bands[2 * k], bands[2 * k + 1])
-            ys[k] = y1 if final else slot_rest(pt, so, 1, 0, y, cs[k], t_full, h, exp_h[k])
+            inv_tau = pt[so + SL_INV_TAU]
+            up = pt[so + SL_RATE_UP]
+            down = pt[so + SL_RATE_DOWN]
+            c = cs[k]
+            hold = pt[so + SL_HOLD_S]
+            t_full = hold - timer if (c != 0.0 and pt[so + SL_STEP] == 1.0) else h
+            if t_full < h:
+                y = rate_limited_lag(y, c, inv_tau, up, down, t_full,
+                                     math.exp(-inv_tau * t_full))
+                y = rate_limited_lag(y, 0.0, inv_tau, up, down, h - t_full,
+                                     math.exp(-inv_tau * (h - t_full)))
+            else:
+                # rate_limited_lag's first pass, inline: where the request is within the
+                # exponential band and does not reverse its sign, exponential to the end
+                gap = c - y
+                grow = abs(c) > abs(y)
+                band = (up if grow else down) / inv_tau
+                if gap != 0.0 and abs(gap) <= band * (1.0 + 1e-12) and (grow or y * c >= 0.0):
+                    y = c - gap * exp_h[k]
+                elif gap != 0.0:
+                    y = rate_limited_lag(y, c, inv_tau, up, down, h, exp_h[k])
+            ys[k] = y
             ts[k] = timer + h if runs[k] else timer
 
 
@@ -219,8 +259,11 @@ def _needs_substeps(pt, on, ys, ts, cs, runs, h_total):
     fine = False
     for k in range(N_SLOTS):
         if on[k]:
-            fine = fine | slot_needs_substeps(pt, P_SLOT0 + k * SLOT_SIZE, 1, 0, cs[k], ys[k],
-                                              runs[k], ts[k], h_total)
+            so = P_SLOT0 + k * SLOT_SIZE
+            fine = fine or abs(cs[k] - ys[k]) > PRODUCT_STEP_FRACTION * pt[so + SL_MW]
+            hold = pt[so + SL_HOLD_S]
+            timer = ts[k]
+            fine = fine or (runs[k] and timer < hold and timer + h_total > hold)
     return fine
 
 
@@ -242,15 +285,12 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
     fr = np.zeros(N_SLOTS)                     # their curves' fractions at the deviation
     exp_h = np.zeros(N_SLOTS)                  # exp(-inv_tau h) at the step h of coef
     rearm = np.zeros(N_SLOTS)
-    bands = np.zeros(2 * N_SLOTS)              # their exponential bands, up and down [MW]
     for k in range(N_SLOTS):
         so = P_SLOT0 + k * SLOT_SIZE
         on[k] = pt[so + SL_ON] > 0.0
         ys[k] = lane(x, S_SLOT0 + 2 * k, L, b)
         ts[k] = lane(x, S_SLOT0 + 2 * k + 1, L, b)
         rearm[k] = pt[so + SL_REARM_S]
-        if on[k]:
-            bands[2 * k], bands[2 * k + 1] = slot_bands(pt, so, 1, 0)
     h_product = product_step_s(pt, 1, 0)
     services = h_product < math.inf
     f_meas = lane(x, S_FMEAS, L, b)
@@ -315,7 +355,7 @@ def run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ri
                 break
             if services:
                 # the requests first, then the rest of the site follows them (run_lanes)
-                _advance_slots(pt, on, ys, ts, cs, runs, exp_h, bands, h)
+                _advance_slots(pt, on, ys, ts, cs, runs, exp_h, h)
                 request, required = _slot_targets(pt, on, df, ys, ts, cs, runs, fr, False)
                 (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups,
                  soc, command, active, r_it) = dc_response(
