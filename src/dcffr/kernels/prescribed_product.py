@@ -18,6 +18,12 @@ bit for bit (``tests/test_product_lanes.py``), with
 * ``exp(-inv_tau h)`` of each slot computed when the step ``h`` changes, used where the
   request's exact solution (:func:`~dcffr.kernels.prescribed.rate_limited_lag`) is
   exponential over the whole sub-step (the same expression, so the same value).
+
+The slot functions ``slot_*`` are the same operations per slot in select form with strided
+rows, for the lane loops of :mod:`~dcffr.kernels.prescribed_product_block` (SIMD groups of
+product lanes); the one lane keeps its branches (``_slot_targets``, ``_advance_slots``:
+computed through the slot functions it ran ≈ 15 % slower, docs/kernels.md "Product lanes in
+SIMD groups"). ``tests/test_product_block.py`` checks the two forms bit for bit.
 """
 
 from __future__ import annotations
@@ -64,6 +70,120 @@ def _times_reciprocal(typingctx, x, y):
         return builder.fmul(args[0], recip)
 
     return sig, codegen
+
+
+def _opaque(builder, value):
+    """``value`` (a double) through an empty inline assembly statement: LLVM cannot see
+    what it is (no folding of the operations around it)."""
+    fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()])
+    return builder.asm(fnty, "", "=x,0", [value], side_effect=False)
+
+
+@intrinsic
+def opaque_reciprocal(typingctx, y):
+    """``1 / y`` as :func:`_times_reciprocal` makes it, for a caller that multiplies many
+    values by it (the same products, so the same bits)."""
+    if not isinstance(y, types.Float):
+        return None
+    sig = types.float64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return _opaque(builder, builder.fdiv(context.get_constant(types.float64, 1.0),
+                                             args[0]))
+
+    return sig, codegen
+
+
+@njit(**_INLINE)
+def slot_fraction(pt, so, L, b, df):
+    """The signed curve fraction at the deviation ``df`` [Hz] of lane b's service slot at
+    rows ``so``: ``curve_fraction`` of the slot's curve rows with its two piecewise-linear
+    segments' divisions made one (the operands of the segment ``df`` is on, so the same
+    value; the curve in a lane loop is then one vector division instead of two). The one
+    lane (:func:`run_product_lane`) calls ``curve_fraction`` itself (its branches are
+    cheaper there); the two agree bit for bit (``tests/test_product_block.py``)."""
+    step = lane(pt, so + SL_STEP, L, b)
+    side = lane(pt, so + SL_SIDE, L, b)
+    deadband = lane(pt, so + SL_DEADBAND, L, b)
+    knee = lane(pt, so + SL_KNEE, L, b)
+    knee_fraction = lane(pt, so + SL_KNEE_FRACTION, L, b)
+    full = lane(pt, so + SL_FULL, L, b)
+    hit = (df <= lane(pt, so + SL_TRIGGER, L, b)) if side > 0.0 else \
+        (df >= lane(pt, so + SL_TRIGGER, L, b))
+    a = -df if side > 0.0 else (df if side < 0.0 else abs(df))
+    lower = a < knee
+    q = (knee_fraction * (a - deadband) if lower else (1.0 - knee_fraction) * (a - knee)) / (
+        (knee - deadband) if lower else (full - knee))
+    frac = 0.0 if a <= deadband else (q if lower else (knee_fraction + q if a < full else 1.0))
+    sgn = 1.0 if side > 0.0 else (-1.0 if side < 0.0 else (-1.0 if df > 0.0 else 1.0))
+    return (((1.0 if side > 0.0 else -1.0) if hit else 0.0) if step == 1.0 else sgn * frac)
+
+
+@njit(**_INLINE)
+def slot_target(pt, so, L, b, frac, timer):
+    """(target [MW], the step timer runs) of lane b's slot at rows ``so`` with the curve
+    fraction ``frac`` and the step timer ``timer`` [s] (service_step's operations; selects
+    only, so that a lane loop around it vectorises)."""
+    mw = lane(pt, so + SL_MW, L, b)
+    side = lane(pt, so + SL_SIDE, L, b)
+    is_step = lane(pt, so + SL_STEP, L, b) == 1.0
+    running = is_step & ((frac != 0.0) | (timer > 0.0))
+    holding = running & (timer < lane(pt, so + SL_HOLD_S, L, b))
+    target = ((1.0 if side > 0.0 else -1.0) * mw if holding else 0.0) if is_step \
+        else mw * frac
+    return target, running
+
+
+@njit(**_INLINE)
+def slot_needs_substeps(pt, so, L, b, c, y, running, timer, h_total):
+    """Whether lane b's slot at rows ``so`` (target ``c``, request ``y`` [MW], timer
+    ``timer`` [s], running or not) asks for product sub-steps over a sample of ``h_total``
+    [s] (``kernels.prescribed._needs_substeps`` for one slot)."""
+    hold = lane(pt, so + SL_HOLD_S, L, b)
+    far = abs(c - y) > PRODUCT_STEP_FRACTION * lane(pt, so + SL_MW, L, b)
+    return far | (running & (timer < hold) & (timer + h_total > hold))
+
+
+@njit(**_INLINE)
+def slot_bands(pt, so, L, b):
+    """The exponential band [MW] of lane b's slot at rows ``so`` while its request grows and
+    while it shrinks: its up and down ramp rates over its inverse time constant
+    (:func:`rate_limited_lag`'s ``r / inv_tau``; constants of the lane)."""
+    inv_tau = lane(pt, so + SL_INV_TAU, L, b)
+    return lane(pt, so + SL_RATE_UP, L, b) / inv_tau, lane(pt, so + SL_RATE_DOWN, L, b) / inv_tau
+
+
+@njit(**_INLINE)
+def slot_exponential(pt, so, L, b, y, c, timer, h, exp_h, band_up, band_down):
+    """The request ``y`` [MW] of lane b's slot at rows ``so`` after a sub-step of ``h`` [s]
+    towards the target ``c`` [MW] where that is :func:`rate_limited_lag`'s first pass alone
+    (exponential over the whole sub-step within the band, no sign reversal, no hold ending;
+    ``exp_h = exp(-inv_tau h)``, the bands :func:`slot_bands`). Returns (the request, whether
+    it is final, the time to the hold's end ``t_full`` [s]); where not final,
+    :func:`slot_rest` gives it. Selects only."""
+    t_full = lane(pt, so + SL_HOLD_S, L, b) - timer \
+        if ((c != 0.0) & (lane(pt, so + SL_STEP, L, b) == 1.0)) else h
+    gap = c - y
+    grow = abs(c) > abs(y)
+    band = band_up if grow else band_down
+    exponential = (gap != 0.0) & (abs(gap) <= band * (1.0 + 1e-12)) & (grow | (y * c >= 0.0))
+    final = (not (t_full < h)) & (exponential | (gap == 0.0))
+    return (c - gap * exp_h if exponential else y), final, t_full
+
+
+@njit(**_JIT)
+def slot_rest(pt, so, L, b, y, c, t_full, h, exp_h):
+    """The request [MW] after the sub-step of ``h`` [s] where :func:`slot_exponential` is
+    not final: a step product's hold ending after ``t_full`` [s] (full target, then 0), else
+    :func:`rate_limited_lag` from ``y`` towards ``c`` [MW] (``exp_h = exp(-inv_tau h)``)."""
+    inv_tau = lane(pt, so + SL_INV_TAU, L, b)
+    up = lane(pt, so + SL_RATE_UP, L, b)
+    down = lane(pt, so + SL_RATE_DOWN, L, b)
+    if t_full < h:
+        y = rate_limited_lag(y, c, inv_tau, up, down, t_full, math.exp(-inv_tau * t_full))
+        return rate_limited_lag(y, 0.0, inv_tau, up, down, h - t_full,
+                                math.exp(-inv_tau * (h - t_full)))
+    return rate_limited_lag(y, c, inv_tau, up, down, h, exp_h)
 
 
 @njit(**_INLINE)
