@@ -7,7 +7,9 @@ lanes (the GIL is released: the caller's threads take lanes side by side; a ``pr
 started per chunk had cost 10–25 ms per chunk on the loaded host). :func:`step_fold_lanes`
 steps plain lanes and folds them with the same fold: a SIMD group's buffer of 256 samples as
 it fills (:func:`~dcffr.kernels.prescribed_block.run_blocks`, no record written), one lane
-alone sub-chunk by sub-chunk of a record in the core's cache. :func:`fold_frequency` does the
+alone sub-chunk by sub-chunk of a record in the core's cache; :func:`step_fold_product_lanes`
+the same for product lanes (a task's lanes sub-chunk by sub-chunk, the rows of the delivery
+scoring kept). :func:`fold_frequency` does the
 same for the lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``."""
 
 from __future__ import annotations
@@ -20,9 +22,11 @@ from numba.extending import overload
 
 from .battery import throughput_sample
 from .common import FASTMATH
-from .datacenter import O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_P_DC, O_P_IT, O_P_UPS, O_SOC
+from .datacenter import (O_ACTIVE, O_BACKLOG, O_CMD, O_DEFER, O_P_COOL, O_P_DC, O_P_IT, O_P_UPS,
+                         O_SOC)
 from .prescribed import O_DEFER_MWH, O_UPS_MEAN, run_one_lane
 from .prescribed_block import GROUP_LANES, flush_buffer, run_blocks
+from .prescribed_product import run_product_lane
 
 #: accumulator slots of :func:`fold_chunk` (``acc`` rows)
 (A_BACKLOG_MAX, A_DEFERRED_TIME, A_DEFERRED, A_CAUGHT_UP, A_REBOUND, A_IT_REBOUND,
@@ -37,6 +41,13 @@ TASK_LANES = GROUP_LANES
 #: samples per sub-chunk of a one-lane task of :func:`step_fold_lanes` (run_one_lane writes
 #: a record): N_REC × 8 B × this (0.8 MB), folded while in the core's L2 (2 MB on this host)
 SUB_CHUNK_SAMPLES = 8192
+#: samples per sub-chunk of a task of :func:`step_fold_product_lanes`: its lanes' record of
+#: the sub-chunk, N_REC × 8 B × TASK_LANES × this (1.5 MB), is folded while in the core's L2
+PRODUCT_SUB_CHUNK_SAMPLES = 2048
+#: rows of the chunk :func:`step_fold_product_lanes` keeps for the delivery scoring
+#: (``kept``): site draw P_dc [MW], SOC, facility load P_it + P_cool [MW], backlog [MWh]
+(K_P_DC, K_SOC, K_LOAD, K_BACKLOG) = range(4)
+N_KEEP = 4
 #: slots of the energy accumulator (``energy`` rows, :func:`dcffr.kernels.battery.throughput_scan`)
 N_ENERGY = 4
 
@@ -108,6 +119,57 @@ def step_fold_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks,
             clocks[b, :] = clocks[b0, :]
     for b in range(b0, b1):
         _fold_end(b, carry[b - b0], n_durations, energy)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def step_fold_product_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring,
+                            held, coef, rec, kept, clock_s, p0, it0, ups_lo, ups_hi,
+                            deferred_mwh, product, soc_floor, bucket_size, acc, ups_hist,
+                            backlog_hist, durations, n_durations, energy, soc_range, series):
+    """:func:`step_fold_lanes` for product lanes with an ideal meter: lanes ``b0..b1-1``
+    stepped sub-chunk by sub-chunk (:func:`_step_product_lanes`) into ``rec`` (N_REC, lanes,
+    sub: these lanes' rows), each lane's part folded by :func:`_fold_span` while in the cache
+    (the fold's carry across sub-chunks: the figures of one pass over the chunk), and what the
+    delivery scoring needs copied into ``kept`` (N_KEEP, lanes, >= n: the K_* rows, K_SOC also
+    the cycling and ageing feeds'). ``clocks[b0]`` is the task's clock (lanes b0 + 1..b1 - 1
+    get it at the end: all end equal). The GIL is released."""
+    n = hold.shape[0]
+    sub = rec.shape[2]
+    carry = np.empty((b1 - b0, N_CARRY))
+    for b in range(b0, b1):
+        carry[b - b0] = _fold_start(clock_s)
+    soc_out = kept[K_SOC]
+    for s0 in range(0, n, sub):
+        s1 = min(s0 + sub, n)
+        _step_product_lanes(p, lanes, b0, b1 - b0, df_hz[:, s0:s1], trace, hold[s0:s1],
+                            max_step_s, x, clocks[b0], ring, held, coef, rec[:, :, :s1 - s0])
+        for b in range(b0, b1):
+            _fold_span(b, rec, s0, s1, hold, p0[b], it0[b], ups_lo[b], ups_hi[b],
+                       deferred_mwh, product[b], soc_floor[b], bucket_size, acc, ups_hist,
+                       backlog_hist, durations, soc_range, series, soc_out, carry[b - b0])
+            for k in range(s1 - s0):
+                kept[K_P_DC, b, s0 + k] = rec[O_P_DC, b, k]
+                kept[K_LOAD, b, s0 + k] = rec[O_P_IT, b, k] + rec[O_P_COOL, b, k]
+                kept[K_BACKLOG, b, s0 + k] = rec[O_BACKLOG, b, k]
+    for b in range(b0 + 1, b1):
+        clocks[b, :] = clocks[b0, :]
+    for b in range(b0, b1):
+        _fold_end(b, carry[b - b0], n_durations, energy)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def _step_product_lanes(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
+                        held, coef, rec):
+    """Product lanes ``b0..b0 + nb - 1`` (ideal meter) through the samples of ``hold_s``:
+    :func:`~dcffr.kernels.prescribed_product.run_product_lane` lane after lane, each from
+    ``clock`` as given (the record ``rec`` (N_REC, lanes, >= n), the states, ``clock`` as each
+    lane leaves it: all the same). The arguments of ``prescribed_block.run_plain_block``: the
+    place of a block kernel of product lanes."""
+    start = clock.copy()
+    for b in range(b0, b0 + nb):
+        clock[:] = start
+        run_product_lane(p, lanes, b, df_hz, trace, hold_s, max_step_s, x, clock, ring, held,
+                         coef, rec)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)

@@ -58,6 +58,7 @@ class PrescribedLanes:
         self.product_blocks = np.array([b - a == 1 and product[a] for a, b in
                                         zip(self.blocks[:-1], self.blocks[1:])],
                                        dtype=np.bool_)
+        self.product_lanes = np.array(product, dtype=np.bool_)
         assert rows.shape[1] == N_PARAMS
 
     @property
@@ -65,13 +66,21 @@ class PrescribedLanes:
         """Whether every lane takes the fast path (``kernels.prescribed.run_one_lane``)."""
         return bool(self.fast_blocks.all())
 
+    @property
+    def product_fast(self) -> bool:
+        """Whether every lane is a product lane with an ideal meter
+        (``kernels.prescribed_product.run_product_lane``)."""
+        return bool(self.product_lanes.all())
+
     def lane_args(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray) -> tuple:
-        """For a caller that steps the lanes itself (every lane fast, see :attr:`all_fast`;
-        distinct lanes may run side by side on threads): ``run_one_lane``'s arguments for the
-        chunk's samples without the lane index, each lane's clock a row of ``clocks`` (lanes,
-        N_CLOCK), all from the chunk's first clock
-        (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`). Every lane must be stepped
-        through the chunk; then call :meth:`lanes_stepped`."""
+        """For a caller that steps the lanes itself (every lane fast, see :attr:`all_fast`, or
+        every lane a product lane with an ideal meter, :attr:`product_fast`; distinct lanes may
+        run side by side on threads): ``run_one_lane``'s (``run_product_lane``'s) arguments for
+        the chunk's samples without the lane index, each lane's clock a row of ``clocks``
+        (lanes, N_CLOCK), all from the chunk's first clock
+        (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`,
+        :func:`~dcffr.kernels.replay_stats.step_fold_product_lanes`). Every lane must be
+        stepped through the chunk; then call :meth:`lanes_stepped`."""
         df = np.ascontiguousarray(np.atleast_2d(df_hz), dtype=np.float64)
         hold = np.ascontiguousarray(hold_s, dtype=np.float64)
         clocks = np.tile(self.clock, (self.lanes, 1))

@@ -212,11 +212,14 @@ class DeliveryTally:
 
     def add(self, t: np.ndarray, f: np.ndarray, hold: np.ndarray, p_dc: np.ndarray,
             soc: np.ndarray, load: np.ndarray, backlog: np.ndarray,
-            price_per_mw_h: dict | None = None) -> None:
+            price_per_mw_h: dict | None = None, score_with=None) -> None:
         """One chunk: sample times [s], frequency [Hz], holds [s]; per lane (lanes, n) the site
         draw [MW], SOC, facility load P_it + P_cool [MW] and queued work [MWh]; optionally the
         availability price of each sample [currency per MW per hour] by product id (None: the
-        price of every service; :meth:`dcffr.replay.money.Prices.at`)."""
+        price of every service; :meth:`dcffr.replay.money.Prices.at`). ``score_with``: None,
+        or a function called with :func:`~dcffr.kernels.delivery.score_lanes`' arguments after
+        the lane range that scores every lane (the replay's tasks, which fill the lanes' rows
+        of ``p_dc`` … ``backlog`` first: :func:`dcffr.replay.run.replay`)."""
         n = len(t)
         if not self.lanes or n == 0:
             return
@@ -240,7 +243,9 @@ class DeliveryTally:
         n_active = active_samples(frac, active)
         args = (t, hold, frac, active, n_active, self.rows, self.par, self.svc_row, self.svc_mw,
                 p_dc, soc, load, backlog, price, self.state, room, runs, n_runs, worst_at, per_mw)
-        if lanes > 1 and lanes * n >= POOL_LANE_SAMPLES:
+        if score_with is not None:
+            score_with(args)
+        elif lanes > 1 and lanes * n >= POOL_LANE_SAMPLES:
             half = lanes // 2
             for job in [pool().submit(score_lanes, lo, hi, *args)
                         for lo, hi in ((0, half), (half, lanes))]:

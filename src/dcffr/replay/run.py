@@ -4,8 +4,9 @@
 (:class:`~dcffr.prescribed.engine.PrescribedLanes`, one lane per data center of each site
 variant) and every chunk's outputs into the battery tally, the compute-service and activity
 statistics and the downsampled time series; memory is bounded by the chunk (plain lanes:
-their SOC, ``chunk`` × lanes float64; other lanes: the record,
-``chunk`` × lanes × 12 float64). Definitions of every figure: ``docs/replay.md``.
+their SOC, ``chunk`` × lanes float64; product lanes: the four rows of the delivery scoring,
+``chunk`` × lanes × 4 float64; other lanes: the record, ``chunk`` × lanes × 12 float64).
+Definitions of every figure: ``docs/replay.md``.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
 from .battery import SOC_FLOOR_TOLERANCE, BatteryTally, pool
 from .delivery import DeliveryTally
+from ..kernels.delivery import score_lanes
 from .temperature import TemperatureTally, replay_temperature
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
@@ -55,6 +57,12 @@ STEP_CHUNK = 1 << 18
 #: lane-samples of the plain lanes' SOC kept per chunk (8 B each: 16 MB; 16 lanes step
 #: 2^17 samples per chunk)
 SOC_LANE_SAMPLES = 1 << 21
+#: lane-samples per chunk of product lanes stepped, folded and scored in their tasks
+#: (``replay_stats.step_fold_product_lanes``; the rows kept for the delivery scoring: N_KEEP ×
+#: 8 B × this, 8 MB): the record path's chunks, so that the figures are its bits (the
+#: delivery and energy sums are grouped per chunk); 8× as many measured no faster
+#: (docs/kernels.md "Product sites stepped and folded per task")
+PRODUCT_LANE_SAMPLES = CHUNK_LANE_SAMPLES
 DEFAULT_BUCKETS = 5_000         #: buckets of the downsampled time series
 
 
@@ -133,6 +141,13 @@ def task_lanes(lanes: int) -> int:
     return 1 if lanes == 1 else min(replay_stats.TASK_LANES, lanes)
 
 
+def product_task_lanes(lanes: int) -> int:
+    """Lanes per task of a chunk of product lanes: at most a SIMD group
+    (:data:`~dcffr.kernels.replay_stats.TASK_LANES`), fewer so that every thread has a task
+    (the lanes are stepped one after the other: 3 lanes are tasks of 2 and 1)."""
+    return min(replay_stats.TASK_LANES, -(-lanes // numba.get_num_threads()))
+
+
 class ValueCounts:
     """A multiset of floats kept as its distinct values and their counts, fed chunk by chunk:
     exact mean, max and percentiles (numpy's default linear rule) in memory bounded by the
@@ -205,7 +220,8 @@ class _Stats:
 
     def add(self, hold: np.ndarray, held_s: float, tally: BatteryTally, series: "_Buckets",
             temperature_c: np.ndarray, record: np.ndarray | None = None,
-            step: tuple | None = None, soc: np.ndarray | None = None) -> np.ndarray:
+            step: tuple | None = None, soc: np.ndarray | None = None,
+            kept: np.ndarray | None = None, score: tuple | None = None) -> np.ndarray:
         """Fold one chunk (``held_s``: the sum of ``hold``) and feed the tally's cycling and
         ageing, tasks on the pool's threads (a thread takes the next task when done: no task
         waits for a slow thread's block). Either ``record`` (N_REC, lanes, >= n), the kernel's
@@ -213,8 +229,13 @@ class _Stats:
         and the sub-chunk record of a one-lane task, every lane fast): each task steps its
         lanes (:func:`task_lanes`: a SIMD group) and folds them as it goes
         (:func:`~dcffr.kernels.replay_stats.step_fold_lanes`), the SOC into ``soc`` (lanes,
-        >= n). Returns the chunk's (lanes, rows, 3, buckets) min / max / mean
-        of the series' rows."""
+        >= n). With ``kept`` (N_KEEP, lanes, >= n; every lane a product lane with an ideal
+        meter) the tasks step their lanes by
+        :func:`~dcffr.kernels.replay_stats.step_fold_product_lanes` (:func:`product_task_lanes`
+        each, ``step``'s record: the sub-chunk's), keep the rows the delivery scoring reads,
+        then score them (:func:`~dcffr.kernels.delivery.score_lanes` with ``score``, its
+        arguments after the lane range). Returns the chunk's (lanes, rows, 3, buckets) min /
+        max / mean of the series' rows."""
         lanes, n = self.acc.shape[1], hold.size
         # an activation ends at an inactive sample after an active one: at most every other
         dur = np.empty((lanes, (n + 1) // 2 + 1))
@@ -224,24 +245,31 @@ class _Stats:
                 self.product, tally.floor + SOC_FLOOR_TOLERANCE, series.size, self.acc,
                 self.ups_time, self.backlog_time, dur, count, tally.energy, tally.soc_range,
                 out)
-        soc = record[O_SOC, :, :n] if step is None else soc[:, :n]
+        if kept is not None:
+            soc = kept[replay_stats.K_SOC, :, :n]
+        else:
+            soc = record[O_SOC, :, :n] if step is None else soc[:, :n]
 
         def task(b0):
             b1 = min(b0 + width, lanes)
             if step is None:
                 replay_stats.fold_chunk(b0, b1, record, hold, *fold)
+            elif kept is not None:
+                replay_stats.step_fold_product_lanes(b0, b1, *step, kept, *fold)
+                score_lanes(b0, b1, *score)
             else:
                 replay_stats.step_fold_lanes(b0, b1, *step, soc, *fold)
             tally.add_cycling(soc, hold, temperature_c, range(b0, b1))
-        width = 1 if step is None else task_lanes(lanes)
+            for b in range(b0, b1):
+                self.durations[b].add(dur[b, :count[b]])
+        width = 1 if step is None else (task_lanes(lanes) if kept is None
+                                        else product_task_lanes(lanes))
         starts = range(0, lanes, width)
         if len(starts) == 1 or numba.get_num_threads() == 1:
             for b0 in starts:
                 task(b0)
         else:
             list(pool().map(task, starts))
-        for b in range(lanes):
-            self.durations[b].add(dur[b, :count[b]])
         self.clock_s += held_s
         return out
 
@@ -376,13 +404,18 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     stats = _Stats(lanes)
     delivery = DeliveryTally(dcs, recording.sampling_interval_s)
     # plain lanes: stepped and folded in one compiled call per task (only their SOC is kept
-    # per chunk); else the kernel's record of the whole chunk
+    # per chunk); product lanes with an ideal meter: stepped, folded and scored in their tasks
+    # (the rows of the delivery scoring kept per chunk); else (meter models, plain and product
+    # lanes mixed) the kernel's record of the whole chunk
     stepped = lanes.all_fast and not delivery.lanes
+    product_tasks = lanes.product_fast and delivery.lanes == list(range(len(dcs)))
     single = len(dcs) == 1
     size = max(1, int(math.ceil(recording.samples / buckets)))
     if chunk_samples is None:
-        chunk_samples = max(MIN_CHUNK, min(STEP_CHUNK, SOC_LANE_SAMPLES // len(dcs))) \
-            if stepped else max(MIN_CHUNK, CHUNK_LANE_SAMPLES // len(dcs))
+        per_chunk = (SOC_LANE_SAMPLES if stepped else PRODUCT_LANE_SAMPLES if product_tasks
+                     else None)
+        chunk_samples = max(MIN_CHUNK, min(STEP_CHUNK, per_chunk // len(dcs))) \
+            if per_chunk else max(MIN_CHUNK, CHUNK_LANE_SAMPLES // len(dcs))
     chunk = max(size, (int(chunk_samples) // size) * size)
     series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
     abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
@@ -393,16 +426,36 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         record = np.empty((N_REC, lanes.lanes,
                            min(replay_stats.SUB_CHUNK_SAMPLES, chunk) if one_lane_task else 0))
         soc = np.empty((lanes.lanes, chunk))
+    elif product_tasks:
+        # the tasks' sub-chunk record (each task its lanes' rows) and the kept rows
+        record = np.empty((N_REC, lanes.lanes,
+                           min(replay_stats.PRODUCT_SUB_CHUNK_SAMPLES, chunk)))
+        kept = np.empty((replay_stats.N_KEEP, lanes.lanes, chunk))
     else:
         record = soc = None
     analysed = 0.0
     for a, b, hold, df, held, f_min, f_max in read_ahead(
             _chunk_inputs(recording, chunk, size, interpolation, abs_time)):
+        f = recording.frequency_hz[a:b]
+        t = recording.time_s[a:b]
+        if product_tasks:
+            step = lanes.lane_args(df, hold, record)
+            k = kept[:, :, :b - a]
+            out = []
+
+            def tasks(score):        # called by delivery.add once the requirement is known
+                out.append(stats.add(hold, held, tally, series, temps.chunk(a, b, hold),
+                                     step=step, kept=kept, score=score))
+            delivery.add(t, f, hold, k[replay_stats.K_P_DC], k[replay_stats.K_SOC],
+                         k[replay_stats.K_LOAD], k[replay_stats.K_BACKLOG],
+                         None if prices is None else prices.at(t), score_with=tasks)
+            series.add(t, f_min, f_max, out[0])
+            lanes.lanes_stepped()
+            analysed += held
+            continue
         step = lanes.lane_args(df, hold, record) if stepped else None
         if not stepped:
             record = lanes.run(df, hold, record)
-        f = recording.frequency_hz[a:b]
-        t = recording.time_s[a:b]
         series.add(t, f_min, f_max, stats.add(hold, held, tally, series,
                                               temps.chunk(a, b, hold),
                                               None if stepped else record, step, soc))
