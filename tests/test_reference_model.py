@@ -78,6 +78,7 @@ RoCoF, and the linear transfer-function solution of tests/test_linear_tf.py (< 1
 from __future__ import annotations
 
 import copy
+import os
 import tomllib
 from functools import lru_cache
 from pathlib import Path
@@ -309,6 +310,16 @@ def test_first_sites_of_the_edge_fleet_match_reference():
     shipped = load_scenario(path)
     assert scenario.datacenters == shipped.datacenters[:FLEET_SITES]
     assert len({dc.power_mw for dc in scenario.datacenters}) == FLEET_SITES   # drawn per site
+    _compare(scenario, simulate(scenario), 0)
+
+
+@pytest.mark.skipif(not os.environ.get("DCFFR_WHOLE_FLEET_REFERENCE"),
+                    reason="the whole 1,000-site fleet against the reference takes 7-15 min of "
+                           "CPU: set DCFFR_WHOLE_FLEET_REFERENCE=1 to run it (docs/model.md)")
+def test_whole_edge_fleet_matches_reference():
+    """The shipped fleet itself (NOT_COMPARED in CI for its cost), opt-in: every site's
+    energies and SOC and the grid's frequency within the stated bounds."""
+    scenario = load_scenario(CASE_ROOT / "fleets" / "edge_fleet.toml")
     _compare(scenario, simulate(scenario), 0)
 
 
