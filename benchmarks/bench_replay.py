@@ -6,13 +6,15 @@ nine hours (numba's cache, imports; 1.5 chunks, so that the full and the shorter
 whose record views numba compiles separately, are both loaded), then ``dcffr replay YEAR --site ... --out DIR`` through
 :func:`dcffr.cli.main`, timed: wall and CPU time (user + system), peak resident memory
 (VmHWM) of that process. Site variants: the default coordinated site with UPS energy 2–5 MWh
-and droop 10–25 MW/Hz. In the same invocation the prescribed kernel alone is timed on the
+and droop 10–25 MW/Hz; a product site (PRODUCT_SITE) at ``--product-levels`` contracted-MW
+levels in one batched pass (``--contracted-mw 1:N:N``). In the same invocation the prescribed kernel alone is timed on the
 year (lane-steps/s per second of wall time and of process CPU time, 1 lane and 16 lanes) and
 ``../shared/bench/limit_sfr.py``'s fastest variant ``c`` (RK4 scenario-steps/s of the reference
 SFR model, N = 1000), and their ratio (1 lane, wall) is printed; all depend on the host's load,
 the ratio and the CPU rates less (on a loaded host the thread pool's waiting counts as CPU
 time of the 16 lanes). Run:
-.venv/bin/python benchmarks/bench_replay.py [--days 365] [--variants 1 16] [--json out.json]
+.venv/bin/python benchmarks/bench_replay.py [--days 365] [--variants 1 16] [--product-levels 16]
+[--json out.json]
 """
 
 from __future__ import annotations
@@ -39,7 +41,9 @@ CHILD = r"""
 import json, os, sys, time
 from dcffr.cli import main
 year, warm, out, sites = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
-args = [a for s in sites for a in ("--site", s)]
+extra = sites[sites.index("--") + 1:] if "--" in sites else []
+sites = sites[:len(sites) - len(extra) - (1 if extra else 0)]
+args = [a for s in sites for a in ("--site", s)] + extra
 assert main(["replay", warm, *args, "--out", out + "-warm"]) == 0
 t0, c0 = time.perf_counter(), os.times()
 code = main(["replay", year, *args, "--out", out, "--force"])
@@ -76,9 +80,21 @@ def site_files(folder: Path, variants: int) -> list[str]:
     return paths
 
 
-def run_case(year: Path, warm: Path, sites: list[str], out: Path) -> dict:
+#: the product site of ``--product-levels`` (tests/conftest.py ``product_site_toml``): a 20 MW
+#: data center whose 20 MWh UPS sells GB DC-LF 3 MW and DC-HF 1 MW
+PRODUCT_SITE = ('name = "s"\n[datacenter]\nname = "dc"\npower_mw = 20.0\n[datacenter.ups]\n'
+                'energy_mwh = 20.0\nsoc_initial = 0.5\nsoc_max = 0.9\n[datacenter.control]\n'
+                'strategy = "product"\n[[datacenter.control.service]]\nproduct = "gb-dc-lf"\n'
+                'contracted_mw = 3.0\n[[datacenter.control.service]]\nproduct = "gb-dc-hf"\n'
+                'contracted_mw = 1.0\n')
+
+
+def run_case(year: Path, warm: Path, sites: list[str], out: Path,
+             extra: tuple[str, ...] = ()) -> dict:
     env = dict(os.environ)
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(year), str(warm), str(out), *sites],
+    tail = ["--", *extra] if extra else []
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(year), str(warm), str(out), *sites,
+                           *tail],
                           capture_output=True, text=True, env=env, check=True)
     line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
@@ -130,6 +146,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--days", type=int, default=365)
     parser.add_argument("--variants", type=int, nargs="+", default=[1, 16])
+    parser.add_argument("--product-levels", type=int, default=16,
+                        help="also replay PRODUCT_SITE at this many contracted-MW levels of its "
+                             "first service (--contracted-mw 1:N:N; 0: not)")
     parser.add_argument("--json", default=None, help="also write the figures to this file")
     args = parser.parse_args()
     report = {"days": args.days, "samples": args.days * 86400,
@@ -142,6 +161,16 @@ def main() -> None:
             report[f"replay_{v}_variants"] = res
             print(f"dcffr replay, {v:2d} variant(s): {res['wall_s']:.2f} s wall, "
                   f"{res['cpu_s']:.2f} s CPU, peak {res['peak_gb']:.2f} GB (exit {res['code']})")
+        if args.product_levels:
+            n = args.product_levels
+            site = tmp / "product_site.toml"
+            site.write_text(PRODUCT_SITE)
+            res = run_case(year, warm, [str(site)], tmp / "out_product",
+                           ("--contracted-mw", f"1:{n}:{n}"))
+            report[f"replay_product_{n}_levels"] = res
+            print(f"dcffr replay, product site at {n} contracted-MW levels: {res['wall_s']:.2f} "
+                  f"s wall, {res['cpu_s']:.2f} s CPU, peak {res['peak_gb']:.2f} GB "
+                  f"(exit {res['code']})")
         kernel, kernel_cpu = kernel_steps_per_s(year, 1)
         kernel16, kernel16_cpu = kernel_steps_per_s(year, 16)
     sfr = limit_sfr_steps_per_s()

@@ -97,10 +97,10 @@ DC_METRICS = ("dc_energy_mwh", "ups_energy_mwh", "soc_min")   # compared per dat
 FLEET_SITES = 50     # the reduced fleet: the first sites of fleets/edge_fleet (NOT_COMPARED)
 #: shipped aggregate scenarios not compared, and why (docs/model.md, the reference model)
 NOT_COMPARED = {
-    "fleets/edge_fleet": "1,000 sites: the Python rhs takes ~18 ms per evaluation, the run an "
-                         "estimated 7-15 min of CPU (measured 19.5 s at 50 sites, 88 s at 200), "
-                         "far beyond the CI budget of this file; its first FLEET_SITES sites "
-                         "are compared instead (test_first_sites_of_the_edge_fleet_...)",
+    "fleets/edge_fleet": "1,000 sites: the Python rhs takes ~18 ms per evaluation, the run 17 "
+                         "min and 11 GB (measured once, opt-in test_whole_edge_fleet_...), far "
+                         "beyond the CI budget of this file; its first FLEET_SITES sites are "
+                         "compared instead (test_first_sites_of_the_edge_fleet_...)",
 }
 
 
@@ -314,11 +314,14 @@ def test_first_sites_of_the_edge_fleet_match_reference():
 
 
 @pytest.mark.skipif(not os.environ.get("DCFFR_WHOLE_FLEET_REFERENCE"),
-                    reason="the whole 1,000-site fleet against the reference takes 7-15 min of "
-                           "CPU: set DCFFR_WHOLE_FLEET_REFERENCE=1 to run it (docs/model.md)")
+                    reason="the whole 1,000-site fleet against the reference takes 17 min "
+                           "and 11 GB (measured): set DCFFR_WHOLE_FLEET_REFERENCE=1 to run it "
+                           "(docs/model.md)")
 def test_whole_edge_fleet_matches_reference():
     """The shipped fleet itself (NOT_COMPARED in CI for its cost), opt-in: every site's
-    energies and SOC and the grid's frequency within the stated bounds."""
+    energies and SOC and the grid's frequency within the stated bounds. Measured once
+    (docs/model.md, refprod): the trajectory within its bound, the bound 1.04 % of the
+    deviation, over the 1 % rule below — the test fails there."""
     scenario = load_scenario(CASE_ROOT / "fleets" / "edge_fleet.toml")
     _compare(scenario, simulate(scenario), 0)
 
