@@ -7,8 +7,8 @@ whose record views numba compiles separately, are both loaded), then ``dcffr rep
 :func:`dcffr.cli.main`, timed: wall and CPU time (user + system), peak resident memory
 (VmHWM) of that process. Site variants: the default coordinated site with UPS energy 2–5 MWh
 and droop 10–25 MW/Hz; a product site (PRODUCT_SITE) at ``--product-levels`` contracted-MW
-levels in one batched pass (``--contracted-mw 1:N:N``). In the same invocation the prescribed kernel alone is timed on the
-year (lane-steps/s per second of wall time and of process CPU time, 1 lane and 16 lanes) and
+levels in one batched pass (``--contracted-mw 1:N:N``). In the same invocation the prescribed
+kernel alone is timed on the year (lane-steps/s per second of wall time and of process CPU time, 1 lane and 16 lanes) and
 ``../shared/bench/limit_sfr.py``'s fastest variant ``c`` (RK4 scenario-steps/s of the reference
 SFR model, N = 1000), and their ratio (1 lane, wall) is printed; all depend on the host's load,
 the ratio and the CPU rates less (on a loaded host the thread pool's waiting counts as CPU

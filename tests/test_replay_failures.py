@@ -18,7 +18,8 @@ def _gap_trace(path, dt_s=0.02, part_s=300.0, gap_s=600.0):
     """Two stretches of a slowly swinging, noisy frequency (the site's DC-HF share, scored
     every 0.05 s, fails often in the noise) around a gap of ``gap_s`` (30 monitoring instants
     per sample of the whole file)."""
-    t = np.concatenate([np.arange(0.0, part_s, dt_s), part_s + gap_s + np.arange(0.0, part_s, dt_s)])
+    stretch = np.arange(0.0, part_s, dt_s)
+    t = np.concatenate([stretch, part_s + gap_s + stretch])
     rng = np.random.default_rng(1)
     f = 50.0 + 0.15 * np.sin(t / 20.0) + 0.01 * rng.standard_normal(t.size)
     np.savetxt(path, np.c_[t, f], delimiter=",", header="time_s,frequency_hz", comments="",
