@@ -69,7 +69,7 @@ class PrescribedLanes:
     @property
     def product_fast(self) -> bool:
         """Whether every lane is a product lane with an ideal meter
-        (``kernels.prescribed_product.run_product_lane``)."""
+        (``kernels.prescribed_product.run_product_lane``, ``run_product_block``)."""
         return bool(self.product_lanes.all())
 
     def lane_args(self, df_hz: np.ndarray, hold_s: np.ndarray, rec: np.ndarray) -> tuple:

@@ -143,8 +143,9 @@ def task_lanes(lanes: int) -> int:
 
 def product_task_lanes(lanes: int) -> int:
     """Lanes per task of a chunk of product lanes: at most a SIMD group
-    (:data:`~dcffr.kernels.replay_stats.TASK_LANES`), fewer so that every thread has a task
-    (the lanes are stepped one after the other: 3 lanes are tasks of 2 and 1)."""
+    (:data:`~dcffr.kernels.replay_stats.TASK_LANES`, stepped together by
+    ``run_product_block``), fewer so that every thread has a task (3 lanes on 2 threads are
+    tasks of 2 and 1)."""
     return min(replay_stats.TASK_LANES, -(-lanes // numba.get_num_threads()))
 
 
