@@ -157,6 +157,10 @@ def test_replay_figures_fit_their_fixed_margins(variants):
         plotting.replay_fade(pd.DataFrame(
             [(n, y, c) for n in names for y, c in ((0.0, 1.0), (0.2, 0.999), (50.0, 0.8))],
             columns=["variant", "years", "capacity"])),
+        plotting.replay_worst_event(pd.DataFrame(
+            [(n, 100.0 * k + t, 2.0, 1.5 + 0.5 * (t % 3), 1.9) for k, n in enumerate(names)
+             for t in range(30)],
+            columns=["variant", "time_s", "required_mw", "delivered_mw", "envelope_low_mw"])),
     ]
     for fig in figs:
         fig.canvas.draw()

@@ -385,12 +385,24 @@ def replay_net_value(df: pd.DataFrame) -> Figure:
     return replay_layout(fig, ax)
 
 
+#: the worst-event figure: panels per row at most, and each panel's size [in]
+WORST_EVENT_COLUMNS = 4
+WORST_EVENT_PANEL_IN = (3.4, 2.2)
+
+
 def replay_worst_event(df: pd.DataFrame) -> Figure:
-    """Delivered vs required power around the worst scored instant, per variant. Columns:
-    variant, time_s, required_mw, delivered_mw, envelope_low_mw."""
+    """Delivered vs required power around the worst scored instant, one panel per variant in
+    rows of at most WORST_EVENT_COLUMNS, one legend for all. Columns: variant, time_s,
+    required_mw, delivered_mw, envelope_low_mw."""
     names = list(dict.fromkeys(df["variant"]))
-    fig, axes = plt.subplots(len(names), 1, figsize=(7, 2.6 * len(names)), squeeze=False)
-    for ax, name in zip(axes[:, 0], names):
+    ncols = min(WORST_EVENT_COLUMNS, len(names))
+    nrows = -(-len(names) // ncols)
+    legend_in = 0.35
+    top_in = REPLAY_MARGINS_IN["top"] + legend_in
+    width = ncols * WORST_EVENT_PANEL_IN[0] + REPLAY_MARGINS_IN["left"] + REPLAY_MARGINS_IN["right"]
+    height = nrows * WORST_EVENT_PANEL_IN[1] + top_in + REPLAY_MARGINS_IN["bottom"]
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width, height), squeeze=False)
+    for ax, name in zip(axes.flat, names):
         part = df[df["variant"] == name]
         ax.step(part["time_s"], part["required_mw"], where="post", color="#555555",
                 label="required")
@@ -398,12 +410,22 @@ def replay_worst_event(df: pd.DataFrame) -> Figure:
                         step="post", color="#cccccc", alpha=0.6, label="tolerance")
         ax.step(part["time_s"], part["delivered_mw"], where="post", color="#1f77b4",
                 label="delivered")
-        ax.set_ylabel("power [MW]")
-        ax.set_title(f"{name}: worst scored instant", fontsize=9)
-        ax.legend(fontsize=7)
-    axes[-1, 0].set_xlabel("time [s from the trace start]")
-    fig.subplots_adjust(hspace=0.45)
-    return replay_layout(fig)
+        ax.set_title(name, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.locator_params(nbins=4)
+    for ax in axes.flat[len(names):]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("power [MW]", fontsize=8)
+    for ax in axes[-1, :]:
+        ax.set_xlabel("time [s from the trace start]", fontsize=8)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="upper center", ncol=3,
+               fontsize=8, frameon=False, bbox_to_anchor=(0.5, 1.0 - 0.1 / height))
+    fig.subplots_adjust(left=REPLAY_MARGINS_IN["left"] / width,
+                        right=1.0 - REPLAY_MARGINS_IN["right"] / width,
+                        bottom=REPLAY_MARGINS_IN["bottom"] / height, top=1.0 - top_in / height,
+                        wspace=0.35, hspace=0.55)
+    return fig
 
 
 def trip_comparison(runs: dict[str, pd.DataFrame], prefix: str = "") -> Figure:
