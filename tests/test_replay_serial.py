@@ -112,11 +112,15 @@ def test_read_ahead_keeps_order_and_errors():
     early.close()
 
 
-def test_chunk_inputs_ahead_equal_in_line(monkeypatch):
-    """The replay with its chunk inputs computed one chunk ahead on a thread gives the bits of
-    the same replay computed in line (several chunks, a gap, two variants)."""
+@pytest.mark.parametrize("kind", ["plain", "product", "mixed"])
+def test_chunk_inputs_ahead_equal_in_line(monkeypatch, kind):
+    """The replay with its chunk inputs (the product sites' requirement too) computed one
+    chunk ahead on a thread gives the bits of the same replay computed in line (several
+    chunks, a gap, two variants: plain sites, product sites stepped in the replay's tasks, a
+    plain and a product site through the kernel's record)."""
     from dcffr.models.datacenter import DataCenter
     from dcffr.replay import run
+    from tests.test_product_lanes import _dc
 
     rng = np.random.default_rng(8)
     t = np.arange(30_000.0)
@@ -126,13 +130,18 @@ def test_chunk_inputs_ahead_equal_in_line(monkeypatch):
         time_s=t, frequency_hz=f, nominal_hz=50.0, nominal_source="given", unit="hz",
         sampling_interval_s=1.0, gaps=(fr.FrequencyGap(11_999.0, 41.0),), gap_policy="skip",
         gap_index=np.array([11_999], dtype=np.int64))
-    sites = [run.Site("a", (DataCenter(),)), run.Site("b", (DataCenter(),))]
+    product = [_dc((("gb-dc-lf", mw), ("gb-dc-hf", 1.0))) for mw in (3.0, 8.0)]
+    dcs = {"plain": [DataCenter(), DataCenter()], "product": product,
+           "mixed": [DataCenter(), product[1]]}[kind]
+    sites = [run.Site(name, (dc,)) for name, dc in zip("ab", dcs)]
     ahead = run.replay(path_rec, sites, chunk_samples=4_000, buckets=300)
     monkeypatch.setattr(run, "read_ahead", lambda items: items)
     in_line = run.replay(path_rec, sites, chunk_samples=4_000, buckets=300)
     np.testing.assert_array_equal(ahead.abs_df_time_s, in_line.abs_df_time_s)
     pd.testing.assert_frame_equal(ahead.timeseries, in_line.timeseries, check_exact=True)
     assert ahead.summaries == in_line.summaries
+    if kind != "plain":
+        assert ahead.summaries[1]["delivery_failures"] > 0      # the scoring is compared
 
 
 @pytest.mark.parametrize("variants", [1, 16, 40])

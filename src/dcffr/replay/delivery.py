@@ -210,24 +210,36 @@ class DeliveryTally:
                 self.svc_mw[j, k] = s.contracted_mw
         self._index = {b: j for j, b in enumerate(self.lanes)}
 
+    def requirement(self, t: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """The next chunk's requirement, from the recording alone: sample times [s] and
+        frequency [Hz] -> (the required fraction of each product, (products, n), in the order
+        of :attr:`streams`; the samples where any is non-zero and their count). Advances the
+        products' carried states: call it once per chunk, in order (the replay calls it one
+        chunk ahead on its reading thread)."""
+        t = np.ascontiguousarray(t, dtype=float)
+        frac = np.empty((len(self.streams), t.size))
+        for k, s in enumerate(self.streams.values()):
+            s.add(t, f, frac[k])
+        active = np.empty(t.size, dtype=np.int64)
+        return frac, active, active_samples(frac, active)
+
     def add(self, t: np.ndarray, f: np.ndarray, hold: np.ndarray, p_dc: np.ndarray,
             soc: np.ndarray, load: np.ndarray, backlog: np.ndarray,
-            price_per_mw_h: dict | None = None, score_with=None) -> None:
+            price_per_mw_h: dict | None = None, score_with=None, requirement=None) -> None:
         """One chunk: sample times [s], frequency [Hz], holds [s]; per lane (lanes, n) the site
         draw [MW], SOC, facility load P_it + P_cool [MW] and queued work [MWh]; optionally the
         availability price of each sample [currency per MW per hour] by product id (None: the
         price of every service; :meth:`dcffr.replay.money.Prices.at`). ``score_with``: None,
         or a function called with :func:`~dcffr.kernels.delivery.score_lanes`' arguments after
         the lane range that scores every lane (the replay's tasks, which fill the lanes' rows
-        of ``p_dc`` … ``backlog`` first: :func:`dcffr.replay.run.replay`)."""
+        of ``p_dc`` … ``backlog`` first: :func:`dcffr.replay.run.replay`). ``requirement``:
+        the chunk's :meth:`requirement` if computed already (else computed here)."""
         n = len(t)
         if not self.lanes or n == 0:
             return
         t = np.ascontiguousarray(t, dtype=float)
         hold = np.ascontiguousarray(hold, dtype=float)
-        frac = np.empty((len(self.streams), n))
-        for k, s in enumerate(self.streams.values()):
-            s.add(t, f, frac[k])
+        frac, active, n_active = self.requirement(t, f) if requirement is None else requirement
         keys = [] if price_per_mw_h is None else list(price_per_mw_h)
         price = (np.stack([np.asarray(price_per_mw_h[k], dtype=float) for k in keys])
                  if keys else np.empty((0, n)))
@@ -239,8 +251,6 @@ class DeliveryTally:
         n_runs = np.zeros(lanes, dtype=np.int64)
         worst_at = np.full(lanes, -1, dtype=np.int64)
         per_mw = np.zeros((lanes, len(keys)))
-        active = np.empty(n, dtype=np.int64)
-        n_active = active_samples(frac, active)
         args = (t, hold, frac, active, n_active, self.rows, self.par, self.svc_row, self.svc_mw,
                 p_dc, soc, load, backlog, price, self.state, room, runs, n_runs, worst_at, per_mw)
         if score_with is not None:

@@ -343,11 +343,11 @@ class _Buckets:
 
 
 def _chunk_inputs(recording: FrequencyRecording, chunk: int, size: int, interpolation: str,
-                  abs_time: np.ndarray):
+                  abs_time: np.ndarray, delivery: DeliveryTally):
     """Per chunk of the recording: (a, b, hold [s], deviation [Hz], the hold's sum [s], the
-    frequency's bucket min and max [Hz]), the |Δf| histogram ``abs_time`` folded in chunk
-    order (:func:`replay` computes them one chunk ahead on a worker thread: compiled, GIL
-    released)."""
+    frequency's bucket min and max [Hz], the delivery's requirement or None without product
+    lanes), the |Δf| histogram ``abs_time`` folded in chunk order (:func:`replay` computes
+    them one chunk ahead on a worker thread: compiled, GIL released)."""
     for a in range(0, recording.samples, chunk):
         b = min(a + chunk, recording.samples)
         hold, df = hold_and_input(recording, a, b, interpolation)
@@ -355,7 +355,9 @@ def _chunk_inputs(recording: FrequencyRecording, chunk: int, size: int, interpol
         f_min, f_max = np.empty(buckets), np.empty(buckets)
         replay_stats.fold_frequency(recording.frequency_hz[a:b], hold, recording.nominal_hz,
                                     ABS_DF_BIN_HZ, abs_time, size, f_min, f_max)
-        yield a, b, hold, df, float(hold.sum()), f_min, f_max
+        requirement = (delivery.requirement(recording.time_s[a:b], recording.frequency_hz[a:b])
+                       if delivery.lanes else None)
+        yield a, b, hold, df, float(hold.sum()), f_min, f_max, requirement
 
 
 def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
@@ -435,8 +437,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     else:
         record = soc = None
     analysed = 0.0
-    for a, b, hold, df, held, f_min, f_max in read_ahead(
-            _chunk_inputs(recording, chunk, size, interpolation, abs_time)):
+    for a, b, hold, df, held, f_min, f_max, requirement in read_ahead(
+            _chunk_inputs(recording, chunk, size, interpolation, abs_time, delivery)):
         recording.release_before(a)      # a recording in temporary files: bounded memory
         f = recording.frequency_hz[a:b]
         t = recording.time_s[a:b]
@@ -450,7 +452,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
                                      step=step, kept=kept, score=score))
             delivery.add(t, f, hold, k[replay_stats.K_P_DC], k[replay_stats.K_SOC],
                          k[replay_stats.K_LOAD], k[replay_stats.K_BACKLOG],
-                         None if prices is None else prices.at(t), score_with=tasks)
+                         None if prices is None else prices.at(t), score_with=tasks,
+                         requirement=requirement)
             series.add(t, f_min, f_max, out[0])
             lanes.lanes_stepped()
             analysed += held
@@ -466,7 +469,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
         elif delivery.lanes:
             r = record[:, :, :b - a]
             delivery.add(t, f, hold, r[O_P_DC], r[O_SOC], r[O_P_IT] + r[O_P_COOL],
-                         r[O_BACKLOG], None if prices is None else prices.at(t))
+                         r[O_BACKLOG], None if prices is None else prices.at(t),
+                         requirement=requirement)
         analysed += held
     battery = tally.summary()
     trace = recording.summary()
