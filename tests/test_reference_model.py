@@ -78,6 +78,7 @@ RoCoF, and the linear transfer-function solution of tests/test_linear_tf.py (< 1
 from __future__ import annotations
 
 import copy
+import csv
 import os
 import tomllib
 from functools import lru_cache
@@ -88,20 +89,17 @@ import pandas as pd
 import pytest
 
 from dcffr import ScenarioError, load_scenario, scenario_from_dict, simulate
-from dcffr.aggregate.reference import reference_params, simulate_reference
+from dcffr.aggregate.reference import (Inputs, initial_state, reference_params, rhs,
+                                      simulate_reference)
 
 CASE_ROOT = Path(__file__).resolve().parents[1] / "src" / "dcffr" / "cases"
 CASES = CASE_ROOT / "paper"
 FLOOR_HZ, FLOOR_MWH, FLOOR_SOC = 1e-8, 1e-9, 1e-9
 DC_METRICS = ("dc_energy_mwh", "ups_energy_mwh", "soc_min")   # compared per data center
-FLEET_SITES = 50     # the reduced fleet: the first sites of fleets/edge_fleet (NOT_COMPARED)
-#: shipped aggregate scenarios not compared, and why (docs/model.md, the reference model)
-NOT_COMPARED = {
-    "fleets/edge_fleet": "1,000 sites: the Python rhs takes ~18 ms per evaluation, the run 17 "
-                         "min and 11 GB (measured once, opt-in test_whole_edge_fleet_...), far "
-                         "beyond the CI budget of this file; its first FLEET_SITES sites are "
-                         "compared instead (test_first_sites_of_the_edge_fleet_...)",
-}
+#: shipped aggregate scenarios not compared, and why (docs/model.md, the reference model):
+#: none since the reference integrates a fleet's sites as one block (the 1,000-site fleet in
+#: ~30 s, DataCenterGroup)
+NOT_COMPARED: dict[str, str] = {}
 
 
 def _aggregate_cases() -> list[str]:
@@ -121,23 +119,32 @@ SHIPPED = [c for c in AGGREGATE if c not in NOT_COMPARED]
 
 @lru_cache(maxsize=1)
 def _kernel_shipped():
-    """All compared shipped aggregate scenarios in one batched kernel call."""
-    scenarios = [load_scenario(CASE_ROOT / f"{c}.toml") for c in SHIPPED]
-    return scenarios, simulate(scenarios)
+    """The compared shipped aggregate scenarios, and those without a fleet in one batched
+    kernel call (a batch shares its fleets: a fleet scenario runs alone)."""
+    scenarios = {c: load_scenario(CASE_ROOT / f"{c}.toml") for c in SHIPPED}
+    batch = [c for c in SHIPPED if not scenarios[c].fleets]
+    return scenarios, batch, simulate([scenarios[c] for c in batch])
 
 
 def _total_variation(x: np.ndarray) -> float:
     return float(np.sum(np.abs(np.diff(x))))
 
 
-def _shift_steps(scenario) -> float:
-    """Largest shift of the support in steps h: 1, or 4/3 where a step product's timer can
-    reach its re-arm time within the run (the kernel resets it after the step, up to h late,
-    on top of the trigger's h/3; module docstring)."""
+def _shift_steps(scenario, ref) -> float:
+    """Largest shift of the support in steps h (module docstring): 1/3 for a switch the
+    kernel's RK4 stages see (the deadband, a product's curve and trigger); 1 where its
+    controller input is held over a step (a measurement delay, a sampled meter) or at a Zeno
+    point of the deadband (the reference held a mode DWELL_S, ``ref.dwell_hold``: the kernel
+    chatters once per step there); a step product adds 1/3 for its hold end, or 1 where its
+    timer can reach its re-arm time within the run (the kernel resets it after the step)."""
     duration_s = scenario.simulation.duration_s
-    rearm_in_run = any(svc.step and svc.rearm_s < duration_s
-                       for dc in reference_params(scenario).datacenters for svc in dc.services)
-    return 4.0 / 3.0 if rearm_in_run else 1.0
+    worst = 0.0
+    for dc in reference_params(scenario).datacenters:
+        held = dc.delay_s > 0.0 or dc.sampled_meter or ref.dwell_hold
+        switch = 1.0 if held else 1.0 / 3.0
+        worst = max([worst, switch] + [switch + (1.0 if svc.rearm_s < duration_s else 1.0 / 3.0)
+                                       for svc in dc.services if svc.step])
+    return worst
 
 
 def _kernel_site_metrics(scenario, kernel, i) -> dict[str, dict]:
@@ -171,18 +178,24 @@ def _compare(scenario, kernel, i):
     support = {dc.name: ref.signals[name(dc, "connected_fraction")] * dc.power_mw
                - ref.signals[name(dc, "p_dc_mw")] for dc in scenario.datacenters}
     tv_net = {dc.name: _total_variation(support[dc.name]) for dc in scenario.datacenters}
-    h_shift = h * _shift_steps(scenario)
+    h_shift = h * _shift_steps(scenario, ref)
     # a governor valve reaching (or leaving) its limit inside a step: the kernel's stages
     # overshoot the kink of P_m(t), by at most h·|jump of dP_m/dt|, i.e. h²·|jump| of energy
     kinks_mw_per_s = sum(jump for _, jump in ref.valve_kinks)
-    tol_hz = FLOOR_HZ + grid.f_nominal_hz * (h_shift * sum(tv_net.values())
-                                             + h * h * kinks_mw_per_s) / (
-        2.0 * grid.inertia_h_s * grid.base_mw)
+    hz_per_mwh = grid.f_nominal_hz / (2.0 * grid.inertia_h_s * grid.base_mw)   # [Hz per MW·s]
+    tol_hz = FLOOR_HZ + hz_per_mwh * (h_shift * sum(tv_net.values()) + h * h * kinks_mw_per_s)
     f_kernel = kernel.signals["frequency_hz"][i]
+    deviation_hz = np.max(np.abs(ref.signals["frequency_hz"] - grid.f_nominal_hz))
+    report = {"scenario": scenario.name, "sites": len(scenario.datacenters),
+              "shift_steps": h_shift / h, "dwell_hold": ref.dwell_hold,
+              "max_df_hz": float(np.max(np.abs(f_kernel - ref.signals["frequency_hz"]))),
+              "tol_hz": tol_hz, "shift_term_hz_per_step": hz_per_mwh * h * sum(tv_net.values()),
+              "kink_term_hz": hz_per_mwh * h * h * kinks_mw_per_s,
+              "deviation_hz": deviation_hz, "site_metric_share_max": 0.0}
     assert np.max(np.abs(f_kernel - ref.signals["frequency_hz"])) <= tol_hz
     assert mk["nadir_hz"] == pytest.approx(mr["nadir_hz"], abs=tol_hz)
     assert mk["zenith_hz"] == pytest.approx(mr["zenith_hz"], abs=tol_hz)   # a trip's peak
-    assert tol_hz < 0.01 * np.max(np.abs(ref.signals["frequency_hz"] - grid.f_nominal_hz))
+    assert tol_hz < 0.01 * deviation_hz
     for dc in scenario.datacenters:
         tol_net = FLOOR_MWH + h_shift * tv_net[dc.name] / 3600.0
         tv_ups = _total_variation(ref.signals[name(dc, "p_ups_mw")])
@@ -194,17 +207,37 @@ def _compare(scenario, kernel, i):
             key = name(dc, metric)
             value = sites[dc.name][metric]
             assert value == pytest.approx(mr[key], abs=tol), (key, value, mr[key], tol)
+            report["site_metric_share_max"] = max(report["site_metric_share_max"],
+                                                  abs(value - mr[key]) / tol)
         # the energy moved (dc_energy_mwh is net of the rebound, ups_energy_mwh of charging)
         moved_mwh = np.sum(np.abs(support[dc.name])) * h / 3600.0
         moved_ups_mwh = np.sum(np.abs(ref.signals[name(dc, "p_ups_mw")])) * h / 3600.0
         assert tol_net < 0.05 * moved_mwh or moved_mwh < 1e-12, (moved_mwh, tol_net)
         assert tol_ups < 0.05 * moved_ups_mwh or moved_ups_mwh < 1e-12, (moved_ups_mwh, tol_ups)
+    _report(report)
+
+
+def _report(row: dict) -> None:
+    """With DCFFR_REFERENCE_REPORT=<file.csv>, append the comparison's figures there (how the
+    figures of the module docstring are re-measured); else nothing."""
+    path = os.environ.get("DCFFR_REFERENCE_REPORT")
+    if not path:
+        return
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as out:
+        writer = csv.DictWriter(out, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
 
 
 @pytest.mark.parametrize("case", SHIPPED)
 def test_shipped_scenario_matches_reference(case):
-    scenarios, kernel = _kernel_shipped()
-    _compare(scenarios[SHIPPED.index(case)], kernel, SHIPPED.index(case))
+    scenarios, batch, kernel = _kernel_shipped()
+    if case in batch:
+        _compare(scenarios[case], kernel, batch.index(case))
+    else:
+        _compare(scenarios[case], simulate(scenarios[case]), 0)
 
 
 def test_every_shipped_aggregate_scenario_is_compared_or_listed():
@@ -297,39 +330,40 @@ def test_feature_scenario_matches_reference(case, tmp_path):
     _compare(scenario, simulate(scenario), 0)
 
 
-def test_first_sites_of_the_edge_fleet_match_reference():
-    """The shipped fleet reduced to its first FLEET_SITES sites (its 1,000 are NOT_COMPARED):
-    the same template, distributions and seed with ``count = FLEET_SITES`` draws exactly the
-    first sites (each varied parameter has its own seeded stream, dcffr.fleets), expanded into
-    as many data centers on the grid; per site its energies and SOC, read from the kernel's
-    ``sites_table``."""
+def test_fleet_block_equals_one_data_center_at_a_time():
+    """The reference's vectorised path against its scalar path (DataCenterGroup): a 4-site
+    cut of the shipped fleet (same template, draws and seed) is one block of 4; its rates
+    equal those of each site on its own, exactly, at a state with every site moved off its
+    steady state, active and in band; and the two integrations agree to 1e-12 relative."""
     path = CASE_ROOT / "fleets" / "edge_fleet.toml"
     data = tomllib.loads(path.read_text())
-    data["fleet"][0]["count"] = FLEET_SITES
-    scenario = scenario_from_dict(data, base_dir=path.parent, name="edge_fleet_first_sites")
-    shipped = load_scenario(path)
-    assert scenario.datacenters == shipped.datacenters[:FLEET_SITES]
-    assert len({dc.power_mw for dc in scenario.datacenters}) == FLEET_SITES   # drawn per site
-    _compare(scenario, simulate(scenario), 0)
-
-
-@pytest.mark.skipif(not os.environ.get("DCFFR_WHOLE_FLEET_REFERENCE"),
-                    reason="the whole 1,000-site fleet against the reference takes 17 min "
-                           "and 11 GB (measured): set DCFFR_WHOLE_FLEET_REFERENCE=1 to run it "
-                           "(docs/model.md)")
-def test_whole_edge_fleet_matches_reference():
-    """The shipped fleet itself (NOT_COMPARED in CI for its cost), opt-in: every site's
-    energies and SOC and the grid's frequency within the stated bounds. Measured once
-    (docs/model.md, refprod): the trajectory within its bound, the bound 1.04 % of the
-    deviation, over the 1 % rule below — the test fails there."""
-    scenario = load_scenario(CASE_ROOT / "fleets" / "edge_fleet.toml")
-    _compare(scenario, simulate(scenario), 0)
+    data["fleet"][0]["count"] = 4
+    scenario = scenario_from_dict(data, base_dir=path.parent, name="edge_fleet_4")
+    block, single = reference_params(scenario), reference_params(scenario, group=False)
+    assert [g.size for g in block.groups] == [4] and [g.size for g in single.groups] == [1] * 4
+    assert len(set(block.groups[0].constants.power_mw)) == 4           # drawn per site
+    x = initial_state(block)
+    rng = np.random.default_rng(1)
+    o = 2 + 2 * len(block.governors)                    # the sites' states, 7 each in turn
+    for k, scale in ((1, 0.01), (2, 0.01), (3, 0.02), (4, 0.01), (5, 0.005), (6, 1e-6)):
+        x[o + k::7] += scale * rng.random(4)            # r_fast, r_sched, p_ups [MW], ...
+    x[0] = -2e-4
+    for active in (True, False):
+        u = Inputs(200.0, (0.0,) * 4, (active,) * 4)
+        a, b = rhs(5.0, x, u, block), rhs(5.0, x, u, single)
+        assert np.array_equal(a[1:], b[1:])
+        assert a[0] == pytest.approx(b[0], rel=1e-14, abs=0.0)   # Σ over the sites: the order
+    ref_block, ref_single = simulate_reference(scenario), simulate_reference(scenario, group=False)
+    assert ref_block.signals.keys() == ref_single.signals.keys()
+    for name, values in ref_single.signals.items():
+        scale = max(np.max(np.abs(values)), 1e-9)
+        assert np.max(np.abs(ref_block.signals[name] - values)) <= 1e-12 * scale, name
 
 
 def test_reference_starts_flat_and_its_initial_rocof_is_the_swing_equation():
     """The reference alone: zero rates in the pre-event state, and at the event
     dω/dt = −ΔP / (2H · base_mw), i.e. RoCoF = −ΔP·f0 / (2H · base_mw) (docs/model.md §1)."""
-    from dcffr.aggregate.reference import Inputs, initial_state, rhs, state_names
+    from dcffr.aggregate.reference import state_names
     scenario = load_scenario(CASES / "scenario_a_case3_h2_agc.toml")
     params = reference_params(scenario)
     x0 = initial_state(params)
@@ -391,7 +425,7 @@ def test_reference_trip_drops_the_tripped_share_and_the_swing_equation_gives_its
     """The reference alone on a shipped trip (Virginia: half of 3,000 MW of data centers off
     at 5 s, docs/datacenter-trip.md): from the steady state, the grid draw falls by exactly
     share · P_dc at the trip time, the SOC stays, and dω/dt = +share · P_dc / (2H · base_mw)."""
-    from dcffr.aggregate.reference import Inputs, initial_state, outputs, rhs
+    from dcffr.aggregate.reference import outputs
     trip = load_scenario(CASE_ROOT / "trip" / "virginia_2024_1500mw.toml")
     params = reference_params(trip)
     x0 = initial_state(params)

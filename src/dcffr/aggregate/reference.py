@@ -36,6 +36,18 @@ State vector ``x`` (names from :func:`state_names`)::
                             e_batt [MWh], backlog [MWh],
                             per contracted service k: request y_k [MW], timer z_k [s]
 
+Fleets. Consecutive data centers of one structure (the same strategy, not ``"product"``, the
+same deadband, meter, filter and delay, cooling and scheduler settings, no trip:
+:data:`STRUCTURE_FIELDS`) form a :class:`DataCenterGroup`: :func:`datacenter_rhs` evaluates
+them in one call on numpy arrays (one per state, over the members; a constant that differs is
+an array too) and one deadband crossing event serves them all, since their controller input
+is the same function of the frequency's past. The block helpers (:func:`clip`,
+:func:`non_windup_rate`, :func:`soc_room`, ...) take floats or arrays: one implementation,
+used on floats for a group of one (a product site, a tripped site, anything unusual) and on
+arrays for a larger group. The 1,000-site fleet is one group of 7,000 states. The outputs are
+sampled on the step grid as each piece of the integration is done; a piece's dense output is
+kept only while a measurement delay can still read it.
+
 Where this path differs from the kernel's, by design (both approximate the same
 continuous-time model; the tests bound the difference):
 
@@ -98,6 +110,7 @@ RECOVERY_BAND_HZ = 0.02        # README "Metrics": |Δf| <= 0.02 Hz counts as re
 ROCOF_WINDOW_S = 0.1           # README "Metrics": RoCoF over 0.1 s
 LOOK_AHEAD_S = 1e-9            # after a deadband crossing, the new mode is read this much later
 DWELL_S = 1e-3                 # a mode switched twice within this long is held this long
+DENSE_OUTPUT_BYTES = 64 * 2**20   # a piece's dense output at most this large (8 vectors a step)
 DC_STATE_NAMES = ("f_filt_hz", "r_fast_mw", "r_sched_mw", "p_ups_mw", "p_cool_mw",
                   "e_batt_mwh", "backlog_mwh")
 PRODUCT_IDLE_MW = 1e-6         # docs/product-control.md: |R| below this (no target) is idle
@@ -174,6 +187,7 @@ class DataCenterConstants:
     allocation: str = "ups_first"                   # product: ups_first | it_first | proportional
     services: tuple["ServiceConstants", ...] = ()   # product: the contracted services
     soe_target_soc: float = 0.0                     # product: state-of-energy target [1]
+    sampled_meter: bool = False                     # measurement.method "window" or "pll"
 
 
 @dataclass(frozen=True)
@@ -213,6 +227,8 @@ class ReferenceParams:
     profiles: tuple[tuple[np.ndarray, np.ndarray], ...]        # (time_s, power_mw), absolute time
     first_event_s: float
     trips: tuple["TripConstants | None", ...] = ()               # per data center (None: no trip)
+    #: the data centers in blocks of one structure (:func:`datacenter_groups`); () : one each
+    groups: tuple["DataCenterGroup", ...] = ()
 
 
 @dataclass(frozen=True)
@@ -322,11 +338,13 @@ def _datacenter_constants(dc) -> DataCenterConstants:
         services=tuple(_service_constants(s) for s in dc.control.service),
         soe_target_soc=(_soe_target_soc(dc, max(ups.soc_min, ups.backup_reserve_mwh
                                                  / ups.energy_mwh))
-                        if dc.control.strategy == "product" else 0.0))
+                        if dc.control.strategy == "product" else 0.0),
+        sampled_meter=dc.measurement.method != "ideal")
 
 
-def reference_params(scenario: Scenario) -> ReferenceParams:
-    """Constants of one aggregate-grid scenario, from its validated fields."""
+def reference_params(scenario: Scenario, group: bool = True) -> ReferenceParams:
+    """Constants of one aggregate-grid scenario, from its validated fields; ``group``: the
+    data centers of one structure in blocks (:func:`datacenter_groups`; False: one each)."""
     grid = scenario.grid
     if not isinstance(grid, AggregateGrid):
         raise ScenarioError(f"grid.model = {grid.model!r}: the reference model needs 'aggregate'")
@@ -345,14 +363,97 @@ def reference_params(scenario: Scenario) -> ReferenceParams:
                   if e.kind in ("generation_loss", "load_step"))
     profiles = tuple((np.asarray(e.profile_time_s, float), np.asarray(e.profile_mw, float))
                      for e in scenario.events if e.kind == "power_profile")
+    datacenters = tuple(_datacenter_constants(d) for d in scenario.datacenters)
+    trips = _trip_constants(scenario)
+    governors = tuple(_governor_constants(g) for g in grid.governor)
     return ReferenceParams(
         f0_hz=grid.f_nominal_hz, base_mw=grid.base_mw, inertia_h_s=grid.inertia_h_s,
-        damping_pu=grid.damping_pu, agc=agc,
-        governors=tuple(_governor_constants(g) for g in grid.governor),
-        datacenters=tuple(_datacenter_constants(d) for d in scenario.datacenters),
+        damping_pu=grid.damping_pu, agc=agc, governors=governors, datacenters=datacenters,
         step_events=steps, profiles=profiles,
         first_event_s=min((e.time_s for e in scenario.events), default=0.0),
-        trips=_trip_constants(scenario))
+        trips=trips,
+        groups=datacenter_groups(datacenters, trips, 2 + 2 * len(governors), group))
+
+
+# --- data centers of one structure, integrated as a block ----------------------------------
+
+#: the fields of :class:`DataCenterConstants` that choose a branch of :func:`datacenter_rhs`
+#: or define the deadband crossing ``|Δf_m| − deadband_hz`` (the meter, its filter and delay,
+#: the band): the members of a group have them equal
+STRUCTURE_FIELDS = ("strategy", "scheduler", "allow_export", "continuous_deadband",
+                    "cooling_tau_s", "filter_tau_s", "delay_s", "deadband_hz", "sampled_meter")
+
+
+@dataclass(frozen=True)
+class DataCenterGroup:
+    """Consecutive data centers of one structure (equal :data:`STRUCTURE_FIELDS`, no product
+    controller, no trip, an ideal meter), integrated as one block: their states are contiguous
+    in ``x`` (each member's 7 in turn), :func:`datacenter_rhs` evaluates them in one call on
+    arrays, and one deadband crossing event serves them all. Their controller input
+    ``Δf_m`` is the same function of the grid frequency's past (the same meter, filter time
+    constant and delay), so it crosses the same band at the same instant for every member:
+    they switch together. Anything else is a group of one, with float constants."""
+
+    first: int                        # index of its first data center
+    size: int                         # number of members m
+    offset: int                       # index of its first state in x
+    constants: DataCenterConstants    # the members' constants: a field that differs is an
+    #                                   array of m values [units of the field]
+
+    @property
+    def members(self) -> range:
+        return range(self.first, self.first + self.size)
+
+
+def _groupable(dc: DataCenterConstants, trip: "TripConstants | None") -> bool:
+    return dc.strategy != "product" and trip is None and not dc.sampled_meter
+
+
+def _stacked_constants(members: list[DataCenterConstants]) -> DataCenterConstants:
+    """One :class:`DataCenterConstants` for a group: a numeric field equal in every member
+    stays a float, one that differs becomes an array; the name is the first member's."""
+    first = members[0]
+    for name in STRUCTURE_FIELDS:
+        assert all(getattr(c, name) == getattr(first, name) for c in members), name
+    fields = {}
+    for name in first.__dataclass_fields__:
+        values = [getattr(c, name) for c in members]
+        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+        fields[name] = (np.array(values) if numeric and any(v != values[0] for v in values)
+                        else values[0])
+    return DataCenterConstants(**fields)
+
+
+def datacenter_groups(datacenters: tuple[DataCenterConstants, ...], trips, offset: int,
+                      group: bool = True) -> tuple[DataCenterGroup, ...]:
+    """The data centers as :class:`DataCenterGroup` blocks, in order: consecutive groupable
+    ones of equal :data:`STRUCTURE_FIELDS` together (``group`` False: one each); ``offset``:
+    index of the first data-center state in ``x``."""
+    runs: list[list[int]] = []
+    for d, dc in enumerate(datacenters):
+        trip = trips[d] if trips else None
+        prev = runs[-1][-1] if runs else None
+        if (group and prev is not None and _groupable(dc, trip)
+                and _groupable(datacenters[prev], trips[prev] if trips else None)
+                and all(getattr(dc, f) == getattr(datacenters[prev], f)
+                        for f in STRUCTURE_FIELDS)):
+            runs[-1].append(d)
+        else:
+            runs.append([d])
+    groups = []
+    for run in runs:
+        members = [datacenters[d] for d in run]
+        groups.append(DataCenterGroup(
+            first=run[0], size=len(run), offset=offset,
+            constants=members[0] if len(run) == 1 else _stacked_constants(members)))
+        offset += sum(datacenter_size(dc) for dc in members)
+    return tuple(groups)
+
+
+def _groups(params: ReferenceParams) -> tuple[DataCenterGroup, ...]:
+    """The groups of ``params`` (one data center each where it has none)."""
+    return params.groups or datacenter_groups(params.datacenters, params.trips,
+                                              2 + 2 * len(params.governors), group=False)
 
 
 def state_names(params: ReferenceParams) -> tuple[str, ...]:
@@ -392,39 +493,41 @@ def datacenter_size(dc: DataCenterConstants) -> int:
 
 # --- blocks -------------------------------------------------------------------------------
 
-def clip(value: float, lower: float, upper: float) -> float:
-    """``min(max(value, lower), upper)`` [unit of value]."""
-    return min(max(value, lower), upper)
+def clip(value, lower, upper):
+    """``min(max(value, lower), upper)`` [unit of value]; floats or numpy arrays (elementwise,
+    broadcasting: a group of data centers, :class:`DataCenterGroup`)."""
+    return np.minimum(np.maximum(value, lower), upper)
 
 
-def non_windup_rate(state: float, rate: float, lower: float, upper: float) -> float:
+def non_windup_rate(state, rate, lower, upper):
     """Rate of a non-windup limited state [unit/s]: zero where the state sits at a limit and is
-    pushed outward, else ``rate`` (a non-windup limiter in the sense of IEEE Std 421.5)."""
-    if (state >= upper and rate > 0.0) or (state <= lower and rate < 0.0):
-        return 0.0
-    return rate
+    pushed outward, else ``rate`` (a non-windup limiter in the sense of IEEE Std 421.5);
+    floats or numpy arrays (elementwise)."""
+    pushed_out = ((state >= upper) & (rate > 0.0)) | ((state <= lower) & (rate < 0.0))
+    return rate * (1.0 - pushed_out)        # (bools as 0/1: as fast on floats as on arrays)
 
 
-def deadband_error_hz(df_hz: float, deadband_hz: float, continuous: bool) -> float:
+def deadband_error_hz(df_hz, deadband_hz, continuous: bool):
     """Deviation the droop acts on once outside the band [Hz] (docs/model.md §2, paper Fig. 4):
-    the whole deviation (step kind) or its excess over the band (continuous kind)."""
-    return df_hz - math.copysign(deadband_hz, df_hz) if continuous else df_hz
+    the whole deviation (step kind) or its excess over the band (continuous kind); floats or
+    numpy arrays."""
+    return df_hz - np.copysign(deadband_hz, df_hz) if continuous else df_hz
 
 
-def soc_room(distance: float, taper: float) -> float:
-    """BMS power factor in [0, 1] at a SOC ``distance`` from a limit: linear over ``taper``."""
+def soc_room(distance, taper):
+    """BMS power factor in [0, 1] at a SOC ``distance`` from a limit: linear over ``taper``;
+    floats or numpy arrays."""
     return clip(distance / taper, 0.0, 1.0)
 
 
-def ups_limits_mw(soc: float, facility_load_mw: float,
-                  dc: DataCenterConstants) -> tuple[float, float]:
+def ups_limits_mw(soc, facility_load_mw, dc: "DataCenterConstants"):
     """(lower, upper) UPS terminal power [MW]: ``[−P_ch,max φ_ch, P_max φ_dis]`` with the BMS
     taper ``φ_dis = room(SOC − SOC_floor)``, ``φ_ch = room(SOC_max − SOC)``; without export
-    also ``P_ups ≤ P_it + P_cool`` (docs/model.md §2, UPS)."""
+    also ``P_ups ≤ P_it + P_cool`` (docs/model.md §2, UPS). Floats, or a group's arrays."""
     upper = dc.ups_power_max_mw * soc_room(soc - dc.soc_floor, dc.soc_taper)
     lower = -dc.ups_charge_max_mw * soc_room(dc.soc_max - soc, dc.soc_taper)
     if not dc.allow_export:
-        upper = min(upper, max(facility_load_mw, 0.0))
+        upper = np.minimum(upper, np.maximum(facility_load_mw, 0.0))
     return lower, upper
 
 
@@ -593,7 +696,7 @@ def datacenter_rhs(x_dc, df_raw_hz: float, df_delayed_hz: float, active: bool,
     s_it = -dc.it_k_mw_per_hz * error if coordinated else 0.0
 
     # catch-up above nominal IT power only while the queue holds deferred work [MW]
-    resume = (min(dc.it_peak_mw - dc.it_power_mw, dc.catchup_mw)
+    resume = (np.minimum(dc.it_peak_mw - dc.it_power_mw, dc.catchup_mw)
               * soc_room(backlog, dc.backlog_taper_mwh))
     curtail = dc.it_curtailable_mw
 
@@ -603,7 +706,7 @@ def datacenter_rhs(x_dc, df_raw_hz: float, df_delayed_hz: float, active: bool,
     slot_rates, request, c_ups_product, c_it_product = [], 0.0, 0.0, 0.0
     if product:
         slot_rates, request, _ = service_rates(x_dc[7:], df, dc)
-        p_it_now = dc.it_power_mw - max(r_fast + r_sched, -resume)
+        p_it_now = dc.it_power_mw - np.maximum(r_fast + r_sched, -resume)
         p_cool_now = x_cool if dc.cooling_tau_s > 0.0 else (dc.pue - 1.0) * p_it_now
         lo_now, hi_now = ups_limits_mw(e_batt / dc.energy_mwh, p_it_now + p_cool_now, dc)
         c_ups_product, c_it_product = allocate_mw(request, lo_now, hi_now, -resume, curtail,
@@ -623,8 +726,8 @@ def datacenter_rhs(x_dc, df_raw_hz: float, df_delayed_hz: float, active: bool,
     if product and dc.scheduler:
         c_sched = 0.0 if on else -resume
     elif coordinated and dc.scheduler:
-        c_sched = (clip(s_ups, min(-resume - r_fast, 0.0), max(curtail - r_fast, 0.0))
-                   if on else -resume)
+        c_sched = (clip(s_ups, np.minimum(-resume - r_fast, 0.0),
+                        np.maximum(curtail - r_fast, 0.0)) if on else -resume)
     else:
         c_sched = 0.0
     d_sched = (c_sched - r_sched) / dc.scheduler_tau_s
@@ -634,9 +737,8 @@ def datacenter_rhs(x_dc, df_raw_hz: float, df_delayed_hz: float, active: bool,
     r_low, r_high = -(dc.it_peak_mw - dc.it_power_mw), curtail
     r_total = r_fast + r_sched
     d_total = d_fast + d_sched
-    if (r_total >= r_high and d_total > 0.0) or (r_total <= r_low and d_total < 0.0):
-        d_sched -= d_total
-    r_it = max(clip(r_total, r_low, r_high), -resume)   # catch-up never exceeds the queue
+    d_sched = d_sched - (d_total - non_windup_rate(r_total, d_total, r_low, r_high))
+    r_it = np.maximum(clip(r_total, r_low, r_high), -resume)  # catch-up never exceeds the queue
     p_it = dc.it_power_mw - r_it
 
     # cooling follows the IT heat through the PUE
@@ -663,10 +765,8 @@ def datacenter_rhs(x_dc, df_raw_hz: float, df_delayed_hz: float, active: bool,
     d_ups = non_windup_rate(x_ups, (c_ups - x_ups) / dc.ups_tau_s, lower, upper)
 
     # battery (eq. 10 corrected) [MWh/s]: the cells give P/eta_dis, store eta_ch of the charge
-    if p_ups > 0.0:
-        d_energy = -p_ups / dc.eta_discharge / SECONDS_PER_HOUR
-    else:
-        d_energy = -p_ups * dc.eta_charge / SECONDS_PER_HOUR
+    d_energy = np.where(p_ups > 0.0, -p_ups / dc.eta_discharge,
+                        -p_ups * dc.eta_charge)[()] / SECONDS_PER_HOUR
 
     # work queue [MWh of IT energy]: deferred work enters, catch-up drains, never below empty
     d_backlog = non_windup_rate(backlog, r_it / SECONDS_PER_HOUR, 0.0, math.inf)
@@ -744,10 +844,13 @@ def disturbance_mw(t: float, params: ReferenceParams) -> float:
 
 
 def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
-    """Rates and outputs of the whole scenario (used by :func:`rhs` and :func:`outputs`)."""
-    x = x.tolist() if isinstance(x, np.ndarray) else list(x)   # Python floats: fast scalars
-    omega, p_agc = x[0], x[1]
-    rates = [0.0, 0.0]
+    """Rates and outputs of the whole scenario (used by :func:`rhs` and :func:`outputs`):
+    the rates ``dx/dt``, the grid's signals and, per :class:`DataCenterGroup`, its
+    :class:`DataCenterSignals` (floats, or arrays over its members) and connected fraction."""
+    x = np.asarray(x, dtype=float)
+    xs = x.tolist()                     # Python floats: fast scalars (the grid, groups of one)
+    omega, p_agc = xs[0], xs[1]
+    rates = np.zeros(len(xs))
     # AGC (single area): integral of the area control error β ω, non-windup limited
     if params.agc is not None:
         a = params.agc
@@ -757,7 +860,7 @@ def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
     p_mech_pu = 0.0
     i = 2
     for g in params.governors:
-        v_state, z = x[i], x[i + 1]
+        v_state, z = xs[i], xs[i + 1]
         u_gov = g.p_ref_pu + p_agc / sum_share - g.gain_pu * omega
         if g.t1_s > 0.0:
             v = v_state
@@ -767,48 +870,99 @@ def _evaluate(t: float, x, u: Inputs, params: ReferenceParams):
         d_z = (v - z) / g.t3_s
         p_mech = z + g.t2_s / g.t3_s * (v - z) - g.dt_pu * omega
         p_mech_pu += g.share * (p_mech - g.p_ref_pu)
-        rates += [d_v, d_z]
+        rates[i:i + 2] = d_v, d_z
         i += 2
-    # data centers, all seeing the system frequency
+    # data centers, all seeing the system frequency; a group's members in one call
     df_hz = omega * params.f0_hz
     dc_change_mw = 0.0
-    signals, fractions = [], []
-    for d, dc in enumerate(params.datacenters):
-        meter = u.df_meter_hz[d] if u.df_meter_hz else math.nan
+    blocks = []
+    for grp in _groups(params):
+        d, dc, o = grp.first, grp.constants, grp.offset
         n = datacenter_size(dc)
-        dc_rates, sig = datacenter_rhs(x[i:i + n], df_hz if math.isnan(meter) else meter,
+        meter = u.df_meter_hz[d] if u.df_meter_hz else math.nan
+        # a group of one on floats, a larger one on arrays (state, member): row k of x_dc
+        # holds every member's state k
+        x_dc = xs[o:o + n] if grp.size == 1 else x[o:o + n * grp.size].reshape(grp.size, n).T
+        dc_rates, sig = datacenter_rhs(x_dc, df_hz if math.isnan(meter) else meter,
                                        u.df_delayed_hz[d], u.active[d], dc)
-        rates += dc_rates
         c = connected_fraction(t, params.trips[d]) if params.trips else 1.0
         if c != 1.0:     # a trip: the grid sees the connected part's MW and MWh
             sig = sig._replace(**{name: c * getattr(sig, name) for name in EXTENSIVE_SIGNALS})
-        signals.append(sig)
-        fractions.append(c)
-        dc_change_mw += sig.p_dc_mw - dc.power_mw
-        i += n
+        blocks.append((grp, sig, c))
+        if grp.size == 1:
+            rates[o:o + n] = dc_rates
+            dc_change_mw += float(sig.p_dc_mw - dc.power_mw)
+        else:
+            block = np.empty((n, grp.size))
+            for k, r in enumerate(dc_rates):
+                block[k] = r                    # (a rate the same for all: a float)
+            rates[o:o + n * grp.size] = block.T.ravel()
+            dc_change_mw += float(np.sum(sig.p_dc_mw - dc.power_mw))
     # swing equation on base_mw: 2H dω/dt = ΔPm − (P_dist + ΔP_dc)/base − D ω
     rates[0] = (p_mech_pu - (u.p_disturbance_mw + dc_change_mw) / params.base_mw
                 - params.damping_pu * omega) / (2.0 * params.inertia_h_s)
     grid = {"frequency_hz": params.f0_hz * (1.0 + omega), "p_mech_mw": p_mech_pu * params.base_mw,
             "p_disturbance_mw": u.p_disturbance_mw, "p_agc_mw": p_agc * params.base_mw}
-    return rates, grid, signals, fractions
+    return rates, grid, blocks
 
 
 def rhs(t: float, x: np.ndarray, u: Inputs, params: ReferenceParams) -> np.ndarray:
     """State derivatives dx/dt of one scenario at time t [state units / s]."""
-    return np.array(_evaluate(t, x, u, params)[0])
+    return _evaluate(t, x, u, params)[0]
+
+
+def _member_signals(blocks):
+    """Per data center (in order): (its signals' values as floats, connected fraction)."""
+    for grp, sig, c in blocks:
+        columns = [np.broadcast_to(np.asarray(v, dtype=float), (grp.size,)) for v in sig]
+        for j in range(grp.size):
+            yield [float(col[j]) for col in columns], c
 
 
 def outputs(t: float, x: np.ndarray, u: Inputs, params: ReferenceParams) -> dict[str, float]:
     """Named outputs at time t: the grid signals, then each data center's (prefixed
     ``<name>_`` when there are several, as ``dcffr.simulate`` names them)."""
-    _, grid, signals, fractions = _evaluate(t, x, u, params)
+    _, grid, blocks = _evaluate(t, x, u, params)
     out = dict(grid)
     prefix = len(params.datacenters) > 1
-    for dc, sig, c in zip(params.datacenters, signals, fractions):
-        for name, value in (*sig._asdict().items(), ("connected_fraction", c)):
+    for dc, (values, c) in zip(params.datacenters, _member_signals(blocks)):
+        for name, value in (*zip(DataCenterSignals._fields, values), ("connected_fraction", c)):
             out[f"{dc.name}_{name}" if prefix else name] = value
     return out
+
+
+class _Recorder:
+    """The outputs on the sample grid, filled piece by piece as the integration goes: the grid
+    signals, and per data-center signal a (sample, data center) array [SI units]."""
+
+    DC_NAMES = DataCenterSignals._fields + ("connected_fraction",)
+
+    def __init__(self, time_s: np.ndarray, params: ReferenceParams):
+        self.params = params
+        n, m = len(time_s), len(params.datacenters)
+        self.grid = {name: np.zeros(n) for name in ("frequency_hz", "p_mech_mw",
+                                                   "p_disturbance_mw", "p_agc_mw")}
+        self.dc = {name: np.zeros((n, m), order="F") for name in self.DC_NAMES}
+
+    def record(self, k: int, t: float, x, u: Inputs) -> None:
+        """The outputs at sample k (time t, state x, inputs u)."""
+        _, grid, blocks = _evaluate(t, x, u, self.params)
+        for name, value in grid.items():
+            self.grid[name][k] = value
+        for grp, sig, c in blocks:
+            cols = slice(grp.first, grp.first + grp.size)
+            for name, value in zip(DataCenterSignals._fields, sig):
+                self.dc[name][k, cols] = value
+            self.dc["connected_fraction"][k, cols] = c
+
+    def signals(self) -> dict[str, np.ndarray]:
+        """Named trajectories, as :func:`outputs` names them."""
+        out = dict(self.grid)
+        prefix = len(self.params.datacenters) > 1
+        for d, dc in enumerate(self.params.datacenters):
+            for name in self.DC_NAMES:
+                out[f"{dc.name}_{name}" if prefix else name] = self.dc[name][:, d]
+        return out
 
 
 # --- integration ------------------------------------------------------------------------------
@@ -823,25 +977,43 @@ class ReferenceResult:
     n_segments: int               # pieces of integration (events, deadband switches, delay)
     #: (time [s], jump of dP_m/dt [MW/s]) where a governor valve reached or left its limit
     valve_kinks: tuple[tuple[float, float], ...] = ()
+    #: a deadband mode was held ``DWELL_S`` somewhere (a Zeno point: switches piled up)
+    dwell_hold: bool = False
 
 
 class _History:
-    """Dense output of the pieces integrated so far: the state at any past time."""
+    """The state at past times, for the measurement delay: the dense output of the pieces
+    integrated so far, kept only for the last ``keep_s`` seconds (the longest delay; 0: none
+    kept, nothing is read from the past). ``n_pieces`` counts every piece."""
 
-    def __init__(self, x0: np.ndarray):
+    def __init__(self, x0: np.ndarray, keep_s: float = 0.0):
         self.x0 = x0
+        self.keep_s = keep_s
+        self.n_pieces = 0
         self.starts: list[float] = []
-        self.pieces: list[tuple[float, float, object, tuple[bool, ...]]] = []
+        self.pieces: list[tuple[float, float, object]] = []
 
-    def add(self, t0: float, t1: float, solution, modes: tuple[bool, ...]) -> None:
-        self.starts.append(t0)
-        self.pieces.append((t0, t1, solution, modes))
+    def add(self, t0: float, t1: float, solution) -> None:
+        """A piece [t0, t1] and its dense output."""
+        self.n_pieces += 1
+        if self.keep_s > 0.0:
+            self.starts.append(t0)
+            self.pieces.append((t0, t1, solution))
+
+    def forget_before(self, t: float) -> None:
+        """Drop the pieces that end before ``t − keep_s`` (the delayed times only move on)."""
+        old = 0
+        while old + 1 < len(self.pieces) and self.pieces[old][1] < t - self.keep_s - 1e-9:
+            old += 1
+        del self.starts[:old], self.pieces[:old]
 
     def state(self, t: float) -> np.ndarray:
-        if not self.pieces or t <= self.starts[0]:
+        if t <= 0.0 or not self.pieces:
             return self.x0                      # before the start: the steady state
         j = bisect.bisect_right(self.starts, t) - 1
-        t0, t1, solution, _ = self.pieces[j]
+        if j < 0:
+            raise RuntimeError(f"reference history: t = {t:.6f} s is no longer kept")
+        t0, t1, solution = self.pieces[j]
         return solution(min(t, t1))
 
 
@@ -851,15 +1023,18 @@ def _dc_offset(params: ReferenceParams, d: int) -> int:
 
 
 def _delayed_inputs(t: float, history: _History, params: ReferenceParams) -> tuple[float, ...]:
-    """Per data center: the measured deviation at t − delay_s [Hz] (0 without a delay)."""
+    """Per data center: the measured deviation at t − delay_s [Hz] (0 without a delay); a
+    group's members share their first member's (the same meter, filter and delay)."""
     out = []
-    for d, dc in enumerate(params.datacenters):
+    for grp in _groups(params):
+        dc = grp.constants
         if dc.delay_s > 0.0:
             x = history.state(t - dc.delay_s)
-            o = _dc_offset(params, d)
-            out.append(measured_hz(x[o:], x[0] * params.f0_hz, dc))
+            value = float(measured_hz(x[grp.offset:], x[0] * params.f0_hz,
+                                      params.datacenters[grp.first]))
         else:
-            out.append(0.0)
+            value = 0.0
+        out += [value] * grp.size
     return tuple(out)
 
 
@@ -905,7 +1080,7 @@ def _atol(params: ReferenceParams) -> np.ndarray:
 
 
 def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float = 0.05,
-                       sample_s: float | None = None) -> ReferenceResult:
+                       sample_s: float | None = None, group: bool = True) -> ReferenceResult:
     """Integrate one aggregate-grid scenario with ``solve_ivp`` (DOP853) and sample it.
 
     The integration is split at the step events and the profile breakpoints (time
@@ -919,9 +1094,15 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
     Where the frequency touches the band edge or comes to rest on it (both modes push it back
     to the edge, and exact switching would switch infinitely often: a Zeno point), a mode
     switched twice within ``DWELL_S`` = 1 ms is held for 1 ms before the next crossing is
-    looked for; the kernel switches at most once per step there.
+    looked for (``ReferenceResult.dwell_hold``); the kernel switches at most once per step
+    there.
+
+    The data centers of one structure are integrated as blocks (``group``, :class:`DataCenterGroup`:
+    one crossing event per block; False: one each, the same equations). Memory: the outputs
+    are sampled as each piece is done, and a piece's dense output is kept only while a
+    measurement delay can still read it.
     """
-    params = reference_params(scenario)
+    params = reference_params(scenario, group=group)
     sim = scenario.simulation
     sample_s = sim.step_s if sample_s is None else sample_s
     t_end = sim.n_steps() * sim.step_s
@@ -942,9 +1123,17 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
     pending = sorted(breaks)
 
     x = initial_state(params)
-    history = _History(x.copy())
+    history = _History(x.copy(), keep_s=max(delays, default=0.0))
+    # memory: a piece's dense output holds 8 vectors of len(x) per step, at most max_step_s
+    # long; a long piece of a large state vector (a fleet) is broken where it would exceed
+    # DENSE_OUTPUT_BYTES (never in a scenario with a few data centers: 1,000s of seconds)
+    max_piece_s = max_step_s * max(16, DENSE_OUTPUT_BYTES // (8 * 8 * len(x)))
+    time_s = np.arange(int(round(t_end / sample_s)) + 1) * sample_s
+    recorder = _Recorder(time_s, params)
+    next_k = 0                              # the next sample to record
     next_sample = 0                         # index of the meters' next sample
     meter_log: list[tuple[float, tuple[float, ...]]] = []   # (time, reports held from then)
+    log_times: list[float] = []
     reports = tuple(math.nan for _ in meters)
 
     def sample_meters(t_now, x_now):
@@ -953,12 +1142,15 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
             reports = tuple(math.nan if m is None else m.sample(x_now[0] * params.f0_hz)
                             for m in meters)
             meter_log.append((next_sample * sim.step_s, reports))
+            log_times.append(next_sample * sim.step_s)
             next_sample += 1
 
     sample_meters(0.0, x)
     atol = _atol(params)
-    controlled = [d for d, dc in enumerate(params.datacenters)
-                  if dc.strategy not in ("none", "product")]     # deadband modes
+    # deadband modes, one per group (indexed by its first data center; its members follow)
+    groups = {grp.first: grp for grp in _groups(params)}
+    controlled = [d for d, grp in groups.items()
+                  if grp.constants.strategy not in ("none", "product")]
     products = [d for d, dc in enumerate(params.datacenters) if dc.strategy == "product"]
     # valve limits: the side of each governor group (0 free, +1 at v_max, −1 at v_min); its
     # kink (reaching or leaving the limit) ends a piece, as a deadband crossing does
@@ -966,6 +1158,7 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
     kinks: list[tuple[float, float]] = []   # (time [s], jump of dP_m/dt [MW/s])
     modes = [False] * n_dc                  # deadband mode per data center (active or not)
     last_switch = [-math.inf] * n_dc        # time of its last mode switch [s]
+    dwell_hold = False                      # a mode held DWELL_S (ReferenceResult)
     armed_from = [0.0] * n_dc               # its crossing is looked for from this time on [s]
 
     def crossing_function(d):
@@ -992,6 +1185,7 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                      + [armed_from[d] for d in controlled if armed_from[d] > t])
         if delays:
             t_next = min(t_next, t + min(delays))
+        t_next = min(t_next, t + max_piece_s)
         frozen = tuple(modes)
 
         def fun(tt, xx, frozen=frozen, held=reports):
@@ -1021,9 +1215,26 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
         if sol.status < 0:
             raise RuntimeError(f"reference integration failed at t = {t:.6f} s: {sol.message}")
         t_stop = float(sol.t[-1])
-        history.add(t, t_stop, sol.sol, frozen)
+        history.add(t, t_stop, sol.sol)
         x = sol.y[:, -1].copy()
         sample_meters(t_stop, x)                # the next piece starts with the new reports
+        # the samples in [t, t_stop) (the last piece: up to t_end) belong to this piece
+        last = t_stop >= t_end
+        k_stop = next_k
+        while k_stop < len(time_s) and (time_s[k_stop] < t_stop or last):
+            k_stop += 1
+        if k_stop > next_k:
+            states = sol.sol(np.minimum(time_s[next_k:k_stop], t_stop)).T
+            for k, xk in zip(range(next_k, k_stop), states):
+                tk = float(time_s[k])
+                held = (meter_log[bisect.bisect_right(log_times, tk + 1e-9) - 1][1]
+                        if meter_log else ())
+                recorder.record(k, tk, xk, Inputs(disturbance_mw(tk, params),
+                                                  _delayed_inputs(tk, history, params),
+                                                  frozen, held))
+            next_k = k_stop
+        sol.sol = None                          # its dense output: in history if needed
+        history.forget_before(t_stop)
 
         # New modes. The data center whose crossing ended the piece switches. Any other takes
         # the side of the band it is on just after t_stop: several may cross at one instant,
@@ -1067,23 +1278,26 @@ def simulate_reference(scenario: Scenario, rtol: float = 1e-9, max_step_s: float
                     # switches pile up: the band edge is touched, or the frequency comes to
                     # rest on it (both modes push it back: a Zeno point); hold the mode
                     armed_from[d] = t_stop + DWELL_S
+                    dwell_hold = True
                 last_switch[d] = t_stop
-                modes[d] = mode
+                for member in groups[d].members:
+                    modes[member] = mode
         if sol.status == 1:                         # a deadband crossing ended the piece
             for tau in delays:
                 if t_stop + tau < t_end:
                     bisect.insort(pending, t_stop + tau)
         stalled = stalled + 1 if t_stop - t < 1e-12 else 0
         if (stalled > 2 * (n_dc + len(params.governors) + len(events)) + 2
-                or len(history.pieces) > 200_000):
+                or history.n_pieces > 200_000):
             raise RuntimeError(f"reference integration stalled at t = {t:.6f} s")
         t = t_stop
 
-    time_s = np.arange(int(round(t_end / sample_s)) + 1) * sample_s
-    signals = _sample(time_s, history, params, meter_log)
+    assert next_k == len(time_s), (next_k, len(time_s))
+    signals = recorder.signals()
     metrics = reference_metrics(time_s, signals, params)
     return ReferenceResult(time_s=time_s, signals=signals, metrics=metrics,
-                           n_segments=len(history.pieces), valve_kinks=tuple(kinks))
+                           n_segments=history.n_pieces, valve_kinks=tuple(kinks),
+                           dwell_hold=dwell_hold)
 
 
 def _governor_input_pu(x, g: GovernorConstants, params: ReferenceParams) -> float:
@@ -1123,25 +1337,6 @@ def _valve_events(j: int, g: GovernorConstants, side: int, params: ReferencePara
     for ev, new_side in out:
         ev.valve = (j, new_side)
     return [ev for ev, _ in out]
-
-
-def _sample(time_s: np.ndarray, history: _History, params: ReferenceParams,
-            meter_log: list = ()) -> dict:
-    """Outputs at the sample times; a sample on a break belongs to the piece it starts;
-    ``meter_log``: (time, sampled meters' reports held from then)."""
-    log_times = [t for t, _ in meter_log]
-    piece = np.searchsorted(history.starts, time_s, side="right") - 1
-    rows = []
-    for j in np.unique(piece):
-        t0, t1, solution, modes = history.pieces[j]
-        times = time_s[piece == j]
-        states = solution(np.minimum(times, t1)).T
-        for t, x in zip(times.tolist(), states):
-            held = meter_log[bisect.bisect_right(log_times, t + 1e-9) - 1][1] if meter_log else ()
-            u = Inputs(disturbance_mw(t, params), _delayed_inputs(t, history, params), modes,
-                       held)
-            rows.append(outputs(t, x, u, params))
-    return {name: np.array([r[name] for r in rows]) for name in rows[0]}
 
 
 # --- metrics ---------------------------------------------------------------------------------
