@@ -6,17 +6,29 @@ applying the measurement delay exactly; the kernel steps fixed RK4 at ``h = step
 sampled on the same grid ``k·h`` and the metrics use the same definitions, so what differs is
 the kernel's discretisation:
 
-* Where a deadband crossing falls inside a step, the kernel's stages switch the support at up
-  to one step from the true instant, and it holds the delayed measurement over a step. Either
-  shifts the data center's support in time by at most ``h``. A support ``P(t)`` shifted by
-  ``δ ≤ h`` moves at most ``h·TV(P)`` of energy (TV = total variation, from the reference
-  trajectory), and energy ``ΔE`` into the rotating mass moves the frequency by at most
-  ``f0·ΔE / (2H·base_mw)`` (the governors and the damping only reduce it afterwards). Hence:
+* Where a deadband crossing falls inside a step, the kernel switches the support where its
+  RK4 stages see the new side: it evaluates the mode ``|Δf_m| > Δf_th`` at each of the four
+  stages, from the stage's state (kernels/datacenter.py ``dc_response``), and weights their
+  rates 1/6, 1/3, 1/3, 1/6 at 0, h/2, h/2, h. A switch at ``s`` inside the step reaches
+  stages 2–4 (``s ≤ h/2``) or stage 4 alone (``s > h/2``), so the step acts as if the support
+  switched at ``h/6`` or ``5h/6``: shifted by ``|s − h/6| ≤ h/3`` or ``|s − 5h/6| ≤ h/3``.
+  This holds where the controller input is read at the stage: the grid frequency through an
+  ideal meter, with or without the filter (a state). It is up to a whole step ``h`` where the
+  kernel holds the input over a step: a measurement delay (the delayed sample, rounded to
+  whole steps, held over the step), a sampled meter (its report held), and a Zeno point of
+  the deadband, where the frequency comes to rest on the band edge and the reference holds a
+  mode ``DWELL_S`` (``ReferenceResult.dwell_hold``) while the kernel switches once per step.
+  So the support's shift is at most ``h_shift = h/3``, or ``h`` in those three cases
+  (``_shift_steps``; before 2026-12-17 it was ``h`` everywhere). A support ``P(t)`` shifted
+  by ``δ ≤ h_shift`` moves at most ``h_shift·TV(P)`` of energy (TV = total variation, from
+  the reference trajectory), and energy ``ΔE`` into the rotating mass moves the frequency by
+  at most ``f0·ΔE / (2H·base_mw)`` (the governors and the damping only reduce it
+  afterwards). Hence:
 
-      frequency (whole trajectory, nadir):  f0 · h · Σ TV(P_dc0 − P_dc) / (2H · base_mw)
-      dc_energy_mwh:                        h · TV(P_dc0 − P_dc) / 3600
-      ups_energy_mwh:                       h · TV(P_ups) / 3600
-      soc_min:                              h · TV(P_ups) / (3600 · η_dis · E_ups)
+      frequency (whole trajectory, nadir):  f0 · h_shift · Σ TV(P_dc0 − P_dc) / (2H · base_mw)
+      dc_energy_mwh:                        h_shift · TV(P_dc0 − P_dc) / 3600
+      ups_energy_mwh:                       h_shift · TV(P_ups) / 3600
+      soc_min:                              h_shift · TV(P_ups) / (3600 · η_dis · E_ups)
 
 * RK4's truncation error with ``h/τ ≤ 0.2`` is far smaller: 4.5e-10 Hz on the scenarios
   without any data-center response (measured). A floor of 1e-8 Hz, 1e-9 MWh and 1e-9 SOC
@@ -27,16 +39,18 @@ the kernel's discretisation:
   time), so the support is measured against the connected part's pre-event draw
   ``c(t)·P_dc0``: the trip's own jump is not a support shifted in time.
 * A product controller (docs/product-control.md) switches at instants of the same kind, and
-  the same ``h·TV(P)`` term covers them. The reference locates each exactly (state events:
+  the same ``h_shift·TV(P)`` term covers them. The reference locates each exactly (state events:
   the curve's deadband, knee and full points and a step product's trigger, crossed by the
   measured frequency; the hold and re-arm times, reached by the timer state; the end of an
   activation, where the request falls to 1e-6 MW). The kernel's stages see the curve, the
   trigger, the hold time and the idle level: with RK4's weights (1/6, 1/3, 1/3, 1/6 at 0,
   h/2, h/2, h) a switch at ``s`` inside a step acts as at ``h/6`` (s ≤ h/2) or ``5h/6``
-  (s > h/2), i.e. shifted by at most ``h/3``. A step product's timer starts with that shift,
-  so its hold end is shifted by at most ``h/3 + h/3 ≤ h``. The re-arm is on the step grid
-  (the kernel resets the timer after the step that reaches it): up to ``h + h/3``, so where
-  a step product can re-arm within the run the shift term is ``(4/3)·h`` (``_shift_steps``;
+  (s > h/2), i.e. shifted by at most ``h/3`` (``h`` behind a delay or a sampled meter, as
+  above). A step product's timer starts with that shift, and the stages see it reach the
+  hold time, so its hold end is shifted by at most another ``h/3``: ``(2/3)·h`` (``(4/3)·h``
+  behind a delay). The re-arm is on the step grid (the kernel resets the timer after the
+  step that reaches it): up to ``h`` on top of the trigger's shift, so where a step product
+  can re-arm within the run the shift term is ``(4/3)·h`` (``_shift_steps``;
   no shipped 60-s case: the Nordic FFR re-arms after 1,216 s). The curve sees the deviation
   rounded to 1 nHz in the reference (dcffr.products), not in the kernel: ~1e-9 Hz, a
   shift of nanoseconds.
@@ -45,23 +59,26 @@ the kernel's discretisation:
   jump), i.e. ``h²·|jump|`` of energy, ``f0·h²·Σ|jump|/(2H·base_mw)`` of frequency.
 
 Which shipped aggregate scenarios are compared: every case file on the aggregate grid under
-``src/dcffr/cases/*/`` (glob), except NOT_COMPARED: the 1,000-site fleet (the reference's
-Python rhs costs ~18 ms per evaluation there; measured 19.5 s of CPU at 50 sites, 88 s at
-200, so ~7-15 min at 1,000), compared
-instead as its first FLEET_SITES = 50 sites, built in the test (same template, draws and
-seed; ~20 s of CPU). Measured (2026-12-17):
-the 24 paper scenarios, max |Δf| over the trajectory 1.0e-5 Hz (at most 6.5 % of its bound; 16 %
-on the feature scenarios, the delay case), nadir 4.7e-7 Hz, dc_energy 5.9e-7 MWh, ups_energy
-5.9e-7 MWh, soc_min 1.2e-7; the 10 illustrative droop / no-service ones, max |Δf| 1.9e-5 Hz
-(≤ 3 % of the bound; gb_no_service 9.7e-8 Hz at its valve limit, bound 3.2e-6), nadir 1.8e-6 Hz,
-dc_energy 4.0e-5 MWh, soc_min 6.2e-8; the 4 trips, max |Δf| 2.4e-5 Hz (≤ 1 %), zenith 9.1e-7 Hz,
-dc_energy 1.5e-6 MWh; the 12 product scenarios (refprod), curve products (GB DC, FCR-D up)
-max |Δf| 6.9e-7 Hz (< 0.1 % of the bound), nadir 5.8e-7 Hz, dc_energy 1.6e-6 MWh, soc_min
-3.2e-9; the step product (Nordic FFR 49.7 Hz) max |Δf| 7.2e-4 Hz (10 % of the bound: its
-250-1,500 MW step starts inside a step, a shift of ≤ h/3), nadir 1.3e-4 Hz (6 %), dc_energy
-3.2e-5 MWh, soc_min 1.9e-9; its tolerance is 0.98 % of the largest deviation at 1,500 MW
-(the 1 % rule below); the fleet's first 50 sites, max |Δf| 6.6e-8 Hz, per site energies
-1.3e-9 MWh and soc_min 5.7e-8 (≤ 1 % of their bounds).
+``src/dcffr/cases/*/`` (glob), except those in NOT_COMPARED (none), the 1,000-site fleet
+``fleets/edge_fleet`` included: the reference integrates its sites as one block of 7,000
+states (``DataCenterGroup``), ~35 s and ~1.4 GB peak for the test; the fleet's kernel run is
+its own (a batch shares its fleets). ``test_fleet_block_equals_one_data_center_at_a_time``
+checks that block path against the one-site path. Measured (2026-12-17 11:22–11:27 UTC, this
+file with ``DCFFR_REFERENCE_REPORT=report.csv``, which appends every comparison's figures
+to that file: rerun it so to re-measure; load ~2 on 2 cores), max |Δf| over the trajectory
+and its share of the bound, then (in brackets) the share of the former bound with
+``h_shift = h``: the 24 paper scenarios, max |Δf| 1.0e-5 Hz, ≤ 19 % of the bound (6.5 %);
+the 10 illustrative droop / no-service ones 1.9e-5 Hz, ≤ 3.0 % (3.0 %: gb_no_service
+9.7e-8 Hz at its valve limit, bound 3.2e-6 Hz from the kink term); the 4 trips 2.4e-5 Hz,
+≤ 3.3 % (1.1 %); the 12 product scenarios, curve products (GB DC, FCR-D up) ≤ 6.9e-7 Hz,
+< 0.1 %, the step product (Nordic FFR 49.7 Hz, shift (2/3)·h) 1.2e-4–7.2e-4 Hz, 15.7 %
+(10.5 %), its tolerance 0.65 % of the largest deviation at 1,500 MW (0.98 %); the whole fleet
+1.3e-6 Hz, 0.19 % of its bound (0.06 %), the bound 0.35 % of its 0.197 Hz deviation (1.04 %:
+over the 1 % rule below, so the fleet could not be compared before), every site's
+dc_energy, ups_energy and soc_min within 3.8 % of its bound; the 10 feature scenarios
+≤ 16.3 % (the delay case, h kept; the product site behind a delay, shift (4/3)·h, 7.8 %;
+the recharge Zeno point, the only dwell hold, h kept, 1.3 %). Per data center, the
+energies and SOC are within 14 % of their bounds (paper scenario b_case2_h4_agc).
 The extra scenarios below cover what the shipped ones do not reach (reheat, T1 = 0, two
 governor groups, filter + delay, continuous deadband, no-export, SOC floor with a backup
 reserve, valve and AGC limits, the IT reduction at its bound, instantaneous cooling, the

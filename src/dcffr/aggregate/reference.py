@@ -56,7 +56,7 @@ continuous-time model; the tests bound the difference):
   kernel's (README "Metrics") on those samples;
 * a step event acts at its exact time (the kernel: from the first step starting at or after
   it); the integration is split there, so no step straddles it;
-* the deadband is a discrete mode per data center, switched where ``|Δf_m|`` crosses
+* the deadband is a discrete mode per data center (per group), switched where ``|Δf_m|`` crosses
   ``deadband_hz`` (located by ``solve_ivp``'s event finder, then the integration restarts);
   the kernel evaluates ``|Δf_m| > Δf_th`` at every RK stage. A product controller's mode
   (a target or ``|R| > PRODUCT_IDLE_MW``) is switched in the same way at its events
