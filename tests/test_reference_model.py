@@ -355,6 +355,7 @@ def test_fleet_block_equals_one_data_center_at_a_time():
     path = CASE_ROOT / "fleets" / "edge_fleet.toml"
     data = tomllib.loads(path.read_text())
     data["fleet"][0]["count"] = 4
+    data["simulation"]["duration_s"] = 20.0             # the loss at 5 s, the sites active
     scenario = scenario_from_dict(data, base_dir=path.parent, name="edge_fleet_4")
     block, single = reference_params(scenario), reference_params(scenario, group=False)
     assert [g.size for g in block.groups] == [4] and [g.size for g in single.groups] == [1] * 4
@@ -372,6 +373,7 @@ def test_fleet_block_equals_one_data_center_at_a_time():
         assert a[0] == pytest.approx(b[0], rel=1e-14, abs=0.0)   # Σ over the sites: the order
     ref_block, ref_single = simulate_reference(scenario), simulate_reference(scenario, group=False)
     assert ref_block.signals.keys() == ref_single.signals.keys()
+    assert ref_block.metrics["edge_1_ups_energy_mwh"] > 0.0            # the band was left
     for name, values in ref_single.signals.items():
         scale = max(np.max(np.abs(values)), 1e-9)
         assert np.max(np.abs(ref_block.signals[name] - values)) <= 1e-12 * scale, name
