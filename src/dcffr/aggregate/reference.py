@@ -974,7 +974,7 @@ class ReferenceResult:
     time_s: np.ndarray
     signals: dict[str, np.ndarray]
     metrics: dict[str, float | None]
-    n_segments: int               # pieces of integration (events, deadband switches, delay)
+    n_segments: int               # pieces of integration (events, switches, delay, memory)
     #: (time [s], jump of dP_m/dt [MW/s]) where a governor valve reached or left its limit
     valve_kinks: tuple[tuple[float, float], ...] = ()
     #: a deadband mode was held ``DWELL_S`` somewhere (a Zeno point: switches piled up)
