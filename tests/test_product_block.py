@@ -17,7 +17,7 @@ from dcffr.kernels import prescribed as K
 from dcffr.kernels.datacenter import N_OUT, dc_eval
 from dcffr.kernels.prescribed_block import GROUP_LANES
 from dcffr.kernels.prescribed_product import run_product_lane
-from dcffr.kernels.prescribed_product_block import run_product_block
+from dcffr.kernels.prescribed_product_block import _TWO_SLOTS, run_product_block, slots_used
 from dcffr.prescribed.engine import PrescribedLanes
 from tests.test_product_lanes import SAMPLE_S, _chunks, _dc, _variants
 
@@ -102,6 +102,16 @@ def reference(chunks):
 def test_sites_fill_two_groups():
     pl = _fresh()
     assert pl.lanes == 2 * GROUP_LANES
+
+
+def test_groups_step_the_slots_their_lanes_use():
+    """A group steps its first two slots where its lanes sell at most two services (a second
+    compiled version), else all: both kinds are in the groups compared bit for bit below
+    (lanes 0-7 hold the three-service site, lanes 8-15 two services at most)."""
+    pl = _fresh()
+    assert slots_used(pl.p, pl.lanes, 0, 8) == 3 > len(_TWO_SLOTS)
+    assert slots_used(pl.p, pl.lanes, 8, 8) == 2 == len(_TWO_SLOTS)
+    assert slots_used(pl.p, pl.lanes, 3, 1) == 1
 
 
 def test_inputs_need_substeps_in_some_lanes_only(chunks):

@@ -18,7 +18,9 @@ rows and states), per sample and sub-step lane loops that LLVM vectorises:
    zero crossings (scalar, as prescribed_block's); the limits, the re-arm and the flush.
 
 A sample in which the group's lanes need different sub-step counts is stepped lane by lane
-with the same per-lane functions (each lane its own step and coefficients). The operations
+with the same per-lane functions (each lane its own step and coefficients). A group whose
+lanes have services only in the first two slots steps those two (:data:`_TWO_SLOTS`, a
+second compiled version of the group; the same bits, the off slots' requests count 0). The operations
 per lane are run_product_lane's, so are the results, bit for bit
 (``tests/test_product_block.py``). Every product lane has a service (the scenario loader
 requires one), which this kernel assumes.
@@ -66,15 +68,22 @@ N_PROWS = R_FIXANY + 1
 _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
 _INLINE = dict(inline="always", **_JIT)
 
+#: the slots a group steps, as the length of a tuple (a constant of the compiled code, like
+#: the group's lanes ``len(_GROUP)``, so that the slot loops unroll and the lane loops
+#: vectorise): the first two where no lane of the group has a service in a later slot (one
+#: or two services: the common case, ~25 % less work per sample), else all N_SLOTS
+_TWO_SLOTS = (0,) * 2
+_ALL_SLOTS = (0,) * N_SLOTS
+
 
 @njit(**_INLINE)
-def _targets(B, L, i, df, fresh):
+def _targets(B, L, i, slots, df, fresh):
     """Lane i's slots at the deviation ``df`` [Hz]: targets, timer flags and (``fresh``,
     else read) curve fractions into their rows; returns (the summed request [MW], any target
     non-zero). An off slot's values are computed and not counted (selects)."""
     request = 0.0
     required = False
-    for k in range(N_SLOTS):
+    for k in range(len(slots)):
         so = R_SLOTS + k * SLOT_SIZE
         on = lane(B, so + SL_ON, L, i) > 0.0
         frac = slot_fraction(B, so, L, i, df) if fresh else lane(B, R_FR + k, L, i)
@@ -88,22 +97,22 @@ def _targets(B, L, i, df, fresh):
 
 
 @njit(**_INLINE)
-def _evaluate(B, L, i):
+def _evaluate(B, L, i, slots):
     """Lane i's deviation (rows R_DMEAS, R_DF) and slots at its states; returns
     (df [Hz], request [MW], required)."""
     d_meas, df = dc_measured(lane(B, R_X + S_FMEAS, L, i), lane(B, R_RAW, L, i),
                              lane(B, R_HELD, L, i), B, 0, L, i)
     set_lane(B, R_DMEAS, L, i, d_meas)
     set_lane(B, R_DF, L, i, df)
-    request, required = _targets(B, L, i, df, True)
+    request, required = _targets(B, L, i, slots, df, True)
     return df, request, required
 
 
 @njit(**_INLINE)
-def _sample_one(B, L, i, h_total):
+def _sample_one(B, L, i, slots, h_total):
     """Lane i at the sample: the evaluation, its outputs into the record rows, whether a
     hold of ``h_total`` [s] needs product sub-steps (R_FINE)."""
-    df, request, required = _evaluate(B, L, i)
+    df, request, required = _evaluate(B, L, i, slots)
     backlog = lane(B, R_X + S_BACKLOG, L, i)
     (d_fast, d_sched, d_cool, d_ups, d_e, d_backlog, p_dc, p_it, p_cool, p_ups, soc, command,
      active, r_it) = dc_response(df, lane(B, R_X + S_R_FAST, L, i),
@@ -121,7 +130,7 @@ def _sample_one(B, L, i, h_total):
     set_lane(B, R_OUT + 8, L, i, df)
     set_lane(B, R_OUT + 9, L, i, r_it)
     fine = False
-    for k in range(N_SLOTS):
+    for k in range(len(slots)):
         so = R_SLOTS + k * SLOT_SIZE
         fine = fine | ((lane(B, so + SL_ON, L, i) > 0.0) & slot_needs_substeps(
             B, so, L, i, lane(B, R_CS + k, L, i), lane(B, R_Y + k, L, i),
@@ -130,11 +139,11 @@ def _sample_one(B, L, i, h_total):
 
 
 @njit(**_INLINE)
-def _advance_one(B, L, i, h):
+def _advance_one(B, L, i, slots, h):
     """Lane i's requests and timers over a sub-step of ``h`` [s] where the exponential pass
     is final; the others flagged (R_FIX, R_FIXANY) with their time to the hold's end."""
     fix_any = False
-    for k in range(N_SLOTS):
+    for k in range(len(slots)):
         so = R_SLOTS + k * SLOT_SIZE
         on = lane(B, so + SL_ON, L, i) > 0.0
         y = lane(B, R_Y + k, L, i)
@@ -153,10 +162,10 @@ def _advance_one(B, L, i, h):
 
 
 @njit(**_INLINE)
-def _fix_one(B, L, i, h):
+def _fix_one(B, L, i, slots, h):
     """Lane i's flagged requests by slot_rest (scalar: the lags' linear phases, logs)."""
     if lane(B, R_FIXANY, L, i) != 0.0:
-        for k in range(N_SLOTS):
+        for k in range(len(slots)):
             if lane(B, R_FIX + k, L, i) != 0.0:
                 set_lane(B, R_Y + k, L, i, slot_rest(
                     B, R_SLOTS + k * SLOT_SIZE, L, i, lane(B, R_Y + k, L, i),
@@ -165,11 +174,11 @@ def _fix_one(B, L, i, h):
 
 
 @njit(**_INLINE)
-def _respond_one(B, C, L, i, h):
+def _respond_one(B, C, L, i, slots, h):
     """Lane i's response at the advanced requests (the deviation of the sub-step's start)
     and its exact lag step of ``h`` [s] into prescribed_block's rows R_NEW.. R_CROSS."""
     df = lane(B, R_DF, L, i)
-    request, required = _targets(B, L, i, df, False)
+    request, required = _targets(B, L, i, slots, df, False)
     f_meas = lane(B, R_X + S_FMEAS, L, i)
     r_fast = lane(B, R_X + S_R_FAST, L, i)
     r_sched = lane(B, R_X + S_R_SCHED, L, i)
@@ -185,10 +194,10 @@ def _respond_one(B, C, L, i, h):
 
 
 @njit(**_INLINE)
-def _limit_one(B, L, i):
+def _limit_one(B, L, i, slots):
     """Lane i's limits after the sub-step (prescribed_block's), the slots' re-arm and flush."""
     limit_into_rows(B, L, i)
-    for k in range(N_SLOTS):
+    for k in range(len(slots)):
         timer = lane(B, R_T + k, L, i)
         set_lane(B, R_T + k, L, i, 0.0 if timer >= lane(
             B, R_SLOTS + k * SLOT_SIZE + SL_REARM_S, L, i) else timer)
@@ -196,46 +205,59 @@ def _limit_one(B, L, i):
 
 
 @njit(**_JIT)
-def _sample_lanes(B, group, h_total):
+def _sample_lanes(B, group, slots, h_total):
     L = len(group)
     for i in range(L):
-        _sample_one(B, L, i, h_total)
+        _sample_one(B, L, i, slots, h_total)
 
 
 @njit(**_JIT)
-def _evaluate_lanes(B, group):
+def _evaluate_lanes(B, group, slots):
     L = len(group)
     for i in range(L):
-        _evaluate(B, L, i)
+        _evaluate(B, L, i, slots)
 
 
 @njit(**_JIT)
-def _advance_lanes(B, group, h):
+def _advance_lanes(B, group, slots, h):
     L = len(group)
     for i in range(L):
-        _advance_one(B, L, i, h)
+        _advance_one(B, L, i, slots, h)
 
 
 @njit(**_JIT)
-def _fix_lanes(B, group, h):
+def _fix_lanes(B, group, slots, h):
     L = len(group)
     for i in range(L):
-        _fix_one(B, L, i, h)
+        _fix_one(B, L, i, slots, h)
 
 
 @njit(**_JIT)
-def _respond_lanes(B, group, h):
+def _respond_lanes(B, group, slots, h):
     L = len(group)
     C = _rows_from(B, R_C * L)
     for i in range(L):
-        _respond_one(B, C, L, i, h)
+        _respond_one(B, C, L, i, slots, h)
 
 
 @njit(**_JIT)
-def _limit_lanes(B, group):
+def _limit_lanes(B, group, slots):
     L = len(group)
     for i in range(L):
-        _limit_one(B, L, i)
+        _limit_one(B, L, i, slots)
+
+
+@njit(**_JIT)
+def slots_used(p, lanes, g0, ng):
+    """1 + the last slot with a service in lanes ``g0 .. g0 + ng - 1`` (0 without any): the
+    slots after it are off in every lane, and a request of an off slot is counted as 0, so
+    skipping them gives the bits of stepping them."""
+    used = 0
+    for b in range(g0, g0 + ng):
+        for k in range(N_SLOTS):
+            if p[(P_SLOT0 + k * SLOT_SIZE + SL_ON) * lanes + b] > 0.0:
+                used = max(used, k + 1)
+    return used
 
 
 @njit(**_INLINE)
@@ -258,7 +280,7 @@ def _copy_lane(B, L, src, dst, r0, r1):
 
 
 @njit(**_JIT)
-def _run_product_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clock,
+def _run_product_group(group, slots, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clock,
                        ring, held, coef, sink):
     """:func:`run_product_blocks` for lanes ``g0 .. g0 + ng - 1``, ``ng <= len(group)``: a
     short group repeats its last lane in the spare vector lanes (stepped, never flushed)."""
@@ -297,7 +319,7 @@ def _run_product_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s
             delay_pass(B, L, g0, ng, ring, sample, delay, filtered)
         sample += 1
         h_total = hold_s[k]
-        _sample_lanes(B, group, h_total)
+        _sample_lanes(B, group, slots, h_total)
         m0 = substep_count(h_total, max_step_s)
         uniform = True
         for i in range(ng):
@@ -323,12 +345,12 @@ def _run_product_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s
             if h_total > 0.0:
                 for sub in range(m):
                     if sub > 0:
-                        _evaluate_lanes(B, group)
-                    _advance_lanes(B, group, h)
-                    _fix_lanes(B, group, h)
-                    _respond_lanes(B, group, h)
+                        _evaluate_lanes(B, group, slots)
+                    _advance_lanes(B, group, slots, h)
+                    _fix_lanes(B, group, slots, h)
+                    _respond_lanes(B, group, slots, h)
                     _crossings(B, group)
-                    _limit_lanes(B, group)
+                    _limit_lanes(B, group, slots)
         else:                                 # lane by lane, each its own sub-steps
             for i in range(ng):
                 m = m_lane[i]
@@ -338,12 +360,12 @@ def _run_product_group(group, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s
                     h_coef[i] = h
                 for sub in range(m):
                     if sub > 0:
-                        _evaluate(B, L, i)
-                    _advance_one(B, L, i, h)
-                    _fix_one(B, L, i, h)
-                    _respond_one(B, C, L, i, h)
+                        _evaluate(B, L, i, slots)
+                    _advance_one(B, L, i, slots, h)
+                    _fix_one(B, L, i, slots, h)
+                    _respond_one(B, C, L, i, slots, h)
                     crossing_into_rows(B, L, i)
-                    _limit_one(B, L, i)
+                    _limit_one(B, L, i, slots)
         # run_product_lane's mean UPS power: ups_e times the opaque 1 / h_total
         recip = opaque_reciprocal(h_total) if h_total > 0.0 else 0.0
         for i in range(L):
@@ -394,5 +416,10 @@ def run_product_blocks(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, cl
     for g0 in range(b0, b0 + nb, GROUP_LANES):
         clock[C_SAMPLE] = c_sample             # every group from the chunk's first clock
         clock[C_STEP_S] = c_step
-        _run_product_group(_GROUP, p, lanes, g0, min(GROUP_LANES, b0 + nb - g0), df_hz,
-                           trace, hold_s, max_step_s, x, clock, ring, held, coef, sink)
+        ng = min(GROUP_LANES, b0 + nb - g0)
+        if slots_used(p, lanes, g0, ng) <= len(_TWO_SLOTS):
+            _run_product_group(_GROUP, _TWO_SLOTS, p, lanes, g0, ng, df_hz, trace, hold_s,
+                               max_step_s, x, clock, ring, held, coef, sink)
+        else:
+            _run_product_group(_GROUP, _ALL_SLOTS, p, lanes, g0, ng, df_hz, trace, hold_s,
+                               max_step_s, x, clock, ring, held, coef, sink)
