@@ -17,7 +17,8 @@ from dcffr.kernels import prescribed as K
 from dcffr.kernels.datacenter import N_OUT, dc_eval
 from dcffr.kernels.prescribed_block import GROUP_LANES
 from dcffr.kernels.prescribed_product import run_product_lane
-from dcffr.kernels.prescribed_product_block import _TWO_SLOTS, run_product_block, slots_used
+from dcffr.kernels.prescribed_product_block import (ALL_SLOTS, TWO_SLOTS, run_product_block,
+                                                     slots_for, slots_used)
 from dcffr.prescribed.engine import PrescribedLanes
 from tests.test_product_lanes import SAMPLE_S, _chunks, _dc, _variants
 
@@ -66,12 +67,15 @@ def _by_lane(pl, chunks):
     return recs, _state(pl)
 
 
-def _by_block(pl, chunks, b0, nb):
+def _by_block(pl, chunks, b0, nb, slots=None):
+    """run_product_block for lanes b0..b0 + nb - 1, chunk by chunk (``slots``: default
+    slots_for the lanes)."""
+    slots = slots_for(pl.p, pl.lanes, b0, nb) if slots is None else slots
     recs = []
     for df, hold in chunks:
         rec = np.full((K.N_REC, pl.lanes, hold.size), np.nan)
         run_product_block(pl.p, pl.lanes, b0, nb, df, pl.trace, hold, pl.max_step_s, pl.x,
-                          pl.clock, pl.ring, pl.held, pl.coef, rec)
+                          pl.clock, pl.ring, pl.held, pl.coef, rec, slots)
         recs.append(rec)
     return recs, _state(pl)
 
@@ -104,14 +108,17 @@ def test_sites_fill_two_groups():
     assert pl.lanes == 2 * GROUP_LANES
 
 
-def test_groups_step_the_slots_their_lanes_use():
-    """A group steps its first two slots where its lanes sell at most two services (a second
-    compiled version), else all: both kinds are in the groups compared bit for bit below
-    (lanes 0-7 hold the three-service site, lanes 8-15 two services at most)."""
+def test_lanes_of_two_services_step_two_slots(reference, chunks):
+    """Lanes that sell at most two services step their first two slots (a second compiled
+    version), others all: both kinds are among the calls compared bit for bit below (lane 5
+    sells three services); the lanes of two services give the same bits either way."""
     pl = _fresh()
-    assert slots_used(pl.p, pl.lanes, 0, 8) == 3 > len(_TWO_SLOTS)
-    assert slots_used(pl.p, pl.lanes, 8, 8) == 2 == len(_TWO_SLOTS)
+    assert slots_used(pl.p, pl.lanes, 0, 8) == 3 and slots_for(pl.p, pl.lanes, 0, 8) == ALL_SLOTS
+    assert slots_used(pl.p, pl.lanes, 6, 10) == 2
+    assert slots_for(pl.p, pl.lanes, 6, 10) == TWO_SLOTS != ALL_SLOTS
     assert slots_used(pl.p, pl.lanes, 3, 1) == 1
+    for slots in (TWO_SLOTS, ALL_SLOTS):
+        _check_lanes(reference, _by_block(_fresh(), chunks, 6, 10, slots), 6, 10)
 
 
 def test_inputs_need_substeps_in_some_lanes_only(chunks):
@@ -186,7 +193,7 @@ def test_sub_chunk_views_equal_whole_chunks(reference, chunks):
             e = min(a + 700, hold.size)
             run_product_block(pl.p, pl.lanes, b0, nb, df[:, a:e], pl.trace, hold[a:e],
                               pl.max_step_s, pl.x, pl.clock, pl.ring, pl.held, pl.coef,
-                              rec[:, :, a:e])
+                              rec[:, :, a:e], slots_for(pl.p, pl.lanes, b0, nb))
         got_recs.append(rec)
     _check_lanes(reference, (got_recs, _state(pl)), b0, nb)
 

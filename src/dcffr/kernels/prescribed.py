@@ -322,7 +322,7 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
     with a product controller and an ideal meter) in
     :func:`~dcffr.kernels.prescribed_product.run_product_lane` (one lane) or
     :func:`~dcffr.kernels.prescribed_product_block.run_product_block` (several, in SIMD
-    groups; both run_lanes' results).
+    groups, every slot stepped; both run_lanes' results).
 
     The clock's step of the coefficients is the first block's: blocks of other kinds may end
     a chunk at another sub-step, so where the kinds are mixed every block recomputes its
@@ -351,7 +351,7 @@ def prescribed_run(p, lanes, df_hz, trace, hold_s, max_step_s, x, clock, ring, h
                                  clocks[c], ring, held, coef, rec)
             else:                              # in SIMD groups
                 run_product_block(p, lanes, lo, m, df_hz, trace, hold_s, max_step_s, x,
-                                  clocks[c], ring, held, coef, rec)
+                                  clocks[c], ring, held, coef, rec, ALL_SLOTS)
             continue
         p1 = np.empty(N_PARAMS * m)
         x1 = np.empty(N_STATES * m)
@@ -653,4 +653,4 @@ def prescribed_metrics(rec, lane, n_dc, rows, f_hz, f0_hz, t_event_s, step_s, ro
 # the fast blocks' kernel (prescribed_run) imports this module's functions: imported last
 from .prescribed_block import run_plain_block  # noqa: E402
 from .prescribed_product import run_product_lane  # noqa: E402
-from .prescribed_product_block import run_product_block  # noqa: E402
+from .prescribed_product_block import ALL_SLOTS, run_product_block  # noqa: E402

@@ -19,8 +19,8 @@ rows and states), per sample and sub-step lane loops that LLVM vectorises:
 
 A sample in which the group's lanes need different sub-step counts is stepped lane by lane
 with the same per-lane functions (each lane its own step and coefficients). A group whose
-lanes have services only in the first two slots steps those two (:data:`_TWO_SLOTS`, a
-second compiled version of the group; the same bits, the off slots' requests count 0). The operations
+lanes have services only in the first two slots steps those two (:data:`TWO_SLOTS`, a
+second compiled version, :func:`slots_for`; the same bits: the off slots' requests count 0). The operations
 per lane are run_product_lane's, so are the results, bit for bit
 (``tests/test_product_block.py``). Every product lane has a service (the scenario loader
 requires one), which this kernel assumes.
@@ -68,12 +68,13 @@ N_PROWS = R_FIXANY + 1
 _JIT = dict(cache=True, error_model="numpy", fastmath=FASTMATH)
 _INLINE = dict(inline="always", **_JIT)
 
-#: the slots a group steps, as the length of a tuple (a constant of the compiled code, like
-#: the group's lanes ``len(_GROUP)``, so that the slot loops unroll and the lane loops
-#: vectorise): the first two where no lane of the group has a service in a later slot (one
-#: or two services: the common case, ~25 % less work per sample), else all N_SLOTS
-_TWO_SLOTS = (0,) * 2
-_ALL_SLOTS = (0,) * N_SLOTS
+#: the slots the groups of a call step, as the length of a tuple (a constant of the compiled
+#: code, like the group's lanes ``len(_GROUP)``, so that the slot loops unroll and the lane
+#: loops vectorise): the first two where no lane has a service in a later slot (one or two
+#: services: the common case, ~25 % less work per sample), else all N_SLOTS
+#: (:func:`slots_for`). Each is compiled on its first use.
+TWO_SLOTS = (0,) * 2
+ALL_SLOTS = (0,) * N_SLOTS
 
 
 @njit(**_INLINE)
@@ -260,6 +261,12 @@ def slots_used(p, lanes, g0, ng):
     return used
 
 
+def slots_for(p, lanes, b0, nb):
+    """The slots tuple of a call stepping lanes ``b0 .. b0 + nb - 1``: TWO_SLOTS where they
+    sell services in the first two slots only, else ALL_SLOTS."""
+    return TWO_SLOTS if slots_used(p, lanes, b0, nb) <= len(TWO_SLOTS) else ALL_SLOTS
+
+
 @njit(**_INLINE)
 def _set_step(p, lanes, b, coef, B, L, i, h):
     """Lane i (lane b of the call) at the step ``h`` [s]: its coefficients into ``coef`` and
@@ -280,9 +287,9 @@ def _copy_lane(B, L, src, dst, r0, r1):
 
 
 @njit(**_JIT)
-def _run_product_group(group, slots, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x, clock,
-                       ring, held, coef, sink):
-    """:func:`run_product_blocks` for lanes ``g0 .. g0 + ng - 1``, ``ng <= len(group)``: a
+def _run_product_group(group, slots, p, lanes, g0, ng, df_hz, trace, hold_s, max_step_s, x,
+                       clock, ring, held, coef, sink):
+    """:func:`run_product_block` for lanes ``g0 .. g0 + ng - 1``, ``ng <= len(group)``: a
     short group repeats its last lane in the spare vector lanes (stepped, never flushed)."""
     L = len(group)
     n = hold_s.shape[0]
@@ -394,32 +401,18 @@ def _run_product_group(group, slots, p, lanes, g0, ng, df_hz, trace, hold_s, max
 
 @njit(nogil=True, **_JIT)
 def run_product_block(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-                      held, coef, rec):
+                      held, coef, rec, slots):
     """:func:`~dcffr.kernels.prescribed_product.run_product_lane` for lanes ``b0 .. b0 + nb
     - 1`` (lanes with a product controller and an ideal meter): the same arguments, ``b0,
     nb`` in place of ``b``, and the same results as calling it for each lane from the same
     ``clock`` (the states ``x``, ``ring``, ``held``, ``coef``, the record ``rec`` (N_REC,
-    lanes, >= n) of those lanes; ``clock`` as each call leaves it). The lanes run in groups
-    of GROUP_LANES stepped together (SIMD over the lanes). The GIL is released."""
-    run_product_blocks(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-                       held, coef, rec)
-
-
-@njit(nogil=True, **_JIT)
-def run_product_blocks(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-                       held, coef, sink):
-    """:func:`run_product_block` with any sink of
-    :func:`~dcffr.kernels.prescribed_block.flush_buffer` (each group's buffered record of at
-    most REC_SAMPLES samples, in sample order)."""
+    lanes, >= n) of those lanes; ``clock`` as each call leaves it). ``slots``: the slots
+    stepped, :func:`slots_for` of the lanes (or ALL_SLOTS). The lanes run in groups of
+    GROUP_LANES stepped together (SIMD over the lanes). The GIL is released."""
     c_sample = clock[C_SAMPLE]
     c_step = clock[C_STEP_S]
     for g0 in range(b0, b0 + nb, GROUP_LANES):
         clock[C_SAMPLE] = c_sample             # every group from the chunk's first clock
         clock[C_STEP_S] = c_step
-        ng = min(GROUP_LANES, b0 + nb - g0)
-        if slots_used(p, lanes, g0, ng) <= len(_TWO_SLOTS):
-            _run_product_group(_GROUP, _TWO_SLOTS, p, lanes, g0, ng, df_hz, trace, hold_s,
-                               max_step_s, x, clock, ring, held, coef, sink)
-        else:
-            _run_product_group(_GROUP, _ALL_SLOTS, p, lanes, g0, ng, df_hz, trace, hold_s,
-                               max_step_s, x, clock, ring, held, coef, sink)
+        _run_product_group(_GROUP, slots, p, lanes, g0, min(GROUP_LANES, b0 + nb - g0),
+                           df_hz, trace, hold_s, max_step_s, x, clock, ring, held, coef, rec)

@@ -123,8 +123,8 @@ def step_fold_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks,
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def step_fold_product_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x, clocks, ring,
-                            held, coef, rec, kept, clock_s, p0, it0, ups_lo, ups_hi,
+def step_fold_product_lanes(b0, b1, slots, p, lanes, df_hz, trace, hold, max_step_s, x, clocks,
+                            ring, held, coef, rec, kept, clock_s, p0, it0, ups_lo, ups_hi,
                             deferred_mwh, product, soc_floor, bucket_size, acc, ups_hist,
                             backlog_hist, durations, n_durations, energy, soc_range, series):
     """:func:`step_fold_lanes` for product lanes with an ideal meter: lanes ``b0..b1-1``
@@ -133,7 +133,8 @@ def step_fold_product_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x,
     (the fold's carry across sub-chunks: the figures of one pass over the chunk), and what the
     delivery scoring needs copied into ``kept`` (N_KEEP, lanes, >= n: the K_* rows, K_SOC also
     the cycling and ageing feeds'). ``clocks[b0]`` is the task's clock (lanes b0 + 1..b1 - 1
-    get it at the end: all end equal). The GIL is released."""
+    get it at the end: all end equal); ``slots``: run_product_block's, ``slots_for`` of the
+    lanes. The GIL is released."""
     n = hold.shape[0]
     sub = rec.shape[2]
     carry = np.empty((b1 - b0, N_CARRY))
@@ -143,7 +144,8 @@ def step_fold_product_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x,
     for s0 in range(0, n, sub):
         s1 = min(s0 + sub, n)
         _step_product_lanes(p, lanes, b0, b1 - b0, df_hz[:, s0:s1], trace, hold[s0:s1],
-                            max_step_s, x, clocks[b0], ring, held, coef, rec[:, :, :s1 - s0])
+                            max_step_s, x, clocks[b0], ring, held, coef, rec[:, :, :s1 - s0],
+                            slots)
         for b in range(b0, b1):
             _fold_span(b, rec, s0, s1, hold, p0[b], it0[b], ups_lo[b], ups_hi[b],
                        deferred_mwh, product[b], soc_floor[b], bucket_size, acc, ups_hist,
@@ -160,7 +162,7 @@ def step_fold_product_lanes(b0, b1, p, lanes, df_hz, trace, hold, max_step_s, x,
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
 def _step_product_lanes(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-                        held, coef, rec):
+                        held, coef, rec, slots):
     """Product lanes ``b0..b0 + nb - 1`` (ideal meter) through the samples of ``hold_s`` from
     ``clock`` (the record ``rec`` (N_REC, lanes, >= n), the states, ``clock`` as the lanes
     leave it): several in SIMD groups
@@ -172,7 +174,7 @@ def _step_product_lanes(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, c
                          coef, rec)
     else:
         run_product_block(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-                          held, coef, rec)
+                          held, coef, rec, slots)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)

@@ -13,6 +13,7 @@ from ..kernels import prescribed as kernel
 from ..kernels.datacenter import (N_PARAMS, N_STATES, P_DELAY_STEPS, P_MEAS0, P_STRATEGY,
                                   STRATEGIES, pack_datacenter)
 from ..kernels.measurement import N_MEAS_STATES, meas_width, ring_width
+from ..kernels.prescribed_product_block import slots_for
 from ..models.datacenter import DataCenter
 
 #: the site model's longest step [s]: a longer hold is cut into equal sub-steps
@@ -116,7 +117,8 @@ class PrescribedLanes:
         elif self.blocks.size == 2 and self.product_blocks[0]:   # no thread start per call
             kernel.run_product_block(self.p, self.lanes, 0, self.lanes, df, self.trace, hold,
                                      self.max_step_s, self.x, self.clock, self.ring, self.held,
-                                     self.coef, rec)
+                                     self.coef, rec, slots_for(self.p, self.lanes, 0,
+                                                               self.lanes))
         elif self.blocks.size == 2 and not self.fast_blocks[0]:
             kernel.run_lanes(*args)                    # one block: no thread start per call
         else:

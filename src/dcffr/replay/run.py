@@ -34,6 +34,7 @@ from ..scenario import scenario_from_dict
 from .battery import SOC_FLOOR_TOLERANCE, BatteryTally, pool
 from .delivery import DeliveryTally
 from ..kernels.delivery import score_lanes
+from ..kernels.prescribed_product_block import slots_for
 from .temperature import TemperatureTally, replay_temperature
 
 #: |f - f0| histogram bin edges [Hz] (the last bin is open)
@@ -256,7 +257,8 @@ class _Stats:
             if step is None:
                 replay_stats.fold_chunk(b0, b1, record, hold, *fold)
             elif kept is not None:
-                replay_stats.step_fold_product_lanes(b0, b1, *step, kept, *fold)
+                replay_stats.step_fold_product_lanes(
+                    b0, b1, slots_for(step[0], step[1], b0, b1 - b0), *step, kept, *fold)
                 score_lanes(b0, b1, *score)
             else:
                 replay_stats.step_fold_lanes(b0, b1, *step, soc, *fold)
