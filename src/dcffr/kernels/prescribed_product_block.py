@@ -18,10 +18,10 @@ rows and states), per sample and sub-step lane loops that LLVM vectorises:
    zero crossings (scalar, as prescribed_block's); the limits, the re-arm and the flush.
 
 A sample in which the group's lanes need different sub-step counts is stepped lane by lane
-with the same per-lane functions (each lane its own step and coefficients). A group whose
-lanes have services only in the first two slots steps those two (:data:`TWO_SLOTS`, a
-second compiled version, :func:`slots_for`; the same bits: the off slots' requests count 0). The operations
-per lane are run_product_lane's, so are the results, bit for bit
+with the same per-lane functions (each lane its own step and coefficients). Lanes that
+have services only in the first two slots step those two (:data:`TWO_SLOTS`, a second
+compiled version, :func:`slots_for`; the same bits: an off slot's request counts 0). The
+operations per lane are run_product_lane's, so are the results, bit for bit
 (``tests/test_product_block.py``). Every product lane has a service (the scenario loader
 requires one), which this kernel assumes.
 """
