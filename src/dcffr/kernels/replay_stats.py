@@ -8,8 +8,7 @@ started per chunk had cost 10–25 ms per chunk on the loaded host). :func:`step
 steps plain lanes and folds them with the same fold: a SIMD group's buffer of 256 samples as
 it fills (:func:`~dcffr.kernels.prescribed_block.run_blocks`, no record written), one lane
 alone sub-chunk by sub-chunk of a record in the core's cache; :func:`step_fold_product_lanes`
-the same for product lanes (a task's lanes sub-chunk by sub-chunk, the rows of the delivery
-scoring kept). :func:`fold_frequency` does the
+the same for product lanes (and the rows of the delivery scoring kept). :func:`fold_frequency` does the
 same for the lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``."""
 
 from __future__ import annotations
@@ -42,8 +41,8 @@ TASK_LANES = GROUP_LANES
 #: samples per sub-chunk of a one-lane task of :func:`step_fold_lanes` (run_one_lane writes
 #: a record): N_REC × 8 B × this (0.8 MB), folded while in the core's L2 (2 MB on this host)
 SUB_CHUNK_SAMPLES = 8192
-#: samples per sub-chunk of a task of :func:`step_fold_product_lanes`: its lanes' record of
-#: the sub-chunk, N_REC × 8 B × TASK_LANES × this (1.5 MB), is folded while in the core's L2
+#: samples per sub-chunk of a one-lane task of :func:`step_fold_product_lanes`
+#: (run_product_lane writes a record: N_REC × 8 B × this, 0.2 MB, folded while in L2)
 PRODUCT_SUB_CHUNK_SAMPLES = 2048
 #: rows of the chunk :func:`step_fold_product_lanes` keeps for the delivery scoring
 #: (``kept``): site draw P_dc [MW], SOC, facility load P_it + P_cool [MW], backlog [MWh]
@@ -127,54 +126,51 @@ def step_fold_product_lanes(b0, b1, slots, p, lanes, df_hz, trace, hold, max_ste
                             ring, held, coef, rec, kept, clock_s, p0, it0, ups_lo, ups_hi,
                             deferred_mwh, product, soc_floor, bucket_size, acc, ups_hist,
                             backlog_hist, durations, n_durations, energy, soc_range, series):
-    """:func:`step_fold_lanes` for product lanes with an ideal meter: lanes ``b0..b1-1``
-    stepped sub-chunk by sub-chunk (:func:`_step_product_lanes`) into ``rec`` (N_REC, lanes,
-    sub: these lanes' rows), each lane's part folded by :func:`_fold_span` while in the cache
-    (the fold's carry across sub-chunks: the figures of one pass over the chunk), and what the
-    delivery scoring needs copied into ``kept`` (N_KEEP, lanes, >= n: the K_* rows, K_SOC also
-    the cycling and ageing feeds'). ``clocks[b0]`` is the task's clock (lanes b0 + 1..b1 - 1
-    get it at the end: all end equal); ``slots``: run_product_block's, ``slots_for`` of the
-    lanes. The GIL is released."""
+    """:func:`step_fold_lanes` for product lanes with an ideal meter, and what the delivery
+    scoring needs copied into ``kept`` (N_KEEP, lanes, >= n: the K_* rows, K_SOC also the
+    cycling and ageing feeds'). Several lanes: stepped by
+    :func:`~dcffr.kernels.prescribed_product_block.run_product_block` (``slots``: its
+    ``slots_for`` of the lanes), each group's buffered samples folded and copied as the buffer
+    fills (a sink of :func:`fold_product_buffer`; ``rec`` is not used). One lane:
+    :func:`~dcffr.kernels.prescribed_product.run_product_lane` sub-chunk by sub-chunk into
+    ``rec`` (N_REC, lanes, sub), each sub-chunk folded while in the cache. The fold's carry
+    runs across the flushes or sub-chunks: the figures of one pass over the chunk.
+    ``clocks[b0]`` is the task's clock (lanes b0 + 1..b1 - 1 get it at the end: all end
+    equal). The GIL is released."""
     n = hold.shape[0]
-    sub = rec.shape[2]
     carry = np.empty((b1 - b0, N_CARRY))
     for b in range(b0, b1):
         carry[b - b0] = _fold_start(clock_s)
     soc_out = kept[K_SOC]
-    for s0 in range(0, n, sub):
-        s1 = min(s0 + sub, n)
-        _step_product_lanes(p, lanes, b0, b1 - b0, df_hz[:, s0:s1], trace, hold[s0:s1],
-                            max_step_s, x, clocks[b0], ring, held, coef, rec[:, :, :s1 - s0],
-                            slots)
-        for b in range(b0, b1):
-            _fold_span(b, rec, s0, s1, hold, p0[b], it0[b], ups_lo[b], ups_hi[b],
-                       deferred_mwh, product[b], soc_floor[b], bucket_size, acc, ups_hist,
-                       backlog_hist, durations, soc_range, series, soc_out, carry[b - b0])
-            for k in range(s1 - s0):
-                kept[K_P_DC, b, s0 + k] = rec[O_P_DC, b, k]
-                kept[K_LOAD, b, s0 + k] = rec[O_P_IT, b, k] + rec[O_P_COOL, b, k]
-                kept[K_BACKLOG, b, s0 + k] = rec[O_BACKLOG, b, k]
-    for b in range(b0 + 1, b1):
-        clocks[b, :] = clocks[b0, :]
+    if b1 - b0 == 1:        # a group would step 8 vector lanes for it
+        sub = rec.shape[2]
+        for s0 in range(0, n, sub):
+            s1 = min(s0 + sub, n)
+            run_product_lane(p, lanes, b0, df_hz[:, s0:s1], trace, hold[s0:s1], max_step_s, x,
+                             clocks[b0], ring, held, coef, rec[:, :, :s1 - s0])
+            _fold_span(b0, rec, s0, s1, hold, p0[b0], it0[b0], ups_lo[b0], ups_hi[b0],
+                       deferred_mwh, product[b0], soc_floor[b0], bucket_size, acc, ups_hist,
+                       backlog_hist, durations, soc_range, series, soc_out, carry[0])
+            _keep_rows(kept, b0, rec, b0, s0, s1)
+    else:
+        fold = (b0, carry, soc_out, p0, it0, ups_lo, ups_hi, deferred_mwh, product, soc_floor,
+                bucket_size, acc, ups_hist, backlog_hist, durations, soc_range, series)
+        run_product_block(p, lanes, b0, b1 - b0, df_hz, trace, hold, max_step_s, x,
+                          clocks[b0], ring, held, coef, (fold, kept), slots)
+        for b in range(b0 + 1, b1):
+            clocks[b, :] = clocks[b0, :]
     for b in range(b0, b1):
         _fold_end(b, carry[b - b0], n_durations, energy)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
-def _step_product_lanes(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-                        held, coef, rec, slots):
-    """Product lanes ``b0..b0 + nb - 1`` (ideal meter) through the samples of ``hold_s`` from
-    ``clock`` (the record ``rec`` (N_REC, lanes, >= n), the states, ``clock`` as the lanes
-    leave it): several in SIMD groups
-    (:func:`~dcffr.kernels.prescribed_product_block.run_product_block`), one alone by
-    :func:`~dcffr.kernels.prescribed_product.run_product_lane` (a group would step 8 vector
-    lanes for it); the same bits either way (tests/test_product_block.py)."""
-    if nb == 1:
-        run_product_lane(p, lanes, b0, df_hz, trace, hold_s, max_step_s, x, clock, ring, held,
-                         coef, rec)
-    else:
-        run_product_block(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clock, ring,
-                          held, coef, rec, slots)
+@njit(cache=True, inline="always")
+def _keep_rows(kept, b, rec, i, k0, k1):
+    """Lane b's rows of the delivery scoring for chunk samples k0..k1-1 into ``kept``, from
+    its record row i at ``rec[:, i, k - k0]``."""
+    for k in range(k1 - k0):
+        kept[K_P_DC, b, k0 + k] = rec[O_P_DC, i, k]
+        kept[K_LOAD, b, k0 + k] = rec[O_P_IT, i, k] + rec[O_P_COOL, i, k]
+        kept[K_BACKLOG, b, k0 + k] = rec[O_BACKLOG, i, k]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
@@ -201,9 +197,23 @@ def fold_buffer(fold, buffered, hold, k0, k1, g0, ng):
                    backlog_g, durations_g, soc_range_g, series_g, soc_g, carry[b - c0])
 
 
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)
+def fold_product_buffer(fold_kept, buffered, hold, k0, k1, g0, ng):
+    """:func:`fold_buffer` of ``fold_kept = (fold, kept)``, and the rows of the delivery
+    scoring of lanes g0..g0+ng-1 copied into ``kept`` (:func:`step_fold_product_lanes`)."""
+    fold, kept = fold_kept
+    fold_buffer(fold, buffered, hold, k0, k1, g0, ng)
+    for i in range(ng):
+        _keep_rows(kept, g0 + i, buffered, i, k0, k1)
+
+
 @overload(flush_buffer, jit_options=dict(error_model="numpy", fastmath=FASTMATH))
 def _flush_to_fold(sink, buffered, hold_s, k0, k1, g0, ng):
-    """prescribed_block.flush_buffer for a sink of :func:`fold_buffer`'s tuple."""
+    """prescribed_block.flush_buffer for a sink of :func:`fold_buffer`'s tuple, or of
+    :func:`fold_product_buffer`'s (that tuple and ``kept``)."""
+    if isinstance(sink, types.BaseTuple) and len(sink) == 2:
+        return lambda sink, buffered, hold_s, k0, k1, g0, ng: fold_product_buffer(
+            sink, buffered, hold_s, k0, k1, g0, ng)
     if isinstance(sink, types.BaseTuple):
         return lambda sink, buffered, hold_s, k0, k1, g0, ng: fold_buffer(
             sink, buffered, hold_s, k0, k1, g0, ng)

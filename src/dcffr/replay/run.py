@@ -432,7 +432,8 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
                            min(replay_stats.SUB_CHUNK_SAMPLES, chunk) if one_lane_task else 0))
         soc = np.empty((lanes.lanes, chunk))
     elif product_tasks:
-        # the tasks' sub-chunk record (each task its lanes' rows) and the kept rows
+        # the sub-chunk record of a task of one lane (its row; a group folds its buffer)
+        # and the kept rows
         record = np.empty((N_REC, lanes.lanes,
                            min(replay_stats.PRODUCT_SUB_CHUNK_SAMPLES, chunk)))
         kept = np.empty((replay_stats.N_KEEP, lanes.lanes, chunk))
