@@ -406,7 +406,9 @@ def run_product_block(p, lanes, b0, nb, df_hz, trace, hold_s, max_step_s, x, clo
     - 1`` (lanes with a product controller and an ideal meter): the same arguments, ``b0,
     nb`` in place of ``b``, and the same results as calling it for each lane from the same
     ``clock`` (the states ``x``, ``ring``, ``held``, ``coef``, the record ``rec`` (N_REC,
-    lanes, >= n) of those lanes; ``clock`` as each call leaves it). ``slots``: the slots
+    lanes, >= n) of those lanes, or any sink of
+    :func:`~dcffr.kernels.prescribed_block.flush_buffer`: each group's buffered samples as
+    its buffer fills; ``clock`` as each call leaves it). ``slots``: the slots
     stepped, :func:`slots_for` of the lanes (or ALL_SLOTS). The lanes run in groups of
     GROUP_LANES stepped together (SIMD over the lanes). The GIL is released."""
     c_sample = clock[C_SAMPLE]
