@@ -9,7 +9,8 @@ steps plain lanes and folds them with the same fold: a SIMD group's buffer of 25
 it fills (:func:`~dcffr.kernels.prescribed_block.run_blocks`, no record written), one lane
 alone sub-chunk by sub-chunk of a record in the core's cache; :func:`step_fold_product_lanes`
 the same for product lanes (and the rows of the delivery scoring kept). :func:`fold_frequency`
-does the same for the lane-independent frequency figures. Definitions of the figures: ``docs/replay.md``."""
+does the same for the lane-independent frequency figures. Definitions of the figures:
+``docs/replay.md``."""
 
 from __future__ import annotations
 
