@@ -234,7 +234,7 @@ class _Stats:
         >= n). With ``kept`` (N_KEEP, lanes, >= n; every lane a product lane with an ideal
         meter) the tasks step their lanes by
         :func:`~dcffr.kernels.replay_stats.step_fold_product_lanes` (:func:`product_task_lanes`
-        each, ``step``'s record: the sub-chunk's), keep the rows the delivery scoring reads,
+        each, ``step``'s record: a lone lane's sub-chunk), keep the rows the delivery scoring reads,
         then score them (:func:`~dcffr.kernels.delivery.score_lanes` with ``score``, its
         arguments after the lane range). Returns the chunk's (lanes, rows, 3, buckets) min /
         max / mean of the series' rows."""
