@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/dcffr reproduce --out out/reproduce
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_aggregate.py

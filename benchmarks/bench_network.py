@@ -155,20 +155,20 @@ def bench_batch(method, **options):
 
 
 def _kernel_args(case, scenarios, **options):
-    """The named argument groups ``simulate_network`` passes to the compiled batch kernel
+    """The named argument groups ``simulate_network`` passes to the compiled scenario kernel
     (``options``: further keyword arguments of ``simulate_network``)."""
-    from dcffr.kernels import network as network_kernel
+    from dcffr.network import simulate as network_simulate
     captured = {}
-    orig = network_kernel.simulate_network_batch
+    orig = network_simulate.run_blocks
 
-    def capture(*groups):
+    def capture(kernel, n, block, *groups):
         captured["groups"] = groups
-        return orig(*groups)
-    network_kernel.simulate_network_batch = capture
+        return orig(kernel, n, block, *groups)
+    network_simulate.run_blocks = capture
     try:
         simulate_network(case, scenarios, buses=(18,), **options)
     finally:
-        network_kernel.simulate_network_batch = orig
+        network_simulate.run_blocks = orig
     return captured["groups"]
 
 
@@ -178,13 +178,21 @@ def _fresh_copy(groups):
                  for g in groups)
 
 
-def _best_kernel_time(groups, repeat):
+def _best_kernel_time(groups, repeat, threads):
+    """Best time [s] of the batch's scenarios on the calling thread (``threads`` 1) or on the
+    cores' threads (``dcffr.kernels.threads.run_blocks``, as ``simulate_network`` runs them)."""
     from dcffr.kernels import network as network_kernel
+    from dcffr.kernels.threads import run_blocks
+    n = groups[0].load_zip.shape[0]
     best = float("inf")
     for _ in range(repeat + 1):           # the first call only warms up
         fresh = _fresh_copy(groups)
         t0 = time.perf_counter()
-        network_kernel.simulate_network_batch(*fresh)
+        if threads == 1:
+            for si in range(n):
+                network_kernel.simulate_scenario(si, *fresh)
+        else:
+            run_blocks(network_kernel.simulate_scenario, n, 1, *fresh)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -197,21 +205,15 @@ def bench_kernel(repeat, **options):
     import numba
     case = load_ieee39()
     threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        groups = _kernel_args(case, [NetworkScenario(events=(GeneratorTrip(5.0, 37),))],
-                              **options)
-        *rest, settings, out = groups
-        n_steps = settings.n_steps
-        single = _best_kernel_time(groups, repeat)
-        rare = (*rest, settings._replace(refresh_every=n_steps + 1), out)
-        single_rare = _best_kernel_time(rare, repeat)
-        batch_groups = _kernel_args(case, batch_scenarios(), **options)
-        batch = _best_kernel_time(batch_groups, max(1, repeat // 4))
-        numba.set_num_threads(threads)
-        batch_all = _best_kernel_time(batch_groups, max(1, repeat // 4))
-    finally:
-        numba.set_num_threads(threads)
+    groups = _kernel_args(case, [NetworkScenario(events=(GeneratorTrip(5.0, 37),))], **options)
+    *rest, settings, out = groups
+    n_steps = settings.n_steps
+    single = _best_kernel_time(groups, repeat, 1)
+    rare = (*rest, settings._replace(refresh_every=n_steps + 1), out)
+    single_rare = _best_kernel_time(rare, repeat, 1)
+    batch_groups = _kernel_args(case, batch_scenarios(), **options)
+    batch = _best_kernel_time(batch_groups, max(1, repeat // 4), 1)
+    batch_all = _best_kernel_time(batch_groups, max(1, repeat // 4), threads)
     return single, batch, n_steps, single_rare, batch_all, threads
 
 

@@ -1,13 +1,14 @@
-"""The borrowed array views and the shared work counter of the compiled kernels
-(``kernels/borrowed.py``, ``kernels/work_queue.py``), against plain numpy."""
+"""The borrowed array views of the compiled kernels (``kernels/borrowed.py``), against plain
+numpy, and the threads that run their blocks (``kernels/threads.py``)."""
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+import pytest
+from numba import njit
 
 from dcffr.kernels.borrowed import borrowed, keep_alive
-from dcffr.kernels.work_queue import take_next
+from dcffr.kernels.threads import run_blocks
 
 
 @njit
@@ -33,32 +34,30 @@ def test_borrowed_view_is_the_same_array():
     assert (rows, row_stride) == (3, 32)
 
 
-@njit
-def _take_all(n):
-    counter = np.zeros(1, dtype=np.int64)
-    out = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        out[i] = take_next(counter)
-    return out, counter[0]
+@njit(nogil=True)
+def _mark_block(i0, block, hits, threads, thread_id):
+    for i in range(i0, min(i0 + block, hits.shape[0])):
+        hits[i] += 1
+        threads[i] = thread_id
 
 
-def test_take_next_counts_up():
-    taken, final = _take_all(5)
-    np.testing.assert_array_equal(taken, np.arange(5))
-    assert final == 5
+def test_run_blocks_runs_each_block_once_on_the_pool_and_one_block_in_place():
+    import threading
+
+    hits, owner = np.zeros(1003, dtype=np.int64), np.zeros(1003, dtype=np.int64)
+    run_blocks(lambda i0, *a: _mark_block(i0, *a, threading.get_ident()), 1003, 16, 16, hits,
+               owner)
+    np.testing.assert_array_equal(hits, np.ones(1003, dtype=np.int64))
+    assert threading.get_ident() not in set(owner.tolist())          # on the pool's threads
+    one = np.zeros(10, dtype=np.int64)
+    run_blocks(lambda i0, *a: _mark_block(i0, *a, threading.get_ident()), 10, 16, 16, one,
+               owner)
+    assert one.tolist() == [1] * 10 and owner[0] == threading.get_ident()   # in place
 
 
-@njit(parallel=True)
-def _each_once(n):
-    counter = np.zeros(1, dtype=np.int64)
-    hits = np.zeros(n, dtype=np.int64)
-    for _ in prange(n):
-        i = take_next(counter)
-        while i < n:
-            hits[i] += 1
-            i = take_next(counter)
-    return hits
-
-
-def test_take_next_hands_each_item_out_once_in_parallel():
-    np.testing.assert_array_equal(_each_once(1000), np.ones(1000, dtype=np.int64))
+def test_run_blocks_reraises_a_blocks_error():
+    def kernel(i0):
+        if i0 == 32:
+            raise ValueError("block 32")
+    with pytest.raises(ValueError, match="block 32"):
+        run_blocks(kernel, 64, 16)

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import aggregate as aggregate_kernel
-from ..kernels.aggregate_fused import (fused_shape, simulate_batch_fused, simulate_block_batch,
-                                       simulate_block_fused)
+from ..kernels.aggregate_fused import fused_shape, simulate_block_batch, simulate_block_fused
 from ..kernels.datacenter import N_OUT, OUTPUT_NAMES
 from ..kernels.metrics import DC_METRICS, GRID_METRICS, rocof_lag_steps
+from ..kernels.threads import run_blocks
 from ..results import BatchResult, datacenter_prefix, status_text
 from ..scenario import Scenario
 from .pack import PackedBatch, pack
@@ -49,10 +49,9 @@ def run_packed(packed: PackedBatch, record: bool):
     # admits no trip)
     if one_lane:                            # one run: one lane, its step in registers
         simulate_block_fused(0, aggregate_kernel.ONE_LANE, *inputs[:-1], *run, *outputs)
-    elif fused and n <= aggregate_kernel.LANES:   # one block, no thread pool
-        simulate_block_batch(0, aggregate_kernel.BLOCK_LANES, *inputs[:-1], *run, *outputs)
-    elif fused:
-        simulate_batch_fused(inputs, run, outputs)
+    elif fused:                             # blocks of LANES, on the cores' threads
+        run_blocks(simulate_block_batch, n, aggregate_kernel.LANES,
+                   aggregate_kernel.BLOCK_LANES, *inputs[:-1], *run, *outputs)
     else:
         products = aggregate_kernel.products_token(packed.dc)   # service code only if needed
         if n == 1:                          # one scenario: one lane
@@ -61,7 +60,9 @@ def run_packed(packed: PackedBatch, record: bool):
         elif n <= aggregate_kernel.LANES:   # one block: no thread pool (nor its compilation)
             aggregate_kernel.simulate_block(0, aggregate_kernel.BLOCK_LANES, products, *inputs,
                                             *run, *outputs)
-        else:
+        else:                               # its parallel kernel: ~2x less CPU per step than
+            # the block called per thread (docs/kernels.md "Session 14"); the general path's
+            # batches are compared with single runs to 1e-11, not bit for bit
             aggregate_kernel.simulate_batch(products, inputs, run, outputs)
     return rec, mg, md, status, fail_t
 

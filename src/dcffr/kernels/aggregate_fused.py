@@ -10,8 +10,8 @@ run-time value). Here the shape is known, and a lane's stage is one inlined righ
 * a single run (:func:`simulate_block_fused`, one lane): one loop per step does the lane's
   whole step -- its four stages with the states and stage derivatives in registers, the
   limits after the step, the divergence check and the metrics of the sample;
-* a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, on
-  numba's threads by :func:`simulate_batch_fused`): per step, a lane loop for stage 1 and
+* a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, each
+  called from Python, on the cores' threads by :func:`~.threads.run_blocks`): per step, a lane loop for stage 1 and
   the sample, a loop over one lane loop each for stages 2-4 (two inlined copies of the batch
   model, :mod:`.fused_batch_model`), then two lane loops for the end of the step and the
   grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
@@ -33,11 +33,11 @@ batch agrees with the single run within 1e-12 Hz (tests/test_batch_blocks.py).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange, types
+from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .aggregate import (BLOCK_LANES, LANES, GR_AGC_MAX, GR_AGC_MIN, GR_BASE, GR_F0, GR_N_GOV,
+from .aggregate import (GR_AGC_MAX, GR_AGC_MIN, GR_BASE, GR_F0, GR_N_GOV,
                         GR_T_EVENT, GV_PREF, GV_T1, GV_VMAX, GV_VMIN, N_GOV, N_GRID,
                         N_GRID_SIG, STRATEGY_PRODUCT, agc_rate, governor_rates, swing_rate)
 from .blocks import clip, flush_tiny, lane, set_lane
@@ -51,7 +51,6 @@ from .measurement import M_METHOD, M_NOISE_HZ, M_RESOLUTION_HZ
 from .metrics import (D_SIZE, G_HEADER, dc_metrics_reset, dc_metrics_sample, grid_metrics_reset,
                       grid_metrics_sample_at, write_lane_metrics, write_scenario_metrics)
 from .fused_batch_model import N_DERIVED, derive_rows, limited_lane, stage_lane
-from .work_queue import take_next
 
 #: states of a lane: omega, p_agc, valve, lead-lag, then the data center's S_* before its
 #: service slots (which stay 0 without a product controller)
@@ -430,7 +429,7 @@ def _end_step_lanes(P, W, t, h, advance, L):
                                    0.0 if fail else m[10]))
 
 
-@njit(**_JIT)
+@njit(nogil=True, **_JIT)
 def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw,
                          n_prof, step_s, n_steps, method, record_every, record, rocof_lag,
                          rec, metrics_grid, metrics_dc, status, fail_time):
@@ -443,10 +442,10 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     and the grid metrics. The model is the batch copy of :mod:`.fused_batch_model`, with
     parameter-only terms in derived rows (P_DER, computed once per block).
 
-    Not inlined into the parallel loop of :func:`simulate_batch_fused`: the same compiled body
-    serves a block of up to 16 scenarios and every block of a batch, and numba's parfor
-    passes see only the call (a small parallel function to compile). The buffers are
-    allocated here, so their lane loops need no ``noalias`` arguments.
+    Released GIL (``nogil``): a batch of more than one block calls it per block from the
+    threads of :func:`~.threads.run_blocks` (kernels/threads.py says why not from a parallel
+    kernel). The buffers are allocated here, so their lane loops need no ``noalias``
+    arguments.
     """
     n = grid.shape[0]
     n_stp = step_t.shape[1]
@@ -530,26 +529,3 @@ def simulate_block_batch(i0, lanes, grid, gov, dcp, n_dc, step_t, step_mw, prof_
     W_owner[0] = 0.0                           # W, G and R are not used after this line
     G_owner[0] = 0.0
     R_owner[0] = 0.0
-
-
-@njit(parallel=True, **_JIT)
-def simulate_batch_fused(inputs, run, outputs):
-    """All scenarios of a batch of :func:`fused_shape` (:class:`~.aggregate.Inputs`,
-    :class:`~.aggregate.Run`, :class:`~.aggregate.Outputs`), in blocks of
-    :data:`~.aggregate.LANES` on numba's threads (:func:`simulate_block_batch`), each thread
-    taking the next block when it is done with one."""
-    grid, gov, dcp, n_dc, step_t, step_mw, prof_t, prof_mw, n_prof, trip = inputs
-    step_s, n_steps, method, record_every, record, rocof_lag = run
-    rec, metrics_grid, metrics_dc, status, fail_time = outputs
-    n_blocks = (grid.shape[0] + LANES - 1) // LANES
-    next_block = np.zeros(1, dtype=np.int64)
-    # each thread takes the next block when it is done with one (work_queue.take_next): the
-    # first iteration of each thread runs blocks until none is left, the others find none
-    for _ in prange(n_blocks):
-        blk = take_next(next_block)
-        while blk < n_blocks:
-            simulate_block_batch(blk * LANES, BLOCK_LANES, grid, gov, dcp, n_dc, step_t,
-                                 step_mw, prof_t, prof_mw, n_prof, step_s, n_steps, method,
-                                 record_every, record, rocof_lag, rec, metrics_grid,
-                                 metrics_dc, status, fail_time)
-            blk = take_next(next_block)

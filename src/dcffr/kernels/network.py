@@ -29,11 +29,12 @@ Data centers (:mod:`dcffr.kernels.datacenter`)
     COI) in Hz and returns its draw ``out[d, O_P_DC]`` [MW], which enters the network as a
     constant-power load at its bus; ``dc_clamp`` after each step; delays by a ring buffer.
 
-Layout: :func:`simulate_network_batch` takes seven named groups (:class:`NetworkArrays`,
-:class:`MachineArrays`, :class:`MeterArrays`, :class:`DataCenterArrays`, :class:`EventArrays`,
-:class:`RunSettings`, :class:`OutputArrays`) and is a small ``prange`` over scenarios calling
-the serial :func:`_simulate_one` (one compiled body; parfors over the whole body compile
-slowly). Its steps are small functions: ``_apply_event`` and ``_initial_state`` are calls
+Layout: :func:`simulate_scenario` runs scenario ``si`` of a batch; it takes seven named
+groups (:class:`NetworkArrays`, :class:`MachineArrays`, :class:`MeterArrays`,
+:class:`DataCenterArrays`, :class:`EventArrays`, :class:`RunSettings`, :class:`OutputArrays`),
+and ``dcffr.network.simulate`` calls it once per scenario on the cores' threads
+(:func:`~dcffr.kernels.threads.run_blocks`; until 2026-12-17 a ``prange`` kernel did, whose
+parallel wrapper took ~31 s to compile). Its steps are small functions: ``_apply_event`` and ``_initial_state`` are calls
 (rare); ``_stage_derivatives`` is inlined (``inline='always'``: a call with many array
 arguments costs more than the work). The Newton solve, the limits and the data-center draws
 stay written out in the body: as inlined helpers they cost reference-count updates at every
@@ -57,7 +58,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .common import (FASTMATH, GOV_IEEEG1, GOV_TGOV1, IG_K, IG_KN, IG_PMAX, IG_PMIN, IG_T1,
                      IG_T2, IG_T3, IG_T4, IG_UC, IG_UO, MAX_DEVIATION_PU,
@@ -70,7 +71,6 @@ from .metrics import (D_SIZE, G_HEADER, dc_metrics_init, dc_metrics_update, grid
                       grid_metrics_update, write_scenario_metrics)
 from .trip import row_connected_fraction, scale_to_connected, stage_time_s
 from .borrowed import borrowed, keep_alive
-from .work_queue import take_next
 
 # event kinds
 EV_MACHINE_TRIP, EV_STATIC_TRIP, EV_LOAD_STEP, EV_MECH_STEP, EV_LINE_TRIP = 1, 2, 3, 4, 5
@@ -316,7 +316,7 @@ def _rotate(c, s, d):
     """(cos, sin) of (a + d) from (cos a, sin a): a Taylor rotation for |d| < 0.02 rad (exact
     to round-off, no transcendental call), else the library functions.
 
-    Not inlined on purpose: inlined into the fastmath body of :func:`_simulate_one`, LLVM
+    Not inlined on purpose: inlined into the fastmath body of :func:`simulate_scenario`, LLVM
     if-converts the branch and calls cos/sin at every rotation (measured with callgrind)."""
     if abs(d) < 0.02:
         d2 = d * d
@@ -659,7 +659,7 @@ def _dc_signal_hz(x, d, dc_meter, n_mach, meter_off, in_service, inertia_weight,
 
 
 # ---------------------------------------------------------------------------------------
-# the steps of one scenario (inlined into _simulate_one, or rare enough to be calls)
+# the steps of one scenario (inlined into simulate_scenario, or rare enough to be calls)
 # ---------------------------------------------------------------------------------------
 
 @njit(cache=True, error_model='numpy', fastmath=FASTMATH)
@@ -784,9 +784,10 @@ def _stage_derivatives(x_stage, dx_stage, du, n_mach, n_dc, gov_off, meter_off, 
 # batch driver
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def _simulate_one(si, network, machines, meters, datacenters, events, settings, out):
-    """Scenario ``si`` of :func:`simulate_network_batch` (serial; compiled once).
+@njit(cache=True, nogil=True, error_model='numpy', fastmath=FASTMATH)
+def simulate_scenario(si, network, machines, meters, datacenters, events, settings, out):
+    """Scenario ``si`` of a batch (serial; compiled once; ``nogil``: the scenarios of a batch
+    run on the cores' threads, ``dcffr.kernels.threads.run_blocks``).
 
     Sizes: ``n_bus`` retained buses, ``n_mach`` machines, ``n_meter`` meters, ``n_dc`` data
     centers; network unknowns ``y = [angle (n_bus), |V| (n_bus)]`` (``n_y``); linearisation
@@ -1288,24 +1289,3 @@ def _simulate_one(si, network, machines, meters, datacenters, events, settings, 
     write_scenario_metrics(grid_acc, dc_acc.reshape((n_dc_max, D_SIZE)), n_dc, dc_params, h,
                            out.status[si] == STATUS_OK, si, out.metrics_grid, out.metrics_dc)
     keep_alive(owners)
-
-
-@njit(parallel=True, cache=True, error_model='numpy')
-def simulate_network_batch(network, machines, meters, datacenters, events, settings, out):
-    """Simulate every scenario of a batch (``prange`` over scenarios) into ``out``.
-
-    The arguments are the named groups above (:class:`NetworkArrays`, :class:`MachineArrays`,
-    :class:`MeterArrays`, :class:`DataCenterArrays`, :class:`EventArrays`,
-    :class:`RunSettings`, :class:`OutputArrays`); their docstrings give shapes and units.
-    Each thread takes the next scenario when it is done with one (:func:`take_next`), so
-    that a slower thread (another process on its core) does not hold the batch up.
-    """
-    n_scen = network.load_zip.shape[0]
-    next_scenario = np.zeros(1, dtype=np.int64)
-    # the first iteration of each thread runs scenarios until none is left; the others find
-    # none (the thread count is not asked for: numba cannot cache a function that asks)
-    for _ in prange(n_scen):
-        si = take_next(next_scenario)
-        while si < n_scen:
-            _simulate_one(si, network, machines, meters, datacenters, events, settings, out)
-            si = take_next(next_scenario)

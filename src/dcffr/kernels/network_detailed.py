@@ -44,7 +44,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .common import (FASTMATH, GOV_IEEEG1, GOV_TGOV1, MAX_DEVIATION_PU, METHOD_RK4,
                      NETWORK_TRAPEZOID_MAX_STAGES, STATUS_DIVERGED, STATUS_NETWORK, STATUS_OK,
@@ -382,10 +382,11 @@ def _mean_angle(x, n_mach, in_service):
 # one scenario
 # ---------------------------------------------------------------------------------------
 
-@njit(cache=True, error_model='numpy', fastmath=FASTMATH)
-def _simulate_one_detailed(si, network, machines, det, meters, datacenters, events, settings,
+@njit(cache=True, nogil=True, error_model='numpy', fastmath=FASTMATH)
+def simulate_scenario_detailed(si, network, machines, det, meters, datacenters, events, settings,
                            out):
-    """Scenario ``si`` of :func:`simulate_network_detailed_batch` (serial)."""
+    """Scenario ``si`` of a batch with detailed machines (serial; ``nogil``, as
+    :func:`dcffr.kernels.network.simulate_scenario`, with :class:`DetailedArrays` third)."""
     n_bus = network.pv_units.shape[0]
     n_mach = machines.emf.shape[0]
     n_meter = meters.bus_pos.shape[0]
@@ -1018,13 +1019,3 @@ def _simulate_one_detailed(si, network, machines, det, meters, datacenters, even
 
     write_scenario_metrics(grid_acc, dc_acc.reshape((n_dc_max, D_SIZE)), n_dc, dc_params, h,
                            out.status[si] == STATUS_OK, si, out.metrics_grid, out.metrics_dc)
-
-
-@njit(parallel=True, cache=True, error_model='numpy')
-def simulate_network_detailed_batch(network, machines, det, meters, datacenters, events,
-                                    settings, out):
-    """Every scenario of a batch with detailed machines (``prange``); the groups as in
-    :func:`dcffr.kernels.network.simulate_network_batch`, plus :class:`DetailedArrays`."""
-    for si in prange(network.load_zip.shape[0]):
-        _simulate_one_detailed(si, network, machines, det, meters, datacenters, events,
-                               settings, out)

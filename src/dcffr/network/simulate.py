@@ -5,8 +5,8 @@
     >>> res.frequency_hz.shape          # (n_scenarios, n_samples), COI frequency [Hz]
 
 All scenarios of one call share the case, the load model, the step and the metered buses;
-they may differ in events, data centers and inertia. The batch runs in one compiled call
-(``prange`` over scenarios). Equations and conventions: ``docs/network.md``.
+they may differ in events, data centers and inertia. The scenarios run on the cores' threads,
+one compiled call each (``kernels.network.simulate_scenario``). Equations and conventions: ``docs/network.md``.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..kernels.threads import run_blocks
 from ..kernels import network as network_kernel
 from ..kernels import network_detailed as detailed_kernel
 from ..kernels.common import METHOD_RK4, METHOD_TRAPEZOIDAL, STATUS_OK
@@ -604,7 +605,7 @@ PQ2Z_VMIN_PU, PQ2Z_VMAX_PU = 0.8, 1.2
 
 def _run(kernel_args: tuple, detailed=None) -> None:
     """Check that the packed initial point solves the network equations, then run the
-    compiled batch (it fills the output group in place); ``detailed``: the
+    batch's scenarios (they fill the output group in place); ``detailed``: the
     :class:`~dcffr.kernels.network_detailed.DetailedArrays` of a detailed-machine case."""
     network, machines = kernel_args[0], kernel_args[1]
     n_bus = network.p_gen.shape[0]
@@ -620,11 +621,12 @@ def _run(kernel_args: tuple, detailed=None) -> None:
     if err > 1e-6:
         raise CaseDataError(f"initialisation is inconsistent: network mismatch {err:.3g} pu "
                             "at t = 0")
+    n = network.load_zip.shape[0]
     if detailed is None:
-        network_kernel.simulate_network_batch(*kernel_args)
+        run_blocks(network_kernel.simulate_scenario, n, 1, *kernel_args)
     else:
-        detailed_kernel.simulate_network_detailed_batch(kernel_args[0], kernel_args[1],
-                                                        detailed, *kernel_args[2:])
+        run_blocks(detailed_kernel.simulate_scenario_detailed, n, 1, kernel_args[0],
+                   kernel_args[1], detailed, *kernel_args[2:])
 
 
 def _unpack(net: _Assembly, kernel_args: tuple, opts: _Options) -> NetworkResult:

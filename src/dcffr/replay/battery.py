@@ -18,12 +18,9 @@ through the ``blast-lite`` package.
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import numba
 import numpy as np
 
 from ..kernels.battery import (BLK_DT, BLK_PER_SAMPLE, BLK_SEG, BLK_SOC, BLK_TEMP, N_STATE,
@@ -32,6 +29,7 @@ from ..kernels.battery import (BLK_DT, BLK_PER_SAMPLE, BLK_SEG, BLK_SOC, BLK_TEM
                                advance_fade, close_block, close_segment, cycling_scan,
                                rainflow_finish, rainflow_turning_cycles, reversal_indices,
                                throughput_scan)
+from ..kernels.threads import pool
 from ..models.datacenter import UpsParams
 from ..params import ScenarioError
 
@@ -589,18 +587,6 @@ def capacity_fade(time_s, soc, temperature_c=25.0, *, chemistry: str = "lfp",
 
 # ---------------------------------------------------------------------------------------------
 # summary
-
-_POOLS: dict[int, ThreadPoolExecutor] = {}
-
-
-def pool() -> ThreadPoolExecutor:
-    """Threads of the per-variant scans (ageing, the replay's lane blocks), one per core numba
-    uses; one pool per process (a forked worker inherits the parent's pool object but not its
-    threads)."""
-    pid = os.getpid()
-    if pid not in _POOLS:
-        _POOLS[pid] = ThreadPoolExecutor(max_workers=numba.get_num_threads())
-    return _POOLS[pid]
 
 
 class BatteryTally:

@@ -39,7 +39,7 @@ from ..kernels.delivery import (LATCH_ONSETS, N_PAR, N_STATE, N_STEP, PAR_BACKLO
 from ..products import curve_array, required_energy_mwh
 from ..products.response import step_response_points
 from ..products.scoring import SCORE_FLOOR_FRACTION
-from .battery import pool
+from ..kernels.threads import pool
 
 #: failures listed in the summary (each with its time); all are counted, and all are kept in
 #: a temporary file for ``delivery_failures.csv`` (:meth:`DeliveryTally.failure_rows`)

@@ -31,7 +31,8 @@ from ..kernels.prescribed import N_REC
 from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
 from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
-from .battery import SOC_FLOOR_TOLERANCE, BatteryTally, pool
+from ..kernels.threads import pool
+from .battery import SOC_FLOOR_TOLERANCE, BatteryTally
 from .delivery import DeliveryTally
 from ..kernels.delivery import score_lanes
 from ..kernels.prescribed_product_block import slots_for
