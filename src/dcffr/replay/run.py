@@ -31,7 +31,7 @@ from ..kernels.prescribed import N_REC
 from ..prescribed.engine import MAX_STEP_S, PrescribedLanes
 from ..io.toml import read_toml
 from ..scenario import scenario_from_dict
-from ..kernels.threads import pool
+from ..kernels.threads import run_blocks
 from .battery import SOC_FLOOR_TOLERANCE, BatteryTally
 from .delivery import DeliveryTally
 from ..kernels.delivery import score_lanes
@@ -268,12 +268,7 @@ class _Stats:
                 self.durations[b].add(dur[b, :count[b]])
         width = 1 if step is None else (task_lanes(lanes) if kept is None
                                         else product_task_lanes(lanes))
-        starts = range(0, lanes, width)
-        if len(starts) == 1 or numba.get_num_threads() == 1:
-            for b0 in starts:
-                task(b0)
-        else:
-            list(pool().map(task, starts))
+        run_blocks(task, lanes, width)
         self.clock_s += held_s
         return out
 
@@ -435,8 +430,11 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     elif product_tasks:
         # the sub-chunk record of a task of one lane (its row; a group folds its buffer)
         # and the kept rows
+        width = product_task_lanes(lanes.lanes)
+        one_lane_task = width == 1 or lanes.lanes % width == 1
         record = np.empty((N_REC, lanes.lanes,
-                           min(replay_stats.PRODUCT_SUB_CHUNK_SAMPLES, chunk)))
+                           min(replay_stats.PRODUCT_SUB_CHUNK_SAMPLES, chunk)
+                           if one_lane_task else 0))
         kept = np.empty((replay_stats.N_KEEP, lanes.lanes, chunk))
     else:
         record = soc = None
