@@ -10,16 +10,15 @@ run-time value). Here the shape is known, and a lane's stage is one inlined righ
 * a single run (:func:`simulate_block_fused`, one lane): one loop per step does the lane's
   whole step -- its four stages with the states and stage derivatives in registers, the
   limits after the step, the divergence check and the metrics of the sample;
-* a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, each
-  called from Python, on the cores' threads by :func:`~.threads.run_blocks`): per step, a lane loop for stage 1 and
-  the sample, a loop over one lane loop each for stages 2-4 (two inlined copies of the batch
-  model, :mod:`.fused_batch_model`), then two lane loops for the end of the step and the
-  grid metrics; every lane loop is vectorised (SIMD across scenarios), as in
-  the speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters and
-  work rows are one flat buffer with compile-time row offsets, its grid metric accumulators
-  and their RoCoF ring two more, all used through their data pointers
-  (:func:`data_pointer`): docs/kernels.md says why each of these choices is needed for
-  LLVM to vectorise.
+* a batch (:func:`simulate_block_batch`, blocks of :data:`~.aggregate.LANES` lanes, each called
+  from Python, on the cores' threads by :func:`~.threads.run_blocks`): per step, a lane loop for
+  stage 1 and the sample, a loop over one lane loop each for stages 2-4 (two inlined copies of
+  the batch model, :mod:`.fused_batch_model`), then two lane loops for the end of the step and
+  the grid metrics; every lane loop is vectorised (SIMD across scenarios), as in the
+  speed-of-light kernel ``../shared/bench/limit_sfr.py``. The block's parameters and work rows
+  are one flat buffer with compile-time row offsets, its grid metric accumulators and their
+  RoCoF ring two more, all used through their data pointers (:func:`data_pointer`):
+  docs/kernels.md says why each of these choices is needed for LLVM to vectorise.
 
 The physics is the general kernel's: the single run calls the same functions
 (:func:`~.aggregate.agc_rate`, :func:`~.aggregate.governor_rates`,

@@ -29,17 +29,17 @@ Data centers (:mod:`dcffr.kernels.datacenter`)
     COI) in Hz and returns its draw ``out[d, O_P_DC]`` [MW], which enters the network as a
     constant-power load at its bus; ``dc_clamp`` after each step; delays by a ring buffer.
 
-Layout: :func:`simulate_scenario` runs scenario ``si`` of a batch; it takes seven named
-groups (:class:`NetworkArrays`, :class:`MachineArrays`, :class:`MeterArrays`,
+Layout: :func:`simulate_scenario` runs scenario ``si`` of a batch; it takes seven named groups
+(:class:`NetworkArrays`, :class:`MachineArrays`, :class:`MeterArrays`,
 :class:`DataCenterArrays`, :class:`EventArrays`, :class:`RunSettings`, :class:`OutputArrays`),
 and ``dcffr.network.simulate`` calls it once per scenario on the cores' threads
 (:func:`~dcffr.kernels.threads.run_blocks`; until 2026-12-17 a ``prange`` kernel did, whose
-parallel wrapper took ~31 s to compile). Its steps are small functions: ``_apply_event`` and ``_initial_state`` are calls
-(rare); ``_stage_derivatives`` is inlined (``inline='always'``: a call with many array
-arguments costs more than the work). The Newton solve, the limits and the data-center draws
-stay written out in the body: as inlined helpers they cost reference-count updates at every
-step, or change the last bit of the results. Event metrics (:mod:`dcffr.kernels.metrics`) are streamed on the
-COI or one meter.
+parallel wrapper took ~31 s to compile). Its steps are small functions: ``_apply_event`` and
+``_initial_state`` are calls (rare); ``_stage_derivatives`` is inlined (``inline='always'``: a
+call with many array arguments costs more than the work). The Newton solve, the limits and the
+data-center draws stay written out in the body: as inlined helpers they cost reference-count
+updates at every step, or change the last bit of the results. Event metrics
+(:mod:`dcffr.kernels.metrics`) are streamed on the COI or one meter.
 
 Machines (ANDES GENCLS/GENBase form, machine base)::
 

@@ -383,8 +383,8 @@ def _mean_angle(x, n_mach, in_service):
 # ---------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True, error_model='numpy', fastmath=FASTMATH)
-def simulate_scenario_detailed(si, network, machines, det, meters, datacenters, events, settings,
-                           out):
+def simulate_scenario_detailed(si, network, machines, det, meters, datacenters, events,
+                               settings, out):
     """Scenario ``si`` of a batch with detailed machines (serial; ``nogil``, as
     :func:`dcffr.kernels.network.simulate_scenario`, with :class:`DetailedArrays` third)."""
     n_bus = network.pv_units.shape[0]

@@ -6,7 +6,8 @@
 
 All scenarios of one call share the case, the load model, the step and the metered buses;
 they may differ in events, data centers and inertia. The scenarios run on the cores' threads,
-one compiled call each (``kernels.network.simulate_scenario``). Equations and conventions: ``docs/network.md``.
+one compiled call each (``kernels.network.simulate_scenario``). Equations and conventions:
+``docs/network.md``.
 """
 
 from __future__ import annotations
