@@ -151,6 +151,12 @@ def product_task_lanes(lanes: int) -> int:
     return min(replay_stats.TASK_LANES, -(-lanes // numba.get_num_threads()))
 
 
+def lone_lane_task(lanes: int, width: int) -> bool:
+    """Whether a chunk's tasks of ``width`` lanes each (the last one shorter) include a task
+    of one lane: the one that steps into a sub-chunk record."""
+    return width == 1 or lanes % width == 1
+
+
 class ValueCounts:
     """A multiset of floats kept as its distinct values and their counts, fed chunk by chunk:
     exact mean, max and percentiles (numpy's default linear rule) in memory bounded by the
@@ -421,20 +427,16 @@ def replay(recording: FrequencyRecording, sites: Sequence[Site], *,
     series = _Buckets(size, [""] if single else [f"v{k}_" for k in range(len(dcs))])
     abs_time = np.zeros(len(ABS_DF_EDGES_HZ) - 1)
     if stepped:
-        # only a task of one lane (one site, the last of 8 k + 1) steps into a sub-chunk
-        # record (its rows); SIMD groups fold their buffers (replay_stats.step_fold_lanes)
-        one_lane_task = (lanes.lanes - 1) % replay_stats.TASK_LANES == 0
-        record = np.empty((N_REC, lanes.lanes,
-                           min(replay_stats.SUB_CHUNK_SAMPLES, chunk) if one_lane_task else 0))
+        # only a task of one lane steps into a sub-chunk record (its row); SIMD groups fold
+        # their buffers (replay_stats.step_fold_lanes)
+        record = np.empty((N_REC, lanes.lanes, min(replay_stats.SUB_CHUNK_SAMPLES, chunk)
+                           if lone_lane_task(lanes.lanes, task_lanes(lanes.lanes)) else 0))
         soc = np.empty((lanes.lanes, chunk))
     elif product_tasks:
-        # the sub-chunk record of a task of one lane (its row; a group folds its buffer)
-        # and the kept rows
-        width = product_task_lanes(lanes.lanes)
-        one_lane_task = width == 1 or lanes.lanes % width == 1
-        record = np.empty((N_REC, lanes.lanes,
-                           min(replay_stats.PRODUCT_SUB_CHUNK_SAMPLES, chunk)
-                           if one_lane_task else 0))
+        # the sub-chunk record of a task of one lane (as above) and the kept rows
+        record = np.empty((N_REC, lanes.lanes, min(replay_stats.PRODUCT_SUB_CHUNK_SAMPLES, chunk)
+                           if lone_lane_task(lanes.lanes, product_task_lanes(lanes.lanes))
+                           else 0))
         kept = np.empty((replay_stats.N_KEEP, lanes.lanes, chunk))
     else:
         record = soc = None
